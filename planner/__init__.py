@@ -1,0 +1,16 @@
+"""planner: shortest paths over known terrain by optimal control (Krishnan et al. 2017)."""
+
+from .api import plan
+from .charts import CartesianChart, PolarChart
+from .errors import DomainError, InfeasibleProblem, OptionError, PlannerError, TerrainError
+from .problem import Formulation, Problem
+from .result import Extremal, Path, PlanResult
+from .shooting import FastOptions, IntegratorOptions, PaperOptions, shoot
+from .terrain import Terrain, from_function, paraboloid, sampled_terrain, with_mobility
+
+__all__ = [
+    "CartesianChart", "DomainError", "Extremal", "FastOptions", "Formulation",
+    "InfeasibleProblem", "IntegratorOptions", "OptionError", "PaperOptions", "Path",
+    "PlanResult", "PlannerError", "PolarChart", "Problem", "Terrain", "TerrainError",
+    "from_function", "paraboloid", "plan", "sampled_terrain", "shoot", "with_mobility",
+]

@@ -1,0 +1,111 @@
+"""Charts of the plane: an independent variable s and a state q with (x, y) = chart(s, q).
+
+Polar (paper section 4): s = r, q = theta about a pole. Cartesian (paper section 3):
+s = x, q = y. Both feed one formulation (planner.problem) through three facts: the map to
+the world plane, the flat metric of the plane in the chart, and the heading of a path
+q(s) with slope p = dq/ds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .errors import DomainError
+
+
+@dataclass(frozen=True)
+class PolarChart:
+    """s = r >= 0, q = theta (radians) about ``pole``; (x, y) = pole + r (cos q, sin q)."""
+
+    pole: tuple[float, float] = (0.0, 0.0)
+    name: str = "polar"
+    period: float | None = 2 * np.pi
+    s_label: str = "r"
+    q_label: str = "theta"
+
+    @property
+    def params(self) -> np.ndarray:
+        return np.asarray(self.pole, float)
+
+    @staticmethod
+    def world(s, q, cp):
+        return cp[0] + s * ca.cos(q), cp[1] + s * ca.sin(q)
+
+    @staticmethod
+    def plane_metric(s, q):
+        """(g_ss, g_sq, g_qq) of the flat plane: dr^2 + r^2 dtheta^2."""
+        return 1, 0, s**2
+
+    @staticmethod
+    def heading(s, q, p):
+        """World heading u of the direction of increasing r: tan(u - theta) = r p (eq. 20)."""
+        return q + ca.atan(s * p)
+
+    def to_world(self, s, q) -> tuple[np.ndarray, np.ndarray]:
+        s, q = np.asarray(s, float), np.asarray(q, float)
+        return self.pole[0] + s * np.cos(q), self.pole[1] + s * np.sin(q)
+
+    def to_chart(self, x, y) -> tuple[np.ndarray, np.ndarray]:
+        dx, dy = np.asarray(x, float) - self.pole[0], np.asarray(y, float) - self.pole[1]
+        return np.hypot(dx, dy), np.arctan2(dy, dx)
+
+    def check_point(self, s: float, q: float, what: str) -> None:
+        if not (np.isfinite(s) and np.isfinite(q)):
+            raise DomainError(f"{what} must be finite, got r={s}, theta={q}")
+        if s <= 0:
+            raise DomainError(f"{what} must have r > 0 (r = {s:g}): the pole is singular")
+
+
+@dataclass(frozen=True)
+class CartesianChart:
+    """s = x, q = y (paper section 3)."""
+
+    name: str = "cartesian"
+    period: float | None = None
+    s_label: str = "x"
+    q_label: str = "y"
+
+    @property
+    def params(self) -> np.ndarray:
+        return np.zeros(2)
+
+    @staticmethod
+    def world(s, q, cp):
+        return s, q
+
+    @staticmethod
+    def plane_metric(s, q):
+        return 1, 0, 1
+
+    @staticmethod
+    def heading(s, q, p):
+        """World heading u of the direction of increasing x: tan u = p (eq. 8)."""
+        return ca.atan(p)
+
+    @staticmethod
+    def to_world(s, q) -> tuple[np.ndarray, np.ndarray]:
+        return np.asarray(s, float), np.asarray(q, float)
+
+    @staticmethod
+    def to_chart(x, y) -> tuple[np.ndarray, np.ndarray]:
+        return np.asarray(x, float), np.asarray(y, float)
+
+    @staticmethod
+    def check_point(s: float, q: float, what: str) -> None:
+        if not (np.isfinite(s) and np.isfinite(q)):
+            raise DomainError(f"{what} must be finite, got x={s}, y={q}")
+
+
+Chart = PolarChart | CartesianChart
+
+
+def make_chart(name: str, pole: tuple[float, float] = (0.0, 0.0)) -> Chart:
+    """The chart called ``name`` ("polar" or "cartesian")."""
+    if name == "polar":
+        return PolarChart(tuple(float(v) for v in pole))
+    if name == "cartesian":
+        return CartesianChart()
+    raise ValueError(f"unknown formulation {name!r}: expected 'polar' or 'cartesian'")

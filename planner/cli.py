@@ -1,0 +1,148 @@
+"""Command line: ``planner plan ...``.
+
+Exit status: 0 when the plan converged, 1 when the solver ran but did not converge (the
+JSON still says why), 2 for bad input (one line on stderr, nothing written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+from .charts import make_chart
+from .errors import PlannerError
+from .problem import Formulation, Problem
+from .readers import load_terrain
+from .result import PlanResult
+from .shooting import INTEGRATORS, IntegratorOptions, PaperOptions, shoot
+
+
+class UsageError(PlannerError):
+    """Bad command-line arguments."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, no usage dump
+        raise UsageError(message)
+
+
+def _pair(text: str, what: str) -> tuple[float, float]:
+    try:
+        a, b = (float(v) for v in text.split(","))
+    except ValueError:
+        raise UsageError(f"{what} must be two numbers separated by a comma, got {text!r}") \
+            from None
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise UsageError(f"{what} must be finite, got {text!r}")
+    return a, b
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="planner", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    p = sub.add_parser("plan", help="plan one path")
+    p.add_argument("--terrain", required=True,
+                   help="built-in name (paraboloid), FILE.npz, FILE.asc or FILE.py:FUNC")
+    p.add_argument("--start", help="R,THETA_DEG (polar)")
+    p.add_argument("--goal", help="R,THETA_DEG (polar)")
+    p.add_argument("--start-xy", help="X,Y world point")
+    p.add_argument("--goal-xy", help="X,Y world point")
+    p.add_argument("--pole", default="0,0", help="X,Y of the polar chart's pole [0,0]")
+    p.add_argument("--formulation", choices=("polar", "cartesian"), default="polar")
+    p.add_argument("--mode", choices=("fast", "paper"), default="fast")
+    p.add_argument("--root", choices=("table", "upper", "lower", "both"), default="table",
+                   help="paper mode: root of the quadratic (table 5 by default)")
+    p.add_argument("--seed", type=int, default=0, help="paper mode: seed of the restarts")
+    p.add_argument("--integrator", choices=INTEGRATORS, default="cvodes")
+    p.add_argument("--step", type=float, help="fixed step in s for rk/euler")
+    p.add_argument("--knot-spacing", type=int, default=2,
+                   help="grid files: one interior B-spline knot every N samples [2]")
+    p.add_argument("--mobility-height", type=float, default=100.0,
+                   help="grid files: elevation added where mobility = 1 [100]")
+    p.add_argument("--json", help="write the result as JSON to PATH, or - for stdout")
+    p.add_argument("--plot", help="write the paper-style figure to PATH.png")
+    return parser
+
+
+def _points(args, chart) -> tuple[tuple[float, float], tuple[float, float]]:
+    out = []
+    for polar, world, what in ((args.start, args.start_xy, "start"),
+                               (args.goal, args.goal_xy, "goal")):
+        if (polar is None) == (world is None):
+            raise UsageError(f"give exactly one of --{what} R,THETA_DEG and --{what}-xy X,Y")
+        if polar is not None:
+            if chart.name != "polar":
+                raise UsageError(f"--{what} is polar; the cartesian formulation takes "
+                                 f"--{what}-xy X,Y")
+            r, th = _pair(polar, f"--{what}")
+            out.append((r, math.radians(th)))
+        else:
+            s, q = chart.to_chart(*_pair(world, f"--{what}-xy"))
+            out.append((float(s), float(q)))
+    return out[0], out[1]
+
+
+def run_plan(args) -> PlanResult:
+    terrain = load_terrain(args.terrain, knot_spacing=args.knot_spacing,
+                           mobility_height=args.mobility_height)
+    chart = make_chart(args.formulation, _pair(args.pole, "--pole"))
+    start, goal = _points(args, chart)
+    problem = Problem(Formulation(terrain, chart), start, goal)
+    integrator = IntegratorOptions(method=args.integrator, step=args.step)
+    result = shoot(problem, mode=args.mode, integrator=integrator,
+                   paper=PaperOptions(seed=args.seed, root=args.root))
+    if args.json == "-":
+        sys.stdout.write(result.to_json() + "\n")
+    elif args.json:
+        _write_atomic(Path(args.json), result.to_json() + "\n")
+    if args.plot:
+        if result.path is None:
+            print(f"planner: no path to plot ({result.message})", file=sys.stderr)
+        else:
+            from .plotting import plot_result, save_figure
+            save_figure(plot_result(result, terrain), args.plot)
+    if args.json != "-":
+        state = "converged" if result.converged else "NOT converged"
+        print(f"{state}: length {result.length:.12g}, lambda0 {result.lambda0:.12g}, "
+              f"max |dH/du| {result.max_abs_dH_du:.2e}, {result.iterations} iterations, "
+              f"{result.integrations} integrations, {result.solve_time_s:.3f} s; "
+              f"{result.message}")
+    return result
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    if not path.parent.is_dir():
+        raise UsageError(f"cannot write {str(path)!r}: folder does not exist")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        if args.plot and not args.plot.lower().endswith(".png"):
+            raise UsageError("--plot must name a .png file")
+        if args.plot and not Path(args.plot).resolve().parent.is_dir():
+            raise UsageError(f"cannot write {args.plot!r}: folder does not exist")
+        result = run_plan(args)
+    except PlannerError as exc:
+        print(f"planner: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("planner: interrupted", file=sys.stderr)
+        return 130
+    return 0 if result.converged else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,77 @@
+"""Figures in the paper's layout: (a) 3D surface with the path, (b) contour map with the
+path, start and goal, (c) the state q(s) (theta(r) for polar), (d) dH/du along the path."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .result import PlanResult  # noqa: E402
+from .terrain import Terrain  # noqa: E402
+
+
+def _window(terrain: Terrain, x: np.ndarray, y: np.ndarray) -> tuple[float, ...]:
+    """A square-ish box around the path, inside the terrain's domain."""
+    pad = 0.15 * max(np.ptp(x), np.ptp(y), 1.0)
+    xmin, xmax, ymin, ymax = terrain.domain
+    return (max(x.min() - pad, xmin), min(x.max() + pad, xmax),
+            max(y.min() - pad, ymin), min(y.max() + pad, ymax))
+
+
+def plot_result(result: PlanResult, terrain: Terrain, title: str = "") -> plt.Figure:
+    """The four-panel figure of a result with a path."""
+    path = result.path
+    if path is None:
+        raise ValueError("the result has no path to plot")
+    x0, x1, y0, y1 = _window(terrain, path.x, path.y)
+    gx, gy = np.meshgrid(np.linspace(x0, x1, 120), np.linspace(y0, y1, 120))
+    gz = terrain(gx, gy)
+    fig = plt.figure(figsize=(11, 9))
+    ax = fig.add_subplot(2, 2, 1, projection="3d")
+    ax.plot_surface(gx, gy, gz, cmap="terrain", alpha=0.6, linewidth=0, antialiased=True)
+    ax.plot(path.x, path.y, path.z, color="crimson", lw=2.5)
+    ax.set(xlabel="x", ylabel="y", zlabel="z", title="(a) path on the terrain")
+    ax = fig.add_subplot(2, 2, 2)
+    cs = ax.contour(gx, gy, gz, levels=20, cmap="terrain")
+    ax.clabel(cs, fontsize=7)
+    ax.plot(path.x, path.y, color="crimson", lw=2)
+    ax.plot(path.x[0], path.y[0], "o", color="k", ms=8, label="start")
+    ax.plot(path.x[-1], path.y[-1], "s", color="k", ms=8, label="goal")
+    ax.set(xlabel="x", ylabel="y", title="(b) contour map", aspect="equal")
+    ax.legend(loc="best", fontsize=8)
+    polar = result.formulation == "polar"
+    ax = fig.add_subplot(2, 2, 3)
+    ax.plot(path.s, np.degrees(path.state) if polar else path.state, color="navy")
+    ax.set(xlabel="r" if polar else "x", ylabel="theta (deg)" if polar else "y",
+           title="(c) " + ("theta(r)" if polar else "y(x)"))
+    ax.grid(alpha=0.3)
+    ax = fig.add_subplot(2, 2, 4)
+    ax.plot(path.s, path.dH_du, color="darkgreen")
+    ax.set(xlabel="r" if polar else "x", ylabel="dH/du",
+           title=f"(d) dH/du (max |dH/du| = {result.max_abs_dH_du:.1e})")
+    ax.grid(alpha=0.3)
+    fig.suptitle(title or f"{result.method} ({result.mode}, {result.formulation}): "
+                 f"length {result.length:.6f}")
+    fig.tight_layout()
+    return fig
+
+
+def save_figure(fig: plt.Figure, path: str | Path) -> None:
+    """Write atomically: a temporary file in the same folder, then a rename."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(suffix=path.suffix or ".png", dir=path.parent or ".")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.unlink(tmp)

@@ -1,0 +1,206 @@
+"""The path-length optimal control problem, built once symbolically in CasADi for a
+terrain and a chart, and shared by every solver.
+
+With p = dq/ds the running cost is L = sqrt(C + 2 B p + A p^2) (A = g_qq, B = g_sq,
+C = g_ss of the surface metric in the chart; paper eq. 22 in polar, eq. 10 in cartesian),
+the Hamiltonian H = L + lambda p, the costate equation dlambda/ds = -dL/dq at fixed p,
+and the stationary control is p* = (-B - lambda sqrt(D / (A - lambda^2))) / A with
+D = A C - B^2, valid while |lambda| < sqrt(A) (see shared/design/math.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from .charts import Chart
+from .errors import InfeasibleProblem
+from .terrain import Terrain
+
+#: An extremal whose band margin falls below this anywhere is reported infeasible.
+BAND_EDGE = 1e-10
+
+#: Control laws: the closed-form sign-consistent root, or the paper's quadratic roots.
+CLOSED_FORM, UPPER_ROOT, LOWER_ROOT = 0.0, 1.0, -1.0
+
+
+@dataclass(eq=False)
+class Formulation:
+    """Running cost, Hamiltonian, control law and costate equation for ``terrain`` in ``chart``.
+
+    All functions take the chart parameters ``cp`` (the pole, for polar) as an input, so
+    one formulation and the solvers compiled from it serve any pole.
+    """
+
+    terrain: Terrain
+    chart: Chart
+    sym: type = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.sym = ca.SX if self.terrain.function.is_a("SXFunction") else ca.MX
+
+    # -- symbols and the expressions every function is made of ------------------------
+    @cached_property
+    def _symbols(self) -> dict:
+        S = self.sym
+        s, q, p, lam, branch = (S.sym(n) for n in ("s", "q", "p", "lam", "branch"))
+        cp = S.sym("cp", 2)
+        x, y = self.chart.world(s, q, cp)
+        z = self.terrain.function(x, y)
+        fs, fq = ca.jacobian(z, s), ca.jacobian(z, q)
+        gss, gsq, gqq = self.chart.plane_metric(s, q)
+        A, B, C = gqq + fq**2, gsq + fs * fq, gss + fs**2
+        D = A * C - B**2
+        L = ca.sqrt(C + 2 * B * p + A * p**2)
+        margin = 1 - lam**2 / A
+        # Outside the band R is NaN. CasADi reports a NaN right-hand side to CVODES as a
+        # recoverable failure, so an adaptive trial step that overshoots the band is
+        # retried with a smaller step rather than ending the integration; accepted steps
+        # that leave the band are caught by the band monitor of the shooting.
+        R = ca.sqrt(D / (A * margin))
+        # The paper's quadratic (eq. 12 / eq. 24 up to a positive factor), from squaring
+        # dL/dp = -lambda: A (A - lam^2) p^2 + 2 B (A - lam^2) p + B^2 - lam^2 C = 0. Its
+        # discriminant factors as 4 A (A - lam^2) lam^2 D, so its roots are
+        # (-B +- |lam| R) / A; written factored, the root has a derivative at lam = 0.
+        p_quadratic = (-B + branch * ca.fabs(lam) * R) / A
+        p_closed = (-B - lam * R) / A
+        p_law = ca.if_else(branch == CLOSED_FORM, p_closed, p_quadratic)
+        return dict(s=s, q=q, p=p, lam=lam, cp=cp, branch=branch, x=x, y=y, z=z,
+                    A=A, B=B, C=C, D=D, L=L, margin=margin, p_law=p_law,
+                    quad=(A * p + B) ** 2 - lam**2 * L**2)
+
+    def _function(self, name: str, inputs: list[str], outputs: list) -> ca.Function:
+        e = self._symbols
+        return ca.Function(name, [e[n] for n in inputs],
+                           [e[o] if isinstance(o, str) else o for o in outputs],
+                           inputs, [o if isinstance(o, str) else f"out{i}"
+                                    for i, o in enumerate(outputs)])
+
+    @cached_property
+    def running_cost(self) -> ca.Function:
+        """L(s, q, p, cp): arc length of the surface per unit s."""
+        return self._function("running_cost", ["s", "q", "p", "cp"], ["L"])
+
+    @cached_property
+    def metric(self) -> ca.Function:
+        """(A, B, C)(s, q, cp): the surface metric coefficients g_qq, g_sq, g_ss."""
+        return self._function("metric", ["s", "q", "cp"], ["A", "B", "C"])
+
+    @cached_property
+    def hamiltonian(self) -> ca.Function:
+        """H(s, q, p, lam, cp) = L + lam p."""
+        e = self._symbols
+        return self._function("hamiltonian", ["s", "q", "p", "lam", "cp"],
+                              [e["L"] + e["lam"] * e["p"]])
+
+    @cached_property
+    def control(self) -> ca.Function:
+        """p(s, q, lam, cp, branch): the stationary control; ``branch`` 0 is the closed-form
+        sign-consistent root, +1/-1 the upper/lower root of the paper's quadratic."""
+        return self._function("control", ["s", "q", "lam", "cp", "branch"], ["p_law"])
+
+    @cached_property
+    def costate_rate(self) -> ca.Function:
+        """dlambda/ds(s, q, p, cp) = -dH/dq at fixed p."""
+        e = self._symbols
+        return self._function("costate_rate", ["s", "q", "p", "cp"],
+                              [-ca.jacobian(e["L"], e["q"])])
+
+    @cached_property
+    def extremal_rhs(self) -> ca.Function:
+        """Right-hand side along an extremal: (dq/ds, dlambda/ds, L, band margin) as functions
+        of (s, q, lam, cp, branch), the control law substituted."""
+        e = self._symbols
+        p = self.control(e["s"], e["q"], e["lam"], e["cp"], e["branch"])
+        return ca.Function(
+            "extremal_rhs", [e["s"], e["q"], e["lam"], e["cp"], e["branch"]],
+            [p, self.costate_rate(e["s"], e["q"], p, e["cp"]),
+             self.running_cost(e["s"], e["q"], p, e["cp"]), e["margin"]],
+            ["s", "q", "lam", "cp", "branch"], ["dq", "dlam", "L", "margin"])
+
+    @cached_property
+    def path_quantities(self) -> ca.Function:
+        """Everything reported per path point, from (s, q, lam, cp, branch): world x, y, z,
+        control p, heading u, dH/du, the paper quadratic's residual, the band margin."""
+        e = self._symbols
+        s, q, lam, cp = e["s"], e["q"], e["lam"], e["cp"]
+        p = self.control(s, q, lam, cp, e["branch"])
+        x, y = self.chart.world(s, q, cp)
+        z = self.terrain.function(x, y)
+        L = self.running_cost(s, q, e["p"], cp)
+        dH_dp = ca.jacobian(L, e["p"]) + lam
+        u = self.chart.heading(s, q, e["p"])
+        du_dp = ca.jacobian(u, e["p"])
+        quad = ca.substitute(e["quad"], e["p"], p)
+        outs = [ca.substitute(v, e["p"], p) for v in (u, dH_dp / du_dp)]
+        return ca.Function("path_quantities", [s, q, lam, cp, e["branch"]],
+                           [x, y, z, p, *outs, quad, e["margin"]],
+                           ["s", "q", "lam", "cp", "branch"],
+                           ["x", "y", "z", "p", "heading", "dH_du", "quadratic_residual",
+                            "margin"])
+
+    def evaluate_path(self, s: np.ndarray, q: np.ndarray, lam: np.ndarray, cp: np.ndarray,
+                      branch: float = CLOSED_FORM) -> dict[str, np.ndarray]:
+        """``path_quantities`` at arrays of points."""
+        n = len(s)
+        out = self.path_quantities.map(n).call(
+            {"s": np.asarray(s)[None, :], "q": np.asarray(q)[None, :],
+             "lam": np.asarray(lam)[None, :], "cp": cp, "branch": branch})
+        return {k: np.asarray(out[k]).ravel() for k in out}
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One planning problem: a formulation and start and goal points in chart coordinates
+    (polar: r, theta in radians; cartesian: x, y).
+
+    A goal with a smaller s than the start is solved in reverse (the shortest path has the
+    same length both ways) and reported from start to goal.
+    """
+
+    formulation: Formulation
+    start: tuple[float, float]
+    goal: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        chart, terrain = self.formulation.chart, self.formulation.terrain
+        for point, what in ((self.start, "start"), (self.goal, "goal")):
+            chart.check_point(*point, what)
+            x, y = chart.to_world(*point)
+            terrain.require_inside(float(x), float(y), what)
+        if abs(self.goal[0] - self.start[0]) <= 1e-12 * max(1.0, abs(self.start[0])):
+            raise InfeasibleProblem(
+                f"start and goal have the same {chart.s_label} = {self.start[0]:g}: "
+                f"{chart.s_label} is the independent variable of the {chart.name} formulation "
+                f"and must change monotonically along the path")
+
+    @property
+    def chart(self) -> Chart:
+        return self.formulation.chart
+
+    @property
+    def reversed(self) -> bool:
+        return self.goal[0] < self.start[0]
+
+    @property
+    def forward(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """(first, last) point in the direction of increasing s."""
+        return (self.goal, self.start) if self.reversed else (self.start, self.goal)
+
+    def turns(self, windings: tuple[int, ...]) -> list[float]:
+        """The change in q to match, per winding: wrapped to (-pi, pi], plus 2 pi k (polar);
+        the plain difference for charts without a period."""
+        (s0, q0), (s1, q1) = self.forward
+        period = self.chart.period
+        if period is None:
+            return [q1 - q0]
+        base = wrap_angle(q1 - q0)
+        return [base + period * k for k in windings]
+
+
+def wrap_angle(a):
+    """Angle wrapped to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(a, float), 2 * np.pi)

@@ -1,0 +1,189 @@
+"""Elevation grids from files: ``.npz`` (arrays x, y, z[, mobility]) and ESRI ASCII ``.asc``.
+
+Every problem with a file is reported as a TerrainError with one line saying what is wrong.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import TerrainError
+from .terrain import BUILTIN, UNBOUNDED, Terrain, bspline_terrain, fit_bspline, from_function
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Samples ``z[j, i]`` = elevation at (x[i], y[j]); x and y strictly increasing;
+    optional ``mobility`` of the same shape with values in [0, 1]."""
+
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    mobility: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("x", "y"):
+            a = getattr(self, name)
+            if a.ndim != 1 or a.size < 4:
+                raise TerrainError(f"axis {name} must be 1-D with at least 4 samples")
+            if not np.all(np.isfinite(a)) or not np.all(np.diff(a) > 0):
+                raise TerrainError(f"axis {name} must be finite and strictly increasing")
+        if self.z.shape != (self.y.size, self.x.size):
+            raise TerrainError(f"z has shape {self.z.shape}, expected (ny, nx) = "
+                               f"({self.y.size}, {self.x.size})")
+        if not np.all(np.isfinite(self.z)):
+            raise TerrainError("elevations contain NaN or infinite values")
+        if self.mobility is not None:
+            if self.mobility.shape != self.z.shape:
+                raise TerrainError(f"mobility has shape {self.mobility.shape}, "
+                                   f"expected {self.z.shape}")
+            if not np.all(np.isfinite(self.mobility)) or self.mobility.min() < 0 \
+                    or self.mobility.max() > 1:
+                raise TerrainError("mobility values must lie in [0, 1]")
+
+
+def read_grid(path: str | Path) -> Grid:
+    """Read a ``.npz`` or ``.asc`` elevation grid."""
+    path = Path(path)
+    if not path.is_file():
+        raise TerrainError(f"terrain file {str(path)!r} does not exist")
+    suffix = path.suffix.lower()
+    if suffix == ".npz":
+        return _read_npz(path)
+    if suffix == ".asc":
+        return _read_asc(path)
+    raise TerrainError(f"unknown terrain file type {suffix!r}: expected .npz or .asc")
+
+
+def _read_npz(path: Path) -> Grid:
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            missing = {"x", "y", "z"} - set(data.files)
+            if missing:
+                raise TerrainError(f"{path.name}: missing arrays {sorted(missing)} "
+                                   f"(needs x, y, z, optional mobility)")
+            arrays = {k: np.asarray(data[k], dtype=float) for k in ("x", "y", "z")}
+            mobility = np.asarray(data["mobility"], float) if "mobility" in data.files else None
+    except TerrainError:
+        raise
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError, TypeError) as exc:
+        raise TerrainError(f"{path.name}: not a readable .npz grid ({exc})") from None
+    return Grid(arrays["x"].ravel(), arrays["y"].ravel(), arrays["z"], mobility)
+
+
+_ASC_KEYS = ("ncols", "nrows", "xllcorner", "xllcenter", "yllcorner", "yllcenter",
+             "cellsize", "nodata_value")
+
+
+def _read_asc(path: Path) -> Grid:
+    """ESRI ASCII grid: a header of ncols, nrows, xll{corner|center}, yll{corner|center},
+    cellsize and optional NODATA_value, then nrows rows from north to south."""
+    try:
+        lines = path.read_text().splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise TerrainError(f"{path.name}: cannot read ({exc})") from None
+    header: dict[str, float] = {}
+    k = 0
+    while k < len(lines):
+        parts = lines[k].split()
+        if len(parts) == 2 and parts[0].lower() in _ASC_KEYS:
+            try:
+                header[parts[0].lower()] = float(parts[1])
+            except ValueError:
+                raise TerrainError(f"{path.name}: bad header value {lines[k]!r}") from None
+            k += 1
+        else:
+            break
+    for key in ("ncols", "nrows", "cellsize"):
+        if key not in header:
+            raise TerrainError(f"{path.name}: .asc header lacks {key}")
+    ncols, nrows, cell = header["ncols"], header["nrows"], header["cellsize"]
+    if ncols != int(ncols) or nrows != int(nrows) or ncols < 1 or nrows < 1 or not cell > 0:
+        raise TerrainError(f"{path.name}: ncols, nrows must be positive integers and "
+                           f"cellsize positive")
+    ncols, nrows = int(ncols), int(nrows)
+    if "xllcorner" in header:
+        x0 = header["xllcorner"] + cell / 2
+    elif "xllcenter" in header:
+        x0 = header["xllcenter"]
+    else:
+        raise TerrainError(f"{path.name}: .asc header lacks xllcorner or xllcenter")
+    if "yllcorner" in header:
+        y0 = header["yllcorner"] + cell / 2
+    elif "yllcenter" in header:
+        y0 = header["yllcenter"]
+    else:
+        raise TerrainError(f"{path.name}: .asc header lacks yllcorner or yllcenter")
+    try:
+        values = np.array(" ".join(lines[k:]).split(), dtype=float)
+    except ValueError:
+        raise TerrainError(f"{path.name}: elevation rows contain non-numbers") from None
+    if values.size != ncols * nrows:
+        raise TerrainError(f"{path.name}: expected {nrows} x {ncols} = {nrows * ncols} "
+                           f"elevations, found {values.size}")
+    z = values.reshape(nrows, ncols)[::-1]          # rows run north to south in the file
+    if "nodata_value" in header and np.any(z == header["nodata_value"]):
+        raise TerrainError(f"{path.name}: the grid has NODATA cells; fill them first")
+    return Grid(x0 + cell * np.arange(ncols), y0 + cell * np.arange(nrows), z)
+
+
+def write_asc(path: str | Path, grid: Grid) -> None:
+    """Write a grid with uniform equal spacing as ESRI ASCII (cell centres)."""
+    dx, dy = np.diff(grid.x), np.diff(grid.y)
+    cell = dx[0]
+    if not (np.allclose(dx, cell) and np.allclose(dy, cell)):
+        raise TerrainError("ESRI ASCII needs a uniform grid with equal x and y spacing")
+    rows = "\n".join(" ".join(f"{v:.17g}" for v in row) for row in grid.z[::-1])
+    Path(path).write_text(
+        f"ncols {grid.x.size}\nnrows {grid.y.size}\nxllcenter {grid.x[0]:.17g}\n"
+        f"yllcenter {grid.y[0]:.17g}\ncellsize {cell:.17g}\n{rows}\n")
+
+
+def grid_terrain(grid: Grid, *, knot_spacing: int = 2, mobility_height: float = 100.0,
+                 name: str = "grid") -> Terrain:
+    """Least-squares bicubic B-spline of a grid; a mobility map is absorbed as extra
+    elevation ``mobility_height * mobility`` (the fit is linear, so fitting the sum equals
+    adding the fits)."""
+    z = grid.z if grid.mobility is None else grid.z + mobility_height * grid.mobility
+    return bspline_terrain(fit_bspline(grid.x, grid.y, z, knot_spacing=knot_spacing), name=name)
+
+
+def load_terrain(spec: str, *, knot_spacing: int = 2, mobility_height: float = 100.0) -> Terrain:
+    """A terrain from a specification: a built-in name (``paraboloid``), a grid file
+    (``FILE.npz``, ``FILE.asc``) or ``FILE.py:FUNC``, a Python function f(x, y) written with
+    casadi operations (its module may define ``DOMAIN = (xmin, xmax, ymin, ymax)``)."""
+    if spec in BUILTIN:
+        return BUILTIN[spec]()
+    if ".py:" in spec:
+        return _python_terrain(*spec.rsplit(":", 1))
+    if spec.lower().endswith((".npz", ".asc")):
+        return grid_terrain(read_grid(spec), knot_spacing=knot_spacing,
+                            mobility_height=mobility_height, name=Path(spec).stem)
+    raise TerrainError(f"unknown terrain {spec!r}: expected one of {sorted(BUILTIN)}, "
+                       f"FILE.npz, FILE.asc or FILE.py:FUNC")
+
+
+def _python_terrain(file: str, func: str) -> Terrain:
+    path = Path(file)
+    if not path.is_file():
+        raise TerrainError(f"terrain module {file!r} does not exist")
+    module_spec = importlib.util.spec_from_file_location(f"planner_user_{path.stem}", path)
+    module = importlib.util.module_from_spec(module_spec)
+    try:
+        module_spec.loader.exec_module(module)
+    except Exception as exc:  # the user's module may fail in any way
+        raise TerrainError(f"cannot import {file!r}: {type(exc).__name__}: {exc}") from None
+    f = getattr(module, func, None)
+    if not callable(f):
+        raise TerrainError(f"{file!r} has no function {func!r}")
+    domain = getattr(module, "DOMAIN", UNBOUNDED)
+    try:
+        domain = tuple(float(v) for v in domain)
+    except (TypeError, ValueError):
+        raise TerrainError(f"{file!r}: DOMAIN must be four numbers") from None
+    return from_function(f, domain, name=func)

@@ -1,0 +1,142 @@
+"""One result type for every planner, in the style of scipy.optimize.OptimizeResult,
+with the JSON form that other tools read."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class Path:
+    """A path sampled at points s (the independent variable of the chart), from start to goal.
+
+    ``state`` is q(s) (theta for polar, y for cartesian), ``costate`` lambda(s), ``heading``
+    the world heading u of the direction of travel, ``dH_du`` the stationarity residual.
+    """
+
+    s: np.ndarray
+    state: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    costate: np.ndarray
+    heading: np.ndarray
+    dH_du: np.ndarray
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, list[float]]:
+        keys = ("s", "state", "x", "y", "z", "costate", "heading", "dH_du")
+        out = {k: _floats(getattr(self, k)) for k in keys}
+        out.update({k: _floats(v) for k, v in self.extra.items()})
+        return out
+
+    def length_3d(self) -> float:
+        """Length of the polyline through the samples (a lower bound of the path length)."""
+        return float(np.sum(np.sqrt(np.diff(self.x) ** 2 + np.diff(self.y) ** 2
+                                    + np.diff(self.z) ** 2)))
+
+
+@dataclass
+class Extremal:
+    """One extremal found: its total turn (the change in state it realises), length and
+    initial costate lambda(s_start)."""
+
+    turn: float
+    length: float
+    lambda0: float
+    converged: bool
+    message: str = ""
+
+    def to_dict(self, angular: bool) -> dict[str, Any]:
+        out = {"length": _float(self.length), "lambda0": _float(self.lambda0),
+               "converged": self.converged, "message": self.message}
+        if angular:
+            return {"turn_deg": _float(math.degrees(self.turn)), **out}
+        return {"turn": _float(self.turn), **out}
+
+
+@dataclass
+class PlanResult:
+    """The outcome of a planner run.
+
+    Attributes
+    ----------
+    converged : bool
+        True only when the terminal miss and max |dH/du| meet their tolerances, as checked
+        after the solve; ``message`` says why not otherwise.
+    length : float
+        3D path length (NaN when there is no path).
+    lambda0 : float
+        Costate at the start point.
+    path : Path or None
+        The path from start to goal, or None when no extremal was found.
+    """
+
+    method: str
+    formulation: str
+    mode: str
+    converged: bool
+    message: str
+    length: float = math.nan
+    lambda0: float = math.nan
+    max_abs_dH_du: float = math.nan
+    terminal_miss: float = math.nan
+    iterations: int = 0
+    integrations: int = 0
+    solve_time_s: float = 0.0
+    extremals: list[Extremal] = field(default_factory=list)
+    path: Path | None = None
+    history: list[tuple[float, float]] = field(default_factory=list)
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON contract (angles in radians; ``turn_deg`` in degrees)."""
+        angular = self.formulation == "polar"
+        out = {
+            "method": self.method, "formulation": self.formulation, "mode": self.mode,
+            "converged": bool(self.converged), "message": self.message,
+            "length": _float(self.length), "lambda0": _float(self.lambda0),
+            "max_abs_dH_du": _float(self.max_abs_dH_du),
+            "terminal_miss": _float(self.terminal_miss),
+            "iterations": int(self.iterations), "integrations": int(self.integrations),
+            "solve_time_s": float(self.solve_time_s),
+            "extremals": [e.to_dict(angular) for e in self.extremals],
+            "history": [[_float(a), _float(b)] for a, b in self.history],
+            "path": self.path.to_dict() if self.path is not None else None,
+        }
+        out.update({k: _jsonable(v) for k, v in self.info.items()})
+        return out
+
+    def to_json(self, indent: int | None = 1) -> str:
+        return json.dumps(self.to_dict(), indent=indent, allow_nan=True)
+
+    def __repr__(self) -> str:
+        return (f"PlanResult(method={self.method!r}, formulation={self.formulation!r}, "
+                f"mode={self.mode!r}, converged={self.converged}, length={self.length:.12g}, "
+                f"lambda0={self.lambda0:.6g}, max_abs_dH_du={self.max_abs_dH_du:.2e}, "
+                f"iterations={self.iterations}, integrations={self.integrations}, "
+                f"message={self.message!r})")
+
+
+def _float(v) -> float | None:
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _floats(a) -> list[float | None]:
+    return [_float(v) for v in np.asarray(a, float).ravel()]
+
+
+def _jsonable(v):
+    if isinstance(v, np.ndarray):
+        return _floats(v)
+    if isinstance(v, (np.floating, float)):
+        return _float(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    return v

@@ -1,0 +1,634 @@
+"""Indirect shooting by variation of extremals (paper figures 5 and 8, tables 1 to 4).
+
+The unknown is the initial costate lambda(s_start). One forward integration of state,
+costate and accumulated 3D length (a CasADi integrator) gives the terminal state; the
+variational equations, integrated alongside when asked, give d q(s) / d lambda(s_start)
+exactly (CasADi automatic differentiation of the right-hand side).
+
+Two modes:
+
+* ``fast`` (default): per winding, a predictor for lambda(s_start) from the costate frozen
+  along the straight chart line (exact on surfaces of revolution) and from the straight
+  line's own costate, then Newton with exact sensitivities, safeguarded so that it never
+  leaves the feasible band: a step that fails is halved, a bracket is bisected, and when
+  Newton fails a scan of the band finds brackets. Terminal tolerance 1e-10.
+* ``paper``: the paper's algorithm as published: bracketing from gamma in steps Delta
+  until the miss is below zeta (at most M steps), Newton-Raphson (at most N iterations)
+  to epsilon, random restarts gamma ~ U(0, 1) delta from a seeded generator; the root of
+  the paper's quadratic selected by table 5 and the acute/obtuse rule.
+
+Newton is written here rather than with casadi.rootfinder because the safeguards (band,
+bracket, step halving) and the per-iteration record need to sit between iterations.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import brentq
+
+from .errors import OptionError
+from .problem import (
+    BAND_EDGE,
+    CLOSED_FORM,
+    LOWER_ROOT,
+    UPPER_ROOT,
+    Formulation,
+    Problem,
+    wrap_angle,
+)
+from .result import Extremal, Path, PlanResult
+
+INTEGRATORS = ("cvodes", "rk", "euler")
+
+
+@dataclass(frozen=True)
+class IntegratorOptions:
+    """How extremals are integrated.
+
+    ``method`` "cvodes" (adaptive, ``abstol``/``reltol``), "rk" (CasADi's fixed-step RK4)
+    or "euler" (explicit Euler, the scheme behind the paper's figure 6), with ``steps``
+    fixed steps or a fixed ``step`` size in s. ``points`` is the number of output samples
+    of an adaptive integration.
+    """
+
+    method: str = "cvodes"
+    abstol: float = 1e-12
+    reltol: float = 1e-12
+    max_num_steps: int = 20000
+    steps: int = 400
+    step: float | None = None
+    points: int = 201
+
+    def __post_init__(self) -> None:
+        if self.method not in INTEGRATORS:
+            raise OptionError(f"integrator must be one of {INTEGRATORS}, got {self.method!r}")
+        if not (self.abstol > 0 and self.reltol > 0):
+            raise OptionError("integrator tolerances must be positive")
+        if self.steps < 1 or self.points < 2 or self.max_num_steps < 1:
+            raise OptionError("steps >= 1, points >= 2 and max_num_steps >= 1 are required")
+        if self.step is not None and not self.step > 0:
+            raise OptionError(f"step must be positive, got {self.step}")
+
+    def fixed_steps(self, span: float) -> int:
+        return max(1, math.ceil(span / self.step - 1e-9)) if self.step else self.steps
+
+
+@dataclass
+class Trajectory:
+    """One integrated extremal in the direction of increasing s."""
+
+    lam0: float
+    s: np.ndarray
+    q: np.ndarray
+    lam: np.ndarray
+    length: np.ndarray
+    feasible: bool
+    reason: str = ""
+    dq_dlam0: np.ndarray | None = None
+
+    @property
+    def q_end(self) -> float:
+        return float(self.q[-1])
+
+
+class ExtremalIntegrator:
+    """Integrators of the extremal ODE for one formulation, built once and reused for every
+    problem, initial costate, winding and Newton iteration.
+
+    The ODE is written in tau in [0, 1], s = s0 + tau ds, with the interval, the chart
+    parameters and the control law as parameters. States: q, lambda, accumulated length,
+    and a band monitor that grows only where 1 - lambda^2 / A < BAND_EDGE; with
+    ``sensitivity`` also d q / d lambda0 and d lambda / d lambda0.
+    """
+
+    def __init__(self, formulation: Formulation, options: IntegratorOptions) -> None:
+        self.formulation = formulation
+        self.options = options
+        self._cache: dict[tuple[bool, int], ca.Function] = {}
+        self.integrations = 0.0
+
+    def _dae(self, sensitivity: bool) -> tuple:
+        S = self.formulation.sym
+        tau = S.sym("tau")
+        # Separate symbols, since MX graphs differentiate only with respect to symbols.
+        q, lam, length, band, dq_dl0, dlam_dl0 = (S.sym(n) for n in (
+            "q", "lam", "length", "band", "dq_dlam0", "dlam_dlam0"))
+        P = S.sym("P", 5)            # s0, ds, cp (2), branch
+        s, ds = P[0] + tau * P[1], P[1]
+        dq, dlam, L, margin = self.formulation.extremal_rhs(s, q, lam, P[2:4], P[4])
+        flow = ca.vertcat(ds * dq, ds * dlam)
+        ode = [flow, ds * L, ds * ca.fmax(0, BAND_EDGE - margin)]
+        X = [q, lam, length, band]
+        if sensitivity:
+            ode.append(ca.jtimes(flow, ca.vertcat(q, lam), ca.vertcat(dq_dl0, dlam_dl0)))
+            X += [dq_dl0, dlam_dl0]
+        return tau, ca.vertcat(*X), P, ca.vertcat(*ode)
+
+    def function(self, sensitivity: bool, steps: int) -> ca.Function:
+        """F(x0, p) -> xf with the states at every output point (columns)."""
+        key = (sensitivity, steps if self.options.method != "cvodes" else 0)
+        if key not in self._cache:
+            self._cache[key] = self._build(sensitivity, steps)
+        return self._cache[key]
+
+    def _build(self, sensitivity: bool, steps: int) -> ca.Function:
+        o = self.options
+        tau, X, P, ode = self._dae(sensitivity)
+        if o.method == "euler":
+            h = 1.0 / steps
+            step = ca.Function("euler_step", [X, ca.vertcat(tau, P)],
+                               [X + h * ode])
+            grid = np.linspace(0, 1, steps + 1)[:-1]
+            acc = step.mapaccum("euler", steps)
+            x0, p = self.formulation.sym.sym("x0", X.shape[0]), self.formulation.sym.sym("p", 5)
+            params = ca.vertcat(ca.DM(grid).T, ca.repmat(p, 1, steps))
+            xs = ca.horzcat(x0, acc(x0, params))
+            return ca.Function("extremal_euler", [x0, p], [xs], ["x0", "p"], ["xf"])
+        dae = {"t": tau, "x": X, "p": P, "ode": ode}
+        if o.method == "rk":
+            grid = np.linspace(0, 1, steps + 1)
+            opts = {"number_of_finite_elements": 1}
+        else:
+            grid = np.linspace(0, 1, o.points)
+            opts = {"abstol": o.abstol, "reltol": o.reltol, "max_num_steps": o.max_num_steps,
+                    "disable_internal_warnings": True, "show_eval_warnings": False}
+        return ca.integrator("extremal", o.method, dae, 0.0, grid[1:], opts)
+
+    def run(self, problem: Problem, lam0: float, *, branch: float = CLOSED_FORM,
+            sensitivity: bool = False) -> Trajectory:
+        """Integrate from the first point of ``problem`` (in increasing s) with
+        lambda(s_first) = lam0. Never raises for an infeasible costate: the trajectory
+        says ``feasible = False`` and why."""
+        (s0, q0), (s1, _) = problem.forward
+        span = s1 - s0
+        steps = self.options.fixed_steps(span)
+        A0 = float(self.formulation.metric(s0, q0, problem.chart.params)[0])
+        if not (lam0**2 < A0 * (1 - BAND_EDGE)):
+            return self._infeasible(lam0, s0, q0,
+                                    f"lambda0 = {lam0:.6g} is outside the feasible band "
+                                    f"|lambda| < sqrt(A) = {math.sqrt(A0):.6g} at the start")
+        x0 = [q0, lam0, 0.0, 0.0] + ([0.0, 1.0] if sensitivity else [])
+        p = [s0, span, *problem.chart.params, branch]
+        self.integrations += 2 if sensitivity else 1
+        try:
+            xs = self.function(sensitivity, steps)(x0=x0, p=p)["xf"]
+        except RuntimeError as exc:
+            return self._infeasible(lam0, s0, q0, f"integration failed: {_first_line(exc)}")
+        xs = np.hstack([np.array(x0)[:, None], np.asarray(xs)]) \
+            if self.options.method != "euler" else np.asarray(xs)
+        tau = np.linspace(0, 1, xs.shape[1])
+        traj = Trajectory(lam0, s0 + tau * span, xs[0], xs[1], xs[2], True,
+                          dq_dlam0=xs[4] if sensitivity else None)
+        if not np.all(np.isfinite(xs)):
+            traj.feasible, traj.reason = False, "non-finite state along the extremal"
+        elif xs[3, -1] > 0:
+            k = int(np.argmax(xs[3] > 0))
+            traj.feasible = False
+            traj.reason = (f"the costate left its feasible band (|lambda| -> sqrt(A): the path "
+                           f"turns tangent to a level line of {problem.chart.s_label}) near "
+                           f"{problem.chart.s_label} = {traj.s[max(k - 1, 0)]:.6g}")
+        return traj
+
+    @staticmethod
+    def _infeasible(lam0: float, s0: float, q0: float, reason: str) -> Trajectory:
+        one = np.array([np.nan])
+        return Trajectory(lam0, np.array([s0]), np.array([q0]), one, one, False, reason)
+
+
+def _first_line(exc: Exception) -> str:
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return lines[-1] if lines else type(exc).__name__
+
+
+# ----------------------------------------------------------------------------- options
+
+@dataclass(frozen=True)
+class FastOptions:
+    """Fast mode: terminal tolerance ``tol`` (radians or units of q), at most ``max_iter``
+    Newton iterations per start, ``scan_points`` costates in a band scan, the windings k
+    searched (polar), and an optional ``initial_costate`` that replaces the predictors."""
+
+    tol: float = 1e-10
+    max_iter: int = 40
+    scan_points: int = 32
+    windings: tuple[int, ...] = (-1, 0, 1)
+    initial_costate: float | None = None
+
+    def __post_init__(self) -> None:
+        if not self.tol > 0:
+            raise OptionError(f"tol must be positive, got {self.tol}")
+        if self.max_iter < 1 or self.scan_points < 2:
+            raise OptionError("max_iter >= 1 and scan_points >= 2 are required")
+
+
+@dataclass(frozen=True)
+class PaperOptions:
+    """The paper's algorithm parameters, defaults from its section 5.1."""
+
+    gamma: float = 0.0
+    zeta: float = 0.2
+    epsilon: float = 1e-4
+    Delta: float = 0.001
+    M: int = 10000
+    N: int = 100
+    delta: float = 20.0
+    max_restarts: int = 3
+    seed: int = 0
+    root: str = "table"        # "table" (table 5), "upper", "lower" or "both"
+
+    def __post_init__(self) -> None:
+        if not (self.zeta > 0 and self.epsilon > 0 and self.Delta > 0 and self.delta > 0):
+            raise OptionError("zeta, epsilon, Delta and delta must be positive")
+        if self.M < 1 or self.N < 1 or self.max_restarts < 0:
+            raise OptionError("M >= 1, N >= 1 and max_restarts >= 0 are required")
+        if self.root not in ("table", "upper", "lower", "both"):
+            raise OptionError(f"root must be table, upper, lower or both, got {self.root!r}")
+
+
+#: Default tolerance of the independent check of stationarity along a returned path.
+DH_DU_TOL = 1e-8
+
+
+# ----------------------------------------------------------------------------- fast mode
+
+@dataclass
+class _Solve:
+    """Bookkeeping of one solve: the integrator, counts and the Newton record."""
+
+    problem: Problem
+    integrator: ExtremalIntegrator
+    scan_points: int = 32
+    iterations: int = 0
+    history: list[tuple[float, float]] = field(default_factory=list)
+
+    def run(self, lam0: float, sensitivity: bool = True, branch: float = CLOSED_FORM):
+        return self.integrator.run(self.problem, lam0, branch=branch, sensitivity=sensitivity)
+
+    @cached_property
+    def band(self) -> float:
+        """sqrt(A) at the first point: |lambda0| must stay below it."""
+        (s0, q0), _ = self.problem.forward
+        A0 = float(self.problem.formulation.metric(s0, q0, self.problem.chart.params)[0])
+        return math.sqrt(A0) * (1 - 1e-9)
+
+    @cached_property
+    def scan(self) -> list[Trajectory]:
+        """Plain integrations over the band, denser near its edges (shared by windings)."""
+        t = np.linspace(-1, 1, self.scan_points + 2)[1:-1]
+        return [self.run(float(self.band * math.sin(math.pi / 2 * v)), sensitivity=False)
+                for v in t]
+
+
+def _predictors(problem: Problem, turn: float) -> list[float]:
+    """Initial costates for a winding: the costate frozen along the straight chart line
+    (solving int p*(lambda) ds = turn, exact on surfaces of revolution) and the costate of
+    the straight line itself at the start."""
+    form = problem.formulation
+    (s0, q0), (s1, _) = problem.forward
+    cp = problem.chart.params
+    nodes, weights = np.polynomial.legendre.leggauss(64)
+    s = s0 + (nodes + 1) / 2 * (s1 - s0)
+    q = q0 + (nodes + 1) / 2 * turn
+    A, B, C = (np.asarray(v).ravel() for v in form.metric.map(len(s))(s[None, :], q[None, :], cp))
+    D = A * C - B**2
+    slope = turn / (s1 - s0)
+    out = []
+    A_ends = [float(form.metric(s0, q0, cp)[0]), float(form.metric(s1, q0 + turn, cp)[0])]
+    bound = math.sqrt(min(A.min(), *A_ends)) * (1 - 1e-12)
+
+    def excess(lam: float) -> float:
+        p = (-B - lam * np.sqrt(D / (A - lam**2))) / A
+        return float(np.dot(weights, p) * (s1 - s0) / 2 - turn)
+
+    lo, hi = -bound, bound
+    if np.all(np.isfinite([excess(lo), excess(hi)])) and excess(lo) * excess(hi) < 0:
+        out.append(brentq(excess, lo, hi, xtol=1e-15, rtol=1e-15))
+    A0, B0, C0 = (float(v) for v in form.metric(s0, q0, cp))
+    out.append(-(A0 * slope + B0) / math.sqrt(C0 + 2 * B0 * slope + A0 * slope**2))
+    return out
+
+
+def _newton(job: _Solve, start: Trajectory, target: float, opts: FastOptions,
+            bracket: tuple[Trajectory, Trajectory] | None = None) -> tuple[Trajectory, str]:
+    """Safeguarded Newton on miss(lambda0) = q(s_end) - target. Returns the last trajectory
+    and '' on success or the reason of failure."""
+    traj = start
+    lo = hi = None
+    if bracket is not None:
+        lo, hi = sorted(bracket, key=lambda t: t.lam0)
+    best = math.inf
+    stalls = 0
+    for _ in range(opts.max_iter):
+        miss = traj.q_end - target
+        job.iterations += 1
+        job.history.append((traj.lam0, miss))
+        if abs(miss) <= opts.tol:
+            return traj, ""
+        stalls = stalls + 1 if abs(miss) > 0.9 * best else 0
+        best = min(best, abs(miss))
+        if stalls >= 8:
+            return traj, f"Newton stagnated at |miss| = {abs(miss):.3g}"
+        if lo is not None:
+            lo, hi = _rebracket(lo, hi, traj, target)
+        slope = traj.dq_dlam0[-1] if traj.dq_dlam0 is not None else math.nan
+        cand = traj.lam0 - miss / slope if slope != 0 and math.isfinite(slope) else math.nan
+        if lo is not None and not (lo.lam0 < cand < hi.lam0):
+            cand = 0.5 * (lo.lam0 + hi.lam0)
+        if not math.isfinite(cand):
+            return traj, "Newton step undefined (zero or non-finite sensitivity)"
+        if abs(cand) >= job.band:
+            cand = 0.5 * (traj.lam0 + math.copysign(job.band, cand))
+        for _halving in range(40):
+            trial = job.run(cand)
+            if trial.feasible:
+                break
+            cand = traj.lam0 + 0.5 * (cand - traj.lam0)
+        else:
+            return traj, f"every step from lambda0 = {traj.lam0:.6g} left the feasible band"
+        traj = trial
+    return traj, f"no convergence in {opts.max_iter} Newton iterations " \
+                 f"(|miss| = {abs(traj.q_end - target):.3g})"
+
+
+def _same_sign(a: float, b: float) -> bool:
+    return (a > 0) == (b > 0)
+
+
+def _rebracket(lo: Trajectory, hi: Trajectory, t: Trajectory, target: float):
+    """Shrink the bracket [lo, hi] (opposite misses) with the new point t inside it."""
+    if not (lo.lam0 < t.lam0 < hi.lam0):
+        return lo, hi
+    if _same_sign(t.q_end - target, lo.q_end - target):
+        return t, hi
+    return lo, t
+
+
+def _solve_winding(job: _Solve, turn: float, opts: FastOptions) -> tuple[Trajectory | None, str]:
+    """The extremal realising ``turn``, or None and why not."""
+    (_, q0), _ = job.problem.forward
+    target = q0 + turn
+    guesses = [opts.initial_costate] if opts.initial_costate is not None else \
+        _unique(_predictors(job.problem, turn))
+    starts = [t for t in (job.run(lam) for lam in guesses) if t.feasible]
+    reasons = []
+    if starts:
+        first = min(starts, key=lambda t: abs(t.q_end - target))
+        traj, why = _newton(job, first, target, opts)
+        if not why:
+            return traj, ""
+        reasons.append(why)
+    # Fallback: brackets from a scan of the band.
+    feasible = [t for t in job.scan if t.feasible]
+    brackets = [(a, b) for a, b in zip(feasible, feasible[1:], strict=False)
+                if (a.q_end - target) * (b.q_end - target) < 0]
+    if not brackets and feasible:
+        brackets = _edge_brackets(job, feasible, target)
+    if not brackets:
+        reasons.append("no initial costate in the feasible band reaches this turn")
+    for a, b in sorted(brackets, key=lambda ab: min(abs(ab[0].q_end - target),
+                                                    abs(ab[1].q_end - target))):
+        seed = min((a, b), key=lambda t: abs(t.q_end - target))
+        traj, why = _newton(job, job.run(seed.lam0), target, opts, bracket=(a, b))
+        if not why:
+            return traj, ""
+        reasons.append(why)
+    return None, "; ".join(dict.fromkeys(reasons))
+
+
+def _edge_brackets(job: _Solve, feasible: list[Trajectory], target: float,
+                   refinements: int = 14) -> list[tuple[Trajectory, Trajectory]]:
+    """Extremals that start nearly tangent to the level line of s sit between the outermost
+    scanned costate and the band edge: march toward the edge the scan ends nearer to the
+    target at, geometrically, until the miss changes sign."""
+    end = min((feasible[0], feasible[-1]), key=lambda t: abs(t.q_end - target))
+    side = math.copysign(1.0, end.lam0)
+    gap = job.band - abs(end.lam0)
+    prev = end
+    for k in range(1, refinements + 1):
+        t = job.run(side * (job.band - gap * 10.0 ** (-k / 2)), sensitivity=False)
+        if not t.feasible:
+            break
+        if (prev.q_end - target) * (t.q_end - target) < 0:
+            return [tuple(sorted((prev, t), key=lambda v: v.lam0))]
+        prev = t
+    return []
+
+
+def _unique(values: list[float]) -> list[float]:
+    out: list[float] = []
+    for v in values:
+        if all(abs(v - w) > 1e-14 * max(1.0, abs(w)) for w in out):
+            out.append(v)
+    return out
+
+
+# ----------------------------------------------------------------------------- paper mode
+
+def table5_root(theta_start: float, theta_goal: float) -> float:
+    """The paper's root selection (table 5, and the acute/obtuse rule for start and goal in
+    one quadrant): UPPER_ROOT ("+ve", anticlockwise) or LOWER_ROOT ("-ve", clockwise).
+
+    Quadrants are (0, pi/2], (pi/2, pi], (pi, 3pi/2], (3pi/2, 2pi], so that 270 degrees is
+    in the third quadrant as in the paper's figure 16 and 0 degrees counts as 360.
+    """
+    def quadrant(a: float) -> int:
+        a = float(np.mod(a, 2 * np.pi)) or 2 * np.pi
+        return min(int(math.ceil(a / (np.pi / 2))), 4) - 1
+
+    table = [["=", "+", "-", "-"],
+             ["-", "=", "+", "-"],
+             ["-", "-", "=", "+"],
+             ["+", "+", "-", "="]]
+    entry = table[quadrant(theta_start)][quadrant(theta_goal)]
+    if entry == "=":
+        alpha = float(np.mod(theta_goal - theta_start, 2 * np.pi))
+        entry = "+" if alpha < np.pi / 2 else "-"
+    return UPPER_ROOT if entry == "+" else LOWER_ROOT
+
+
+def _paper_branches(problem: Problem, root: str) -> list[float]:
+    if root == "upper":
+        return [UPPER_ROOT]
+    if root == "lower":
+        return [LOWER_ROOT]
+    if root == "both" or problem.chart.period is None:
+        return [UPPER_ROOT, LOWER_ROOT]
+    (_, qa), (_, qb) = problem.forward
+    return [table5_root(qa, qb)]
+
+
+def _paper_miss(problem: Problem, traj: Trajectory) -> float:
+    """theta*(s_f) - theta(s_f), on the circle for polar (the paper compares angles)."""
+    _, (_, q_goal) = problem.forward
+    d = q_goal - traj.q_end
+    return float(wrap_angle(d)) if problem.chart.period else d
+
+
+def _paper_search(job: _Solve, branch: float, opts: PaperOptions,
+                  rng: np.random.Generator) -> tuple[Trajectory | None, str, int]:
+    """Figure 8 for one root branch. The paper's lambda enters its quadratic only squared;
+    the costate integrated is its signed form -branch * lambda, consistent with the root."""
+    outer = 0
+    gamma = opts.gamma
+    for restart in range(opts.max_restarts + 1):
+        lam = gamma
+        for _j in range(opts.M):
+            outer += 1
+            traj = job.run(-branch * lam, sensitivity=False, branch=branch)
+            D = abs(_paper_miss(job.problem, traj)) if traj.feasible else math.inf
+            if D < opts.zeta:
+                lam_i = lam
+                for _i in range(opts.N):
+                    t = job.run(-branch * lam_i, sensitivity=True, branch=branch)
+                    if not t.feasible:
+                        break
+                    f = _paper_miss(job.problem, t)
+                    job.iterations += 1
+                    job.history.append((lam_i, f))
+                    if abs(f) < opts.epsilon:
+                        return t, "", outer
+                    df = branch * t.dq_dlam0[-1]       # d f / d lambda_paper
+                    if df == 0 or not math.isfinite(df):
+                        break
+                    lam_i = lam_i - f / df
+            lam += opts.Delta
+        gamma = float(rng.uniform(0, 1) * opts.delta)
+        if restart < opts.max_restarts:
+            job.history.append((math.nan, math.nan))
+    return None, (f"paper algorithm found no extremal in {opts.max_restarts + 1} runs of "
+                  f"M = {opts.M} bracketing steps"), outer
+
+
+# ----------------------------------------------------------------------------- entry point
+
+def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions | None = None,
+          fast: FastOptions | None = None, paper: PaperOptions | None = None,
+          dH_du_tol: float = DH_DU_TOL,
+          extremal_integrator: ExtremalIntegrator | None = None) -> PlanResult:
+    """Solve ``problem`` by indirect shooting.
+
+    Parameters
+    ----------
+    problem : Problem
+        Terrain, chart, start and goal.
+    mode : {"fast", "paper"}
+        The safeguarded Newton on every winding, or the paper's algorithm.
+    integrator, fast, paper : options dataclasses; defaults when None.
+    dH_du_tol : float
+        Bound on max |dH/du| along the returned path for it to count as converged.
+    extremal_integrator : ExtremalIntegrator, optional
+        Reuse integrators already built for this formulation.
+
+    Returns
+    -------
+    PlanResult
+        ``converged`` is False, with the reason in ``message``, when no extremal met the
+        terminal tolerance and the stationarity check.
+    """
+    if mode not in ("fast", "paper"):
+        raise OptionError(f"mode must be 'fast' or 'paper', got {mode!r}")
+    if not dH_du_tol > 0:
+        raise OptionError(f"dH_du_tol must be positive, got {dH_du_tol}")
+    integ = extremal_integrator or ExtremalIntegrator(problem.formulation,
+                                                      integrator or IntegratorOptions())
+    counted_from = integ.integrations
+    job = _Solve(problem, integ, scan_points=(fast or FastOptions()).scan_points)
+    t_start = time.perf_counter()
+    candidates: list[tuple[float, Trajectory | None, str, float]] = []
+    info: dict = {}
+    if mode == "fast":
+        opts = fast or FastOptions()
+        tol = opts.tol
+        for turn in problem.turns(opts.windings):
+            traj, why = _solve_winding(job, turn, opts)
+            candidates.append((turn, traj, why, CLOSED_FORM))
+    else:
+        opts = paper or PaperOptions()
+        tol = opts.epsilon
+        rng = np.random.default_rng(opts.seed)
+        outer = 0
+        for branch in _paper_branches(problem, opts.root):
+            traj, why, n_outer = _paper_search(job, branch, opts, rng)
+            outer += n_outer
+            turn = traj.q_end - problem.forward[0][1] if traj is not None else math.nan
+            candidates.append((turn, traj, why, branch))
+        info["outer_iterations"] = outer
+        info["newton_iterations"] = job.iterations
+        job.iterations += outer
+    elapsed = time.perf_counter() - t_start
+    return _assemble(problem, mode, candidates, job, integ.integrations - counted_from,
+                     elapsed, tol, dH_du_tol, info)
+
+
+def _assemble(problem: Problem, mode: str, candidates, job: _Solve, integrations: float,
+              elapsed: float, tol: float, dH_du_tol: float, info: dict) -> PlanResult:
+    """Verify every extremal found (independently of the solver) and keep the shortest."""
+    form = problem.formulation
+    extremals, verified = [], []
+    for turn, traj, why, branch in candidates:
+        if traj is None:
+            extremals.append(Extremal(turn, math.nan, math.nan, False, why))
+            continue
+        path, checks = _path_of(problem, traj, branch)
+        miss = abs(_paper_miss(problem, traj)) if mode == "paper" else \
+            abs(traj.q_end - (problem.forward[0][1] + turn))
+        ok, message = _verify(problem, path, miss, tol, checks["max_abs_dH_du"], dH_du_tol)
+        lam_start = float(path.costate[0])
+        extremals.append(Extremal(turn, float(traj.length[-1]), lam_start, ok, message))
+        verified.append((ok, float(traj.length[-1]), turn, path, miss, checks, message))
+    result = PlanResult("shooting", form.chart.name, mode, False,
+                        "no extremal found: " + "; ".join(e.message for e in extremals),
+                        iterations=job.iterations, integrations=int(round(integrations)),
+                        solve_time_s=elapsed, extremals=extremals, history=job.history,
+                        info=info)
+    if verified:
+        ok, length, turn, path, miss, checks, message = min(
+            verified, key=lambda v: (not v[0], v[1]))
+        result.converged, result.message = ok, message
+        result.length, result.path, result.terminal_miss = length, path, miss
+        result.lambda0 = float(path.costate[0])
+        result.max_abs_dH_du = checks["max_abs_dH_du"]
+        result.info.update(turn=turn, **{k: v for k, v in checks.items()
+                                         if k != "max_abs_dH_du"})
+    return result
+
+
+def _path_of(problem: Problem, traj: Trajectory, branch: float) -> tuple[Path, dict]:
+    """The reported path (start to goal) and its independent checks."""
+    form = problem.formulation
+    q = form.evaluate_path(traj.s, traj.q, traj.lam, problem.chart.params, branch)
+    order = slice(None, None, -1) if problem.reversed else slice(None)
+    heading = q["heading"] + (np.pi if problem.reversed else 0.0)
+    extra = {"length_along": traj.length[order] if not problem.reversed
+             else traj.length[-1] - traj.length[::-1]}
+    if branch != CLOSED_FORM:
+        extra["quadratic_residual"] = q["quadratic_residual"][order]
+    path = Path(traj.s[order], traj.q[order], q["x"][order], q["y"][order], q["z"][order],
+                traj.lam[order], wrap_angle(heading)[order], q["dH_du"][order], extra)
+    checks = {"max_abs_dH_du": float(np.max(np.abs(q["dH_du"]))),
+              "min_band_margin": float(np.min(q["margin"]))}
+    if branch != CLOSED_FORM:
+        checks["max_abs_quadratic_residual"] = float(np.max(np.abs(q["quadratic_residual"])))
+    return path, checks
+
+
+def _verify(problem: Problem, path: Path, miss: float, tol: float, max_dH_du: float,
+            dH_du_tol: float) -> tuple[bool, str]:
+    """Converged only if the terminal miss, stationarity and domain all check out."""
+    terrain = problem.formulation.terrain
+    inside = terrain.contains(path.x, path.y, tol=1e-9)
+    if not np.all(inside):
+        k = int(np.argmin(inside))
+        return False, (f"the path leaves the terrain domain at (x, y) = "
+                       f"({path.x[k]:.6g}, {path.y[k]:.6g})")
+    if not miss <= tol:
+        return False, f"terminal miss {miss:.3g} exceeds tolerance {tol:.3g}"
+    if not max_dH_du <= dH_du_tol:
+        return False, f"max |dH/du| = {max_dH_du:.3g} exceeds {dH_du_tol:.3g}"
+    return True, f"converged: terminal miss {miss:.2e}, max |dH/du| {max_dH_du:.2e}"

@@ -1,0 +1,230 @@
+"""Terrains z = f(x, y) as CasADi functions: analytic, least-squares bicubic B-spline, mobility.
+
+Every derivative of a terrain is taken by CasADi's automatic differentiation of the
+symbolic expression; nothing here differentiates numerically.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from scipy.interpolate import make_lsq_spline
+
+from .errors import DomainError, TerrainError
+
+Domain = tuple[float, float, float, float]
+UNBOUNDED: Domain = (-np.inf, np.inf, -np.inf, np.inf)
+
+
+@dataclass(frozen=True)
+class Terrain:
+    """A smooth elevation z = f(x, y) on the rectangle ``domain`` = (xmin, xmax, ymin, ymax).
+
+    ``function`` is a CasADi Function of two scalars (x, y) returning z; it may be built
+    from SX (analytic terrains) or MX (B-spline terrains) operations.
+    """
+
+    function: ca.Function
+    domain: Domain = UNBOUNDED
+    name: str = "terrain"
+
+    def __call__(self, x, y) -> np.ndarray:
+        """Elevation at arrays of points (broadcast), as a numpy array."""
+        x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        flat = self._batch(x.size)(x.ravel()[None, :], y.ravel()[None, :])
+        return np.asarray(flat).reshape(x.shape)
+
+    def _batch(self, n: int) -> ca.Function:
+        return self.function.map(n)
+
+    def gradient(self, x, y) -> np.ndarray:
+        """(df/dx, df/dy) at arrays of points, shape (..., 2), by automatic differentiation."""
+        x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        xs, ys = ca.MX.sym("x"), ca.MX.sym("y")
+        z = self.function(xs, ys)
+        grad = ca.Function("grad", [xs, ys], [ca.horzcat(ca.jacobian(z, xs), ca.jacobian(z, ys))])
+        out = np.asarray(grad.map(x.size)(x.ravel()[None, :], y.ravel()[None, :]))
+        return out.reshape(2, *x.shape).transpose(*range(1, x.ndim + 1), 0)
+
+    def contains(self, x, y, *, tol: float = 0.0) -> np.ndarray:
+        """True where (x, y) lies inside the domain (closed rectangle, widened by ``tol``)."""
+        xmin, xmax, ymin, ymax = self.domain
+        x, y = np.asarray(x, float), np.asarray(y, float)
+        return (x >= xmin - tol) & (x <= xmax + tol) & (y >= ymin - tol) & (y <= ymax + tol)
+
+    def require_inside(self, x: float, y: float, what: str) -> None:
+        """Raise DomainError unless the point is inside the domain."""
+        if not bool(self.contains(x, y, tol=1e-9 * _scale(self.domain))):
+            raise DomainError(
+                f"{what} ({x:.6g}, {y:.6g}) is outside the terrain domain "
+                f"x in [{self.domain[0]:g}, {self.domain[1]:g}], "
+                f"y in [{self.domain[2]:g}, {self.domain[3]:g}]"
+            )
+
+    def shifted(self, dz: float) -> Terrain:
+        """The same terrain raised by a constant."""
+        return from_function(lambda x, y: self.function(x, y) + dz, self.domain,
+                             name=f"{self.name}+{dz:g}", symbol=_symbol_of(self.function))
+
+
+def _scale(domain: Domain) -> float:
+    finite = [abs(v) for v in domain if np.isfinite(v)]
+    return max(finite, default=1.0) or 1.0
+
+
+def _symbol_of(function: ca.Function) -> type:
+    return ca.SX if function.is_a("SXFunction") else ca.MX
+
+
+def from_function(func: Callable, domain: Domain = UNBOUNDED, *, name: str = "analytic",
+                  symbol: type = ca.SX) -> Terrain:
+    """A terrain from a Python function f(x, y) written with casadi-compatible operations.
+
+    Raises TerrainError if ``func`` cannot be evaluated symbolically or does not return a
+    scalar.
+    """
+    x, y = symbol.sym("x"), symbol.sym("y")
+    try:
+        z = func(x, y)
+        z = symbol(z) if not isinstance(z, symbol) else z
+    except Exception as exc:  # the user's function may fail in any way
+        raise TerrainError(
+            f"terrain function {name!r} cannot be evaluated with casadi symbols "
+            f"(use casadi operations such as casadi.exp, not numpy or math): {exc}"
+        ) from None
+    if z.shape != (1, 1):
+        raise TerrainError(f"terrain function {name!r} must return a scalar, got shape {z.shape}")
+    _check_domain(domain)
+    return Terrain(ca.Function(_identifier(name), [x, y], [z]),
+                   tuple(float(v) for v in domain), name)
+
+
+def _identifier(name: str) -> str:
+    """A CasADi-acceptable function name derived from a terrain name."""
+    ident = re.sub(r"\W", "_", name)
+    return ident if ident[:1].isalpha() else f"f_{ident}"
+
+
+def _check_domain(domain: Domain) -> None:
+    if len(domain) != 4 or not (domain[0] < domain[1] and domain[2] < domain[3]):
+        raise TerrainError(f"domain must be (xmin, xmax, ymin, ymax) with min < max, got {domain}")
+
+
+def paraboloid(half_width: float = 60.0) -> Terrain:
+    """z = x^2 + y^2 (paper figures 6 and 12 to 16)."""
+    w = half_width
+    return from_function(lambda x, y: x**2 + y**2, (-w, w, -w, w), name="paraboloid")
+
+
+#: Terrains known by name on the command line.
+BUILTIN: dict[str, Callable[[], Terrain]] = {"paraboloid": paraboloid}
+
+
+# --------------------------------------------------------------------------- B-splines
+
+@dataclass(frozen=True)
+class BSplineFit:
+    """A bicubic tensor-product B-spline: knots ``tx``, ``ty`` and coefficients ``c[i, j]``
+    of the basis B_i(x) B_j(y), as scipy builds and evaluates it."""
+
+    tx: np.ndarray
+    ty: np.ndarray
+    c: np.ndarray
+    degree: int = 3
+
+
+def clamped_knots(axis: np.ndarray, interior: int, degree: int = 3) -> np.ndarray:
+    """Knot vector on [axis[0], axis[-1]] with ``interior`` uniformly spaced interior knots."""
+    inner = np.linspace(axis[0], axis[-1], interior + 2)
+    return np.r_[[axis[0]] * degree, inner, [axis[-1]] * degree]
+
+
+def fit_bspline(x: np.ndarray, y: np.ndarray, z: np.ndarray, *, knot_spacing: int = 2,
+                tx: np.ndarray | None = None, ty: np.ndarray | None = None,
+                degree: int = 3) -> BSplineFit:
+    """Least-squares bicubic B-spline through gridded samples ``z[j, i]`` = f(x[i], y[j]).
+
+    The interior knots are uniform, one every ``knot_spacing`` samples along each axis
+    (1 interpolates up to the boundary conditions; larger values smooth), unless explicit
+    knot vectors ``tx``, ``ty`` (full, with repeated end knots) are given. On a grid the 2D
+    least-squares problem separates: the fit along x of every row, then along y of the
+    resulting coefficients, is the exact tensor-product least-squares solution.
+    """
+    x, y, z = (np.asarray(a, float) for a in (x, y, z))
+    if z.shape != (y.size, x.size):
+        raise TerrainError(f"z must have shape (ny, nx) = ({y.size}, {x.size}), got {z.shape}")
+    if knot_spacing < 1:
+        raise TerrainError("knot_spacing must be a positive integer")
+    if tx is None:
+        tx = clamped_knots(x, max((x.size - 1) // knot_spacing - 1, 0), degree)
+    if ty is None:
+        ty = clamped_knots(y, max((y.size - 1) // knot_spacing - 1, 0), degree)
+    try:
+        along_x = make_lsq_spline(x, z.T, tx, k=degree).c           # (nbx, ny)
+        c = make_lsq_spline(y, along_x.T, ty, k=degree).c.T          # (nbx, nby)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise TerrainError(f"B-spline fit failed: {exc}") from None
+    return BSplineFit(np.asarray(tx), np.asarray(ty), c, degree)
+
+
+def bspline_terrain(fit: BSplineFit, *, name: str = "bspline") -> Terrain:
+    """The CasADi surface of a B-spline fit (casadi.bspline, coefficients column-major).
+
+    The domain is the knot box: outside it casadi.bspline returns zero, so every point a
+    planner uses must be checked against the domain.
+    """
+    xy = ca.MX.sym("xy", 2)
+    expr = ca.bspline(xy, ca.DM(fit.c.ravel(order="F")), [list(fit.tx), list(fit.ty)],
+                      [fit.degree, fit.degree], 1, {})
+    x, y = ca.MX.sym("x"), ca.MX.sym("y")
+    inner = ca.Function("bspline_xy", [xy], [expr])
+    domain = (fit.tx[0], fit.tx[-1], fit.ty[0], fit.ty[-1])
+    return Terrain(ca.Function(_identifier(name), [x, y], [inner(ca.vertcat(x, y))]),
+                   tuple(float(v) for v in domain), name)
+
+
+def sampled_terrain(x: np.ndarray, y: np.ndarray, z: np.ndarray, *, knot_spacing: int = 2,
+                    name: str = "bspline") -> Terrain:
+    """Least-squares bicubic B-spline terrain fitted to gridded samples (paper section 2)."""
+    return bspline_terrain(fit_bspline(x, y, z, knot_spacing=knot_spacing), name=name)
+
+
+def sample(terrain: Terrain, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Elevations on the grid x (nx) by y (ny), shape (ny, nx)."""
+    xx, yy = np.meshgrid(x, y)
+    return terrain(xx, yy)
+
+
+# --------------------------------------------------------------------------- mobility
+
+def with_mobility(terrain: Terrain, mobility: Terrain | Callable, height: float = 100.0,
+                  *, name: str | None = None) -> Terrain:
+    """Absorb a mobility map mu(x, y) in [0, 1] as extra elevation ``height * mu`` (paper
+    section 1, figure 21): intractable regions (mu near 1) become tall formations that the
+    3D path length avoids.
+
+    ``mobility`` is a Terrain (for example a B-spline fit of a sampled map) or a casadi-
+    compatible function of (x, y).
+    """
+    if height < 0 or not np.isfinite(height):
+        raise TerrainError(f"mobility height must be finite and >= 0, got {height}")
+    mu = mobility.function if isinstance(mobility, Terrain) else mobility
+    symbol = ca.MX if ca.MX in (_symbol_of(terrain.function),
+                               _symbol_of(mu) if isinstance(mu, ca.Function) else ca.SX) \
+        else ca.SX
+    domain = terrain.domain
+    if isinstance(mobility, Terrain):
+        domain = _intersect(domain, mobility.domain)
+    return from_function(lambda x, y: terrain.function(x, y) + height * mu(x, y), domain,
+                         name=name or f"{terrain.name}+mobility", symbol=symbol)
+
+
+def _intersect(a: Domain, b: Domain) -> Domain:
+    d = (max(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), min(a[3], b[3]))
+    if not (d[0] < d[1] and d[2] < d[3]):
+        raise DomainError("the terrain and the mobility map do not overlap")
+    return d
