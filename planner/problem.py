@@ -196,8 +196,8 @@ class Problem:
         (s0, q0), (s1, q1) = self.forward
         period = self.chart.period
         if period is None:
-            return [q1 - q0]
-        base = wrap_angle(q1 - q0)
+            return [float(q1 - q0)]
+        base = float(wrap_angle(q1 - q0))
         return [base + period * k for k in windings]
 
 

@@ -43,18 +43,20 @@ class Path:
 
 @dataclass
 class Extremal:
-    """One extremal found: its total turn (the change in state it realises), length and
-    initial costate lambda(s_start)."""
+    """One extremal searched for: its total turn (the change in state it realises), length,
+    costate at the start, and the forward-integration equivalents its search cost."""
 
     turn: float
     length: float
     lambda0: float
     converged: bool
     message: str = ""
+    integrations: int = 0
 
     def to_dict(self, angular: bool) -> dict[str, Any]:
         out = {"length": _float(self.length), "lambda0": _float(self.lambda0),
-               "converged": self.converged, "message": self.message}
+               "converged": self.converged, "message": self.message,
+               "integrations": int(self.integrations)}
         if angular:
             return {"turn_deg": _float(math.degrees(self.turn)), **out}
         return {"turn": _float(self.turn), **out}

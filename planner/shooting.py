@@ -540,24 +540,26 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
     counted_from = integ.integrations
     job = _Solve(problem, integ, scan_points=(fast or FastOptions()).scan_points)
     t_start = time.perf_counter()
-    candidates: list[tuple[float, Trajectory | None, str, float]] = []
+    candidates: list[tuple[float, Trajectory | None, str, float, float]] = []
     info: dict = {}
     if mode == "fast":
         opts = fast or FastOptions()
         tol = opts.tol
         for turn in problem.turns(opts.windings):
+            before = integ.integrations
             traj, why = _solve_winding(job, turn, opts)
-            candidates.append((turn, traj, why, CLOSED_FORM))
+            candidates.append((turn, traj, why, CLOSED_FORM, integ.integrations - before))
     else:
         opts = paper or PaperOptions()
         tol = opts.epsilon
         rng = np.random.default_rng(opts.seed)
         outer = 0
         for branch in _paper_branches(problem, opts.root):
+            before = integ.integrations
             traj, why, n_outer = _paper_search(job, branch, opts, rng)
             outer += n_outer
             turn = traj.q_end - problem.forward[0][1] if traj is not None else math.nan
-            candidates.append((turn, traj, why, branch))
+            candidates.append((turn, traj, why, branch, integ.integrations - before))
         info["outer_iterations"] = outer
         info["newton_iterations"] = job.iterations
         job.iterations += outer
@@ -571,16 +573,17 @@ def _assemble(problem: Problem, mode: str, candidates, job: _Solve, integrations
     """Verify every extremal found (independently of the solver) and keep the shortest."""
     form = problem.formulation
     extremals, verified = [], []
-    for turn, traj, why, branch in candidates:
+    for turn, traj, why, branch, cost in candidates:
         if traj is None:
-            extremals.append(Extremal(turn, math.nan, math.nan, False, why))
+            extremals.append(Extremal(turn, math.nan, math.nan, False, why, round(cost)))
             continue
         path, checks = _path_of(problem, traj, branch)
         miss = abs(_paper_miss(problem, traj)) if mode == "paper" else \
             abs(traj.q_end - (problem.forward[0][1] + turn))
         ok, message = _verify(problem, path, miss, tol, checks["max_abs_dH_du"], dH_du_tol)
         lam_start = float(path.costate[0])
-        extremals.append(Extremal(turn, float(traj.length[-1]), lam_start, ok, message))
+        extremals.append(Extremal(turn, float(traj.length[-1]), lam_start, ok, message,
+                                  round(cost)))
         verified.append((ok, float(traj.length[-1]), turn, path, miss, checks, message))
     result = PlanResult("shooting", form.chart.name, mode, False,
                         "no extremal found: " + "; ".join(e.message for e in extremals),

@@ -48,7 +48,7 @@ class Terrain:
         z = self.function(xs, ys)
         grad = ca.Function("grad", [xs, ys], [ca.horzcat(ca.jacobian(z, xs), ca.jacobian(z, ys))])
         out = np.asarray(grad.map(x.size)(x.ravel()[None, :], y.ravel()[None, :]))
-        return out.reshape(2, *x.shape).transpose(*range(1, x.ndim + 1), 0)
+        return out.reshape(*x.shape, 2)
 
     def contains(self, x, y, *, tol: float = 0.0) -> np.ndarray:
         """True where (x, y) lies inside the domain (closed rectangle, widened by ``tol``)."""
@@ -99,8 +99,26 @@ def from_function(func: Callable, domain: Domain = UNBOUNDED, *, name: str = "an
     if z.shape != (1, 1):
         raise TerrainError(f"terrain function {name!r} must return a scalar, got shape {z.shape}")
     _check_domain(domain)
-    return Terrain(ca.Function(_identifier(name), [x, y], [z]),
-                   tuple(float(v) for v in domain), name)
+    terrain = Terrain(ca.Function(_identifier(name), [x, y], [z]),
+                      tuple(float(v) for v in domain), name)
+    probe = _probe_points(terrain.domain)
+    values = terrain(probe[0], probe[1])
+    if not np.all(np.isfinite(values)):
+        k = int(np.argmin(np.isfinite(values)))
+        raise TerrainError(
+            f"terrain function {name!r} is not finite at (x, y) = ({probe[0][k]:g}, "
+            f"{probe[1][k]:g}); build it from casadi operations (math.exp of a casadi "
+            f"symbol silently gives NaN)")
+    return terrain
+
+
+def _probe_points(domain: Domain) -> tuple[np.ndarray, np.ndarray]:
+    """A few points inside the domain (a bounded box around the origin if unbounded)."""
+    bounds = list(zip(domain[::2], domain[1::2], strict=True))
+    lo = [a if np.isfinite(a) else min(b, 1.0) - 2.0 for a, b in bounds]
+    hi = [b if np.isfinite(b) else a + 2.0 for a, (_, b) in zip(lo, bounds, strict=True)]
+    t = np.array([0.5, 0.2, 0.8, 0.37])
+    return lo[0] + t * (hi[0] - lo[0]), lo[1] + t[::-1] * (hi[1] - lo[1])
 
 
 def _identifier(name: str) -> str:
@@ -159,16 +177,23 @@ def fit_bspline(x: np.ndarray, y: np.ndarray, z: np.ndarray, *, knot_spacing: in
         raise TerrainError(f"z must have shape (ny, nx) = ({y.size}, {x.size}), got {z.shape}")
     if knot_spacing < 1:
         raise TerrainError("knot_spacing must be a positive integer")
+    if min(x.size, y.size) <= degree:
+        raise TerrainError(f"a degree-{degree} fit needs more than {degree} samples per axis")
     if tx is None:
-        tx = clamped_knots(x, max((x.size - 1) // knot_spacing - 1, 0), degree)
+        tx = clamped_knots(x, _interior_knots(x.size, knot_spacing, degree), degree)
     if ty is None:
-        ty = clamped_knots(y, max((y.size - 1) // knot_spacing - 1, 0), degree)
+        ty = clamped_knots(y, _interior_knots(y.size, knot_spacing, degree), degree)
     try:
         along_x = make_lsq_spline(x, z.T, tx, k=degree).c           # (nbx, ny)
         c = make_lsq_spline(y, along_x.T, ty, k=degree).c.T          # (nbx, nby)
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise TerrainError(f"B-spline fit failed: {exc}") from None
     return BSplineFit(np.asarray(tx), np.asarray(ty), c, degree)
+
+
+def _interior_knots(samples: int, spacing: int, degree: int) -> int:
+    """One knot every ``spacing`` samples, and never more coefficients than samples."""
+    return max(min((samples - 1) // spacing - 1, samples - degree - 1), 0)
 
 
 def bspline_terrain(fit: BSplineFit, *, name: str = "bspline") -> Terrain:

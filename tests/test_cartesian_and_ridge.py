@@ -1,0 +1,74 @@
+"""The cartesian chart on the paraboloid (paper figure 6) and a steep ridge."""
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from planner.charts import CartesianChart, PolarChart
+from planner.problem import Formulation, Problem
+from planner.shooting import FastOptions, IntegratorOptions, shoot
+from planner.terrain import from_function, paraboloid
+
+
+@pytest.fixture(scope="module")
+def meridian_problem():
+    return Problem(Formulation(paraboloid(), CartesianChart()), (0.0, 0.0), (20.0, 20.0))
+
+
+def test_adaptive_cartesian_finds_the_meridian(meridian_problem):
+    # Along y = x the cartesian costate grows like -2x while its band margin A - lambda^2
+    # stays 1/2, so relative integration errors of 1e-12 reach y(20) amplified to ~1e-6:
+    # the terminal tolerance is set to what the chart allows here.
+    result = shoot(meridian_problem, fast=FastOptions(tol=1e-5))
+    assert result.converged, result.message
+    assert np.max(np.abs(result.path.state - result.path.s)) < 1e-5
+    exact = quad(lambda rho: math.sqrt(1 + 4 * rho**2), 0, 20 * math.sqrt(2), epsabs=0,
+                 epsrel=1e-13)[0]
+    # The length error is first order in the terminal miss (dL/dy_f = -lambda_f ~ 40).
+    assert abs(result.length - exact) / exact < 1e-7
+    assert result.lambda0 == pytest.approx(-1 / math.sqrt(2), abs=1e-6)
+
+
+def test_default_tolerance_reports_the_limit_instead_of_a_silent_path(meridian_problem):
+    result = shoot(meridian_problem)
+    if result.converged:
+        assert result.terminal_miss <= 1e-10
+    else:
+        assert result.path is None and "stagnated" in result.message
+
+
+def test_explicit_euler_with_unit_step_reproduces_figure6(meridian_problem):
+    # Starting Newton from the heading of a 24-unit jump, Euler with dx = 1 converges to a
+    # discrete extremal that leaps across the valley in its first step: at the origin the
+    # gradient vanishes, so the step is charged its planar length only (D1 << D2, fig. 7).
+    euler = IntegratorOptions(method="euler", step=1.0)
+    result = shoot(meridian_problem, integrator=euler,
+                   fast=FastOptions(initial_costate=-24 / math.sqrt(577)))
+    assert result.converged, result.message
+    path = result.path
+    assert path.s[1] == pytest.approx(1.0) and path.state[1] > 20
+    true_length = path.length_3d()                  # the same polyline on the real surface
+    assert result.length < 0.1 * true_length
+    meridian = shoot(meridian_problem, fast=FastOptions(tol=1e-5))
+    assert result.length < meridian.length < true_length
+
+
+def ridge(x, y):
+    """A 10-high, 0.3-wide wall along the ray at 0.4 rad from the origin."""
+    return 10 * ca.exp(-((-x * math.sin(0.4) + y * math.cos(0.4)) / 0.3) ** 2)
+
+
+def test_steep_ridge_extremal_near_the_band_edge():
+    # Crossing the wall the path runs nearly tangent to a circle about the pole (band margin
+    # ~4e-5): adaptive trial steps overshoot the band and give NaN right-hand sides, which
+    # must be retried with smaller steps, not end the integration.
+    form = Formulation(from_function(ridge, (-40, 40, -40, 40), name="ridge"), PolarChart())
+    result = shoot(Problem(form, (3.0, 0.0), (15.0, 0.8)), fast=FastOptions(windings=(0,)))
+    assert result.converged, result.message
+    assert result.info["min_band_margin"] < 1e-3
+    assert result.max_abs_dH_du <= 1e-8
+    assert np.max(result.path.z) > 5.0             # it does cross the wall
+    assert result.length > 14.0

@@ -1,0 +1,130 @@
+"""Shooting on the paraboloid against the exact geodesics of Clairaut's relation."""
+
+import math
+
+import numpy as np
+import pytest
+from conftest import PAPER_CASES, polar_point
+
+from planner.clairaut import geodesic
+from planner.problem import Problem
+from planner.shooting import PaperOptions, shoot
+
+
+def paraboloid_slope(r):
+    return 2 * r
+
+
+def check_against_clairaut(result, start, goal):
+    assert result.converged, result.message
+    ref = geodesic(paraboloid_slope, start[0], goal[0], result.info["turn"])
+    assert abs(result.length - ref.length) / ref.length <= 1e-9
+    costate = result.path.costate
+    assert np.ptp(costate) <= 1e-8
+    assert np.max(np.abs(np.abs(costate) - abs(ref.c))) <= 1e-8
+    assert np.max(np.abs(costate + ref.c)) <= 1e-8          # sign convention: lambda = -c
+    assert result.max_abs_dH_du <= 1e-10
+    return ref
+
+
+@pytest.mark.parametrize("case", PAPER_CASES, ids=lambda c: f"{c[0]}->{c[1]}")
+@pytest.mark.parametrize("terrain", ["analytic", "bspline"])
+def test_fast_mode_matches_clairaut(case, terrain, paraboloid_polar, paraboloid_bspline_polar):
+    form = paraboloid_polar if terrain == "analytic" else paraboloid_bspline_polar
+    start, goal = (polar_point(p) for p in case)
+    result = shoot(Problem(form, start, goal))
+    check_against_clairaut(result, start, goal)
+    # The returned extremal is the shortest of those found for the three windings, and
+    # every found extremal is itself an exact geodesic.
+    found = [e for e in result.extremals if e.converged]
+    assert result.length == min(e.length for e in found)
+    for e in found:
+        ref = geodesic(paraboloid_slope, start[0], goal[0], e.turn)
+        assert abs(e.length - ref.length) / ref.length <= 1e-9
+        assert e.integrations <= 12          # forward-integration equivalents per winding
+    assert abs(result.path.x[-1] - goal[0] * math.cos(goal[1])) < 1e-8
+    assert abs(result.path.y[-1] - goal[0] * math.sin(goal[1])) < 1e-8
+
+
+def test_figure16_returns_the_clockwise_extremal(paraboloid_polar):
+    start, goal = polar_point((5, 45)), polar_point((25, 270))
+    result = shoot(Problem(paraboloid_polar, start, goal))
+    assert result.info["turn"] == pytest.approx(math.radians(-135))
+    assert np.all(np.diff(result.path.state) < 0)            # theta decreases: clockwise
+    anticlockwise = [e for e in result.extremals if e.turn > 0]
+    assert anticlockwise and anticlockwise[0].length > result.length
+
+
+def test_unreachable_winding_is_reported_not_returned(paraboloid_polar):
+    # From r = 1 no r-monotone geodesic turns 450 degrees by r = 21.5 (|c| < 1 bounds it).
+    start, goal = polar_point((1, 0)), polar_point((21.5, 90))
+    result = shoot(Problem(paraboloid_polar, start, goal))
+    turns = {round(math.degrees(e.turn)): e for e in result.extremals}
+    assert not turns[450].converged and math.isnan(turns[450].length)
+    assert turns[450].message
+    with pytest.raises(ValueError):
+        geodesic(paraboloid_slope, 1, 21.5, math.radians(450))
+
+
+def test_reversed_problem_has_the_same_length(paraboloid_polar):
+    a, b = polar_point((5, 45)), polar_point((25, 270))
+    forward = shoot(Problem(paraboloid_polar, a, b))
+    backward = shoot(Problem(paraboloid_polar, b, a))
+    assert backward.converged
+    assert backward.length == pytest.approx(forward.length, rel=1e-11)
+    assert backward.path.s[0] == pytest.approx(25) and backward.path.s[-1] == pytest.approx(5)
+
+
+@pytest.mark.parametrize("case", PAPER_CASES, ids=lambda c: f"{c[0]}->{c[1]}")
+def test_paper_mode_converges_and_counts(case, paraboloid_polar):
+    start, goal = (polar_point(p) for p in case)
+    result = shoot(Problem(paraboloid_polar, start, goal), mode="paper")
+    assert result.converged, result.message
+    assert result.terminal_miss < 1e-4                       # the paper's epsilon
+    ref = geodesic(paraboloid_slope, start[0], goal[0], result.info["turn"])
+    # Newton converges quadratically, so the last iterate is far inside epsilon.
+    assert abs(result.length - ref.length) / ref.length <= 1e-7
+    outer, newton = result.info["outer_iterations"], result.info["newton_iterations"]
+    assert outer >= 1 and 1 <= newton <= 100
+    assert result.iterations == outer + newton
+    # One plain integration per bracketing step, two (with sensitivities) per Newton step.
+    assert result.integrations == outer + 2 * newton
+    assert result.info["max_abs_quadratic_residual"] < 1e-9
+    # The paper's table 5 picks the shorter direction on every paper case.
+    fast = shoot(Problem(paraboloid_polar, start, goal))
+    assert result.length == pytest.approx(fast.length, rel=1e-7)
+
+
+def test_paper_mode_reproduces_figure16_suboptimal_root(paraboloid_polar):
+    start, goal = polar_point((5, 45)), polar_point((25, 270))
+    wrong = shoot(Problem(paraboloid_polar, start, goal), mode="paper",
+                  paper=PaperOptions(root="upper"))
+    right = shoot(Problem(paraboloid_polar, start, goal), mode="paper")
+    assert wrong.converged and right.converged
+    assert wrong.info["turn"] == pytest.approx(math.radians(225), abs=1e-4)
+    assert right.info["turn"] == pytest.approx(math.radians(-135), abs=1e-4)
+    assert wrong.length > right.length + 1.0
+
+
+def test_paper_mode_is_deterministic_with_seed(paraboloid_polar):
+    start, goal = polar_point((1, 0)), polar_point((21.5, 45))
+    a = shoot(Problem(paraboloid_polar, start, goal), mode="paper", paper=PaperOptions(seed=7))
+    b = shoot(Problem(paraboloid_polar, start, goal), mode="paper", paper=PaperOptions(seed=7))
+    assert a.history == b.history and a.length == b.length
+
+
+def test_paper_mode_random_restarts_are_seeded(paraboloid_polar):
+    # With only 20 bracketing steps from gamma = 0 the bracket (|miss| < zeta) is never
+    # reached; the restarts gamma ~ U(0, 1) delta must find it.
+    start, goal = polar_point((1, 0)), polar_point((21.5, 45))
+    opts = dict(M=20, delta=0.3, max_restarts=40)
+    runs = [shoot(Problem(paraboloid_polar, start, goal), mode="paper",
+                  paper=PaperOptions(seed=seed, **opts)) for seed in (1, 1, 2)]
+    assert all(r.converged for r in runs)
+    assert runs[0].history == runs[1].history
+    assert runs[0].history != runs[2].history
+    assert any(math.isnan(lam) for lam, _ in runs[0].history)     # a restart is recorded
+    assert runs[0].info["outer_iterations"] > 20
+    stuck = shoot(Problem(paraboloid_polar, start, goal), mode="paper",
+                  paper=PaperOptions(M=20, delta=0.01, max_restarts=2))
+    assert not stuck.converged and "no extremal" in stuck.message

@@ -1,0 +1,138 @@
+"""Terrains against scipy's own B-spline evaluation and against known functions."""
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.interpolate import NdBSpline
+
+from planner.errors import TerrainError
+from planner.readers import Grid, grid_terrain, load_terrain, read_grid, write_asc
+from planner.terrain import (
+    bspline_terrain,
+    fit_bspline,
+    from_function,
+    paraboloid,
+    sample,
+    sampled_terrain,
+    with_mobility,
+)
+
+
+def _bumpy_samples():
+    x = np.linspace(-6, 8, 43)
+    y = np.linspace(-5, 4, 31)
+    xx, yy = np.meshgrid(x, y)
+    return x, y, np.sin(xx) * np.cos(0.7 * yy) + 0.05 * xx**2 + 0.3 * np.exp(-((yy - 1) ** 2))
+
+
+@pytest.mark.parametrize("knot_spacing", [1, 2, 3])
+def test_casadi_bspline_equals_scipy_evaluation(knot_spacing):
+    x, y, z = _bumpy_samples()
+    fit = fit_bspline(x, y, z, knot_spacing=knot_spacing)
+    terrain = bspline_terrain(fit)
+    reference = NdBSpline((fit.tx, fit.ty), fit.c, fit.degree)
+    rng = np.random.default_rng(1)
+    pts = np.column_stack([rng.uniform(x[0], x[-1], 200), rng.uniform(y[0], y[-1], 200)])
+    ours = terrain(pts[:, 0], pts[:, 1])
+    theirs = reference(pts)
+    assert np.max(np.abs(ours - theirs) / np.maximum(np.abs(theirs), 1.0)) <= 1e-9
+    grad = terrain.gradient(pts[:, 0], pts[:, 1])
+    assert np.allclose(grad[:, 0], reference(pts, nu=(1, 0)), rtol=1e-9, atol=1e-9)
+    assert np.allclose(grad[:, 1], reference(pts, nu=(0, 1)), rtol=1e-9, atol=1e-9)
+
+
+def test_least_squares_fit_is_a_fit_not_an_interpolant():
+    x, y, z = _bumpy_samples()
+    xx, yy = np.meshgrid(x, y)
+    coarse = sampled_terrain(x, y, z, knot_spacing=4)
+    residual = coarse(xx, yy) - z
+    assert 1e-4 < np.sqrt(np.mean(residual**2)) < 0.2
+    fine = sampled_terrain(x, y, z, knot_spacing=1)
+    assert np.sqrt(np.mean((fine(xx, yy) - z) ** 2)) < np.sqrt(np.mean(residual**2))
+
+
+def test_cubic_spline_reproduces_the_paraboloid():
+    axis = np.linspace(-10, 10, 21)
+    exact = paraboloid()
+    spline = sampled_terrain(axis, axis, sample(exact, axis, axis))
+    rng = np.random.default_rng(2)
+    px, py = rng.uniform(-10, 10, (2, 100))
+    assert np.allclose(spline(px, py), px**2 + py**2, rtol=1e-12, atol=1e-10)
+    assert np.allclose(spline.gradient(px, py), np.column_stack([2 * px, 2 * py]), atol=1e-9)
+
+
+def test_analytic_gradient_is_automatic_differentiation():
+    t = from_function(lambda x, y: ca.sin(x) * ca.exp(0.1 * y), (-5, 5, -5, 5))
+    g = t.gradient(np.array([0.3]), np.array([-1.2]))
+    assert np.allclose(g[0], [np.cos(0.3) * np.exp(-0.12), 0.1 * np.sin(0.3) * np.exp(-0.12)],
+                       rtol=1e-14)
+
+
+def test_mobility_is_absorbed_as_proportional_elevation():
+    base = paraboloid()
+    mu = from_function(lambda x, y: 1 / (1 + ((x - 1) ** 2 + y**2) ** 4), (-60, 60, -60, 60))
+    terrain = with_mobility(base, mu, height=100.0)
+    assert terrain(1.0, 0.0) == pytest.approx(1.0 + 100.0)
+    assert terrain(5.0, 5.0) == pytest.approx(50.0 + 100 / (1 + (16 + 25) ** 4))
+
+
+def test_non_casadi_function_is_a_terrain_error():
+    import math
+    with pytest.raises(TerrainError, match="casadi"):
+        from_function(lambda x, y: math.exp(x) + y)
+
+
+def test_npz_and_asc_round_trip(tmp_path):
+    axis = np.linspace(-4, 4, 9)
+    xx, yy = np.meshgrid(axis, axis + 1)
+    z = 0.5 * xx**2 + yy
+    mobility = np.zeros_like(z)
+    mobility[4, 4] = 1.0
+    np.savez(tmp_path / "g.npz", x=axis, y=axis + 1, z=z, mobility=mobility)
+    grid = read_grid(tmp_path / "g.npz")
+    assert grid.z.shape == (9, 9) and grid.mobility[4, 4] == 1.0
+    write_asc(tmp_path / "g.asc", Grid(axis, axis + 1, z))
+    back = read_grid(tmp_path / "g.asc")
+    assert np.array_equal(back.z, z) and np.allclose(back.y, axis + 1)
+    # The file lists rows north to south: the first data row is the largest y.
+    first_row = (tmp_path / "g.asc").read_text().splitlines()[5].split()
+    assert float(first_row[0]) == pytest.approx(z[-1, 0])
+    plain = load_terrain(str(tmp_path / "g.asc"), knot_spacing=1)
+    assert plain(1.0, 2.0) == pytest.approx(0.5 + 2.0, abs=1e-9)
+    with_mu = grid_terrain(grid, knot_spacing=1, mobility_height=50.0)
+    assert with_mu(0.0, 1.0) - plain(0.0, 1.0) > 20.0
+
+
+def test_python_function_terrain(tmp_path):
+    (tmp_path / "hill.py").write_text(
+        "import casadi\nDOMAIN = (-9, 9, -9, 9)\n"
+        "def hill(x, y):\n    return 3 * casadi.exp(-(x**2 + y**2) / 4)\n")
+    terrain = load_terrain(f"{tmp_path / 'hill.py'}:hill")
+    assert terrain(0.0, 0.0) == pytest.approx(3.0)
+    assert terrain.domain == (-9, 9, -9, 9)
+
+
+@pytest.mark.parametrize("content, match", [
+    ("ncols 3\nnrows 2\nxllcorner 0\nyllcorner 0\ncellsize 1\n1 2 3\n4 5\n", "expected 2 x 3"),
+    ("ncols 3\nnrows x\n", "bad header"),
+    ("ncols 3\nnrows 2\nxllcorner 0\nyllcorner 0\n1 2 3\n4 5 6\n", "cellsize"),
+])
+def test_malformed_asc_is_one_clear_error(tmp_path, content, match):
+    (tmp_path / "bad.asc").write_text(content)
+    with pytest.raises(TerrainError, match=match):
+        read_grid(tmp_path / "bad.asc")
+
+
+def test_bad_grids_are_terrain_errors(tmp_path):
+    axis = np.linspace(0, 1, 5)
+    with pytest.raises(TerrainError, match="NaN"):
+        Grid(axis, axis, np.full((5, 5), np.nan))
+    with pytest.raises(TerrainError, match="increasing"):
+        Grid(axis[::-1], axis, np.zeros((5, 5)))
+    with pytest.raises(TerrainError, match="shape"):
+        Grid(axis, axis, np.zeros((4, 5)))
+    with pytest.raises(TerrainError, match=r"\[0, 1\]"):
+        Grid(axis, axis, np.zeros((5, 5)), mobility=np.full((5, 5), 2.0))
+    (tmp_path / "t.npz").write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(TerrainError):
+        read_grid(tmp_path / "t.npz")
