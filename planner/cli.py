@@ -115,8 +115,6 @@ def run_plan(args) -> PlanResult:
 
 
 def _write_atomic(path: Path, text: str) -> None:
-    if not path.parent.is_dir():
-        raise UsageError(f"cannot write {str(path)!r}: folder does not exist")
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as f:
@@ -127,13 +125,21 @@ def _write_atomic(path: Path, text: str) -> None:
             os.unlink(tmp)
 
 
+def _make_parent(path: Path) -> None:
+    try:
+        path.resolve().parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot create the folder of {str(path)!r}: {exc.strerror}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         if args.plot and not args.plot.lower().endswith(".png"):
             raise UsageError("--plot must name a .png file")
-        if args.plot and not Path(args.plot).resolve().parent.is_dir():
-            raise UsageError(f"cannot write {args.plot!r}: folder does not exist")
+        for output in (args.json, args.plot):
+            if output and output != "-":
+                _make_parent(Path(output))
         result = run_plan(args)
     except PlannerError as exc:
         print(f"planner: error: {exc}", file=sys.stderr)
