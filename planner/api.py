@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from .charts import make_chart
+from .collocation import CollocationOptions, collocate
 from .errors import OptionError
 from .problem import Formulation, Problem
 from .result import PlanResult
@@ -14,7 +15,8 @@ def plan(terrain: Terrain, start: tuple[float, float], goal: tuple[float, float]
          formulation: str = "polar", pole: tuple[float, float] = (0.0, 0.0),
          method: str = "shooting", mode: str = "fast",
          integrator: IntegratorOptions | None = None, fast: FastOptions | None = None,
-         paper: PaperOptions | None = None) -> PlanResult:
+         paper: PaperOptions | None = None,
+         collocation: CollocationOptions | None = None) -> PlanResult:
     """Plan the shortest path on ``terrain`` from ``start`` to ``goal``.
 
     Parameters
@@ -25,15 +27,20 @@ def plan(terrain: Terrain, start: tuple[float, float], goal: tuple[float, float]
         Points in chart coordinates: (r, theta in radians) about ``pole`` for the polar
         formulation, (x, y) for the cartesian one.
     formulation : {"polar", "cartesian"}
-    method : {"shooting"}
+    method : {"shooting", "collocation"}
+        Indirect shooting (:func:`planner.shooting.shoot`) or direct collocation with IPOPT
+        (:func:`planner.collocation.collocate`); :func:`planner.verification.cross_check`
+        runs both and compares them.
     mode : {"fast", "paper"}
-        See :func:`planner.shooting.shoot`.
+        Shooting mode.
 
     Returns
     -------
     PlanResult
     """
-    if method != "shooting":
-        raise OptionError(f"method must be 'shooting', got {method!r}")
+    if method not in ("shooting", "collocation"):
+        raise OptionError(f"method must be 'shooting' or 'collocation', got {method!r}")
     problem = Problem(Formulation(terrain, make_chart(formulation, pole)), start, goal)
+    if method == "collocation":
+        return collocate(problem, collocation)
     return shoot(problem, mode=mode, integrator=integrator, fast=fast, paper=paper)

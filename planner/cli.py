@@ -7,6 +7,7 @@ JSON still says why), 2 for bad input (one line on stderr, nothing written).
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import sys
@@ -14,11 +15,13 @@ import tempfile
 from pathlib import Path
 
 from .charts import make_chart
+from .collocation import SCHEMES, CollocationOptions, collocate
 from .errors import PlannerError
 from .problem import Formulation, Problem
 from .readers import load_terrain
 from .result import PlanResult
 from .shooting import INTEGRATORS, IntegratorOptions, PaperOptions, shoot
+from .verification import cross_check
 
 
 class UsageError(PlannerError):
@@ -53,12 +56,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--goal-xy", help="X,Y world point")
     p.add_argument("--pole", default="0,0", help="X,Y of the polar chart's pole [0,0]")
     p.add_argument("--formulation", choices=("polar", "cartesian"), default="polar")
+    p.add_argument("--method", choices=("shooting", "collocation", "both"), default="shooting",
+                   help="indirect shooting, direct collocation (IPOPT), or both compared")
     p.add_argument("--mode", choices=("fast", "paper"), default="fast")
     p.add_argument("--root", choices=("table", "upper", "lower", "both"), default="table",
                    help="paper mode: root of the quadratic (table 5 by default)")
     p.add_argument("--seed", type=int, default=0, help="paper mode: seed of the restarts")
     p.add_argument("--integrator", choices=INTEGRATORS, default="cvodes")
     p.add_argument("--step", type=float, help="fixed step in s for rk/euler")
+    p.add_argument("--intervals", type=int, default=100, help="collocation intervals N [100]")
+    p.add_argument("--degree", type=int, default=3, help="collocation degree d [3]")
+    p.add_argument("--scheme", choices=SCHEMES, default="legendre")
+    p.add_argument("--mesh", choices=("uniform", "steep"), default="uniform")
+    p.add_argument("--verbose", action="store_true", help="show IPOPT's output")
     p.add_argument("--knot-spacing", type=int, default=2,
                    help="grid files: one interior B-spline knot every N samples [2]")
     p.add_argument("--mobility-height", type=float, default=100.0,
@@ -93,12 +103,25 @@ def run_plan(args) -> PlanResult:
     start, goal = _points(args, chart)
     problem = Problem(Formulation(terrain, chart), start, goal)
     integrator = IntegratorOptions(method=args.integrator, step=args.step)
-    result = shoot(problem, mode=args.mode, integrator=integrator,
-                   paper=PaperOptions(seed=args.seed, root=args.root))
+    colloc = CollocationOptions(intervals=args.intervals, degree=args.degree,
+                                scheme=args.scheme, mesh=args.mesh, verbose=args.verbose)
+    if args.method == "both":
+        result, direct, comparison = cross_check(problem, collocation=colloc,
+                                                 integrator=integrator)
+        text = json.dumps({"shooting": result.to_dict(), "collocation": direct.to_dict(),
+                           "comparison": comparison}, indent=1)
+        result.converged = result.converged and direct.converged
+    else:
+        if args.method == "collocation":
+            result = collocate(problem, colloc)
+        else:
+            result = shoot(problem, mode=args.mode, integrator=integrator,
+                           paper=PaperOptions(seed=args.seed, root=args.root))
+        text = result.to_json()
     if args.json == "-":
-        sys.stdout.write(result.to_json() + "\n")
+        sys.stdout.write(text + "\n")
     elif args.json:
-        _write_atomic(Path(args.json), result.to_json() + "\n")
+        _write_atomic(Path(args.json), text + "\n")
     if args.plot:
         if result.path is None:
             print(f"planner: no path to plot ({result.message})", file=sys.stderr)

@@ -122,6 +122,17 @@ class Formulation:
             ["s", "q", "lam", "cp", "branch"], ["dq", "dlam", "L", "margin"])
 
     @cached_property
+    def stationarity(self) -> ca.Function:
+        """dH/du(s, q, p, lam, cp): the derivative of H with respect to the heading u, as the
+        paper reports it; (dL/dp + lam) dp/du."""
+        e = self._symbols
+        s, q, p, lam, cp = e["s"], e["q"], e["p"], e["lam"], e["cp"]
+        u = self.chart.heading(s, q, p)
+        dH_du = (ca.jacobian(e["L"], p) + lam) / ca.jacobian(u, p)
+        return ca.Function("stationarity", [s, q, p, lam, cp], [dH_du],
+                           ["s", "q", "p", "lam", "cp"], ["dH_du"])
+
+    @cached_property
     def path_quantities(self) -> ca.Function:
         """Everything reported per path point, from (s, q, lam, cp, branch): world x, y, z,
         control p, heading u, dH/du, the paper quadratic's residual, the band margin."""
@@ -130,14 +141,10 @@ class Formulation:
         p = self.control(s, q, lam, cp, e["branch"])
         x, y = self.chart.world(s, q, cp)
         z = self.terrain.function(x, y)
-        L = self.running_cost(s, q, e["p"], cp)
-        dH_dp = ca.jacobian(L, e["p"]) + lam
-        u = self.chart.heading(s, q, e["p"])
-        du_dp = ca.jacobian(u, e["p"])
-        quad = ca.substitute(e["quad"], e["p"], p)
-        outs = [ca.substitute(v, e["p"], p) for v in (u, dH_dp / du_dp)]
         return ca.Function("path_quantities", [s, q, lam, cp, e["branch"]],
-                           [x, y, z, p, *outs, quad, e["margin"]],
+                           [x, y, z, p, self.chart.heading(s, q, p),
+                            self.stationarity(s, q, p, lam, cp),
+                            ca.substitute(e["quad"], e["p"], p), e["margin"]],
                            ["s", "q", "lam", "cp", "branch"],
                            ["x", "y", "z", "p", "heading", "dH_du", "quadratic_residual",
                             "margin"])
@@ -145,11 +152,18 @@ class Formulation:
     def evaluate_path(self, s: np.ndarray, q: np.ndarray, lam: np.ndarray, cp: np.ndarray,
                       branch: float = CLOSED_FORM) -> dict[str, np.ndarray]:
         """``path_quantities`` at arrays of points."""
-        n = len(s)
-        out = self.path_quantities.map(n).call(
-            {"s": np.asarray(s)[None, :], "q": np.asarray(q)[None, :],
-             "lam": np.asarray(lam)[None, :], "cp": cp, "branch": branch})
-        return {k: np.asarray(out[k]).ravel() for k in out}
+        return batch(self.path_quantities, s=s, q=q, lam=lam, cp=cp, branch=branch)
+
+
+def batch(function: ca.Function, **inputs) -> dict[str, np.ndarray]:
+    """Evaluate a scalar-input CasADi Function at arrays of points (1-D inputs are mapped,
+    others are broadcast), returning flat numpy arrays by output name."""
+    scalar = {k for k in inputs if function.numel_in(k) == 1 and np.ndim(inputs[k]) == 1}
+    n = max((np.size(inputs[k]) for k in scalar), default=1)
+    mapped = function.map(n)
+    args = {k: np.asarray(v, float)[None, :] if k in scalar else v for k, v in inputs.items()}
+    out = mapped.call(args)
+    return {k: np.asarray(out[k]).ravel() for k in out}
 
 
 @dataclass(frozen=True)

@@ -195,6 +195,23 @@ class ExtremalIntegrator:
                            f"{problem.chart.s_label} = {traj.s[max(k - 1, 0)]:.6g}")
         return traj
 
+    def costate_at(self, problem: Problem, lam0: float, s: np.ndarray) -> np.ndarray:
+        """The costate of the extremal from lambda(s_first) = lam0 at the points ``s``
+        (any order), from one adaptive integration with those output points."""
+        (s0, q0), (s1, _) = problem.forward
+        tau = (np.asarray(s, float) - s0) / (s1 - s0)
+        grid = np.unique(tau[tau > 1e-15])
+        tau_, X, P, ode = self._dae(False)
+        o = self.options
+        integ = ca.integrator("costate_at", "cvodes", {"t": tau_, "x": X, "p": P, "ode": ode},
+                              0.0, grid, {"abstol": o.abstol, "reltol": o.reltol,
+                                          "max_num_steps": o.max_num_steps,
+                                          "disable_internal_warnings": True,
+                                          "show_eval_warnings": False})
+        lam = np.asarray(integ(x0=[q0, lam0, 0, 0], p=[s0, s1 - s0, *problem.chart.params,
+                                                       CLOSED_FORM])["xf"])[1]
+        return np.interp(tau, np.r_[0.0, grid], np.r_[lam0, lam])
+
     @staticmethod
     def _infeasible(lam0: float, s0: float, q0: float, reason: str) -> Trajectory:
         one = np.array([np.nan])
@@ -420,6 +437,32 @@ def _edge_brackets(job: _Solve, feasible: list[Trajectory], target: float,
     return []
 
 
+def _collocation_warm_start(job: _Solve, candidates: list, opts: FastOptions) -> list:
+    """Newton from the costate of the collocation solution of every winding."""
+    from .collocation import collocate  # collocation imports this module
+
+    out = []
+    (_, q0), _ = job.problem.forward
+    for turn, traj, why, branch, cost in candidates:
+        before = job.integrator.integrations
+        direct = collocate(job.problem, turns=[turn])
+        if direct.converged:
+            traj, failure = _newton(job, job.run(_first_costate(job.problem, direct)),
+                                    q0 + turn, opts)
+            why = f"{why}; warm start from collocation: {failure or 'converged'}"
+            traj = None if failure else traj
+        else:
+            why = f"{why}; collocation did not converge either ({direct.message})"
+        out.append((turn, traj, why, branch, cost + job.integrator.integrations - before))
+    return out
+
+
+def _first_costate(problem: Problem, result: PlanResult) -> float:
+    """The costate at the first point in increasing s of a result's path."""
+    costate = result.path.costate
+    return float(costate[-1] if problem.reversed else costate[0])
+
+
 def _unique(values: list[float]) -> list[float]:
     out: list[float] = []
     for v in values:
@@ -509,7 +552,7 @@ def _paper_search(job: _Solve, branch: float, opts: PaperOptions,
 
 def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions | None = None,
           fast: FastOptions | None = None, paper: PaperOptions | None = None,
-          dH_du_tol: float = DH_DU_TOL,
+          dH_du_tol: float = DH_DU_TOL, warm_start: bool = True,
           extremal_integrator: ExtremalIntegrator | None = None) -> PlanResult:
     """Solve ``problem`` by indirect shooting.
 
@@ -522,6 +565,9 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
     integrator, fast, paper : options dataclasses; defaults when None.
     dH_du_tol : float
         Bound on max |dH/du| along the returned path for it to count as converged.
+    warm_start : bool
+        Fast mode: when no winding converges, solve by collocation and shoot again from its
+        costates (the direct-then-indirect warm start of von Stryk and Bulirsch).
     extremal_integrator : ExtremalIntegrator, optional
         Reuse integrators already built for this formulation.
 
@@ -549,6 +595,9 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
             before = integ.integrations
             traj, why = _solve_winding(job, turn, opts)
             candidates.append((turn, traj, why, CLOSED_FORM, integ.integrations - before))
+        if warm_start and all(c[1] is None for c in candidates):
+            candidates = _collocation_warm_start(job, candidates, opts)
+            info["warm_start"] = "collocation"
     else:
         opts = paper or PaperOptions()
         tol = opts.epsilon

@@ -1,0 +1,441 @@
+"""Direct collocation of the same problem, solved with IPOPT.
+
+Transcription (as CasADi's direct_collocation example): N intervals of s, on each a
+Lagrange polynomial of degree d through the mesh state and d collocation points
+(Legendre-Gauss by default, or Radau). Decision variables: the state q at mesh and
+collocation points and the control p = dq/ds at collocation points. Constraints: the
+defects h p_kj - sum_r C_rj q_kr = 0, continuity to the next mesh point, and the two
+boundary conditions. Objective: the Gauss quadrature sum_kj B_j h L(s_kj, q_kj, p_kj) of
+the same running cost the shooting integrates.
+
+Costates: with IPOPT's Lagrangian f + lam_g' g, stationarity in p_kj gives
+B_j h dL/dp + h lam_g = 0, so lambda_kj = lam_g[kj] / B_j (shared/design/math.md).
+
+Quadrature tunnelling guard: after each solve the length of the continuous collocation
+path is recomputed with a much finer Gauss rule per interval; intervals whose recomputed
+length disagrees with the NLP's are split and the NLP is solved again (h-refinement), and
+a disagreement that persists ends as converged = False. The reported length is the
+recomputed one.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .errors import OptionError
+from .problem import Problem, batch
+from .result import Extremal, Path, PlanResult
+from .shooting import DH_DU_TOL
+
+SCHEMES = ("legendre", "radau")
+
+
+@dataclass(frozen=True)
+class CollocationOptions:
+    """Transcription and solver settings.
+
+    ``intervals`` N and ``degree`` d of the mesh; ``scheme`` "legendre" or "radau";
+    ``mesh`` "uniform" or "steep" (intervals denser where the terrain along the initial
+    guess is steep); IPOPT ``tol`` and ``max_iter``; ``quadrature_tol``, the relative
+    disagreement between the NLP's and the recomputed length allowed; at most
+    ``max_refinements`` rounds of splitting; ``windings`` as in the shooting.
+    """
+
+    intervals: int = 100
+    degree: int = 3
+    scheme: str = "legendre"
+    mesh: str = "uniform"
+    tol: float = 1e-12
+    max_iter: int = 3000
+    quadrature_tol: float = 1e-10
+    max_refinements: int = 4
+    windings: tuple[int, ...] = (-1, 0, 1)
+    verbose: bool = False
+
+    def __post_init__(self) -> None:
+        if self.intervals < 1:
+            raise OptionError(f"intervals must be >= 1, got {self.intervals}")
+        if not 1 <= self.degree <= 9:
+            raise OptionError(f"degree must be in 1..9, got {self.degree}")
+        if self.scheme not in SCHEMES:
+            raise OptionError(f"scheme must be one of {SCHEMES}, got {self.scheme!r}")
+        if self.mesh not in ("uniform", "steep"):
+            raise OptionError(f"mesh must be 'uniform' or 'steep', got {self.mesh!r}")
+        if not (self.tol > 0 and self.quadrature_tol > 0) or self.max_iter < 1 \
+                or self.max_refinements < 0:
+            raise OptionError("tol, quadrature_tol > 0, max_iter >= 1 and "
+                              "max_refinements >= 0 are required")
+
+
+@dataclass(frozen=True)
+class _Basis:
+    """Lagrange basis on [0, 1] through 0 and the collocation points."""
+
+    tau: np.ndarray        # 0 and the d collocation points
+    C: np.ndarray          # C[r, j]: derivative of basis r at point j
+    D: np.ndarray          # D[r]: basis r at 1
+    B: np.ndarray          # B[j]: quadrature weight of point j
+
+    @classmethod
+    def build(cls, degree: int, scheme: str) -> _Basis:
+        tau = np.r_[0.0, ca.collocation_points(degree, scheme)]
+        n = degree + 1
+        C, D, B = np.zeros((n, n)), np.zeros(n), np.zeros(n)
+        for r in range(n):
+            poly = np.poly1d([1.0])
+            for m in range(n):
+                if m != r:
+                    poly *= np.poly1d([1.0, -tau[m]]) / (tau[r] - tau[m])
+            D[r] = poly(1.0)
+            C[r] = np.polyder(poly)(tau)
+            B[r] = np.polyint(poly)(1.0)
+        return cls(tau, C, D, B)
+
+    def values(self, t: np.ndarray) -> np.ndarray:
+        """Basis values at t: shape (len(t), d + 1)."""
+        return np.column_stack([self._poly(r)(t) for r in range(len(self.tau))])
+
+    def derivatives(self, t: np.ndarray) -> np.ndarray:
+        return np.column_stack([np.polyder(self._poly(r))(t) for r in range(len(self.tau))])
+
+    def _poly(self, r: int) -> np.poly1d:
+        poly = np.poly1d([1.0])
+        for m in range(len(self.tau)):
+            if m != r:
+                poly *= np.poly1d([1.0, -self.tau[m]]) / (self.tau[r] - self.tau[m])
+        return poly
+
+
+class Transcription:
+    """The collocation NLP of one formulation for N intervals, built once and solved for any
+    start, goal, pole and mesh (all parameters of the NLP)."""
+
+    def __init__(self, problem: Problem, intervals: int, options: CollocationOptions) -> None:
+        self.formulation = problem.formulation
+        self.N, self.d = intervals, options.degree
+        self.basis = _Basis.build(options.degree, options.scheme)
+        self.options = options
+        self.solver = self._build()
+
+    def _build(self) -> ca.Function:
+        S, N, d, b = self.formulation.sym, self.N, self.d, self.basis
+        Qm, Qc, P = S.sym("Qm", N + 1), S.sym("Qc", d, N), S.sym("P", d, N)
+        par = S.sym("par", 6 + N)           # s0, s1, cp (2), q_start, q_goal, mesh fractions
+        s0, s1, cp, q_start, q_goal, frac = par[0], par[1], par[2:4], par[4], par[5], par[6:]
+        span = s1 - s0
+        edges = ca.vertcat(0, ca.cumsum(frac))
+        L = self.formulation.running_cost
+        J, defects, continuity = 0, [], []
+        for k in range(N):
+            h = span * frac[k]
+            q = ca.vertcat(Qm[k], Qc[:, k])
+            for j in range(1, d + 1):
+                s_kj = s0 + span * (edges[k] + frac[k] * b.tau[j])
+                slope = ca.dot(ca.DM(b.C[:, j]), q)
+                defects.append(h * P[j - 1, k] - slope)
+                J += b.B[j] * h * L(s_kj, Qc[j - 1, k], P[j - 1, k], cp)
+            continuity.append(Qm[k + 1] - ca.dot(ca.DM(b.D), q))
+        g = ca.vertcat(*defects, *continuity, Qm[0] - q_start, Qm[N] - q_goal)
+        x = ca.vertcat(Qm, ca.vec(Qc), ca.vec(P))
+        o = self.options
+        opts = {"ipopt.tol": o.tol, "ipopt.max_iter": o.max_iter,
+                "ipopt.print_level": 5 if o.verbose else 0, "print_time": o.verbose,
+                "ipopt.sb": "yes"}
+        return ca.nlpsol("collocation", "ipopt", {"x": x, "f": J, "g": g, "p": par}, opts)
+
+    def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        N, d = self.N, self.d
+        Qm = x[: N + 1]
+        Qc = x[N + 1: N + 1 + N * d].reshape(N, d)          # vec is column-major: (d, N)
+        P = x[N + 1 + N * d:].reshape(N, d)
+        return Qm, Qc, P
+
+    def pack(self, Qm: np.ndarray, Qc: np.ndarray, P: np.ndarray) -> np.ndarray:
+        return np.r_[Qm, Qc.ravel(), P.ravel()]
+
+
+@dataclass
+class _Solution:
+    """One solved NLP on one mesh, with its independent checks."""
+
+    edges: np.ndarray      # mesh in s (N + 1)
+    Qm: np.ndarray
+    Qc: np.ndarray
+    P: np.ndarray
+    lam: np.ndarray        # (N, d) costates at collocation points
+    objective: float
+    dense_length: np.ndarray   # recomputed length per interval
+    nlp_length: np.ndarray     # the NLP's quadrature per interval
+    status: str
+    success: bool
+    iterations: int
+
+
+class _Collocator:
+    """Solves one problem by collocation: caches transcriptions by N, refines meshes."""
+
+    def __init__(self, problem: Problem, options: CollocationOptions) -> None:
+        self.problem = problem
+        self.options = options
+        self._nlps: dict[int, Transcription] = {}
+        self.iterations = 0
+
+    def nlp(self, intervals: int) -> Transcription:
+        if intervals not in self._nlps:
+            self._nlps[intervals] = Transcription(self.problem, intervals, self.options)
+        return self._nlps[intervals]
+
+    def initial_mesh(self, turn: float) -> np.ndarray:
+        (s0, q0), (s1, _) = self.problem.forward
+        N = self.options.intervals
+        if self.options.mesh == "uniform":
+            return np.linspace(s0, s1, N + 1)
+        # Density 1 + |grad f| along the straight chart line, equidistributed.
+        s = np.linspace(s0, s1, 20 * N + 1)
+        x, y = self.problem.chart.to_world(s, q0 + turn * (s - s0) / (s1 - s0))
+        slope = np.linalg.norm(self.problem.formulation.terrain.gradient(x, y), axis=-1)
+        density = 1 + slope / max(np.mean(slope), 1e-12)
+        cum = np.r_[0, np.cumsum(0.5 * (density[1:] + density[:-1]) * np.diff(s))]
+        return np.interp(np.linspace(0, cum[-1], N + 1), cum, s)
+
+    def solve(self, edges: np.ndarray, guess: tuple[np.ndarray, np.ndarray, np.ndarray],
+              q_goal: float) -> _Solution:
+        nlp = self.nlp(len(edges) - 1)
+        (s0, q0), (s1, _) = self.problem.forward
+        frac = np.diff(edges) / (s1 - s0)
+        par = np.r_[s0, s1, self.problem.chart.params, q0, q_goal, frac]
+        out = nlp.solver(x0=nlp.pack(*guess), p=par, lbg=0, ubg=0)
+        stats = nlp.solver.stats()
+        self.iterations += int(stats.get("iter_count", 0))
+        x = np.asarray(out["x"]).ravel()
+        lam_g = np.asarray(out["lam_g"]).ravel()
+        Qm, Qc, P = nlp.unpack(x)
+        N, d, b = nlp.N, nlp.d, nlp.basis
+        lam = lam_g[: N * d].reshape(N, d) / b.B[1:]
+        nlp_length, dense = self._lengths(edges, Qm, Qc, P, b)
+        return _Solution(edges, Qm, Qc, P, lam, float(out["f"]), dense, nlp_length,
+                         str(stats.get("return_status", "unknown")),
+                         bool(stats.get("success", False)), int(stats.get("iter_count", 0)))
+
+    def _lengths(self, edges, Qm, Qc, P, b: _Basis) -> tuple[np.ndarray, np.ndarray]:
+        """Per interval: the NLP's quadrature of L, and L integrated along the interpolating
+        polynomial with a 24-point Gauss rule (its own slope, not the NLP's p)."""
+        form, cp = self.problem.formulation, self.problem.chart.params
+        N, h = len(edges) - 1, np.diff(edges)
+        s_c = edges[:-1, None] + h[:, None] * b.tau[None, 1:]
+        L_c = batch(form.running_cost, s=s_c.ravel(), q=Qc.ravel(), p=P.ravel(), cp=cp)["L"]
+        nlp_length = (L_c.reshape(N, -1) * b.B[1:]).sum(axis=1) * h
+        nodes, weights = np.polynomial.legendre.leggauss(24)
+        t = (nodes + 1) / 2
+        V, dV = b.values(t), b.derivatives(t)
+        coef = np.column_stack([Qm[:-1], Qc])                       # (N, d + 1)
+        q = coef @ V.T
+        p = coef @ dV.T / h[:, None]
+        s = edges[:-1, None] + h[:, None] * t[None, :]
+        L = batch(form.running_cost, s=s.ravel(), q=q.ravel(), p=p.ravel(), cp=cp)["L"]
+        dense = (L.reshape(N, -1) * weights / 2).sum(axis=1) * h
+        return nlp_length, dense
+
+    def refine(self, sol: _Solution) -> tuple[np.ndarray, tuple] | None:
+        """Split the intervals whose lengths disagree; None when none do."""
+        total = float(np.sum(sol.dense_length))
+        bad = np.abs(sol.dense_length - sol.nlp_length) > \
+            self.options.quadrature_tol * total / max(len(sol.nlp_length), 1) ** 0.5
+        if not np.any(bad):
+            return None
+        edges = sol.edges
+        mids = 0.5 * (edges[:-1] + edges[1:])[bad]
+        new_edges = np.sort(np.r_[edges, mids])
+        return new_edges, self.interpolate(sol, new_edges)
+
+    def interpolate(self, sol: _Solution, edges: np.ndarray) -> tuple:
+        """Initial guess on a new mesh from the polynomials of a solution."""
+        b = self.nlp(len(sol.edges) - 1).basis
+        h_new = np.diff(edges)
+        pts = np.r_[edges[:-1, None] + h_new[:, None] * b.tau[None, :]].ravel()
+        q, p = _evaluate(sol, b, pts)
+        q = q.reshape(len(edges) - 1, -1)
+        p = p.reshape(len(edges) - 1, -1)
+        Qm = np.r_[q[:, 0], sol.Qm[-1]]
+        return Qm, q[:, 1:], p[:, 1:]
+
+
+def _evaluate(sol: _Solution, b: _Basis, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """q(s) and dq/ds(s) of the piecewise polynomial of a solution."""
+    edges = sol.edges
+    k = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, len(edges) - 2)
+    h = np.diff(edges)[k]
+    t = (s - edges[k]) / h
+    coef = np.column_stack([sol.Qm[:-1], sol.Qc])[k]
+    q = np.einsum("ij,ij->i", coef, b.values(t))
+    p = np.einsum("ij,ij->i", coef, b.derivatives(t)) / h
+    return q, p
+
+
+def _straight_guess(problem: Problem, edges: np.ndarray, b: _Basis, turn: float) -> tuple:
+    (s0, q0), (s1, _) = problem.forward
+    slope = turn / (s1 - s0)
+    h = np.diff(edges)
+    s_c = edges[:-1, None] + h[:, None] * b.tau[None, 1:]
+    Qm = q0 + slope * (edges - s0)
+    return Qm, q0 + slope * (s_c - s0), np.full_like(s_c, slope)
+
+
+def _path_of(problem: Problem, sol: _Solution, b: _Basis) -> tuple[Path, dict]:
+    """Mesh and collocation points in order; costates at mesh points from the degree d - 1
+    polynomial through each interval's collocation costates; dH/du at collocation points
+    (NaN at mesh points, where the NLP has no control)."""
+    form, cp = problem.formulation, problem.chart.params
+    N, d = sol.Qc.shape
+    h = np.diff(sol.edges)
+    s = np.concatenate([np.r_[sol.edges[k], sol.edges[k] + h[k] * b.tau[1:]]
+                        for k in range(N)] + [sol.edges[-1:]])
+    q = np.concatenate([np.r_[sol.Qm[k], sol.Qc[k]] for k in range(N)] + [sol.Qm[-1:]])
+    is_colloc = np.concatenate([np.r_[False, np.ones(d, bool)] for _ in range(N)] + [[False]])
+    lam_mesh = np.r_[[_extrapolate(b.tau[1:], sol.lam[k], 0.0) for k in range(N)],
+                     _extrapolate(b.tau[1:], sol.lam[-1], 1.0)]
+    lam = np.concatenate([np.r_[lam_mesh[k], sol.lam[k]] for k in range(N)] + [lam_mesh[-1:]])
+    dH = np.full(s.shape, np.nan)
+    dH[is_colloc] = batch(form.stationarity, s=s[is_colloc], q=sol.Qc.ravel(),
+                          p=sol.P.ravel(), lam=sol.lam.ravel(), cp=cp)["dH_du"]
+    _, slope = _evaluate(sol, b, s)
+    slope[is_colloc] = sol.P.ravel()
+    world = batch(_world_function(form), s=s, q=q, p=slope, cp=cp)
+    order = slice(None, None, -1) if problem.reversed else slice(None)
+    u = world["u"] + (np.pi if problem.reversed else 0.0)
+    along = np.r_[0, np.cumsum(np.sqrt(np.diff(world["x"]) ** 2 + np.diff(world["y"]) ** 2
+                                       + np.diff(world["z"]) ** 2))]
+    extra = {"collocation_point": is_colloc[order].astype(float),
+             "polyline_length": along[order] if not problem.reversed else along[-1] - along[::-1]}
+    path = Path(s[order], q[order], world["x"][order], world["y"][order], world["z"][order],
+                lam[order], np.mod(u + np.pi, 2 * np.pi)[order] - np.pi, dH[order], extra)
+    return path, {"max_abs_dH_du": float(np.nanmax(np.abs(dH)))}
+
+
+def _world_function(form) -> ca.Function:
+    S = form.sym
+    s, q, p, cp = S.sym("s"), S.sym("q"), S.sym("p"), S.sym("cp", 2)
+    x, y = form.chart.world(s, q, cp)
+    return ca.Function("world", [s, q, p, cp],
+                       [x, y, form.terrain.function(x, y), form.chart.heading(s, q, p)],
+                       ["s", "q", "p", "cp"], ["x", "y", "z", "u"])
+
+
+def _extrapolate(nodes: np.ndarray, values: np.ndarray, at: float) -> float:
+    """The interpolating polynomial through (nodes, values) evaluated at ``at``."""
+    if len(nodes) == 1:
+        return float(values[0])
+    return float(np.polyval(np.polyfit(nodes, values, len(nodes) - 1), at))
+
+
+def collocate(problem: Problem, options: CollocationOptions | None = None, *,
+              guess: Path | None = None, turns: list[float] | None = None,
+              dH_du_tol: float = DH_DU_TOL) -> PlanResult:
+    """Solve ``problem`` by direct collocation with IPOPT.
+
+    Parameters
+    ----------
+    problem : Problem
+    options : CollocationOptions
+    guess : Path, optional
+        An initial path (for example a shooting result); without it the straight chart
+        line of each winding is the initial guess.
+    turns : list of float, optional
+        The changes of state to solve for, instead of the windings of ``options``.
+    dH_du_tol : float
+        Bound on max |dH/du| at the collocation points for converged = True.
+
+    Returns
+    -------
+    PlanResult
+        ``method`` "collocation", ``mode`` the scheme, ``iterations`` the IPOPT iterations
+        of every solve, ``info`` with ``intervals``, ``degree`` and the quadrature check.
+    """
+    options = options or CollocationOptions()
+    job = _Collocator(problem, options)
+    t_start = time.perf_counter()
+    if guess is not None:
+        turns = [_turn_of(problem, guess)]
+    elif turns is None:
+        turns = problem.turns(options.windings)
+    found = []
+    for turn in turns:
+        edges = job.initial_mesh(turn)
+        b = job.nlp(len(edges) - 1).basis
+        start = _guess_from_path(problem, guess, edges, b) if guess is not None else \
+            _straight_guess(problem, edges, b, turn)
+        (_, q0), _ = problem.forward
+        sol = job.solve(edges, start, q0 + turn)
+        refinements = 0
+        while sol.success and refinements < options.max_refinements:
+            refined = job.refine(sol)
+            if refined is None:
+                break
+            refinements += 1
+            sol = job.solve(refined[0], refined[1], q0 + turn)
+        found.append((turn, sol, refinements))
+    elapsed = time.perf_counter() - t_start
+    return _assemble(problem, job, found, elapsed, options, dH_du_tol)
+
+
+def _turn_of(problem: Problem, path: Path) -> float:
+    state = path.state[::-1] if problem.reversed else path.state
+    return float(state[-1] - state[0])
+
+
+def _guess_from_path(problem: Problem, path: Path, edges: np.ndarray, b: _Basis) -> tuple:
+    s, q = (path.s[::-1], path.state[::-1]) if problem.reversed else (path.s, path.state)
+    h = np.diff(edges)
+    s_c = edges[:-1, None] + h[:, None] * b.tau[None, 1:]
+    slope = np.gradient(q, s)
+    return np.interp(edges, s, q), np.interp(s_c, s, q), np.interp(s_c, s, slope)
+
+
+def _assemble(problem: Problem, job: _Collocator, found, elapsed: float,
+              options: CollocationOptions, dH_du_tol: float) -> PlanResult:
+    extremals, candidates = [], []
+    b = _Basis.build(options.degree, options.scheme)
+    for turn, sol, refinements in found:
+        path, checks = _path_of(problem, sol, b)
+        length = float(np.sum(sol.dense_length))
+        quad_err = abs(length - sol.objective) / length
+        miss = abs(sol.Qm[-1] - (problem.forward[0][1] + turn))
+        ok, message = _verify(problem, sol, path, quad_err, checks["max_abs_dH_du"],
+                              options, dH_du_tol, refinements)
+        extremals.append(Extremal(turn, length, float(path.costate[0]), ok, message))
+        candidates.append((ok, length, turn, path, sol, quad_err, miss, checks, message,
+                           refinements))
+    ok, length, turn, path, sol, quad_err, miss, checks, message, refinements = min(
+        candidates, key=lambda c: (not c[0], c[1]))
+    return PlanResult(
+        "collocation", problem.chart.name, options.scheme, ok, message, length=length,
+        lambda0=float(path.costate[0]), max_abs_dH_du=checks["max_abs_dH_du"],
+        terminal_miss=miss, iterations=job.iterations, integrations=0, solve_time_s=elapsed,
+        extremals=extremals, path=path,
+        info={"intervals": len(sol.edges) - 1, "degree": options.degree, "turn": turn,
+              "nlp_objective": sol.objective, "quadrature_rel_error": quad_err,
+              "refinements": refinements, "ipopt_status": sol.status})
+
+
+def _verify(problem: Problem, sol: _Solution, path: Path, quad_err: float, max_dH: float,
+            options: CollocationOptions, dH_du_tol: float, refinements: int) -> tuple[bool, str]:
+    if not sol.success:
+        return False, f"IPOPT: {sol.status}"
+    inside = problem.formulation.terrain.contains(path.x, path.y, tol=1e-9)
+    if not np.all(inside):
+        k = int(np.argmin(inside))
+        return False, (f"the path leaves the terrain domain at (x, y) = "
+                       f"({path.x[k]:.6g}, {path.y[k]:.6g})")
+    if quad_err > options.quadrature_tol:
+        return False, (f"the NLP's quadrature disagrees with the recomputed path length by "
+                       f"{quad_err:.2e} relative after {refinements} refinements "
+                       f"(quadrature tunnelling)")
+    if not max_dH <= dH_du_tol:
+        return False, f"max |dH/du| = {max_dH:.3g} exceeds {dH_du_tol:.3g}"
+    return True, (f"converged: IPOPT {sol.status}, quadrature check {quad_err:.1e}, "
+                  f"max |dH/du| {max_dH:.2e}")
+

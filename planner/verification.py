@@ -1,0 +1,53 @@
+"""Independent checks of results: the shooting and collocation cross-check."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .collocation import CollocationOptions, collocate
+from .problem import Problem, wrap_angle
+from .result import PlanResult
+from .shooting import ExtremalIntegrator, FastOptions, IntegratorOptions, shoot
+
+
+def compare(problem: Problem, shooting: PlanResult, collocation: PlanResult) -> dict[str, float]:
+    """Differences between a shooting and a collocation result of ``problem``. The costate
+    difference is taken at every collocation point, with the shooting's costate integrated
+    to exactly those points (no interpolation error)."""
+    out = {"length_rel_diff": math.nan, "lambda0_diff": math.nan,
+           "max_abs_costate_diff": math.nan,
+           "max_abs_dH_du_shooting": shooting.max_abs_dH_du,
+           "max_abs_dH_du_collocation": collocation.max_abs_dH_du}
+    if shooting.path is None or collocation.path is None:
+        return out
+    colloc = collocation.path.extra["collocation_point"] > 0
+    first = shooting.path.costate[-1] if problem.reversed else shooting.path.costate[0]
+    along = ExtremalIntegrator(problem.formulation, IntegratorOptions()).costate_at(
+        problem, float(first), collocation.path.s[colloc])
+    out.update(length_rel_diff=abs(shooting.length - collocation.length) / shooting.length,
+               lambda0_diff=abs(shooting.lambda0 - collocation.lambda0),
+               max_abs_costate_diff=float(np.max(np.abs(along
+                                                        - collocation.path.costate[colloc]))))
+    return out
+
+
+def cross_check(problem: Problem, *, collocation: CollocationOptions | None = None,
+                integrator: IntegratorOptions | None = None,
+                fast: FastOptions | None = None) -> tuple[PlanResult, PlanResult, dict]:
+    """Collocation first, then shooting warm-started from its costate on its winding
+    (von Stryk and Bulirsch 1992); returns (shooting, collocation, comparison)."""
+    direct = collocate(problem, collocation)
+    fast = fast or FastOptions()
+    if direct.path is not None and math.isfinite(direct.lambda0):
+        (_, q0), (_, q1) = problem.forward
+        winding = 0
+        if problem.chart.period:
+            winding = round((direct.info["turn"] - float(wrap_angle(q1 - q0))) / (2 * np.pi))
+        costate = direct.path.costate
+        first = float(costate[-1] if problem.reversed else costate[0])
+        fast = FastOptions(tol=fast.tol, max_iter=fast.max_iter, scan_points=fast.scan_points,
+                           windings=(winding,), initial_costate=first)
+    indirect = shoot(problem, integrator=integrator, fast=fast)
+    return indirect, direct, compare(problem, indirect, direct)

@@ -1,0 +1,121 @@
+"""Direct collocation against Clairaut's geodesics, its order, its tunnelling guard, and the
+cross-check with shooting."""
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+from conftest import PAPER_CASES, polar_point
+
+from planner.charts import PolarChart
+from planner.clairaut import geodesic
+from planner.collocation import CollocationOptions, collocate
+from planner.problem import Formulation, Problem
+from planner.scenarios import horseshoe
+from planner.shooting import FastOptions, shoot
+from planner.terrain import from_function
+from planner.verification import cross_check
+
+
+@pytest.mark.parametrize("case", PAPER_CASES, ids=lambda c: f"{c[0]}->{c[1]}")
+def test_collocation_matches_clairaut_and_shooting(case, paraboloid_polar):
+    start, goal = (polar_point(p) for p in case)
+    problem = Problem(paraboloid_polar, start, goal)
+    shooting, direct, comparison = cross_check(problem)
+    assert direct.converged, direct.message
+    assert direct.info["intervals"] == 100 and direct.info["degree"] == 3
+    ref = geodesic(lambda r: 2 * r, start[0], goal[0], direct.info["turn"])
+    assert abs(direct.length - ref.length) / ref.length <= 1e-8
+    colloc = direct.path.extra["collocation_point"] > 0
+    assert np.max(np.abs(direct.path.costate[colloc] + ref.c)) <= 1e-6
+    assert direct.max_abs_dH_du <= 1e-8
+    assert shooting.converged
+    assert comparison["length_rel_diff"] <= 1e-8
+    assert comparison["max_abs_costate_diff"] <= 1e-6
+    assert comparison["lambda0_diff"] <= 1e-6
+    # The warm-started shooting needs no search: a Newton step or two from the costate.
+    assert shooting.integrations <= 6
+
+
+def test_costate_sign_and_scale_from_multipliers(paraboloid_polar):
+    # lambda = lam_g / B_j with IPOPT's f + lam_g' g; a wrong sign or a missing 1/B_j
+    # would break -c (which is not symmetric in sign here) by far more than 1e-6.
+    start, goal = polar_point((5, 45)), polar_point((25, 270))
+    direct = collocate(Problem(paraboloid_polar, start, goal))
+    ref = geodesic(lambda r: 2 * r, 5, 25, direct.info["turn"])
+    assert ref.c < -0.5
+    assert direct.lambda0 == pytest.approx(-ref.c, abs=1e-6)
+
+
+def hill_problem():
+    terrain = from_function(
+        lambda x, y: 0.1 * (x**2 + y**2) + 3 * ca.exp(-((x - 4) ** 2 + (y - 3) ** 2) / 4),
+        (-30, 30, -30, 30), name="bowl_hill")
+    return Problem(Formulation(terrain, PolarChart()), (2.0, 0.0), (10.0, math.radians(60)))
+
+
+def test_convergence_order_at_least_2d_minus_1():
+    problem = hill_problem()
+    reference = shoot(problem)
+    assert reference.converged
+    Ns = np.array([20, 40, 80, 160])
+    errors = []
+    for N in Ns:
+        direct = collocate(problem, CollocationOptions(intervals=int(N), windings=(0,),
+                                                       max_refinements=0))
+        errors.append(abs(direct.length - reference.length) / reference.length)
+    order = -np.polyfit(np.log(Ns), np.log(errors), 1)[0]
+    assert order >= 2 * 3 - 1, (order, errors)
+    assert errors[-1] < 1e-10
+
+
+def test_radau_option(paraboloid_polar):
+    start, goal = polar_point((1, 0)), polar_point((21.5, 45))
+    direct = collocate(Problem(paraboloid_polar, start, goal),
+                       CollocationOptions(scheme="radau", windings=(0,)))
+    assert direct.converged and direct.mode == "radau"
+    ref = geodesic(lambda r: 2 * r, 1, 21.5, math.radians(45))
+    assert abs(direct.length - ref.length) / ref.length <= 1e-8
+
+
+@pytest.fixture(scope="module")
+def horseshoe_problem():
+    return Problem(Formulation(horseshoe(), PolarChart()), (1.0, 0.0), (21.5, math.radians(45)))
+
+
+def test_horseshoe_collocation_then_warm_started_shooting(horseshoe_problem):
+    shooting, direct, comparison = cross_check(
+        horseshoe_problem, collocation=CollocationOptions(windings=(0,)))
+    assert direct.converged, direct.message
+    assert np.max(direct.path.z) < 0.2 * 20                  # out through the opening
+    assert shooting.converged and shooting.max_abs_dH_du <= 1e-8
+    assert comparison["length_rel_diff"] <= 1e-7
+
+
+def test_tunnelling_guard_refines_or_reports(horseshoe_problem):
+    coarse = CollocationOptions(intervals=20, windings=(0,), max_refinements=0)
+    flagged = collocate(horseshoe_problem, coarse)
+    assert not flagged.converged and "tunnelling" in flagged.message
+    assert flagged.info["quadrature_rel_error"] > 1e-8
+    # The reported length is the recomputed one, not the NLP objective.
+    assert flagged.length != flagged.info["nlp_objective"]
+    refined = collocate(horseshoe_problem, CollocationOptions(intervals=20, windings=(0,)))
+    assert refined.converged, refined.message
+    assert refined.info["refinements"] >= 1 and refined.info["intervals"] > 20
+    fine = shoot(horseshoe_problem, fast=FastOptions(windings=(0,)))
+    assert refined.length == pytest.approx(fine.length, rel=1e-8)
+
+
+def test_ipopt_failure_is_not_converged(horseshoe_problem):
+    result = collocate(horseshoe_problem, CollocationOptions(max_iter=2, windings=(0,)))
+    assert not result.converged
+    assert result.message == "IPOPT: Maximum_Iterations_Exceeded"
+
+
+def test_fast_shooting_falls_back_to_collocation(horseshoe_problem):
+    crippled = FastOptions(max_iter=2, scan_points=2, windings=(0,))
+    alone = shoot(horseshoe_problem, fast=crippled, warm_start=False)
+    assert not alone.converged
+    helped = shoot(horseshoe_problem, fast=crippled)
+    assert helped.converged and helped.info["warm_start"] == "collocation"
