@@ -99,3 +99,33 @@ def test_readme_python_example_runs():
     namespace: dict = {}
     exec(compile(blocks[0], "README.md", "exec"), namespace)
     assert namespace["result"].converged
+
+
+def test_method_both_writes_both_results_and_the_comparison(capsys):
+    rc = main(["plan", "--terrain", "paraboloid", "--start", "5,45", "--goal", "25,270",
+               "--method", "both", "--json", "-"])
+    data = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    assert set(data) == {"shooting", "collocation", "comparison"}
+    assert data["collocation"]["method"] == "collocation"
+    assert data["collocation"]["intervals"] == 100 and data["collocation"]["degree"] == 3
+    assert CONTRACT <= set(data["collocation"]) and CONTRACT <= set(data["shooting"])
+    assert set(data["comparison"]) == {"length_rel_diff", "lambda0_diff",
+                                       "max_abs_costate_diff", "max_abs_dH_du_shooting",
+                                       "max_abs_dH_du_collocation"}
+    assert data["comparison"]["length_rel_diff"] < 1e-8
+
+
+def test_method_collocation_reports_ipopt_iterations(capsys):
+    rc = main(["plan", "--terrain", "paraboloid", "--start", "1,0", "--goal", "21.5,45",
+               "--method", "collocation", "--intervals", "40", "--json", "-"])
+    data = json.loads(capsys.readouterr().out)
+    assert rc == 0 and data["method"] == "collocation" and data["iterations"] > 0
+    assert data["intervals"] >= 40 and data["integrations"] == 0
+
+
+def test_bad_collocation_options_are_user_errors():
+    result = run_cli("plan", "--terrain", "paraboloid", "--start", "1,0", "--goal", "21.5,45",
+                     "--method", "collocation", "--degree", "12")
+    assert result.returncode == 2 and "degree" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
