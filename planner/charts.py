@@ -44,6 +44,11 @@ class PolarChart:
         """World heading u of the direction of increasing r: tan(u - theta) = r p (eq. 20)."""
         return q + ca.atan(s * p)
 
+    @staticmethod
+    def slope(s, q, u):
+        """p = dtheta/dr of the heading u (eq. 20)."""
+        return ca.tan(u - q) / s
+
     def to_world(self, s, q) -> tuple[np.ndarray, np.ndarray]:
         s, q = np.asarray(s, float), np.asarray(q, float)
         return self.pole[0] + s * np.cos(q), self.pole[1] + s * np.sin(q)
@@ -84,6 +89,11 @@ class CartesianChart:
     def heading(s, q, p):
         """World heading u of the direction of increasing x: tan u = p (eq. 8)."""
         return ca.atan(p)
+
+    @staticmethod
+    def slope(s, q, u):
+        """p = dy/dx of the heading u (eq. 8)."""
+        return ca.tan(u)
 
     @staticmethod
     def to_world(s, q) -> tuple[np.ndarray, np.ndarray]:

@@ -133,6 +133,22 @@ class Formulation:
                            ["s", "q", "p", "lam", "cp"], ["dH_du"])
 
     @cached_property
+    def legendre_clebsch(self) -> ca.Function:
+        """H_uu(s, q, p, lam, cp): the second derivative of H in the heading u at the heading
+        of slope p (the Legendre-Clebsch condition asks H_uu > 0)."""
+        e = self._symbols
+        s, q, p, lam, cp = e["s"], e["q"], e["p"], e["lam"], e["cp"]
+        # u = heading(p): d2H/du2 = H_pp / u'^2 - H_p u'' / u'^3 (derivatives in p).
+        u = self.chart.heading(s, q, p)
+        du = ca.jacobian(u, p)
+        d2u = ca.jacobian(du, p)
+        H = e["L"] + lam * p
+        H_p = ca.jacobian(H, p)
+        H_uu = ca.jacobian(H_p, p) / du**2 - H_p * d2u / du**3
+        return ca.Function("legendre_clebsch", [s, q, p, lam, cp], [H_uu],
+                           ["s", "q", "p", "lam", "cp"], ["H_uu"])
+
+    @cached_property
     def path_quantities(self) -> ca.Function:
         """Everything reported per path point, from (s, q, lam, cp, branch): world x, y, z,
         control p, heading u, dH/du, the paper quadratic's residual, the band margin."""
@@ -144,10 +160,11 @@ class Formulation:
         return ca.Function("path_quantities", [s, q, lam, cp, e["branch"]],
                            [x, y, z, p, self.chart.heading(s, q, p),
                             self.stationarity(s, q, p, lam, cp),
+                            self.legendre_clebsch(s, q, p, lam, cp),
                             ca.substitute(e["quad"], e["p"], p), e["margin"]],
                            ["s", "q", "lam", "cp", "branch"],
-                           ["x", "y", "z", "p", "heading", "dH_du", "quadratic_residual",
-                            "margin"])
+                           ["x", "y", "z", "p", "heading", "dH_du", "H_uu",
+                            "quadratic_residual", "margin"])
 
     def evaluate_path(self, s: np.ndarray, q: np.ndarray, lam: np.ndarray, cp: np.ndarray,
                       branch: float = CLOSED_FORM) -> dict[str, np.ndarray]:

@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import TerrainError
-from .terrain import BUILTIN, UNBOUNDED, Terrain, bspline_terrain, fit_bspline, from_function
+from .scenarios import SCENARIOS, scenario_terrain
+from .terrain import UNBOUNDED, Terrain, bspline_terrain, fit_bspline, from_function
 
 
 @dataclass(frozen=True)
@@ -154,18 +155,19 @@ def grid_terrain(grid: Grid, *, knot_spacing: int = 2, mobility_height: float = 
 
 
 def load_terrain(spec: str, *, knot_spacing: int = 2, mobility_height: float = 100.0) -> Terrain:
-    """A terrain from a specification: a built-in name (``paraboloid``), a grid file
-    (``FILE.npz``, ``FILE.asc``) or ``FILE.py:FUNC``, a Python function f(x, y) written with
-    casadi operations (its module may define ``DOMAIN = (xmin, xmax, ymin, ymax)``)."""
-    if spec in BUILTIN:
-        return BUILTIN[spec]()
+    """A terrain from a specification: a scenario name (``paraboloid``, ``horseshoe``, ...,
+    or ``NAME:bspline`` for its B-spline fit), a grid file (``FILE.npz``, ``FILE.asc``) or
+    ``FILE.py:FUNC``, a Python function f(x, y) written with casadi operations (its module
+    may define ``DOMAIN = (xmin, xmax, ymin, ymax)``)."""
+    if spec.partition(":")[0] in SCENARIOS:
+        return scenario_terrain(spec)
     if ".py:" in spec:
         return _python_terrain(*spec.rsplit(":", 1))
     if spec.lower().endswith((".npz", ".asc")):
         return grid_terrain(read_grid(spec), knot_spacing=knot_spacing,
                             mobility_height=mobility_height, name=Path(spec).stem)
-    raise TerrainError(f"unknown terrain {spec!r}: expected one of {sorted(BUILTIN)}, "
-                       f"FILE.npz, FILE.asc or FILE.py:FUNC")
+    raise TerrainError(f"unknown terrain {spec!r}: expected one of {sorted(SCENARIOS)} "
+                       f"(or NAME:bspline), FILE.npz, FILE.asc or FILE.py:FUNC")
 
 
 def _python_terrain(file: str, func: str) -> Terrain:

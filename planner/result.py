@@ -52,11 +52,14 @@ class Extremal:
     converged: bool
     message: str = ""
     integrations: int = 0
+    conjugate_point: float | None = None
 
     def to_dict(self, angular: bool) -> dict[str, Any]:
         out = {"length": _float(self.length), "lambda0": _float(self.lambda0),
                "converged": self.converged, "message": self.message,
-               "integrations": int(self.integrations)}
+               "integrations": int(self.integrations),
+               "conjugate_point": None if self.conjugate_point is None
+               else _float(self.conjugate_point)}
         if angular:
             return {"turn_deg": _float(math.degrees(self.turn)), **out}
         return {"turn": _float(self.turn), **out}

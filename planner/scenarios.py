@@ -1,24 +1,34 @@
-"""Synthetic terrains of the paper's experiments, reconstructed (the paper gives no formulas;
-these definitions are the project's)."""
+"""The paper's experiments as named scenarios: terrains and cases.
+
+The paper gives no formulas for its synthetic terrains; the definitions here are the
+project's reconstructions (figures 9, 12 to 23). Lengths are in the units of x and y.
+Every scenario also exists as a least-squares bicubic B-spline fitted to its samples
+(``NAME:bspline``), which runs the paper's terrain pipeline end to end.
+"""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
 import casadi as ca
+import numpy as np
 
-from .terrain import Terrain, from_function
+from .errors import TerrainError
+from .terrain import Terrain, from_function, paraboloid, sample, sampled_terrain, with_mobility
 
-#: The horseshoe of the paper's figures 9 and 17 to 20: a ring ridge of height H, radius R
-#: and width w with an opening of angular scale sigma facing theta = 0.
+#: Horseshoe parameters (figures 9 and 17 to 20).
 HORSESHOE = dict(H=20.0, R=5.5, w=1.0, sigma=0.5)
 
 
 def horseshoe(H: float = HORSESHOE["H"], R: float = HORSESHOE["R"], w: float = HORSESHOE["w"],
               sigma: float = HORSESHOE["sigma"], half_width: float = 40.0) -> Terrain:
-    """z = H exp(-((rho - R)/w)^2) (1 - exp(-(2 - 2 x/rho)/sigma^2)).
+    """A ring ridge with an opening facing theta = 0:
+    z = H exp(-((rho - R)/w)^2) (1 - exp(-(2 - 2 x/rho)/sigma^2)).
 
-    2 - 2 x/rho = 2 (1 - cos theta) is written as (y^2 / rho^2) * 2 / (1 + cos theta) away
-    from the origin; at rho = 0, where the ring factor vanishes, the opening factor is taken
-    as its value on the positive x axis (0), so the function is finite everywhere.
+    At rho = 0, where the ring factor vanishes, 1 - x/rho is taken as 0, so that the
+    function is finite everywhere (a grid through the origin samples no NaN).
     """
     def f(x, y):
         rho2 = x**2 + y**2
@@ -27,5 +37,113 @@ def horseshoe(H: float = HORSESHOE["H"], R: float = HORSESHOE["R"], w: float = H
         ring = H * ca.exp(-((rho - R) / w) ** 2)
         return ring * (1 - ca.exp(-2 * one_minus_cos / sigma**2))
 
-    w_ = half_width
-    return from_function(f, (-w_, w_, -w_, w_), name="horseshoe")
+    return from_function(f, (-half_width, half_width, -half_width, half_width),
+                         name="horseshoe")
+
+
+def _bump(x, y, cx: float, cy: float, radius: float):
+    """1 / (1 + (d^2 / rho^2)^4): about 1 inside a disc, falling off sharply outside."""
+    d2 = (x - cx) ** 2 + (y - cy) ** 2
+    return 1 / (1 + (d2 / radius**2) ** 4)
+
+
+#: The three intractable discs of figure 21: (centre x, centre y, radius).
+FORBIDDEN_DISCS = ((2.5, 12.0, 3.0), (-1.0, 20.0, 3.5), (3.5, 25.0, 3.0))
+
+
+def forbidden_mobility(x, y):
+    """mu = 1 - prod_i (1 - b_i) over the discs: ~1 inside any disc, ~0 far from all."""
+    free = 1
+    for cx, cy, radius in FORBIDDEN_DISCS:
+        free = free * (1 - _bump(x, y, cx, cy, radius))
+    return 1 - free
+
+
+def forbidden(height: float = 100.0, half_width: float = 45.0) -> Terrain:
+    """A gentle bowl 0.01 (x^2 + y^2) with the discs absorbed as ``height * mu`` (fig. 21)."""
+    bowl = from_function(lambda x, y: 0.01 * (x**2 + y**2),
+                         (-half_width, half_width, -half_width, half_width), name="bowl")
+    return with_mobility(bowl, forbidden_mobility, height, name="forbidden")
+
+
+#: Haro and Torres (2006) obstacle sets, as the paper placed them (figs. 22 and 23).
+HARO_OBSTACLES = {
+    "haro-1": ((25.0, 0.0, 5.0),),
+    "haro-2": ((25.0, 9.0, 5.0),),
+    "haro-3": ((25.0, 4.5, 5.0), (25.0, -4.5, 5.0)),
+}
+
+
+def haro(case: str, height: float = 50.0) -> Terrain:
+    """Flat ground with obstacles z = height / (1 + (d^2/rho^2)^4)."""
+    obstacles = HARO_OBSTACLES[case]
+
+    def f(x, y):
+        return sum(height * _bump(x, y, cx, cy, r) for cx, cy, r in obstacles)
+
+    return from_function(f, (-5.0, 60.0, -30.0, 30.0), name=case)
+
+
+@dataclass(frozen=True)
+class Case:
+    """One planning case: polar start and goal (r, theta in degrees) about the origin."""
+
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    figure: str = ""
+
+    @property
+    def start_rad(self) -> tuple[float, float]:
+        return (self.start[0], math.radians(self.start[1]))
+
+    @property
+    def goal_rad(self) -> tuple[float, float]:
+        return (self.goal[0], math.radians(self.goal[1]))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    build: Callable[[], Terrain]
+    cases: tuple[Case, ...]
+    description: str
+    extra_cases: tuple[Case, ...] = field(default=())
+
+
+SCENARIOS: dict[str, Scenario] = {
+    "paraboloid": Scenario(
+        "paraboloid", paraboloid,
+        (Case((1, 0), (21.5, 45), "12"), Case((1, 0), (21.5, 90), "13"),
+         Case((1, 180), (21, 180), "14"), Case((5, 45), (25, 270), "16")),
+        "z = x^2 + y^2; the cartesian figure 6 case is (0, 0) -> (20, 20)"),
+    "horseshoe": Scenario(
+        "horseshoe", horseshoe,
+        (Case((1, 0), (21.5, 45), "17"), Case((1, 0), (21.5, 90), "18"),
+         Case((1, 0), (21.5, 135), "19"), Case((3, 0), (22.5, 315), "20")),
+        "ring ridge H=20, R=5.5, w=1 with an opening of sigma=0.5 facing theta = 0",
+        tuple(Case((r, 0), (33, 180), "9") for r in range(1, 12))),
+    "forbidden": Scenario(
+        "forbidden", forbidden,
+        (Case((5, 45), (31, 100), "21 (variant)"), Case((5, 45), (31, 180), "21")),
+        "bowl 0.01 r^2 plus three intractable discs absorbed with height 100"),
+    **{name: Scenario(name, (lambda n=name: haro(n)), (Case((5, 0), (45, 0), "22/23"),),
+                      f"flat ground, obstacles {HARO_OBSTACLES[name]} (x, y, radius), "
+                      f"height 50")
+       for name in HARO_OBSTACLES},
+}
+
+
+def scenario_terrain(spec: str, *, samples: int = 161) -> Terrain:
+    """The terrain of ``NAME`` or ``NAME:bspline`` (a least-squares bicubic B-spline fitted
+    to ``samples`` x ``samples`` samples over the scenario's domain)."""
+    name, _, variant = spec.partition(":")
+    if name not in SCENARIOS:
+        raise TerrainError(f"unknown scenario {name!r}: expected one of {sorted(SCENARIOS)}")
+    terrain = SCENARIOS[name].build()
+    if not variant:
+        return terrain
+    if variant != "bspline":
+        raise TerrainError(f"unknown terrain variant {variant!r}: expected NAME:bspline")
+    xmin, xmax, ymin, ymax = terrain.domain
+    x, y = np.linspace(xmin, xmax, samples), np.linspace(ymin, ymax, samples)
+    return sampled_terrain(x, y, sample(terrain, x, y), knot_spacing=1, name=spec)

@@ -418,6 +418,39 @@ def _solve_winding(job: _Solve, turn: float, opts: FastOptions) -> tuple[Traject
     return None, "; ".join(dict.fromkeys(reasons))
 
 
+def _all_roots(job: _Solve, turn: float, opts: FastOptions) -> list[Trajectory]:
+    """Every extremal of a winding that the band scan brackets (one per sign change)."""
+    (_, q0), _ = job.problem.forward
+    target = q0 + turn
+    feasible = [t for t in job.scan if t.feasible]
+    found = []
+    for a, b in zip(feasible, feasible[1:], strict=False):
+        if (a.q_end - target) * (b.q_end - target) < 0:
+            seed = min((a, b), key=lambda t: abs(t.q_end - target))
+            traj, why = _newton(job, job.run(seed.lam0), target, opts, bracket=(a, b))
+            if not why:
+                found.append(traj)
+    return found
+
+
+def conjugate_point(traj: Trajectory) -> float | None:
+    """The first s after the start where d q / d lambda0 vanishes (a point conjugate to the
+    first point: the Jacobi condition fails, the extremal is not a minimum), or None."""
+    S = traj.dq_dlam0
+    if S is None:
+        return None
+    nonzero = np.nonzero(S[1:])[0]
+    if nonzero.size == 0:
+        return None
+    first = int(nonzero[0]) + 1
+    crossed = np.nonzero(np.sign(S[first + 1:]) == -np.sign(S[first]))[0]
+    if crossed.size == 0:
+        return None
+    k = int(crossed[0]) + first + 1
+    a, b = S[k - 1], S[k]
+    return float(traj.s[k - 1] + (traj.s[k] - traj.s[k - 1]) * a / (a - b))
+
+
 def _edge_brackets(job: _Solve, feasible: list[Trajectory], target: float,
                    refinements: int = 14) -> list[tuple[Trajectory, Trajectory]]:
     """Extremals that start nearly tangent to the level line of s sit between the outermost
@@ -435,6 +468,29 @@ def _edge_brackets(job: _Solve, feasible: list[Trajectory], target: float,
             return [tuple(sorted((prev, t), key=lambda v: v.lam0))]
         prev = t
     return []
+
+
+def _needs_second_order_search(candidates: list) -> bool:
+    """True when the shortest extremal found has a conjugate point (a saddle, as the
+    straight-line guess gives on symmetric obstacles)."""
+    found = [c for c in candidates if c[1] is not None]
+    if not found:
+        return False
+    return conjugate_point(min(found, key=lambda c: c[1].length[-1])[1]) is not None
+
+
+def _second_order_search(job: _Solve, candidates: list, opts: FastOptions) -> list:
+    """The other extremals of every winding, from the band scan's brackets."""
+    known = [c[1].lam0 for c in candidates if c[1] is not None]
+    extra = []
+    for turn in dict.fromkeys(c[0] for c in candidates):
+        before = job.integrator.integrations
+        for traj in _all_roots(job, turn, opts):
+            if all(abs(traj.lam0 - lam) > 1e-8 * max(1.0, abs(lam)) for lam in known):
+                known.append(traj.lam0)
+                extra.append((turn, traj, "", CLOSED_FORM,
+                              job.integrator.integrations - before))
+    return extra
 
 
 def _collocation_warm_start(job: _Solve, candidates: list, opts: FastOptions) -> list:
@@ -598,6 +654,9 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
         if warm_start and all(c[1] is None for c in candidates):
             candidates = _collocation_warm_start(job, candidates, opts)
             info["warm_start"] = "collocation"
+        if _needs_second_order_search(candidates):
+            candidates += _second_order_search(job, candidates, opts)
+            info["second_order_search"] = True
     else:
         opts = paper or PaperOptions()
         tol = opts.epsilon
@@ -631,8 +690,11 @@ def _assemble(problem: Problem, mode: str, candidates, job: _Solve, integrations
             abs(traj.q_end - (problem.forward[0][1] + turn))
         ok, message = _verify(problem, path, miss, tol, checks["max_abs_dH_du"], dH_du_tol)
         lam_start = float(path.costate[0])
+        if ok and checks["conjugate_point"] is not None:
+            message += (f"; not a minimum: conjugate point at {problem.chart.s_label} = "
+                        f"{checks['conjugate_point']:.6g}")
         extremals.append(Extremal(turn, float(traj.length[-1]), lam_start, ok, message,
-                                  round(cost)))
+                                  round(cost), checks["conjugate_point"]))
         verified.append((ok, float(traj.length[-1]), turn, path, miss, checks, message))
     result = PlanResult("shooting", form.chart.name, mode, False,
                         "no extremal found: " + "; ".join(e.message for e in extremals),
@@ -641,7 +703,7 @@ def _assemble(problem: Problem, mode: str, candidates, job: _Solve, integrations
                         info=info)
     if verified:
         ok, length, turn, path, miss, checks, message = min(
-            verified, key=lambda v: (not v[0], v[1]))
+            verified, key=lambda v: (not v[0], v[5]["conjugate_point"] is not None, v[1]))
         result.converged, result.message = ok, message
         result.length, result.path, result.terminal_miss = length, path, miss
         result.lambda0 = float(path.costate[0])
@@ -663,8 +725,11 @@ def _path_of(problem: Problem, traj: Trajectory, branch: float) -> tuple[Path, d
         extra["quadratic_residual"] = q["quadratic_residual"][order]
     path = Path(traj.s[order], traj.q[order], q["x"][order], q["y"][order], q["z"][order],
                 traj.lam[order], wrap_angle(heading)[order], q["dH_du"][order], extra)
+    conjugate = conjugate_point(traj)
     checks = {"max_abs_dH_du": float(np.max(np.abs(q["dH_du"]))),
-              "min_band_margin": float(np.min(q["margin"]))}
+              "min_band_margin": float(np.min(q["margin"])),
+              "legendre_clebsch_min": float(np.min(q["H_uu"])),
+              "conjugate_point": conjugate}
     if branch != CLOSED_FORM:
         checks["max_abs_quadratic_residual"] = float(np.max(np.abs(q["quadratic_residual"])))
     return path, checks

@@ -138,13 +138,6 @@ def paraboloid(half_width: float = 60.0) -> Terrain:
     return from_function(lambda x, y: x**2 + y**2, (-w, w, -w, w), name="paraboloid")
 
 
-def _horseshoe() -> Terrain:
-    from .scenarios import horseshoe
-    return horseshoe()
-
-
-#: Terrains known by name on the command line.
-BUILTIN: dict[str, Callable[[], Terrain]] = {"paraboloid": paraboloid, "horseshoe": _horseshoe}
 
 
 # --------------------------------------------------------------------------- B-splines
