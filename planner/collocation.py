@@ -29,9 +29,14 @@ import numpy as np
 from .errors import OptionError
 from .problem import Problem, batch
 from .result import Extremal, Path, PlanResult
-from .shooting import DH_DU_TOL
 
 SCHEMES = ("legendre", "radau")
+
+#: Default bound on max |dH/du| at the collocation points. Looser than the shooting's:
+#: IPOPT meets stationarity in the scaled NLP to its tolerance, and dividing the
+#: multipliers by B_j h and multiplying by dp/du (large where the path climbs a wall
+#: steeply) magnifies that residual.
+DH_DU_TOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -243,13 +248,18 @@ class _Collocator:
     def refine(self, sol: _Solution) -> tuple[np.ndarray, tuple] | None:
         """Split the intervals whose lengths disagree; None when none do."""
         total = float(np.sum(sol.dense_length))
-        bad = np.abs(sol.dense_length - sol.nlp_length) > \
-            self.options.quadrature_tol * total / max(len(sol.nlp_length), 1) ** 0.5
-        if not np.any(bad):
+        threshold = self.options.quadrature_tol * total / max(len(sol.nlp_length), 1) ** 0.5
+        error = np.abs(sol.dense_length - sol.nlp_length)
+        if not np.any(error > threshold):
             return None
+        # Split each flagged interval into enough pieces for its error, which falls at
+        # least as h^(d + 1), to reach the threshold (2 to 8 pieces).
+        pieces = np.where(error > threshold, np.clip(np.ceil(
+            (error / threshold) ** (1 / (self.options.degree + 1))), 2, 8), 1).astype(int)
         edges = sol.edges
-        mids = 0.5 * (edges[:-1] + edges[1:])[bad]
-        new_edges = np.sort(np.r_[edges, mids])
+        new_edges = np.unique(np.concatenate(
+            [np.linspace(a, b, n + 1)[:-1] for a, b, n in
+             zip(edges[:-1], edges[1:], pieces, strict=True)] + [edges[-1:]]))
         return new_edges, self.interpolate(sol, new_edges)
 
     def interpolate(self, sol: _Solution, edges: np.ndarray) -> tuple:

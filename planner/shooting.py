@@ -60,7 +60,7 @@ class IntegratorOptions:
     method: str = "cvodes"
     abstol: float = 1e-12
     reltol: float = 1e-12
-    max_num_steps: int = 20000
+    max_num_steps: int = 5000
     steps: int = 400
     step: float | None = None
     points: int = 201
@@ -361,7 +361,7 @@ def _newton(job: _Solve, start: Trajectory, target: float, opts: FastOptions,
             return traj, "Newton step undefined (zero or non-finite sensitivity)"
         if abs(cand) >= job.band:
             cand = 0.5 * (traj.lam0 + math.copysign(job.band, cand))
-        for _halving in range(40):
+        for _halving in range(12):
             trial = job.run(cand)
             if trial.feasible:
                 break
