@@ -20,6 +20,7 @@ from .errors import PlannerError
 from .problem import Formulation, Problem
 from .readers import load_terrain
 from .result import PlanResult
+from .search import plan_global
 from .shooting import INTEGRATORS, IntegratorOptions, PaperOptions, shoot
 from .verification import cross_check
 
@@ -59,6 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=("shooting", "collocation", "both"), default="shooting",
                    help="indirect shooting, direct collocation (IPOPT), or both compared")
     p.add_argument("--mode", choices=("fast", "paper"), default="fast")
+    p.add_argument("--search", choices=("local", "global"), default="local",
+                   help="shooting: local (windings from the straight line) or global "
+                        "(grid-graph and multi-start collocations certified by shooting)")
     p.add_argument("--root", choices=("table", "upper", "lower", "both"), default="table",
                    help="paper mode: root of the quadratic (table 5 by default)")
     p.add_argument("--seed", type=int, default=0, help="paper mode: seed of the restarts")
@@ -114,6 +118,8 @@ def run_plan(args) -> PlanResult:
     else:
         if args.method == "collocation":
             result = collocate(problem, colloc)
+        elif args.search == "global":
+            result = plan_global(problem, collocation=colloc, integrator=integrator)
         else:
             result = shoot(problem, mode=args.mode, integrator=integrator,
                            paper=PaperOptions(seed=args.seed, root=args.root))

@@ -37,6 +37,9 @@ SCHEMES = ("legendre", "radau")
 #: multipliers by B_j h and multiplying by dp/du (large where the path climbs a wall
 #: steeply) magnifies that residual.
 DH_DU_TOL = 1e-6
+#: A collocation costate this close to its band edge (1 - lambda^2 / A) means the path runs
+#: tangent to a level line of s: the chart's monotonicity restriction is active.
+BINDING_MARGIN = 1e-6
 
 
 @dataclass(frozen=True)
@@ -315,6 +318,8 @@ def _path_of(problem: Problem, sol: _Solution, b: _Basis) -> tuple[Path, dict]:
     _, slope = _evaluate(sol, b, s)
     slope[is_colloc] = sol.P.ravel()
     world = batch(_world_function(form), s=s, q=q, p=slope, cp=cp)
+    A = batch(form.metric, s=s[is_colloc], q=sol.Qc.ravel(), cp=cp)["A"]
+    margin = 1 - sol.lam.ravel() ** 2 / A
     order = slice(None, None, -1) if problem.reversed else slice(None)
     u = world["u"] + (np.pi if problem.reversed else 0.0)
     along = np.r_[0, np.cumsum(np.sqrt(np.diff(world["x"]) ** 2 + np.diff(world["y"]) ** 2
@@ -323,7 +328,10 @@ def _path_of(problem: Problem, sol: _Solution, b: _Basis) -> tuple[Path, dict]:
              "polyline_length": along[order] if not problem.reversed else along[-1] - along[::-1]}
     path = Path(s[order], q[order], world["x"][order], world["y"][order], world["z"][order],
                 lam[order], np.mod(u + np.pi, 2 * np.pi)[order] - np.pi, dH[order], extra)
-    return path, {"max_abs_dH_du": float(np.nanmax(np.abs(dH)))}
+    k = int(np.argmin(margin))
+    return path, {"max_abs_dH_du": float(np.nanmax(np.abs(dH))),
+                  "min_band_margin": float(margin[k]),
+                  "band_margin_at": float(s[is_colloc][k])}
 
 
 def _world_function(form) -> ca.Function:
@@ -414,8 +422,8 @@ def _assemble(problem: Problem, job: _Collocator, found, elapsed: float,
         length = float(np.sum(sol.dense_length))
         quad_err = abs(length - sol.objective) / length
         miss = abs(sol.Qm[-1] - (problem.forward[0][1] + turn))
-        ok, message = _verify(problem, sol, path, quad_err, checks["max_abs_dH_du"],
-                              options, dH_du_tol, refinements)
+        ok, message = _verify(problem, sol, path, quad_err, checks, options, dH_du_tol,
+                              refinements)
         extremals.append(Extremal(turn, length, float(path.costate[0]), ok, message))
         candidates.append((ok, length, turn, path, sol, quad_err, miss, checks, message,
                            refinements))
@@ -428,13 +436,22 @@ def _assemble(problem: Problem, job: _Collocator, found, elapsed: float,
         extremals=extremals, path=path,
         info={"intervals": len(sol.edges) - 1, "degree": options.degree, "turn": turn,
               "nlp_objective": sol.objective, "quadrature_rel_error": quad_err,
-              "refinements": refinements, "ipopt_status": sol.status})
+              "refinements": refinements, "ipopt_status": sol.status,
+              "min_band_margin": checks["min_band_margin"],
+              "restriction_binding": checks["min_band_margin"] < BINDING_MARGIN})
 
 
-def _verify(problem: Problem, sol: _Solution, path: Path, quad_err: float, max_dH: float,
+def _verify(problem: Problem, sol: _Solution, path: Path, quad_err: float, checks: dict,
             options: CollocationOptions, dH_du_tol: float, refinements: int) -> tuple[bool, str]:
+    max_dH = checks["max_abs_dH_du"]
     if not sol.success:
         return False, f"IPOPT: {sol.status}"
+    if checks["min_band_margin"] < BINDING_MARGIN:
+        return False, (f"the {problem.chart.s_label}-monotone restriction binds at "
+                       f"{problem.chart.s_label} = {checks['band_margin_at']:.6g}: the path "
+                       f"turns tangent to a level line of {problem.chart.s_label} (band margin "
+                       f"{checks['min_band_margin']:.1e}); the optimum would need "
+                       f"{problem.chart.s_label} to reverse there")
     inside = problem.formulation.terrain.contains(path.x, path.y, tol=1e-9)
     if not np.all(inside):
         k = int(np.argmin(inside))

@@ -86,9 +86,12 @@ def plan_global(problem: Problem, *, grid_spacing: float | None = None,
                 zip(amplitudes, _bent_guesses(problem, amplitudes), strict=True)]
     iterations = found[0][1].iterations
     integrations = found[0][1].integrations
+    binding = []
     for label, guess in guesses:
         direct = collocate(problem, collocation, guess=guess)
         iterations += direct.iterations
+        if direct.info.get("restriction_binding"):
+            binding.append(f"{label} -> collocation: {direct.message}")
         if direct.path is None or not np.isfinite(direct.lambda0):
             continue
         costate = direct.path.costate
@@ -102,11 +105,12 @@ def plan_global(problem: Problem, *, grid_spacing: float | None = None,
         iterations += warm.iterations
         integrations += warm.integrations
         found.append((f"{label} -> collocation -> shooting", warm))
-    return _best(problem, found, grid, iterations, integrations, time.perf_counter() - t0)
+    return _best(problem, found, grid, iterations, integrations, time.perf_counter() - t0,
+                 binding)
 
 
 def _best(problem: Problem, found, grid: PlanResult, iterations: int, integrations: int,
-          elapsed: float) -> PlanResult:
+          elapsed: float, binding: list[str]) -> PlanResult:
     extremals: list[Extremal] = []
     candidates = []
     for label, result in found:
@@ -120,11 +124,14 @@ def _best(problem: Problem, found, grid: PlanResult, iterations: int, integratio
             candidates.append(result)
     if not candidates:
         reasons = "; ".join(f"{label}: {r.message}" for label, r in found)
-        out = PlanResult("shooting", problem.chart.name, "global", False,
-                         f"no certified extremal: {reasons}", iterations=iterations,
-                         integrations=integrations, solve_time_s=elapsed,
-                         extremals=extremals)
+        message = f"no certified extremal: {reasons}"
+        if binding:
+            message = f"no interior extremal: {binding[0]}"
+        out = PlanResult("shooting", problem.chart.name, "global", False, message,
+                         iterations=iterations, integrations=integrations,
+                         solve_time_s=elapsed, extremals=extremals)
         out.info["grid_graph_length"] = grid.length
+        out.info["restriction_binding"] = bool(binding)
         return out
     best = min(candidates, key=lambda r: (r.info.get("conjugate_point") is not None, r.length))
     best.mode = "global"

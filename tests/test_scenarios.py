@@ -1,0 +1,141 @@
+"""The paper's scenarios: the right local optimum, the baselines, the mesh ground truth."""
+
+import math
+
+import numpy as np
+import pytest
+
+from planner import baselines
+from planner.charts import PolarChart
+from planner.collocation import collocate
+from planner.problem import Formulation, Problem
+from planner.scenarios import SCENARIOS, forbidden_mobility, scenario_terrain
+from planner.search import plan_global
+from planner.shooting import shoot
+from planner.verification import cross_check
+
+
+def problem_of(name, index=0, terrain=None):
+    sc = SCENARIOS[name]
+    case = sc.cases[index]
+    form = Formulation(terrain or sc.build(), PolarChart())
+    return Problem(form, case.start_rad, case.goal_rad)
+
+
+def world(problem):
+    chart = problem.chart
+    return (tuple(float(v) for v in chart.to_world(*problem.start)),
+            tuple(float(v) for v in chart.to_world(*problem.goal)))
+
+
+def test_horseshoe_origin_is_finite():
+    terrain = scenario_terrain("horseshoe")
+    axis = np.linspace(-10, 10, 41)                  # passes through (0, 0)
+    xx, yy = np.meshgrid(axis, axis)
+    assert np.all(np.isfinite(terrain(xx, yy)))
+
+
+def test_horseshoe_leaves_through_the_opening():
+    problem = problem_of("horseshoe")
+    shooting, direct, comparison = cross_check(problem)
+    assert shooting.converged and direct.converged
+    assert np.max(shooting.path.z) < 0.25 * 20.0            # well below the ridge
+    assert comparison["length_rel_diff"] <= 1e-7
+    assert shooting.max_abs_dH_du <= 1e-8
+
+
+def test_horseshoe_bspline_matches_the_analytic_terrain():
+    exact = shoot(problem_of("horseshoe"))
+    fitted = shoot(problem_of("horseshoe", terrain=scenario_terrain("horseshoe:bspline")))
+    assert fitted.converged
+    assert fitted.length == pytest.approx(exact.length, rel=1e-3)
+
+
+def straight_length(problem):
+    (x0, y0), (x1, y1) = world(problem)
+    t = np.linspace(0, 1, 4001)
+    x, y = x0 + t * (x1 - x0), y0 + t * (y1 - y0)
+    z = problem.formulation.terrain(x, y)
+    return float(np.sum(np.sqrt(np.diff(x) ** 2 + np.diff(y) ** 2 + np.diff(z) ** 2)))
+
+
+@pytest.mark.parametrize("name", ["haro-1", "haro-3"])
+def test_haro_paths_go_around_not_over(name):
+    problem = problem_of(name)
+    result = shoot(problem)
+    assert result.converged and result.info["conjugate_point"] is None
+    assert result.length < 0.5 * straight_length(problem)
+    assert np.max(result.path.z) < 5.0
+    saddles = [e for e in result.extremals if e.conjugate_point is not None]
+    assert saddles and all(e.length > result.length for e in saddles)
+
+
+def test_potential_field_reports_its_local_minimum_on_haro3():
+    problem = problem_of("haro-3")
+    start, goal = world(problem)
+    result = baselines.potential_field(problem.formulation.terrain, start, goal, threshold=5.0)
+    assert not result.converged and "local minimum" in result.message
+    ok = baselines.potential_field(problem_of("haro-2").formulation.terrain, start, goal,
+                                   threshold=5.0)
+    assert ok.converged
+
+
+def test_bug2_and_multires_astar_reach_the_goal_around_obstacles():
+    problem = problem_of("haro-1")
+    start, goal = world(problem)
+    terrain = problem.formulation.terrain
+    bug = baselines.bug2(terrain, start, goal, threshold=5.0)
+    astar = baselines.multires_astar(terrain, start, goal, spacing=0.25)
+    optimal = shoot(problem).length
+    for result in (bug, astar):
+        assert result.converged, result.message
+        assert optimal < result.length < 0.5 * straight_length(problem)
+        assert result.path.x[-1] == pytest.approx(goal[0]) and result.path.y[-1] == \
+            pytest.approx(goal[1], abs=1e-9)
+
+
+@pytest.fixture(scope="module")
+def forbidden_main():
+    problem = problem_of("forbidden", 0)
+    return problem, plan_global(problem, amplitudes=())
+
+
+def test_forbidden_returns_the_best_local_optimum(forbidden_main):
+    problem, result = forbidden_main
+    assert result.converged, result.message
+    assert result.length == min(e.length for e in result.extremals if e.converged)
+    assert result.length < 33.0
+    mu = np.asarray(forbidden_mobility(result.path.x, result.path.y), float)
+    assert np.max(mu) < 0.5                              # never in an intractable region
+    again = collocate(problem, guess=result.path)
+    assert again.converged
+    assert again.length == pytest.approx(result.length, rel=1e-7)
+
+
+def test_forbidden_paper_case_binds_the_polar_restriction():
+    problem = problem_of("forbidden", 1)
+    result = plan_global(problem, amplitudes=())
+    assert not result.converged and result.path is None
+    assert result.info["restriction_binding"]
+    assert "binds" in result.message
+
+
+@pytest.mark.parametrize("name", ["paraboloid", "horseshoe", "haro-2"])
+def test_mesh_geodesic_bounds_and_grid_bias(name):
+    problem = problem_of(name)
+    optimal = shoot(problem)
+    assert optimal.converged
+    start, goal = world(problem)
+    terrain = problem.formulation.terrain
+    span = math.dist(start, goal)
+    spacings = [span / 100, span / 200]
+    mesh = [baselines.mesh_geodesic(terrain, start, goal, spacing=h).length for h in spacings]
+    mesh_error = abs(mesh[1] - mesh[0]) * 4 / 3                  # h^2 convergence
+    assert optimal.length >= mesh[1] - 2 * mesh_error - 1e-12 * optimal.length
+    extrapolated = baselines.richardson(mesh, spacings)
+    assert abs(extrapolated - optimal.length) <= max(mesh_error, 1e-9 * optimal.length)
+    grid = [baselines.grid_shortest_path(terrain, start, goal, spacing=h).length
+            for h in spacings]
+    bias = [(g - optimal.length) / optimal.length for g in grid]
+    assert all(b > 1e-6 for b in bias)                   # the stencil limits directions
+    assert bias[1] > 0.3 * bias[0]                       # and refinement does not remove it
