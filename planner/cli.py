@@ -77,8 +77,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="grid files: one interior B-spline knot every N samples [2]")
     p.add_argument("--mobility-height", type=float, default=100.0,
                    help="grid files: elevation added where mobility = 1 [100]")
+    p.add_argument("--time-limit", type=float, help="shooting: stop starting integrations "
+                                                     "after SECONDS")
     p.add_argument("--json", help="write the result as JSON to PATH, or - for stdout")
     p.add_argument("--plot", help="write the paper-style figure to PATH.png")
+    c = sub.add_parser("compare", help="every scenario with every planner against the "
+                                       "exact mesh geodesic")
+    c.add_argument("--out", default="results", help="output folder [results]")
+    c.add_argument("--quick", action="store_true", help="three cases, coarser references")
+    c.add_argument("--no-figures", action="store_true")
     return parser
 
 
@@ -122,7 +129,8 @@ def run_plan(args) -> PlanResult:
             result = plan_global(problem, collocation=colloc, integrator=integrator)
         else:
             result = shoot(problem, mode=args.mode, integrator=integrator,
-                           paper=PaperOptions(seed=args.seed, root=args.root))
+                           paper=PaperOptions(seed=args.seed, root=args.root),
+                           time_limit=args.time_limit)
         text = result.to_json()
     if args.json == "-":
         sys.stdout.write(text + "\n")
@@ -164,8 +172,13 @@ def _make_parent(path: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
-        if args.plot and not args.plot.lower().endswith(".png"):
+        if args.command == "plan" and args.plot and not args.plot.lower().endswith(".png"):
             raise UsageError("--plot must name a .png file")
+        if args.command == "compare":
+            from .compare import run_comparison
+            reports = run_comparison(args.out, quick=args.quick, figures=not args.no_figures)
+            print(f"wrote {args.out}/compare.csv, compare.md and {len(reports)} figures")
+            return 0
         for output in (args.json, args.plot):
             if output and output != "-":
                 _make_parent(Path(output))

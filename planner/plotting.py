@@ -75,3 +75,57 @@ def save_figure(fig: plt.Figure, path: str | Path) -> None:
         plt.close(fig)
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+OPTIMAL = ("shooting-fast", "shooting-paper", "collocation", "global")
+
+
+def plot_comparison(report) -> plt.Figure:
+    """One case of the comparison: every planner's path on the paper's four panels."""
+    results = report.results
+    paths = {k: r.path for k, r in results.items() if r.path is not None and r.path.x.size > 1}
+    xs = np.concatenate([p.x for p in paths.values()])
+    ys = np.concatenate([p.y for p in paths.values()])
+    terrain = report_terrain(report)
+    x0, x1, y0, y1 = _window(terrain, xs, ys)
+    gx, gy = np.meshgrid(np.linspace(x0, x1, 140), np.linspace(y0, y1, 140))
+    gz = terrain(gx, gy)
+    fig = plt.figure(figsize=(12, 9.5))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    ax3 = fig.add_subplot(2, 2, 1, projection="3d")
+    ax3.plot_surface(gx, gy, gz, cmap="terrain", alpha=0.55, linewidth=0)
+    axc = fig.add_subplot(2, 2, 2)
+    axc.contour(gx, gy, gz, levels=20, cmap="terrain")
+    for (name, path), color in zip(paths.items(), colors * 3, strict=False):
+        ok = results[name].converged
+        style = "-" if ok else ":"
+        width = 2.4 if name in OPTIMAL else 1.2
+        axc.plot(path.x, path.y, style, color=color, lw=width,
+                 label=f"{name} {results[name].length:.4f}" if ok else f"{name} (failed)")
+        if name in OPTIMAL and ok:
+            ax3.plot(path.x, path.y, path.z, color=color, lw=2)
+    start, goal = report.case.start_rad, report.case.goal_rad
+    for (r, th), marker in ((start, "o"), (goal, "s")):
+        axc.plot(r * np.cos(th), r * np.sin(th), marker, color="k", ms=8)
+    axc.set(aspect="equal", xlabel="x", ylabel="y", title="(b) contour map, all planners")
+    axc.legend(fontsize=7, loc="best")
+    ax3.set(xlabel="x", ylabel="y", zlabel="z", title="(a) optimal-control paths")
+    axt, axd = fig.add_subplot(2, 2, 3), fig.add_subplot(2, 2, 4)
+    for (name, path), color in zip(paths.items(), colors * 3, strict=False):
+        if name in OPTIMAL and results[name].converged:
+            axt.plot(path.s, np.degrees(path.state), color=color, label=name)
+            axd.plot(path.s, path.dH_du, ".", ms=2, color=color, label=name)
+    axt.set(xlabel="r", ylabel="theta (deg)", title="(c) theta(r)")
+    axd.set(xlabel="r", ylabel="dH/du", title="(d) dH/du")
+    for ax in (axt, axd):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{report.scenario}, figure {report.case.figure}: {report.case.start} -> "
+                 f"{report.case.goal} (r, deg); mesh reference {report.reference:.6f}")
+    fig.tight_layout()
+    return fig
+
+
+def report_terrain(report) -> Terrain:
+    from .scenarios import SCENARIOS
+    return SCENARIOS[report.scenario].build()

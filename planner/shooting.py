@@ -274,6 +274,10 @@ DH_DU_TOL = 1e-8
 
 # ----------------------------------------------------------------------------- fast mode
 
+class _TimeLimit(Exception):
+    """The solve ran past its time limit."""
+
+
 @dataclass
 class _Solve:
     """Bookkeeping of one solve: the integrator, counts and the Newton record."""
@@ -283,8 +287,11 @@ class _Solve:
     scan_points: int = 32
     iterations: int = 0
     history: list[tuple[float, float]] = field(default_factory=list)
+    deadline: float = math.inf
 
     def run(self, lam0: float, sensitivity: bool = True, branch: float = CLOSED_FORM):
+        if time.perf_counter() > self.deadline:
+            raise _TimeLimit
         return self.integrator.run(self.problem, lam0, branch=branch, sensitivity=sensitivity)
 
     @cached_property
@@ -609,6 +616,7 @@ def _paper_search(job: _Solve, branch: float, opts: PaperOptions,
 def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions | None = None,
           fast: FastOptions | None = None, paper: PaperOptions | None = None,
           dH_du_tol: float = DH_DU_TOL, warm_start: bool = True,
+          time_limit: float | None = None,
           extremal_integrator: ExtremalIntegrator | None = None) -> PlanResult:
     """Solve ``problem`` by indirect shooting.
 
@@ -624,6 +632,9 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
     warm_start : bool
         Fast mode: when no winding converges, solve by collocation and shoot again from its
         costates (the direct-then-indirect warm start of von Stryk and Bulirsch).
+    time_limit : float, optional
+        Seconds; past it no further integration starts, and the extremals found so far are
+        assessed (converged = False with the reason if none is).
     extremal_integrator : ExtremalIntegrator, optional
         Reuse integrators already built for this formulation.
 
@@ -637,6 +648,8 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
         raise OptionError(f"mode must be 'fast' or 'paper', got {mode!r}")
     if not dH_du_tol > 0:
         raise OptionError(f"dH_du_tol must be positive, got {dH_du_tol}")
+    if time_limit is not None and not time_limit > 0:
+        raise OptionError(f"time_limit must be positive, got {time_limit}")
     integ = extremal_integrator or ExtremalIntegrator(problem.formulation,
                                                       integrator or IntegratorOptions())
     counted_from = integ.integrations
@@ -644,36 +657,47 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
     t_start = time.perf_counter()
     candidates: list[tuple[float, Trajectory | None, str, float, float]] = []
     info: dict = {}
+    tol = (fast or FastOptions()).tol if mode == "fast" else (paper or PaperOptions()).epsilon
+    if time_limit is not None:
+        job.deadline = t_start + time_limit
+    try:
+        _run_mode(job, mode, fast, paper, warm_start, candidates, info)
+    except _TimeLimit:
+        info["time_limit_reached"] = True
+    elapsed = time.perf_counter() - t_start
+    return _assemble(problem, mode, candidates, job, integ.integrations - counted_from,
+                     elapsed, tol, dH_du_tol, info)
+
+
+def _run_mode(job: _Solve, mode: str, fast: FastOptions | None, paper: PaperOptions | None,
+              warm_start: bool, candidates: list, info: dict) -> None:
+    """Run the fast or paper search, appending to ``candidates`` as extremals are found."""
+    integ, problem = job.integrator, job.problem
     if mode == "fast":
         opts = fast or FastOptions()
-        tol = opts.tol
         for turn in problem.turns(opts.windings):
             before = integ.integrations
             traj, why = _solve_winding(job, turn, opts)
             candidates.append((turn, traj, why, CLOSED_FORM, integ.integrations - before))
         if warm_start and all(c[1] is None for c in candidates):
-            candidates = _collocation_warm_start(job, candidates, opts)
+            candidates[:] = _collocation_warm_start(job, candidates, opts)
             info["warm_start"] = "collocation"
         if _needs_second_order_search(candidates):
             candidates += _second_order_search(job, candidates, opts)
             info["second_order_search"] = True
-    else:
-        opts = paper or PaperOptions()
-        tol = opts.epsilon
-        rng = np.random.default_rng(opts.seed)
-        outer = 0
-        for branch in _paper_branches(problem, opts.root):
-            before = integ.integrations
-            traj, why, n_outer = _paper_search(job, branch, opts, rng)
-            outer += n_outer
-            turn = traj.q_end - problem.forward[0][1] if traj is not None else math.nan
-            candidates.append((turn, traj, why, branch, integ.integrations - before))
-        info["outer_iterations"] = outer
-        info["newton_iterations"] = job.iterations
-        job.iterations += outer
-    elapsed = time.perf_counter() - t_start
-    return _assemble(problem, mode, candidates, job, integ.integrations - counted_from,
-                     elapsed, tol, dH_du_tol, info)
+        return
+    opts = paper or PaperOptions()
+    rng = np.random.default_rng(opts.seed)
+    info["outer_iterations"] = 0
+    info["newton_iterations"] = 0
+    for branch in _paper_branches(problem, opts.root):
+        before, newton_before = integ.integrations, job.iterations
+        traj, why, n_outer = _paper_search(job, branch, opts, rng)
+        info["outer_iterations"] += n_outer
+        info["newton_iterations"] += job.iterations - newton_before
+        job.iterations += n_outer
+        turn = traj.q_end - problem.forward[0][1] if traj is not None else math.nan
+        candidates.append((turn, traj, why, branch, integ.integrations - before))
 
 
 def _assemble(problem: Problem, mode: str, candidates, job: _Solve, integrations: float,
@@ -696,8 +720,11 @@ def _assemble(problem: Problem, mode: str, candidates, job: _Solve, integrations
         extremals.append(Extremal(turn, float(traj.length[-1]), lam_start, ok, message,
                                   round(cost), checks["conjugate_point"]))
         verified.append((ok, float(traj.length[-1]), turn, path, miss, checks, message))
+    why = "; ".join(e.message for e in extremals)
+    if info.get("time_limit_reached"):
+        why = f"time limit reached before an extremal converged; {why}".rstrip("; ")
     result = PlanResult("shooting", form.chart.name, mode, False,
-                        "no extremal found: " + "; ".join(e.message for e in extremals),
+                        "no extremal found: " + why,
                         iterations=job.iterations, integrations=int(round(integrations)),
                         solve_time_s=elapsed, extremals=extremals, history=job.history,
                         info=info)

@@ -1,0 +1,168 @@
+"""The research comparison: every scenario case with every planner, against the exact mesh
+geodesic. Used by ``planner compare`` and ``benchmarks/compare_paper.py``.
+
+Writes ``compare.csv``, ``compare.md`` (a Markdown table) and one figure per case in the
+paper's layout: (a) 3D view, (b) contour map with every planner's path, (c) theta(r) of
+the optimal-control paths, (d) their dH/du.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path as FilePath
+
+import numpy as np
+
+from . import baselines
+from .charts import PolarChart
+from .collocation import collocate
+from .problem import Formulation, Problem
+from .result import PlanResult
+from .scenarios import SCENARIOS, Case
+from .search import plan_global
+from .shooting import shoot
+from .verification import second_order
+
+#: Obstacle threshold (elevation) of the potential field and Bug2, per scenario.
+THRESHOLDS = {"horseshoe": 5.0, "forbidden": 20.0, "haro-1": 5.0, "haro-2": 5.0,
+              "haro-3": 5.0}
+COLUMNS = ["scenario", "figure", "start", "goal", "method", "success", "minimum", "length",
+           "rel_diff_mesh", "max_abs_dH_du", "iterations", "integrations", "time_s",
+           "message"]
+
+
+@dataclass
+class CaseReport:
+    scenario: str
+    case: Case
+    results: dict[str, PlanResult]
+    mesh_lengths: list[float]
+    mesh_spacings: list[float]
+    conjugate: dict[str, float | None]
+
+    @property
+    def reference(self) -> float:
+        """Richardson extrapolation (h^2) of the two finest mesh geodesics."""
+        return baselines.richardson(self.mesh_lengths, self.mesh_spacings)
+
+    def rows(self) -> list[dict]:
+        out = []
+        for method, r in self.results.items():
+            out.append({
+                "scenario": self.scenario, "figure": self.case.figure,
+                "start": f"({self.case.start[0]:g}, {self.case.start[1]:g})",
+                "goal": f"({self.case.goal[0]:g}, {self.case.goal[1]:g})", "method": method,
+                "success": bool(r.converged),
+                "minimum": ("-" if method not in self.conjugate else
+                            "yes" if self.conjugate[method] is None else
+                            f"no (conjugate point r={self.conjugate[method]:.3g})"),
+                "length": r.length if r.converged else math.nan,
+                "rel_diff_mesh": (r.length - self.reference) / self.reference
+                if r.converged else math.nan,
+                "max_abs_dH_du": r.max_abs_dH_du, "iterations": r.iterations,
+                "integrations": r.integrations, "time_s": r.solve_time_s,
+                "message": r.message})
+        return out
+
+
+def _planners(quick: bool) -> dict[str, Callable[[Problem], PlanResult]]:
+    return {
+        "shooting-fast": lambda p: shoot(p),
+        "shooting-paper": lambda p: shoot(p, mode="paper", time_limit=20 if quick else 120),
+        "collocation": lambda p: collocate(p),
+        "global": lambda p: plan_global(p, amplitudes=() if quick else (-0.6, -0.3, 0.3, 0.6)),
+    }
+
+
+def run_case(name: str, case: Case, *, quick: bool = False) -> CaseReport:
+    sc = SCENARIOS[name]
+    terrain = sc.build()
+    problem = Problem(Formulation(terrain, PolarChart()), case.start_rad, case.goal_rad)
+    start = tuple(float(v) for v in problem.chart.to_world(*problem.start))
+    goal = tuple(float(v) for v in problem.chart.to_world(*problem.goal))
+    results = {label: run(problem) for label, run in _planners(quick).items()}
+    span = math.dist(start, goal)
+    grid_h = span / (100 if quick else 200)
+    results["grid-8"] = baselines.grid_shortest_path(terrain, start, goal, spacing=grid_h,
+                                                     connectivity=8)
+    results["grid-16"] = baselines.grid_shortest_path(terrain, start, goal, spacing=grid_h)
+    results["multires-astar"] = baselines.multires_astar(terrain, start, goal,
+                                                         spacing=2 * grid_h)
+    threshold = THRESHOLDS.get(name, math.inf)
+    results["potential-field"] = baselines.potential_field(terrain, start, goal,
+                                                           threshold=threshold,
+                                                           spacing=grid_h)
+    results["bug2"] = baselines.bug2(terrain, start, goal, threshold=threshold,
+                                     step=span / 400)
+    spacings = [span / n for n in ((50, 100) if quick else (100, 200, 400))]
+    meshes = [baselines.mesh_geodesic(terrain, start, goal, spacing=h) for h in spacings]
+    results["mesh-geodesic"] = meshes[-1]
+    conjugate = {k: second_order(problem, r) for k, r in results.items()
+                 if r.formulation == "polar" and r.converged}
+    return CaseReport(name, case, results, [m.length for m in meshes], spacings, conjugate)
+
+
+def all_cases(quick: bool = False) -> list[tuple[str, Case]]:
+    cases = [(name, case) for name, sc in SCENARIOS.items() for case in sc.cases]
+    if quick:
+        keep = {("paraboloid", "12"), ("horseshoe", "17"), ("haro-1", "22/23")}
+        cases = [(n, c) for n, c in cases if (n, c.figure) in keep]
+    return cases
+
+
+def run_comparison(out_dir: str | FilePath = "results", *, quick: bool = False,
+                   figures: bool = True, progress: bool | None = None) -> list[CaseReport]:
+    """Run every case, write ``compare.csv``, ``compare.md`` and the figures."""
+    out = FilePath(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cases = all_cases(quick)
+    progress = sys.stderr.isatty() if progress is None else progress
+    iterator = cases
+    if progress:
+        from tqdm import tqdm
+        iterator = tqdm(cases, desc="cases", unit="case")
+    reports = []
+    for name, case in iterator:
+        report = run_case(name, case, quick=quick)
+        reports.append(report)
+        if figures:
+            from .plotting import plot_comparison, save_figure
+            save_figure(plot_comparison(report), out / f"{name}_{_slug(case)}.png")
+    rows = [row for r in reports for row in r.rows()]
+    with open(out / "compare.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    (out / "compare.md").write_text(markdown_table(reports))
+    return reports
+
+
+def _slug(case: Case) -> str:
+    return f"{case.start[0]:g}_{case.start[1]:g}_to_{case.goal[0]:g}_{case.goal[1]:g}"
+
+
+def markdown_table(reports: list[CaseReport]) -> str:
+    lines = ["| scenario | fig. | start -> goal | method | ok | minimum | length | vs mesh | "
+             "max abs dH/du | iter. | integr. | time (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for report in reports:
+        for row in report.rows():
+            lines.append(
+                f"| {row['scenario']} | {row['figure']} | {row['start']} -> {row['goal']} | "
+                f"{row['method']} | {'yes' if row['success'] else 'no'} | {row['minimum']} | "
+                f"{_num(row['length'], '.6f')} | {_num(row['rel_diff_mesh'], '+.1e')} | "
+                f"{_num(row['max_abs_dH_du'], '.0e')} | {row['iterations']} | "
+                f"{row['integrations']} | {row['time_s']:.2f} |")
+    lines.append("")
+    lines.append("`vs mesh` is (length - L*) / L*, with L* the Richardson extrapolation of "
+                 "the two finest exact mesh geodesics (potpourri3d), which are unconstrained: "
+                 "an r-monotone optimum can only be longer, up to mesh error.")
+    return "\n".join(lines) + "\n"
+
+
+def _num(v: float, fmt: str) -> str:
+    return "-" if v is None or not np.isfinite(v) else format(v, fmt)
