@@ -41,12 +41,10 @@ def compare(problem: Problem, shooting: PlanResult, collocation: PlanResult) -> 
 
 def second_order(problem: Problem, result: PlanResult) -> float | None:
     """The conjugate point (Jacobi condition) of the extremal through ``result``'s initial
-    costate, from one integration with sensitivities: None when there is none. Works for a
-    result of any method that reports costates."""
+    costate, from one integration with sensitivities of the closed-form control law: None
+    when there is none. Works for a result of any method that reports costates."""
     if result.path is None or not math.isfinite(result.lambda0):
         return None
-    if "conjugate_point" in result.info and result.method == "shooting":
-        return result.info["conjugate_point"]
     costate = result.path.costate
     first = float(costate[-1] if problem.reversed else costate[0])
     traj = ExtremalIntegrator(problem.formulation, IntegratorOptions()).run(
