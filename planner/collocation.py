@@ -216,8 +216,15 @@ class _Collocator:
         (s0, q0), (s1, _) = self.problem.forward
         frac = np.diff(edges) / (s1 - s0)
         par = np.r_[s0, s1, self.problem.chart.params, q0, q_goal, frac]
-        out = nlp.solver(x0=nlp.pack(*guess), p=par, lbg=0, ubg=0)
-        stats = nlp.solver.stats()
+        try:
+            out = nlp.solver(x0=nlp.pack(*guess), p=par, lbg=0, ubg=0)
+        except RuntimeError as exc:     # IPOPT or an evaluation error inside it
+            out = {"x": nlp.pack(*guess), "lam_g": np.zeros(nlp.solver.size1_out("lam_g")),
+                   "f": np.nan}
+            stats = {"return_status": f"solver error: {str(exc).splitlines()[-1]}",
+                     "success": False, "iter_count": 0}
+        else:
+            stats = nlp.solver.stats()
         self.iterations += int(stats.get("iter_count", 0))
         x = np.asarray(out["x"]).ravel()
         lam_g = np.asarray(out["lam_g"]).ravel()

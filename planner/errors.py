@@ -19,3 +19,7 @@ class InfeasibleProblem(PlannerError):
 
 class OptionError(PlannerError):
     """A solver option has a value outside its meaningful range."""
+
+
+class SolverFailure(PlannerError):
+    """A numerical solver failed in a way that leaves no result to report."""

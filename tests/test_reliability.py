@@ -1,0 +1,76 @@
+"""Determinism, time limits, and bad options: failures are explained, never silent."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from planner.charts import PolarChart
+from planner.collocation import CollocationOptions
+from planner.errors import DomainError, InfeasibleProblem, OptionError, TerrainError
+from planner.problem import Formulation, Problem
+from planner.scenarios import SCENARIOS
+from planner.shooting import FastOptions, IntegratorOptions, PaperOptions, shoot
+from planner.terrain import paraboloid
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(*args):
+    out = subprocess.run([sys.executable, "-m", "planner.cli", "plan", *args, "--json", "-"],
+                         capture_output=True, text=True, cwd=ROOT, timeout=300)
+    data = json.loads(out.stdout)
+    data.pop("solve_time_s")
+    return data
+
+
+@pytest.mark.parametrize("extra", [[], ["--mode", "paper", "--seed", "3"]])
+def test_same_input_gives_identical_json_across_processes(extra):
+    args = ["--terrain", "horseshoe", "--start", "1,0", "--goal", "21.5,90", *extra]
+    assert _run(*args) == _run(*args)
+
+
+def test_time_limit_ends_as_not_converged():
+    sc = SCENARIOS["forbidden"]
+    problem = Problem(Formulation(sc.build(), PolarChart()), sc.cases[0].start_rad,
+                      sc.cases[0].goal_rad)
+    result = shoot(problem, time_limit=0.3)
+    assert not result.converged and "time limit" in result.message
+    assert result.solve_time_s < 5
+
+
+@pytest.mark.parametrize("make", [
+    lambda: IntegratorOptions(abstol=-1), lambda: IntegratorOptions(method="magic"),
+    lambda: IntegratorOptions(step=0), lambda: FastOptions(tol=0), lambda: FastOptions(max_iter=0),
+    lambda: PaperOptions(zeta=-1), lambda: PaperOptions(M=0), lambda: PaperOptions(root="x"),
+    lambda: CollocationOptions(intervals=0), lambda: CollocationOptions(degree=0),
+    lambda: CollocationOptions(degree=12), lambda: CollocationOptions(scheme="lobatto"),
+])
+def test_nonsensical_options_are_option_errors(make):
+    with pytest.raises(OptionError):
+        make()
+
+
+def test_bad_points_are_specific_errors():
+    form = Formulation(paraboloid(), PolarChart())
+    with pytest.raises(DomainError, match="pole"):
+        Problem(form, (0.0, 0.0), (5.0, 1.0))
+    with pytest.raises(DomainError, match="outside"):
+        Problem(form, (1.0, 0.0), (500.0, 1.0))
+    with pytest.raises(InfeasibleProblem, match="same r"):
+        Problem(form, (3.0, 0.0), (3.0, 1.0))
+    with pytest.raises(DomainError, match="finite"):
+        Problem(form, (math.nan, 0.0), (3.0, 1.0))
+
+
+def test_python_terrain_that_raises_is_a_terrain_error(tmp_path):
+    from planner.readers import load_terrain
+    (tmp_path / "bad.py").write_text("def f(x, y):\n    raise ValueError('boom')\n")
+    with pytest.raises(TerrainError, match="boom"):
+        load_terrain(f"{tmp_path / 'bad.py'}:f")
+    (tmp_path / "syntax.py").write_text("def f(x, y) return x\n")
+    with pytest.raises(TerrainError, match="cannot import"):
+        load_terrain(f"{tmp_path / 'syntax.py'}:f")
