@@ -63,8 +63,8 @@ class Grid2D:
         axes, index = [], []
         for a, b, lo, hi in ((start[0], goal[0], box[0], box[1]),
                              (start[1], goal[1], box[2], box[3])):
-            n = max(1, round(abs(b - a) / spacing))
-            h = abs(b - a) / n if b != a else spacing
+            n = round(abs(b - a) / spacing)
+            h = abs(b - a) / n if n >= 1 else spacing    # nearly equal: one shared node
             k_lo, k_hi = math.floor((min(a, b) - lo) / h + 1e-9), math.floor(
                 (hi - max(a, b)) / h + 1e-9)
             axis = min(a, b) + h * np.arange(-k_lo, n + k_hi + 1)
