@@ -11,7 +11,7 @@ D = A C - B^2, valid while |lambda| < sqrt(A) (see shared/design/math.md).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import casadi as ca
 import numpy as np
@@ -172,12 +172,18 @@ class Formulation:
         return batch(self.path_quantities, s=s, q=q, lam=lam, cp=cp, branch=branch)
 
 
+@lru_cache(maxsize=512)
+def _mapped(function: ca.Function, n: int) -> ca.Function:
+    """``function.map(n)``, built once per function and size."""
+    return function.map(n)
+
+
 def batch(function: ca.Function, **inputs) -> dict[str, np.ndarray]:
     """Evaluate a scalar-input CasADi Function at arrays of points (1-D inputs are mapped,
     others are broadcast), returning flat numpy arrays by output name."""
     scalar = {k for k in inputs if function.numel_in(k) == 1 and np.ndim(inputs[k]) == 1}
     n = max((np.size(inputs[k]) for k in scalar), default=1)
-    mapped = function.map(n)
+    mapped = _mapped(function, n)
     args = {k: np.asarray(v, float)[None, :] if k in scalar else v for k, v in inputs.items()}
     out = mapped.call(args)
     return {k: np.asarray(out[k]).ravel() for k in out}

@@ -40,6 +40,7 @@ from .problem import (
     UPPER_ROOT,
     Formulation,
     Problem,
+    batch,
     wrap_angle,
 )
 from .result import Extremal, Path, PlanResult
@@ -54,7 +55,9 @@ class IntegratorOptions:
     ``method`` "cvodes" (adaptive, ``abstol``/``reltol``), "rk" (CasADi's fixed-step RK4)
     or "euler" (explicit Euler, the scheme behind the paper's figure 6), with ``steps``
     fixed steps or a fixed ``step`` size in s. ``points`` is the number of output samples
-    of an adaptive integration.
+    of an adaptive integration. CVODES runs Adams with functional iteration (the extremal
+    ODE is not stiff: 3 to 4 times faster than BDF here, and more accurate at the same
+    tolerances); ``stiff=True`` selects BDF with Newton iteration.
     """
 
     method: str = "cvodes"
@@ -64,6 +67,7 @@ class IntegratorOptions:
     steps: int = 400
     step: float | None = None
     points: int = 201
+    stiff: bool = False
 
     def __post_init__(self) -> None:
         if self.method not in INTEGRATORS:
@@ -74,6 +78,14 @@ class IntegratorOptions:
             raise OptionError("steps >= 1, points >= 2 and max_num_steps >= 1 are required")
         if self.step is not None and not self.step > 0:
             raise OptionError(f"step must be positive, got {self.step}")
+
+    def cvodes_options(self) -> dict:
+        opts = {"abstol": self.abstol, "reltol": self.reltol,
+                "max_num_steps": self.max_num_steps, "disable_internal_warnings": True,
+                "show_eval_warnings": False}
+        if not self.stiff:
+            opts.update(linear_multistep_method="adams", nonlinear_solver_iteration="functional")
+        return opts
 
     def fixed_steps(self, span: float) -> int:
         return max(1, math.ceil(span / self.step - 1e-9)) if self.step else self.steps
@@ -156,8 +168,7 @@ class ExtremalIntegrator:
             opts = {"number_of_finite_elements": 1}
         else:
             grid = np.linspace(0, 1, o.points)
-            opts = {"abstol": o.abstol, "reltol": o.reltol, "max_num_steps": o.max_num_steps,
-                    "disable_internal_warnings": True, "show_eval_warnings": False}
+            opts = o.cvodes_options()
         return ca.integrator("extremal", o.method, dae, 0.0, grid[1:], opts)
 
     def run(self, problem: Problem, lam0: float, *, branch: float = CLOSED_FORM,
@@ -204,10 +215,7 @@ class ExtremalIntegrator:
         tau_, X, P, ode = self._dae(False)
         o = self.options
         integ = ca.integrator("costate_at", "cvodes", {"t": tau_, "x": X, "p": P, "ode": ode},
-                              0.0, grid, {"abstol": o.abstol, "reltol": o.reltol,
-                                          "max_num_steps": o.max_num_steps,
-                                          "disable_internal_warnings": True,
-                                          "show_eval_warnings": False})
+                              0.0, grid, o.cvodes_options())
         lam = np.asarray(integ(x0=[q0, lam0, 0, 0], p=[s0, s1 - s0, *problem.chart.params,
                                                        CLOSED_FORM])["xf"])[1]
         return np.interp(tau, np.r_[0.0, grid], np.r_[lam0, lam])
@@ -309,6 +317,9 @@ class _Solve:
                 for v in t]
 
 
+_GAUSS_64 = np.polynomial.legendre.leggauss(64)
+
+
 def _predictors(problem: Problem, turn: float) -> list[float]:
     """Initial costates for a winding: the costate frozen along the straight chart line
     (solving int p*(lambda) ds = turn, exact on surfaces of revolution) and the costate of
@@ -316,10 +327,11 @@ def _predictors(problem: Problem, turn: float) -> list[float]:
     form = problem.formulation
     (s0, q0), (s1, _) = problem.forward
     cp = problem.chart.params
-    nodes, weights = np.polynomial.legendre.leggauss(64)
+    nodes, weights = _GAUSS_64
     s = s0 + (nodes + 1) / 2 * (s1 - s0)
     q = q0 + (nodes + 1) / 2 * turn
-    A, B, C = (np.asarray(v).ravel() for v in form.metric.map(len(s))(s[None, :], q[None, :], cp))
+    metric = batch(form.metric, s=s, q=q, cp=cp)
+    A, B, C = metric["A"], metric["B"], metric["C"]
     D = A * C - B**2
     slope = turn / (s1 - s0)
     out = []

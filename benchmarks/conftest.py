@@ -1,0 +1,27 @@
+"""Benchmarks: ``pytest benchmarks/`` for the full run; PLANNER_BENCH_QUICK=1 for the quick
+mode the test suite runs. Each benchmark asserts its accuracy bar and records its figures
+in benchmarks/results/<name>.json (quick runs write <name>.quick.json)."""
+
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import pytest
+
+QUICK = os.environ.get("PLANNER_BENCH_QUICK", "") not in ("", "0")
+RESULTS = Path(os.environ.get("PLANNER_BENCH_RESULTS", Path(__file__).parent / "results"))
+
+
+@pytest.fixture
+def record():
+    """record(name, dict): write the figures of one benchmark as JSON."""
+    def write(name: str, data: dict) -> None:
+        RESULTS.mkdir(parents=True, exist_ok=True)
+        payload = {"benchmark": name, "quick": QUICK, "date": time.strftime("%Y-%m-%d"),
+                   "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
+                              f"Python {platform.python_version()}", **data}
+        suffix = ".quick.json" if QUICK else ".json"
+        (RESULTS / f"{name}{suffix}").write_text(json.dumps(payload, indent=1) + "\n")
+    return write

@@ -1,0 +1,139 @@
+"""Speed, as ratios measured in one run: against one forward integration of the same
+problem, paper mode against fast mode, collocation against shooting, and the peers
+(exact mesh geodesic, grid Dijkstra) at matched accuracy."""
+
+import math
+import time
+
+import numpy as np
+from conftest import QUICK
+
+from planner import baselines
+from planner.charts import PolarChart
+from planner.clairaut import geodesic
+from planner.collocation import CollocationOptions, collocate
+from planner.problem import Formulation, Problem
+from planner.shooting import ExtremalIntegrator, FastOptions, IntegratorOptions, shoot
+from planner.terrain import paraboloid, sample, sampled_terrain
+
+CASES = [((1, 0), (21.5, 45)), ((1, 0), (21.5, 90)), ((1, 180), (21, 180)),
+         ((5, 45), (25, 270))]
+
+
+def _problem(form, case):
+    (r0, t0), (r1, t1) = case
+    return Problem(form, (r0, math.radians(t0)), (r1, math.radians(t1)))
+
+
+def _best_time(fn, repeat):
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return min(times), out
+
+
+def test_shooting_cost_in_forward_integrations(benchmark, record):
+    form = Formulation(paraboloid(), PolarChart())
+    integ = ExtremalIntegrator(form, IntegratorOptions())
+    rows = []
+    for case in CASES:
+        problem = _problem(form, case)
+        result = shoot(problem, extremal_integrator=integ)           # warm: built once
+        one, _ = _best_time(lambda p=problem, r=result: integ.run(p, r.path.costate[0]), 20)
+        solve, result = _best_time(lambda p=problem: shoot(p, extremal_integrator=integ),
+                                   3 if QUICK else 10)
+        paper, paper_result = _best_time(
+            lambda p=problem: shoot(p, mode="paper", extremal_integrator=integ), 1)
+        direct, _ = _best_time(lambda p=problem: collocate(p, CollocationOptions(
+            windings=(0,))), 1)
+        found = [e for e in result.extremals if e.converged]
+        rows.append({"case": f"{case[0]} -> {case[1]}",
+                     "integrations_per_winding_found": [e.integrations for e in found],
+                     "integrations_returned_winding": min(
+                         found, key=lambda e: e.length).integrations,
+                     "time_over_one_integration": solve / one,
+                     "paper_integrations": paper_result.integrations,
+                     "paper_over_fast_time": paper / solve,
+                     "collocation_one_winding_over_shooting_time": direct / solve,
+                     "one_integration_s": one})
+        assert max(e.integrations for e in found) <= 12
+    benchmark.pedantic(lambda: shoot(_problem(form, CASES[0]), extremal_integrator=integ),
+                       rounds=3 if QUICK else 20, iterations=1)
+    record("speed_shooting", {"rows": rows})
+    assert all(r["integrations_returned_winding"] <= 10 for r in rows)
+
+
+def test_peers_at_matched_accuracy(record):
+    """Time to reach a relative length error, on (1, 0) -> (21.5, 45 deg)."""
+    terrain = paraboloid()
+    start = (1.0, 0.0)
+    goal = (21.5 * math.cos(math.pi / 4), 21.5 * math.sin(math.pi / 4))
+    exact = geodesic(lambda r: 2 * r, 1.0, 21.5, math.pi / 4).length
+    form = Formulation(terrain, PolarChart())
+    problem = Problem(form, (1.0, 0.0), (21.5, math.pi / 4))
+    integ = ExtremalIntegrator(form, IntegratorOptions())
+    shoot(problem, extremal_integrator=integ)
+    one_winding = FastOptions(windings=(0,))      # the mesh geodesic is one homotopy class
+    ours_t, ours = _best_time(lambda: shoot(problem, extremal_integrator=integ,
+                                            fast=one_winding), 5)
+    ours_err = abs(ours.length - exact) / exact
+    spacings = [0.8, 0.4, 0.2] if QUICK else [0.8, 0.4, 0.2, 0.1, 0.05]
+    mesh, grid = [], []
+    for h in spacings:
+        t, m = _best_time(lambda h=h: baselines.mesh_geodesic(terrain, start, goal, spacing=h), 1)
+        mesh.append((h, t, abs(m.length - exact) / exact, m.info["vertices"]))
+        t, g = _best_time(lambda h=h: baselines.grid_shortest_path(terrain, start, goal,
+                                                                    spacing=h), 1)
+        grid.append((h, t, abs(g.length - exact) / exact))
+    # Mesh: error ~ C h^2, time ~ T h^-q; fit both on the finest points and extrapolate.
+    hs, ts, es = (np.array([m[i] for m in mesh]) for i in range(3))
+    p_err = np.polyfit(np.log(hs[-3:]), np.log(es[-3:]), 1)
+    p_time = np.polyfit(np.log(hs[-3:]), np.log(ts[-3:]), 1)
+    ratios = {}
+    for target in (1e-4, 1e-6, 1e-8):
+        h_needed = math.exp((math.log(target) - p_err[1]) / p_err[0])
+        measured = [m for m in mesh if m[2] <= target]
+        t_mesh = measured[0][1] if measured else math.exp(np.polyval(p_time, math.log(h_needed)))
+        ratios[f"{target:g}"] = {"mesh_time_s": t_mesh, "extrapolated": not measured,
+                                 "mesh_spacing_needed": h_needed,
+                                 "mesh_over_planner_time": t_mesh / ours_t,
+                                 "grid16_reaches": any(g[2] <= target for g in grid)}
+    record("speed_peers", {"planner_time_s": ours_t, "planner_rel_error": ours_err,
+                           "mesh": [dict(zip(("spacing", "time_s", "rel_error", "vertices"),
+                                             m, strict=True)) for m in mesh],
+                           "grid16": [dict(zip(("spacing", "time_s", "rel_error"), g,
+                                               strict=True)) for g in grid],
+                           "mesh_error_order": p_err[0], "at_accuracy": ratios})
+    assert ours_err <= 1e-10
+    assert 1.5 < p_err[0] < 2.5                                    # mesh converges as h^2
+    assert min(g[2] for g in grid) > 1e-6                          # grid stalls at its bias
+    # The goal is 1000x at 1e-8; the quick run extrapolates from coarse meshes only, whose
+    # time grows more slowly than the fine ones', so it is held to a lower bar.
+    assert ratios["1e-08"]["mesh_over_planner_time"] >= (100 if QUICK else 1000)
+    assert ratios["1e-06"]["mesh_over_planner_time"] >= 20
+
+
+def test_scaling_with_bspline_size_and_intervals(record):
+    exact = paraboloid()
+    problem_of = lambda t: Problem(Formulation(t, PolarChart()), (1.0, 0.0),  # noqa: E731
+                                   (21.5, math.pi / 4))
+    sizes = (64, 128, 256) if QUICK else (64, 128, 256, 512, 1024)
+    bspline = []
+    for n in sizes:
+        axis = np.linspace(-30, 30, n)
+        spline = sampled_terrain(axis, axis, sample(exact, axis, axis))
+        problem = problem_of(spline)
+        t, r = _best_time(lambda p=problem: shoot(p), 1)
+        bspline.append({"samples": n, "time_s": t, "converged": r.converged})
+    colloc = []
+    form_problem = problem_of(exact)
+    for N in ((25, 50, 100) if QUICK else (25, 50, 100, 200, 400)):
+        t, r = _best_time(lambda N=N: collocate(form_problem, CollocationOptions(
+            intervals=N, windings=(0,), max_refinements=0)), 1)
+        colloc.append({"intervals": N, "time_s": t, "iterations": r.iterations})
+    record("scaling", {"bspline": bspline, "collocation": colloc})
+    assert all(b["converged"] for b in bspline)
+    # Local support: 16 times the samples costs well under 16 times the time.
+    assert bspline[-1]["time_s"] < 4 * bspline[0]["time_s"] * (sizes[-1] / sizes[0]) ** 0.5
