@@ -112,6 +112,19 @@ class CartesianChart:
 Chart = PolarChart | CartesianChart
 
 
+def auto_pole(start_xy: tuple[float, float], goal_xy: tuple[float, float],
+              behind: float = 1.0) -> tuple[float, float]:
+    """A pole for planning between two world points in the polar chart: on the line through
+    them, ``behind`` times their distance behind the start. Along the straight segment r
+    then grows from that distance to ``1 + behind`` times it, so the segment is r-monotone
+    and paths that bend sideways by up to about 45 degrees of their length stay so."""
+    (x0, y0), (x1, y1) = start_xy, goal_xy
+    dx, dy = x1 - x0, y1 - y0
+    if dx == 0 and dy == 0:
+        raise DomainError("start and goal are the same point")
+    return (x0 - behind * dx, y0 - behind * dy)
+
+
 def make_chart(name: str, pole: tuple[float, float] = (0.0, 0.0)) -> Chart:
     """The chart called ``name`` ("polar" or "cartesian")."""
     if name == "polar":

@@ -10,13 +10,16 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 import tempfile
 from pathlib import Path
 
-from .charts import make_chart
+from .baselines import grid_shortest_path
+from .charts import auto_pole, make_chart
 from .collocation import SCHEMES, CollocationOptions, collocate
 from .errors import PlannerError
+from .geodesic import plan_geodesic
 from .problem import Formulation, Problem
 from .readers import load_terrain
 from .result import PlanResult
@@ -30,6 +33,11 @@ class UsageError(PlannerError):
 
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        # Let values such as "-10,12" (a point) follow an option without "=".
+        self._negative_number_matcher = re.compile(r"^-[\d.][\d.,eE+-]*$")
+
     def error(self, message: str) -> None:  # one line, no usage dump
         raise UsageError(message)
 
@@ -55,8 +63,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--goal", help="R,THETA_DEG (polar)")
     p.add_argument("--start-xy", help="X,Y world point")
     p.add_argument("--goal-xy", help="X,Y world point")
-    p.add_argument("--pole", default="0,0", help="X,Y of the polar chart's pole [0,0]")
-    p.add_argument("--formulation", choices=("polar", "cartesian"), default="polar")
+    p.add_argument("--pole", help="X,Y of the polar chart's pole [0,0 for --start/--goal; "
+                                  "placed automatically for --start-xy/--goal-xy]")
+    p.add_argument("--formulation", choices=("polar", "cartesian", "geodesic"), default="polar",
+                   help="polar (paper section 4), cartesian (section 3), or geodesic: the "
+                        "unconstrained shortest path, with --start-xy/--goal-xy")
     p.add_argument("--method", choices=("shooting", "collocation", "both"), default="shooting",
                    help="indirect shooting, direct collocation (IPOPT), or both compared")
     p.add_argument("--mode", choices=("fast", "paper"), default="fast")
@@ -107,10 +118,31 @@ def _points(args, chart) -> tuple[tuple[float, float], tuple[float, float]]:
     return out[0], out[1]
 
 
+def _geodesic(args, terrain):
+    if not (args.start_xy and args.goal_xy) or args.start or args.goal:
+        raise UsageError("the geodesic formulation takes --start-xy X,Y and --goal-xy X,Y")
+    start, goal = _pair(args.start_xy, "--start-xy"), _pair(args.goal_xy, "--goal-xy")
+    grid = grid_shortest_path(terrain, start, goal, spacing=math.dist(start, goal) / 160)
+    guess = (grid.path.x, grid.path.y) if grid.converged else None
+    colloc = CollocationOptions(intervals=args.intervals, degree=args.degree,
+                                scheme=args.scheme, verbose=args.verbose)
+    return plan_geodesic(terrain, start, goal, options=colloc, guess=guess)
+
+
 def run_plan(args) -> PlanResult:
     terrain = load_terrain(args.terrain, knot_spacing=args.knot_spacing,
                            mobility_height=args.mobility_height)
-    chart = make_chart(args.formulation, _pair(args.pole, "--pole"))
+    if args.formulation == "geodesic":
+        result = _geodesic(args, terrain)
+        _emit(args, result, result.to_json(), terrain)
+        return result
+    if args.pole is not None:
+        pole = _pair(args.pole, "--pole")
+    elif args.formulation == "polar" and args.start_xy and args.goal_xy:
+        pole = auto_pole(_pair(args.start_xy, "--start-xy"), _pair(args.goal_xy, "--goal-xy"))
+    else:
+        pole = (0.0, 0.0)
+    chart = make_chart(args.formulation, pole)
     start, goal = _points(args, chart)
     problem = Problem(Formulation(terrain, chart), start, goal)
     integrator = IntegratorOptions(method=args.integrator, step=args.step)
@@ -132,6 +164,11 @@ def run_plan(args) -> PlanResult:
                            paper=PaperOptions(seed=args.seed, root=args.root),
                            time_limit=args.time_limit)
         text = result.to_json()
+    _emit(args, result, text, terrain)
+    return result
+
+
+def _emit(args, result: PlanResult, text: str, terrain) -> None:
     if args.json == "-":
         sys.stdout.write(text + "\n")
     elif args.json:
@@ -148,7 +185,6 @@ def run_plan(args) -> PlanResult:
               f"max |dH/du| {result.max_abs_dH_du:.2e}, {result.iterations} iterations, "
               f"{result.integrations} integrations, {result.solve_time_s:.3f} s; "
               f"{result.message}")
-    return result
 
 
 def _write_atomic(path: Path, text: str) -> None:

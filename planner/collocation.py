@@ -29,6 +29,7 @@ import numpy as np
 from .errors import OptionError
 from .problem import Problem, batch
 from .result import Extremal, Path, PlanResult
+from .shooting import BINDING_MARGIN
 
 SCHEMES = ("legendre", "radau")
 
@@ -37,9 +38,7 @@ SCHEMES = ("legendre", "radau")
 #: multipliers by B_j h and multiplying by dp/du (large where the path climbs a wall
 #: steeply) magnifies that residual.
 DH_DU_TOL = 1e-6
-#: A collocation costate this close to its band edge (1 - lambda^2 / A) means the path runs
-#: tangent to a level line of s: the chart's monotonicity restriction is active.
-BINDING_MARGIN = 1e-6
+
 
 
 @dataclass(frozen=True)

@@ -47,16 +47,21 @@ def plot_result(result: PlanResult, terrain: Terrain, title: str = "") -> plt.Fi
     ax.set(xlabel="x", ylabel="y", title="(b) contour map", aspect="equal")
     ax.legend(loc="best", fontsize=8)
     polar = result.formulation == "polar"
-    ax = fig.add_subplot(2, 2, 3)
-    ax.plot(path.s, np.degrees(path.state) if polar else path.state, color="navy")
-    ax.set(xlabel="r" if polar else "x", ylabel="theta (deg)" if polar else "y",
-           title="(c) " + ("theta(r)" if polar else "y(x)"))
+    ax, axd = fig.add_subplot(2, 2, 3), fig.add_subplot(2, 2, 4)
+    if result.formulation in ("polar", "cartesian"):
+        ax.plot(path.s, np.degrees(path.state) if polar else path.state, color="navy")
+        ax.set(xlabel="r" if polar else "x", ylabel="theta (deg)" if polar else "y",
+               title="(c) " + ("theta(r)" if polar else "y(x)"))
+        axd.plot(path.s, path.dH_du, color="darkgreen")
+        axd.set(xlabel="r" if polar else "x", ylabel="dH/du",
+                title=f"(d) dH/du (max |dH/du| = {result.max_abs_dH_du:.1e})")
+    else:                    # no chart: the elevation profile and the heading
+        ax.plot(path.s, path.z, color="navy")
+        ax.set(xlabel="arc length", ylabel="z", title="(c) elevation along the path")
+        axd.plot(path.s, np.degrees(path.heading), color="darkgreen")
+        axd.set(xlabel="arc length", ylabel="heading (deg)", title="(d) heading")
     ax.grid(alpha=0.3)
-    ax = fig.add_subplot(2, 2, 4)
-    ax.plot(path.s, path.dH_du, color="darkgreen")
-    ax.set(xlabel="r" if polar else "x", ylabel="dH/du",
-           title=f"(d) dH/du (max |dH/du| = {result.max_abs_dH_du:.1e})")
-    ax.grid(alpha=0.3)
+    axd.grid(alpha=0.3)
     fig.suptitle(title or f"{result.method} ({result.mode}, {result.formulation}): "
                  f"length {result.length:.6f}")
     fig.tight_layout()

@@ -278,6 +278,8 @@ class PaperOptions:
 
 #: Default tolerance of the independent check of stationarity along a returned path.
 DH_DU_TOL = 1e-8
+#: Band margin 1 - lambda^2 / A below which the chart's restriction is reported binding.
+BINDING_MARGIN = 1e-6
 
 
 # ----------------------------------------------------------------------------- fast mode
@@ -726,6 +728,11 @@ def _assemble(problem: Problem, mode: str, candidates, job: _Solve, integrations
             abs(traj.q_end - (problem.forward[0][1] + turn))
         ok, message = _verify(problem, path, miss, tol, checks["max_abs_dH_du"], dH_du_tol)
         lam_start = float(path.costate[0])
+        if checks["restriction_binding"]:
+            message += (f"; the {problem.chart.s_label}-monotone restriction nearly binds at "
+                        f"{problem.chart.s_label} = {checks['band_margin_at']:.6g} (band margin "
+                        f"{checks['min_band_margin']:.1e}: the path runs tangent to a level "
+                        f"line)")
         if ok and checks["conjugate_point"] is not None:
             message += (f"; not a minimum: conjugate point at {problem.chart.s_label} = "
                         f"{checks['conjugate_point']:.6g}")
@@ -765,8 +772,11 @@ def _path_of(problem: Problem, traj: Trajectory, branch: float) -> tuple[Path, d
     path = Path(traj.s[order], traj.q[order], q["x"][order], q["y"][order], q["z"][order],
                 traj.lam[order], wrap_angle(heading)[order], q["dH_du"][order], extra)
     conjugate = conjugate_point(traj)
+    k = int(np.argmin(q["margin"]))
     checks = {"max_abs_dH_du": float(np.max(np.abs(q["dH_du"]))),
-              "min_band_margin": float(np.min(q["margin"])),
+              "min_band_margin": float(q["margin"][k]),
+              "restriction_binding": bool(q["margin"][k] < BINDING_MARGIN),
+              "band_margin_at": float(traj.s[k]),
               "legendre_clebsch_min": float(np.min(q["H_uu"])),
               "conjugate_point": conjugate}
     if branch != CLOSED_FORM:

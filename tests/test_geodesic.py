@@ -1,0 +1,100 @@
+"""The unconstrained geodesic, world-frame planning and the second-order report."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from planner import baselines
+from planner.charts import PolarChart, auto_pole
+from planner.clairaut import geodesic
+from planner.cli import main
+from planner.geodesic import collocate_geodesic, plan_geodesic, shoot_geodesic
+from planner.problem import Formulation, Problem
+from planner.scenarios import SCENARIOS, scenario_terrain
+from planner.shooting import shoot
+from planner.terrain import paraboloid
+
+
+def polar_xy(r, deg):
+    return (r * math.cos(math.radians(deg)), r * math.sin(math.radians(deg)))
+
+
+@pytest.mark.parametrize("case", [((1, 0), (21.5, 45)), ((5, 45), (25, -90))])
+def test_geodesic_reproduces_the_polar_result_where_r_monotone(case):
+    (r0, t0), (r1, t1) = case
+    result = plan_geodesic(paraboloid(), polar_xy(r0, t0), polar_xy(r1, t1))
+    assert result.converged and result.formulation == "geodesic", result.message
+    ref = geodesic(lambda r: 2 * r, r0, r1, math.radians(t1 - t0))
+    assert abs(result.length - ref.length) / ref.length <= 1e-9
+    assert result.info["length_rel_diff"] < 1e-6          # collocation agrees with shooting
+
+
+def test_geodesic_solves_the_case_the_polar_chart_cannot():
+    terrain = scenario_terrain("forbidden")
+    start, goal = polar_xy(5, 45), polar_xy(31, 180)
+    grid = baselines.grid_shortest_path(terrain, start, goal, spacing=0.2)
+    result = plan_geodesic(terrain, start, goal, guess=(grid.path.x, grid.path.y))
+    assert result.converged, result.message
+    r = np.hypot(result.path.x, result.path.y)
+    assert np.min(r) < 5 - 1                                  # it dips toward the pole
+    spacings = [0.4, 0.2]
+    mesh = [baselines.mesh_geodesic(terrain, start, goal, spacing=h).length for h in spacings]
+    error = abs(mesh[1] - mesh[0]) * 4 / 3
+    assert abs(result.length - baselines.richardson(mesh, spacings)) <= max(error, 1e-6)
+    assert result.length < grid.length
+
+
+def test_geodesic_shooting_needs_a_good_guess_and_says_so():
+    bad = shoot_geodesic(paraboloid(), (1.0, 0.0), (15.0, 15.0), heading=math.pi, length=1.0,
+                         max_iter=3)
+    assert not bad.converged and bad.message
+
+
+def test_geodesic_collocation_reports_its_length_check():
+    result = collocate_geodesic(paraboloid(), (1.0, 0.0), polar_xy(21.5, 45))
+    assert "length check" in result.message
+    assert result.info["quadrature_rel_error"] < 1e-6
+
+
+def test_auto_pole_makes_the_segment_r_monotone():
+    start, goal = (3.0, 4.0), (-10.0, 12.0)
+    pole = auto_pole(start, goal)
+    t = np.linspace(0, 1, 50)
+    r = np.hypot(start[0] + t * (goal[0] - start[0]) - pole[0],
+                 start[1] + t * (goal[1] - start[1]) - pole[1])
+    assert np.all(np.diff(r) > 0)
+
+
+def test_world_points_with_automatic_pole_and_second_order_keys(capsys):
+    rc = main(["plan", "--terrain", "paraboloid", "--start-xy", "3,4", "--goal-xy", "-10,12",
+               "--json", "-"])
+    data = json.loads(capsys.readouterr().out)
+    assert rc == 0 and data["converged"]
+    assert data["path"]["x"][0] == pytest.approx(3) and data["path"]["y"][-1] == pytest.approx(12)
+    assert data["legendre_clebsch_min"] > 0 and data["conjugate_point"] is None
+    geo = main(["plan", "--terrain", "paraboloid", "--formulation", "geodesic",
+                "--start-xy", "3,4", "--goal-xy", "-10,12", "--json", "-"])
+    geo_data = json.loads(capsys.readouterr().out)
+    assert geo == 0 and geo_data["length"] <= data["length"] * (1 + 1e-9)
+
+
+def test_conjugate_point_is_flagged_on_the_saddle_over_a_hill():
+    sc = SCENARIOS["haro-1"]
+    problem = Problem(Formulation(sc.build(), PolarChart()), sc.cases[0].start_rad,
+                      sc.cases[0].goal_rad)
+    result = shoot(problem)
+    over = [e for e in result.extremals if e.conjugate_point is not None]
+    assert over and 20 < over[0].conjugate_point < 45       # past the hill's centre r = 25
+    assert "conjugate point" in over[0].message
+    assert result.info["conjugate_point"] is None
+    assert result.info["legendre_clebsch_min"] > 0
+
+
+def test_binding_restriction_is_reported_by_shooting_too():
+    # Nearly tangent start: the band margin along the extremal is tiny but positive.
+    form = Formulation(paraboloid(), PolarChart())
+    result = shoot(Problem(form, (1.0, 0.0), (21.5, math.radians(45))))
+    assert result.info["restriction_binding"] is False
+    assert result.info["min_band_margin"] > 1e-3
