@@ -84,6 +84,48 @@ def haro(case: str, height: float = 50.0) -> Terrain:
     return from_function(f, (-5.0, 60.0, -30.0, 30.0), name=case)
 
 
+EARTH_RADIUS_M = 6_371_008.8
+
+
+def jacksboro_grid():
+    """The Jacksboro fault DEM that matplotlib ships, in metres.
+
+    The file holds ``elevation`` (344 rows, 403 columns, metres) with bounds in degrees;
+    its quirk is that ``ymin`` holds the northern bound and ``ymax`` the southern one
+    (ymin > ymax), and row 0 is the northern edge (as an image). Columns run west to east.
+    Cell centres are projected equirectangularly at the grid's mean latitude: x east and
+    y north, in metres from the south-west corner of the grid.
+    """
+    from matplotlib import cbook
+
+    from .readers import Grid
+
+    with cbook.get_sample_data("jacksboro_fault_dem.npz") as data:
+        z = np.asarray(data["elevation"], float)
+        west, east = float(data["xmin"]), float(data["xmax"])
+        north, south = max(float(data["ymin"]), float(data["ymax"])), \
+            min(float(data["ymin"]), float(data["ymax"]))
+        dx, dy = float(data["dx"]), float(data["dy"])
+    rows, cols = z.shape
+    if not (math.isclose(cols * dx, east - west, rel_tol=1e-3)
+            and math.isclose(rows * dy, north - south, rel_tol=1e-3)):
+        raise TerrainError("jacksboro: the bounds do not match the grid size")
+    lat0 = math.radians(0.5 * (north + south))
+    metres_per_deg = math.pi / 180 * EARTH_RADIUS_M
+    x = (np.arange(cols) + 0.5) * dx * metres_per_deg * math.cos(lat0)
+    y = (np.arange(rows) + 0.5) * dy * metres_per_deg
+    return Grid(x, y, z[::-1].copy())            # rows south to north
+
+
+def jacksboro(knot_spacing: int = 8) -> Terrain:
+    """The Jacksboro fault DEM as a least-squares bicubic B-spline (x east, y north, m), one
+    interior knot every ``knot_spacing`` samples (8: about 600 m, smoothing the 74 m
+    roughness that makes local geodesics on the raw samples innumerable)."""
+    grid = jacksboro_grid()
+    return sampled_terrain(grid.x, grid.y, grid.z, knot_spacing=knot_spacing,
+                           name="jacksboro")
+
+
 @dataclass(frozen=True)
 class Case:
     """One planning case: polar start and goal (r, theta in degrees) about the origin."""
@@ -126,6 +168,10 @@ SCENARIOS: dict[str, Scenario] = {
         "forbidden", forbidden,
         (Case((5, 45), (31, 100), "21 (variant)"), Case((5, 45), (31, 180), "21")),
         "bowl 0.01 r^2 plus three intractable discs absorbed with height 100"),
+    "jacksboro": Scenario(
+        "jacksboro", jacksboro, (),
+        "real DEM of the Jacksboro fault (matplotlib sample data), metres; plan with "
+        "--start-xy/--goal-xy, for example 4000,5000 to 26000,27000"),
     **{name: Scenario(name, (lambda n=name: haro(n)), (Case((5, 0), (45, 0), "22/23"),),
                       f"flat ground, obstacles {HARO_OBSTACLES[name]} (x, y, radius), "
                       f"height 50")

@@ -98,3 +98,27 @@ def test_binding_restriction_is_reported_by_shooting_too():
     result = shoot(Problem(form, (1.0, 0.0), (21.5, math.radians(45))))
     assert result.info["restriction_binding"] is False
     assert result.info["min_band_margin"] > 1e-3
+
+
+def test_jacksboro_dem_in_metres():
+    from matplotlib import cbook
+
+    from planner.scenarios import jacksboro, jacksboro_grid
+    grid = jacksboro_grid()
+    with cbook.get_sample_data("jacksboro_fault_dem.npz") as data:
+        raw = np.asarray(data["elevation"], float)
+        assert data["ymin"] > data["ymax"]                  # the file's quirk
+    assert grid.z.shape == raw.shape == (344, 403)
+    assert np.array_equal(grid.z[-1], raw[0])               # row 0 of the file is north
+    # 0.336 deg of longitude at 36.59 N and 0.287 deg of latitude, in metres.
+    assert grid.x[-1] - grid.x[0] == pytest.approx(402 * 0.00083333 * 111195 * 0.80295,
+                                                    rel=2e-3)
+    assert grid.y[-1] - grid.y[0] == pytest.approx(343 * 0.00083333 * 111195, rel=2e-3)
+    terrain = jacksboro()
+    start, goal = (4000.0, 5000.0), (26000.0, 27000.0)
+    grid_path = baselines.grid_shortest_path(terrain, start, goal, spacing=200)
+    result = collocate_geodesic(terrain, start, goal, guess=(grid_path.path.x,
+                                                             grid_path.path.y))
+    mesh = baselines.mesh_geodesic(terrain, start, goal, spacing=100).length
+    assert result.length == pytest.approx(mesh, rel=5e-4)
+    assert result.length < grid_path.length
