@@ -15,6 +15,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from .baselines import grid_shortest_path
 from .charts import auto_pole, make_chart
 from .collocation import SCHEMES, CollocationOptions, collocate
@@ -36,7 +38,7 @@ class _Parser(argparse.ArgumentParser):
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         # Let values such as "-10,12" (a point) follow an option without "=".
-        self._negative_number_matcher = re.compile(r"^-[\d.][\d.,eE+-]*$")
+        self._negative_number_matcher = re.compile(r"^-[\d.][\d.,:eE+-]*$")
 
     def error(self, message: str) -> None:  # one line, no usage dump
         raise UsageError(message)
@@ -92,6 +94,18 @@ def build_parser() -> argparse.ArgumentParser:
                                                      "after SECONDS")
     p.add_argument("--json", help="write the result as JSON to PATH, or - for stdout")
     p.add_argument("--plot", help="write the paper-style figure to PATH.png")
+    w = sub.add_parser("sweep", help="a lambda(r_s) sensitivity curve, or many problems")
+    w.add_argument("--terrain", required=True)
+    w.add_argument("--start", help="R,THETA_DEG")
+    w.add_argument("--goal", help="R,THETA_DEG")
+    w.add_argument("--lambda", dest="lambdas", help="LO:HI:N initial costates")
+    w.add_argument("--pairs", help="CSV with start_r,start_theta_deg,goal_r,goal_theta_deg")
+    w.add_argument("--csv", help="output CSV for --pairs")
+    w.add_argument("--method", choices=("shooting", "collocation"), default="shooting")
+    w.add_argument("--workers", type=int, default=1, help="local processes [1]")
+    w.add_argument("--scheduler", help="address of a Dask distributed scheduler")
+    w.add_argument("--json", help="sensitivity curve JSON to PATH or -")
+    w.add_argument("--plot", help="sensitivity curve figure PATH.png")
     c = sub.add_parser("compare", help="every scenario with every planner against the "
                                        "exact mesh geodesic")
     c.add_argument("--out", default="results", help="output folder [results]")
@@ -187,6 +201,54 @@ def _emit(args, result: PlanResult, text: str, terrain) -> None:
               f"{result.message}")
 
 
+def run_sweep(args) -> int:
+    from . import sweeps
+    if args.pairs:
+        if not args.csv:
+            raise UsageError("--pairs needs --csv OUT.csv")
+        tasks = sweeps.read_pairs(args.pairs, args.terrain, args.method)
+        load_terrain(args.terrain)                       # bad terrain: one error, now
+        rows = sweeps.run_tasks(tasks, workers=args.workers, scheduler=args.scheduler)
+        _make_parent(Path(args.csv))
+        fd, tmp = tempfile.mkstemp(dir=Path(args.csv).resolve().parent, suffix=".tmp")
+        os.close(fd)
+        try:
+            sweeps.write_rows(tmp, rows)
+            os.replace(tmp, args.csv)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        print(f"{sum(r['converged'] for r in rows)} of {len(rows)} converged; wrote {args.csv}")
+        return 0
+    if not (args.start and args.goal and args.lambdas):
+        raise UsageError("a sensitivity curve needs --start, --goal and --lambda LO:HI:N "
+                         "(or give --pairs FILE.csv --csv OUT.csv)")
+    try:
+        lo, hi, n = args.lambdas.split(":")
+        lambdas = np.linspace(float(lo), float(hi), int(n))
+    except ValueError:
+        raise UsageError(f"--lambda must be LO:HI:N, got {args.lambdas!r}") from None
+    terrain = load_terrain(args.terrain)
+    (r0, t0), (r1, t1) = _pair(args.start, "--start"), _pair(args.goal, "--goal")
+    problem = Problem(Formulation(terrain, make_chart("polar")), (r0, math.radians(t0)),
+                      (r1, math.radians(t1)))
+    curve = sweeps.sensitivity_curve(problem, lambdas)
+    text = json.dumps(curve.to_dict(), indent=1)
+    if args.json == "-":
+        sys.stdout.write(text + "\n")
+    elif args.json:
+        _make_parent(Path(args.json))
+        _write_atomic(Path(args.json), text + "\n")
+    if args.plot:
+        from .plotting import plot_sensitivity, save_figure
+        _make_parent(Path(args.plot))
+        save_figure(plot_sensitivity(curve), args.plot)
+    if args.json != "-":
+        print(f"{int(curve.feasible.sum())} of {lambdas.size} costates feasible; "
+              f"{len(curve.roots)} roots")
+    return 0
+
+
 def _write_atomic(path: Path, text: str) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     try:
@@ -210,6 +272,8 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         if args.command == "plan" and args.plot and not args.plot.lower().endswith(".png"):
             raise UsageError("--plot must name a .png file")
+        if args.command == "sweep":
+            return run_sweep(args)
         if args.command == "compare":
             from .compare import run_comparison
             reports = run_comparison(args.out, quick=args.quick, figures=not args.no_figures)

@@ -134,3 +134,27 @@ def plot_comparison(report) -> plt.Figure:
 def report_terrain(report) -> Terrain:
     from .scenarios import SCENARIOS
     return SCENARIOS[report.scenario].build()
+
+
+def plot_sensitivity(curve) -> plt.Figure:
+    """Paper figure 4: terminal miss against lambda(r_s), the infeasible costates marked,
+    the roots and the local minima of |miss|."""
+    fig, ax = plt.subplots(figsize=(8, 5))
+    lam, miss = curve.lambda0, curve.miss
+    ax.plot(lam, np.degrees(miss), color="navy", lw=1.5, label="miss")
+    bad = ~curve.feasible
+    if np.any(bad):
+        ax.plot(lam[bad], np.zeros(bad.sum()), "x", color="crimson", ms=4,
+                label="infeasible (left the band)")
+    for root in curve.roots:
+        ax.axvline(root["lambda0"], color="darkgreen", ls="--", lw=1)
+        ax.text(root["lambda0"], 0, f" {root['turn_deg']:.0f} deg", fontsize=8)
+    for m in curve.local_minima:
+        ax.axvline(m, color="orange", ls=":", lw=1)
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set(xlabel="lambda(r_s)", ylabel="theta(r_f) - theta* (deg, winding 0)",
+           title="sensitivity of the terminal state to the initial costate")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,105 @@
+"""Sensitivity curves, convergence fits, and sweeps serial, on processes and on Dask."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from planner.charts import PolarChart
+from planner.cli import main
+from planner.problem import Formulation, Problem
+from planner.scenarios import SCENARIOS
+from planner.shooting import PaperOptions, shoot
+from planner.sweeps import Task, convergence_fit, run_tasks, sensitivity_curve
+from planner.terrain import paraboloid
+
+
+@pytest.fixture(scope="module")
+def fig12():
+    return Problem(Formulation(paraboloid(), PolarChart()), (1.0, 0.0),
+                   (21.5, math.radians(45)))
+
+
+def test_curve_roots_are_the_planners_extremals(fig12):
+    curve = sensitivity_curve(fig12, np.linspace(-0.999, 0.999, 121))
+    planned = shoot(fig12)
+    by_turn = {round(math.degrees(e.turn)): e for e in planned.extremals if e.converged}
+    assert {round(r["turn_deg"]) for r in curve.roots} == set(by_turn)
+    for root in curve.roots:
+        e = by_turn[round(root["turn_deg"])]
+        assert root["lambda0"] == pytest.approx(e.lambda0, abs=1e-9)
+        assert root["length"] == pytest.approx(e.length, rel=1e-10)
+    # Outside the band |lambda| < sqrt(A(r_s)) = 1 nothing is feasible.
+    outside = sensitivity_curve(fig12, [-1.2, 1.1])
+    assert not outside.feasible.any() and np.isnan(outside.miss).all()
+
+
+def test_infeasible_costates_say_where_they_left_the_band():
+    # From r = 5 toward r = 25 with |lambda| near 5 the path starts nearly tangent.
+    problem = Problem(Formulation(SCENARIOS["horseshoe"].build(), PolarChart()),
+                      (1.0, 0.0), (33.0, math.pi))
+    curve = sensitivity_curve(problem, np.linspace(-0.999, 0.999, 41))
+    assert curve.feasible.any()
+    left = curve.left_band_at[np.isfinite(curve.left_band_at)]
+    assert np.all((left >= 1.0) & (left <= 33.0))
+
+
+def test_convergence_fit_recovers_quadratic_order(fig12):
+    result = shoot(fig12, mode="paper", paper=PaperOptions(epsilon=1e-13))
+    errors = [abs(m) for _, m in result.history if math.isfinite(m)]
+    p, mu = convergence_fit(errors, floor=1e-11, ceiling=0.5)
+    assert 1.7 < p < 2.3 and mu < 0.6           # the paper's claim, measured
+    e = np.array([1e-1, 1e-2, 1e-4, 1e-8])
+    assert convergence_fit(e, floor=1e-12) == pytest.approx((2.0, 1.0), rel=1e-9)
+
+
+TASKS = [Task("paraboloid", 1, 0, 21.5, 45), Task("paraboloid", 5, 45, 25, 270),
+         Task("horseshoe", 1, 0, 21.5, 90), Task("paraboloid", 3, 0, 3, 10)]
+
+
+def _strip(rows):
+    """Rows without timings, as JSON text (NaN == NaN there)."""
+    return json.dumps([{k: v for k, v in r.items() if k != "solve_time_s"} for r in rows],
+                      sort_keys=True)
+
+
+def test_processes_give_the_serial_results():
+    serial = run_tasks(TASKS, progress=False)
+    parallel = run_tasks(TASKS, workers=2, progress=False)
+    assert _strip(parallel) == _strip(serial)
+    assert json.loads(_strip(serial))[0]["length"] == pytest.approx(462.0589190666)
+    assert [r["converged"] for r in serial] == [True, True, True, False]
+    assert "same r" in serial[3]["message"]
+
+
+def test_dask_local_cluster_gives_the_serial_results():
+    distributed = pytest.importorskip("dask.distributed")
+    serial = run_tasks(TASKS, progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        remote = run_tasks(TASKS, scheduler=client)
+    assert _strip(remote) == _strip(serial)
+
+
+def test_sweep_cli_contract(tmp_path, capsys):
+    rc = main(["sweep", "--terrain", "paraboloid", "--start", "1,0", "--goal", "21.5,45",
+               "--lambda", "-0.999:0.999:81", "--json", "-"])
+    data = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    assert {"lambda0", "miss", "length", "feasible", "roots"} <= set(data)
+    assert len(data["lambda0"]) == len(data["miss"]) == len(data["feasible"]) == 81
+    assert all((m is None) == (not f) for m, f in zip(data["miss"], data["feasible"],
+                                                       strict=True))
+    assert {"turn_deg", "lambda0", "length"} <= set(data["roots"][0])
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text("start_r,start_theta_deg,goal_r,goal_theta_deg\n1,0,21.5,45\n"
+                     "5,45,25,270\n")
+    out = tmp_path / "out.csv"
+    assert main(["sweep", "--terrain", "paraboloid", "--pairs", str(pairs), "--csv",
+                 str(out)]) == 0
+    lines = out.read_text().splitlines()
+    assert lines[0].startswith("start_r,start_theta_deg,goal_r,goal_theta_deg,length,")
+    assert {"converged", "iterations", "solve_time_s", "message"} <= set(lines[0].split(","))
+    assert len(lines) == 3 and lines[1].startswith("1.0,0.0,21.5,45.0,462.05891906")
