@@ -7,14 +7,11 @@ import os
 import tempfile
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from .result import PlanResult  # noqa: E402
-from .terrain import Terrain  # noqa: E402
+from .result import PlanResult
+from .terrain import Terrain
 
 
 def _window(terrain: Terrain, x: np.ndarray, y: np.ndarray) -> tuple[float, ...]:
@@ -148,7 +145,8 @@ def plot_sensitivity(curve) -> plt.Figure:
                 label="infeasible (left the band)")
     for root in curve.roots:
         ax.axvline(root["lambda0"], color="darkgreen", ls="--", lw=1)
-        ax.text(root["lambda0"], 0, f" {root['turn_deg']:.0f} deg", fontsize=8)
+        label = f" {root['turn_deg']:.0f} deg" if "turn_deg" in root else f" {root['turn']:g}"
+        ax.text(root["lambda0"], 0, label, fontsize=8)
     for m in curve.local_minima:
         ax.axvline(m, color="orange", ls=":", lw=1)
     ax.axhline(0, color="k", lw=0.5)

@@ -104,8 +104,9 @@ def sensitivity_curve(problem: Problem, lambdas: Iterable[float], *,
                 traj, why = _newton(job, integ.run(problem, seed.lam0, sensitivity=True),
                                     target, FastOptions(tol=tol), bracket=(ta, tb))
                 if not why:
-                    curve.roots.append({"turn_deg": math.degrees(target - q0),
-                                        "lambda0": traj.lam0,
+                    turn = {"turn_deg": math.degrees(target - q0)} if period else \
+                        {"turn": target - q0}
+                    curve.roots.append({**turn, "lambda0": float(traj.lam0),
                                         "length": float(traj.length[-1])})
     a = np.abs(miss)
     for i in range(1, n - 1):
@@ -238,3 +239,22 @@ def write_rows(path: str | FilePath, rows: list[dict]) -> None:
         writer.writeheader()
         writer.writerows(rows)
 
+
+
+def start_sweep(terrain, starts: Iterable[tuple[float, float]], goal: tuple[float, float], *,
+                mode: str = "fast", paper: object = None,
+                warm_start: bool = True) -> list[dict]:
+    """The optimal initial costate lambda*(r_s) for a family of polar starts (r, theta in
+    radians) to one goal (paper figure 9b), with each run's Newton record."""
+    from .problem import Formulation
+    form = Formulation(terrain, make_chart("polar"))
+    integ = ExtremalIntegrator(form, IntegratorOptions())
+    rows = []
+    for start in starts:
+        result = shoot(Problem(form, start, goal), mode=mode, paper=paper,
+                       warm_start=warm_start, extremal_integrator=integ)
+        rows.append({"r_s": start[0], "theta_s": start[1], "lambda0": result.lambda0,
+                     "length": result.length, "converged": result.converged,
+                     "iterations": result.iterations, "integrations": result.integrations,
+                     "errors": [abs(m) for _, m in result.history if math.isfinite(m)]})
+    return rows
