@@ -108,18 +108,7 @@ def _read_asc(path: Path) -> Grid:
         raise TerrainError(f"{path.name}: ncols, nrows must be positive integers and "
                            f"cellsize positive")
     ncols, nrows = int(ncols), int(nrows)
-    if "xllcorner" in header:
-        x0 = header["xllcorner"] + cell / 2
-    elif "xllcenter" in header:
-        x0 = header["xllcenter"]
-    else:
-        raise TerrainError(f"{path.name}: .asc header lacks xllcorner or xllcenter")
-    if "yllcorner" in header:
-        y0 = header["yllcorner"] + cell / 2
-    elif "yllcenter" in header:
-        y0 = header["yllcenter"]
-    else:
-        raise TerrainError(f"{path.name}: .asc header lacks yllcorner or yllcenter")
+    x0, y0 = (_first_centre(header, axis, cell, path.name) for axis in "xy")
     try:
         values = np.array(" ".join(lines[k:]).split(), dtype=float)
     except ValueError:
@@ -131,6 +120,15 @@ def _read_asc(path: Path) -> Grid:
     if "nodata_value" in header and np.any(z == header["nodata_value"]):
         raise TerrainError(f"{path.name}: the grid has NODATA cells; fill them first")
     return Grid(x0 + cell * np.arange(ncols), y0 + cell * np.arange(nrows), z)
+
+
+def _first_centre(header: dict[str, float], axis: str, cell: float, name: str) -> float:
+    """The first cell centre along ``axis`` from an xll/yll corner or centre."""
+    if f"{axis}llcorner" in header:
+        return header[f"{axis}llcorner"] + cell / 2
+    if f"{axis}llcenter" in header:
+        return header[f"{axis}llcenter"]
+    raise TerrainError(f"{name}: .asc header lacks {axis}llcorner or {axis}llcenter")
 
 
 def write_asc(path: str | Path, grid: Grid) -> None:
