@@ -21,6 +21,7 @@ recomputed one.
 from __future__ import annotations
 
 import time
+import weakref
 from dataclasses import dataclass
 
 import casadi as ca
@@ -182,19 +183,26 @@ class _Solution:
     iterations: int
 
 
+_TRANSCRIPTIONS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 class _Collocator:
     """Solves one problem by collocation: caches transcriptions by N, refines meshes."""
 
     def __init__(self, problem: Problem, options: CollocationOptions) -> None:
         self.problem = problem
         self.options = options
-        self._nlps: dict[int, Transcription] = {}
         self.iterations = 0
 
     def nlp(self, intervals: int) -> Transcription:
-        if intervals not in self._nlps:
-            self._nlps[intervals] = Transcription(self.problem, intervals, self.options)
-        return self._nlps[intervals]
+        """The NLP for ``intervals``, built once per formulation and solver settings (start,
+        goal, pole and mesh are its parameters)."""
+        o = self.options
+        key = (intervals, o.degree, o.scheme, o.tol, o.max_iter, o.verbose)
+        cache = _TRANSCRIPTIONS.setdefault(self.problem.formulation, {})
+        if key not in cache:
+            cache[key] = Transcription(self.problem, intervals, o)
+        return cache[key]
 
     def initial_mesh(self, turn: float) -> np.ndarray:
         (s0, q0), (s1, _) = self.problem.forward

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -224,6 +225,20 @@ class ExtremalIntegrator:
     def _infeasible(lam0: float, s0: float, q0: float, reason: str) -> Trajectory:
         one = np.array([np.nan])
         return Trajectory(lam0, np.array([s0]), np.array([q0]), one, one, False, reason)
+
+
+_INTEGRATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def integrator_for(formulation: Formulation,
+                   options: IntegratorOptions | None = None) -> ExtremalIntegrator:
+    """The ExtremalIntegrator of a formulation and options, built once and then reused by
+    every solve, sweep and check of that formulation."""
+    options = options or IntegratorOptions()
+    per_formulation = _INTEGRATORS.setdefault(formulation, {})
+    if options not in per_formulation:
+        per_formulation[options] = ExtremalIntegrator(formulation, options)
+    return per_formulation[options]
 
 
 def _first_line(exc: Exception) -> str:
@@ -664,8 +679,7 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
         raise OptionError(f"dH_du_tol must be positive, got {dH_du_tol}")
     if time_limit is not None and not time_limit > 0:
         raise OptionError(f"time_limit must be positive, got {time_limit}")
-    integ = extremal_integrator or ExtremalIntegrator(problem.formulation,
-                                                      integrator or IntegratorOptions())
+    integ = extremal_integrator or integrator_for(problem.formulation, integrator)
     counted_from = integ.integrations
     job = _Solve(problem, integ, scan_points=(fast or FastOptions()).scan_points)
     t_start = time.perf_counter()

@@ -18,14 +18,7 @@ from .charts import make_chart
 from .errors import OptionError, PlannerError
 from .problem import Problem
 from .result import PlanResult
-from .shooting import (
-    ExtremalIntegrator,
-    FastOptions,
-    IntegratorOptions,
-    _newton,
-    _Solve,
-    shoot,
-)
+from .shooting import FastOptions, IntegratorOptions, _newton, _Solve, integrator_for, shoot
 
 
 @dataclass
@@ -59,7 +52,7 @@ def sensitivity_curve(problem: Problem, lambdas: Iterable[float], *,
     ``map``), then refine every sign change of the miss, per winding, to the planner's
     tolerance with the safeguarded Newton."""
     lambdas = np.asarray(list(lambdas), float)
-    integ = ExtremalIntegrator(problem.formulation, integrator or IntegratorOptions())
+    integ = integrator_for(problem.formulation, integrator)
     (s0, q0), (s1, q1) = problem.forward
     base = q0 + problem.turns((0,))[0]
     A0 = float(problem.formulation.metric(s0, q0, problem.chart.params)[0])
@@ -156,11 +149,6 @@ def _formulation(terrain: str, pole: tuple[float, float]):
     return Formulation(load_terrain(terrain), make_chart("polar", pole))
 
 
-@lru_cache(maxsize=16)
-def _integrator(terrain: str, pole: tuple[float, float]) -> ExtremalIntegrator:
-    return ExtremalIntegrator(_formulation(terrain, pole), IntegratorOptions())
-
-
 def solve_task(task: Task) -> dict:
     """Solve one task; errors become rows with converged = False and the message."""
     row = asdict(task)
@@ -173,8 +161,7 @@ def solve_task(task: Task) -> dict:
             from .collocation import collocate
             result: PlanResult = collocate(problem)
         else:
-            result = shoot(problem, mode=task.mode,
-                           extremal_integrator=_integrator(task.terrain, task.pole))
+            result = shoot(problem, mode=task.mode)
         row.update(length=result.length, lambda0=result.lambda0,
                    converged=result.converged, iterations=result.iterations,
                    integrations=result.integrations, solve_time_s=result.solve_time_s,
@@ -248,11 +235,10 @@ def start_sweep(terrain, starts: Iterable[tuple[float, float]], goal: tuple[floa
     radians) to one goal (paper figure 9b), with each run's Newton record."""
     from .problem import Formulation
     form = Formulation(terrain, make_chart("polar"))
-    integ = ExtremalIntegrator(form, IntegratorOptions())
     rows = []
     for start in starts:
         result = shoot(Problem(form, start, goal), mode=mode, paper=paper,
-                       warm_start=warm_start, extremal_integrator=integ)
+                       warm_start=warm_start)
         rows.append({"r_s": start[0], "theta_s": start[1], "lambda0": result.lambda0,
                      "length": result.length, "converged": result.converged,
                      "iterations": result.iterations, "integrations": result.integrations,

@@ -9,13 +9,7 @@ import numpy as np
 from .collocation import CollocationOptions, collocate
 from .problem import Problem, wrap_angle
 from .result import PlanResult
-from .shooting import (
-    ExtremalIntegrator,
-    FastOptions,
-    IntegratorOptions,
-    conjugate_point,
-    shoot,
-)
+from .shooting import FastOptions, IntegratorOptions, conjugate_point, integrator_for, shoot
 
 
 def compare(problem: Problem, shooting: PlanResult, collocation: PlanResult) -> dict[str, float]:
@@ -30,7 +24,7 @@ def compare(problem: Problem, shooting: PlanResult, collocation: PlanResult) -> 
         return out
     colloc = collocation.path.extra["collocation_point"] > 0
     first = shooting.path.costate[-1] if problem.reversed else shooting.path.costate[0]
-    along = ExtremalIntegrator(problem.formulation, IntegratorOptions()).costate_at(
+    along = integrator_for(problem.formulation).costate_at(
         problem, float(first), collocation.path.s[colloc])
     out.update(length_rel_diff=abs(shooting.length - collocation.length) / shooting.length,
                lambda0_diff=abs(shooting.lambda0 - collocation.lambda0),
@@ -47,8 +41,7 @@ def second_order(problem: Problem, result: PlanResult) -> float | None:
         return None
     costate = result.path.costate
     first = float(costate[-1] if problem.reversed else costate[0])
-    traj = ExtremalIntegrator(problem.formulation, IntegratorOptions()).run(
-        problem, first, sensitivity=True)
+    traj = integrator_for(problem.formulation).run(problem, first, sensitivity=True)
     return conjugate_point(traj) if traj.feasible else None
 
 
