@@ -153,10 +153,17 @@ class BSplineFit:
     degree: int = 3
 
 
-def clamped_knots(axis: np.ndarray, interior: int, degree: int = 3) -> np.ndarray:
-    """Knot vector on [axis[0], axis[-1]] with ``interior`` uniformly spaced interior knots."""
-    inner = np.linspace(axis[0], axis[-1], interior + 2)
-    return np.r_[[axis[0]] * degree, inner, [axis[-1]] * degree]
+def clamped_knots(axis: np.ndarray, spacing: int, degree: int = 3) -> np.ndarray:
+    """Knot vector on [axis[0], axis[-1]] with interior knots at every ``spacing``-th
+    sample; ``spacing`` 1 gives the not-a-knot interpolation knots (as many coefficients as
+    samples). Knots at samples keep the least-squares problem well conditioned."""
+    if spacing == 1:
+        half = (degree + 1) // 2
+        inner = axis[half:axis.size - half]
+    else:
+        inner = axis[spacing:axis.size - 1:spacing]
+        inner = inner[inner < axis[-1]]
+    return np.r_[[axis[0]] * (degree + 1), inner, [axis[-1]] * (degree + 1)]
 
 
 def fit_bspline(x: np.ndarray, y: np.ndarray, z: np.ndarray, *, knot_spacing: int = 2,
@@ -164,9 +171,9 @@ def fit_bspline(x: np.ndarray, y: np.ndarray, z: np.ndarray, *, knot_spacing: in
                 degree: int = 3) -> BSplineFit:
     """Least-squares bicubic B-spline through gridded samples ``z[j, i]`` = f(x[i], y[j]).
 
-    The interior knots are uniform, one every ``knot_spacing`` samples along each axis
-    (1 interpolates up to the boundary conditions; larger values smooth), unless explicit
-    knot vectors ``tx``, ``ty`` (full, with repeated end knots) are given. On a grid the 2D
+    The interior knots sit at every ``knot_spacing``-th sample along each axis (1: the
+    not-a-knot interpolation knots, so the fit interpolates; larger values smooth), unless
+    explicit knot vectors ``tx``, ``ty`` (full, with repeated end knots) are given. On a grid the 2D
     least-squares problem separates: the fit along x of every row, then along y of the
     resulting coefficients, is the exact tensor-product least-squares solution.
     """
@@ -178,20 +185,15 @@ def fit_bspline(x: np.ndarray, y: np.ndarray, z: np.ndarray, *, knot_spacing: in
     if min(x.size, y.size) <= degree:
         raise TerrainError(f"a degree-{degree} fit needs more than {degree} samples per axis")
     if tx is None:
-        tx = clamped_knots(x, _interior_knots(x.size, knot_spacing, degree), degree)
+        tx = clamped_knots(x, knot_spacing, degree)
     if ty is None:
-        ty = clamped_knots(y, _interior_knots(y.size, knot_spacing, degree), degree)
+        ty = clamped_knots(y, knot_spacing, degree)
     try:
         along_x = make_lsq_spline(x, z.T, tx, k=degree).c           # (nbx, ny)
         c = make_lsq_spline(y, along_x.T, ty, k=degree).c.T          # (nbx, nby)
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise TerrainError(f"B-spline fit failed: {exc}") from None
     return BSplineFit(np.asarray(tx), np.asarray(ty), c, degree)
-
-
-def _interior_knots(samples: int, spacing: int, degree: int) -> int:
-    """One knot every ``spacing`` samples, and never more coefficients than samples."""
-    return max(min((samples - 1) // spacing - 1, samples - degree - 1), 0)
 
 
 def bspline_terrain(fit: BSplineFit, *, name: str = "bspline") -> Terrain:
