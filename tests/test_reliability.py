@@ -74,3 +74,16 @@ def test_python_terrain_that_raises_is_a_terrain_error(tmp_path):
     (tmp_path / "syntax.py").write_text("def f(x, y) return x\n")
     with pytest.raises(TerrainError, match="cannot import"):
         load_terrain(f"{tmp_path / 'syntax.py'}:f")
+
+
+def test_a_path_that_leaves_the_domain_says_where():
+    import casadi as ca
+
+    from planner.terrain import from_function
+    # A hill in the way pushes the path across y = -1, the edge of this narrow domain.
+    terrain = from_function(lambda x, y: 30 * ca.exp(-((x - 3) ** 2 + (y - 0.2) ** 2) / 0.5),
+                            (-10, 10, -1.0, 1.2))
+    result = shoot(Problem(Formulation(terrain, PolarChart()), (1.0, 0.0), (5.0, 0.05)))
+    assert not result.converged
+    assert "leaves the terrain domain at (x, y) = (" in result.message
+    assert result.path is not None and result.path.y.min() < -1.0
