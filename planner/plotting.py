@@ -121,7 +121,8 @@ def plot_comparison(report) -> plt.Figure:
     axd.set(xlabel="r", ylabel="dH/du", title="(d) dH/du")
     for ax in (axt, axd):
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
     fig.suptitle(f"{report.scenario}, figure {report.case.figure}: {report.case.start} -> "
                  f"{report.case.goal} (r, deg); mesh reference {report.reference:.6f}")
     fig.tight_layout()
