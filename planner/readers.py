@@ -49,7 +49,7 @@ class Grid:
 
 
 def read_grid(path: str | Path) -> Grid:
-    """Read a ``.npz`` or ``.asc`` elevation grid."""
+    """Read a ``.npz``, ``.asc`` or GeoTIFF (``.tif``, with rasterio) elevation grid."""
     path = Path(path)
     if not path.is_file():
         raise TerrainError(f"terrain file {str(path)!r} does not exist")
@@ -58,7 +58,9 @@ def read_grid(path: str | Path) -> Grid:
         return _read_npz(path)
     if suffix == ".asc":
         return _read_asc(path)
-    raise TerrainError(f"unknown terrain file type {suffix!r}: expected .npz or .asc")
+    if suffix in (".tif", ".tiff"):
+        return _read_geotiff(path)
+    raise TerrainError(f"unknown terrain file type {suffix!r}: expected .npz, .asc or .tif")
 
 
 def _read_npz(path: Path) -> Grid:
@@ -122,6 +124,31 @@ def _read_asc(path: Path) -> Grid:
     return Grid(x0 + cell * np.arange(ncols), y0 + cell * np.arange(nrows), z)
 
 
+def _read_geotiff(path: Path) -> Grid:
+    """GeoTIFF through rasterio (optional extra ``[geotiff]``): band 1, north-up rasters
+    only; cell centres in the raster's own coordinates (no reprojection)."""
+    try:
+        import rasterio
+    except ImportError:
+        raise TerrainError("reading GeoTIFF needs rasterio: pip install 'planner[geotiff]'") \
+            from None
+    try:
+        with rasterio.open(path) as src:
+            z = src.read(1).astype(float)
+            t = src.transform
+            nodata = src.nodata
+    except Exception as exc:  # rasterio raises its own and GDAL's error types
+        raise TerrainError(f"{path.name}: not a readable GeoTIFF ({exc})") from None
+    if t.b != 0 or t.d != 0 or t.a <= 0 or t.e >= 0:
+        raise TerrainError(f"{path.name}: only north-up rasters without rotation are read")
+    if nodata is not None and np.any(z == nodata):
+        raise TerrainError(f"{path.name}: the raster has NODATA cells; fill them first")
+    rows, cols = z.shape
+    x = t.c + t.a * (np.arange(cols) + 0.5)
+    y = t.f + t.e * (np.arange(rows) + 0.5)        # decreasing: row 0 is north
+    return Grid(x, y[::-1].copy(), z[::-1].copy())
+
+
 def _first_centre(header: dict[str, float], axis: str, cell: float, name: str) -> float:
     """The first cell centre along ``axis`` from an xll/yll corner or centre."""
     if f"{axis}llcorner" in header:
@@ -161,7 +188,7 @@ def load_terrain(spec: str, *, knot_spacing: int = 2, mobility_height: float = 1
         return scenario_terrain(spec)
     if ".py:" in spec:
         return _python_terrain(*spec.rsplit(":", 1))
-    if spec.lower().endswith((".npz", ".asc")):
+    if spec.lower().endswith((".npz", ".asc", ".tif", ".tiff")):
         return grid_terrain(read_grid(spec), knot_spacing=knot_spacing,
                             mobility_height=mobility_height, name=Path(spec).stem)
     raise TerrainError(f"unknown terrain {spec!r}: expected one of {sorted(SCENARIOS)} "

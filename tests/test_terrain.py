@@ -136,3 +136,22 @@ def test_bad_grids_are_terrain_errors(tmp_path):
     (tmp_path / "t.npz").write_bytes(b"PK\x03\x04 truncated")
     with pytest.raises(TerrainError):
         read_grid(tmp_path / "t.npz")
+
+
+def test_geotiff_round_trip(tmp_path):
+    rasterio = pytest.importorskip("rasterio")
+    axis = np.linspace(0, 70, 8)                     # cell centres, spacing 10
+    xx, yy = np.meshgrid(axis, axis + 100)
+    z = 0.1 * xx + 0.02 * yy**2 / 100
+    north_first = z[::-1]
+    with rasterio.open(tmp_path / "g.tif", "w", driver="GTiff", height=8, width=8, count=1,
+                       dtype="float64", transform=rasterio.Affine(10, 0, -5, 0, -10, 175)) as dst:
+        dst.write(north_first, 1)
+    grid = read_grid(tmp_path / "g.tif")
+    assert np.allclose(grid.x, axis) and np.allclose(grid.y, axis + 100)
+    assert np.allclose(grid.z, z)
+    terrain = load_terrain(str(tmp_path / "g.tif"), knot_spacing=1)
+    assert terrain(35.0, 135.0) == pytest.approx(0.1 * 35 + 0.02 * 135**2 / 100, abs=1e-9)
+    (tmp_path / "bad.tif").write_bytes(b"II*\x00 not a tiff")
+    with pytest.raises(TerrainError):
+        read_grid(tmp_path / "bad.tif")
