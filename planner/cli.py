@@ -60,7 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     p = sub.add_parser("plan", help="plan one path")
     p.add_argument("--terrain", required=True,
-                   help="built-in name (paraboloid), FILE.npz, FILE.asc or FILE.py:FUNC")
+                   help="scenario name (paraboloid, horseshoe, forbidden, haro-1..3, jacksboro; "
+                        "NAME:bspline), FILE.npz, FILE.asc, FILE.tif or FILE.py:FUNC")
     p.add_argument("--start", help="R,THETA_DEG (polar)")
     p.add_argument("--goal", help="R,THETA_DEG (polar)")
     p.add_argument("--start-xy", help="X,Y world point")

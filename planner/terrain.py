@@ -65,11 +65,6 @@ class Terrain:
                 f"y in [{self.domain[2]:g}, {self.domain[3]:g}]"
             )
 
-    def shifted(self, dz: float) -> Terrain:
-        """The same terrain raised by a constant."""
-        return from_function(lambda x, y: self.function(x, y) + dz, self.domain,
-                             name=f"{self.name}+{dz:g}", symbol=_symbol_of(self.function))
-
 
 def _scale(domain: Domain) -> float:
     finite = [abs(v) for v in domain if np.isfinite(v)]
