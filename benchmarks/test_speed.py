@@ -6,6 +6,7 @@ import math
 import time
 
 import numpy as np
+import pytest
 from conftest import QUICK
 
 from planner import baselines
@@ -140,3 +141,27 @@ def test_scaling_with_bspline_size_and_intervals(record):
     # per-call cost in the coefficient count), not flat as local support alone would give.
     grow = (sizes[-1] / sizes[0]) ** 2
     assert bspline[-1]["time_s"] < bspline[0]["time_s"] * grow / 4
+
+
+def test_jit_speedup(record):
+    """CasADi JIT of the extremal right-hand side with the machine's C compiler."""
+    from planner.scenarios import horseshoe
+    rows = []
+    for name, terrain, goal in (("paraboloid", paraboloid(), (21.5, math.pi / 4)),
+                                ("horseshoe", horseshoe(), (21.5, math.pi / 4))):
+        form = Formulation(terrain, PolarChart())
+        problem = Problem(form, (1.0, 0.0), goal)
+        times = {}
+        for jit in (False, True):
+            options = IntegratorOptions(jit=jit)
+            t0 = time.perf_counter()
+            shoot(problem, integrator=options)           # builds (and compiles) once
+            build = time.perf_counter() - t0
+            t, result = _best_time(lambda o=options, p=problem: shoot(p, integrator=o),
+                                   2 if QUICK else 5)
+            times[jit] = (build, t, result.length)
+        rows.append({"terrain": name, "solve_s": times[False][1], "solve_jit_s": times[True][1],
+                     "speedup": times[False][1] / times[True][1],
+                     "first_solve_with_compile_s": times[True][0]})
+        assert times[True][2] == pytest.approx(times[False][2], rel=1e-12)
+    record("speed_jit", {"rows": rows})

@@ -82,6 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="paper mode: seed of the restarts")
     p.add_argument("--integrator", choices=INTEGRATORS, default="cvodes")
     p.add_argument("--step", type=float, help="fixed step in s for rk/euler")
+    p.add_argument("--jit", action="store_true",
+                   help="compile the extremal ODE with the C compiler (falls back without)")
     p.add_argument("--intervals", type=int, default=100, help="collocation intervals N [100]")
     p.add_argument("--degree", type=int, default=3, help="collocation degree d [3]")
     p.add_argument("--scheme", choices=SCHEMES, default="legendre")
@@ -160,7 +162,7 @@ def run_plan(args) -> PlanResult:
     chart = make_chart(args.formulation, pole)
     start, goal = _points(args, chart)
     problem = Problem(Formulation(terrain, chart), start, goal)
-    integrator = IntegratorOptions(method=args.integrator, step=args.step)
+    integrator = IntegratorOptions(method=args.integrator, step=args.step, jit=args.jit)
     colloc = CollocationOptions(intervals=args.intervals, degree=args.degree,
                                 scheme=args.scheme, mesh=args.mesh, verbose=args.verbose)
     if args.method == "both":

@@ -24,6 +24,7 @@ bracket, step halving) and the per-iteration record need to sit between iteratio
 from __future__ import annotations
 
 import math
+import tempfile
 import time
 import weakref
 from dataclasses import dataclass, field
@@ -58,7 +59,9 @@ class IntegratorOptions:
     fixed steps or a fixed ``step`` size in s. ``points`` is the number of output samples
     of an adaptive integration. CVODES runs Adams with functional iteration (the extremal
     ODE is not stiff: 3 to 4 times faster than BDF here, and more accurate at the same
-    tolerances); ``stiff=True`` selects BDF with Newton iteration.
+    tolerances); ``stiff=True`` selects BDF with Newton iteration. ``jit=True`` compiles the
+    right-hand side with the machine's C compiler (``compiler``) for CVODES; where that
+    fails (no compiler) the integrator is built without it and ``jit_active`` says so.
     """
 
     method: str = "cvodes"
@@ -69,6 +72,8 @@ class IntegratorOptions:
     step: float | None = None
     points: int = 201
     stiff: bool = False
+    jit: bool = False
+    compiler: str = "gcc"
 
     def __post_init__(self) -> None:
         if self.method not in INTEGRATORS:
@@ -125,6 +130,7 @@ class ExtremalIntegrator:
         self.options = options
         self._cache: dict[tuple[bool, int], ca.Function] = {}
         self.integrations = 0.0
+        self.jit_active = False
 
     def _dae(self, sensitivity: bool) -> tuple:
         S = self.formulation.sym
@@ -170,6 +176,16 @@ class ExtremalIntegrator:
         else:
             grid = np.linspace(0, 1, o.points)
             opts = o.cvodes_options()
+            if o.jit:
+                try:
+                    jitted = ca.integrator("extremal", o.method, dae, 0.0, grid[1:], {
+                        **opts, "jit": True, "compiler": "shell",
+                        "jit_options": {"compiler": o.compiler, "flags": ["-O2"],
+                                        "directory": tempfile.gettempdir() + "/"}})
+                    self.jit_active = True
+                    return jitted
+                except RuntimeError:         # no working compiler: plain evaluation
+                    self.jit_active = False
         return ca.integrator("extremal", o.method, dae, 0.0, grid[1:], opts)
 
     def run(self, problem: Problem, lam0: float, *, branch: float = CLOSED_FORM,

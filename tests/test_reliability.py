@@ -87,3 +87,18 @@ def test_a_path_that_leaves_the_domain_says_where():
     assert not result.converged
     assert "leaves the terrain domain at (x, y) = (" in result.message
     assert result.path is not None and result.path.y.min() < -1.0
+
+
+def test_jit_gives_the_same_extremal_and_falls_back_without_a_compiler():
+    form = Formulation(paraboloid(), PolarChart())
+    problem = Problem(form, (1.0, 0.0), (21.5, math.radians(45)))
+    plain = shoot(problem)
+    from planner.shooting import integrator_for
+    jit = IntegratorOptions(jit=True)
+    compiled = shoot(problem, integrator=jit)
+    assert integrator_for(form, jit).jit_active
+    assert compiled.converged and compiled.length == pytest.approx(plain.length, rel=1e-12)
+    missing = IntegratorOptions(jit=True, compiler="no-such-compiler-here")
+    fallback = shoot(problem, integrator=missing)
+    assert not integrator_for(form, missing).jit_active
+    assert fallback.converged and fallback.length == pytest.approx(plain.length, rel=1e-12)
