@@ -23,6 +23,7 @@ bracket, step halving) and the per-iteration record need to sit between iteratio
 
 from __future__ import annotations
 
+import contextlib
 import math
 import tempfile
 import time
@@ -177,11 +178,13 @@ class ExtremalIntegrator:
             grid = np.linspace(0, 1, o.points)
             opts = o.cvodes_options()
             if o.jit:
+                # CasADi writes its C source and library into the working directory:
+                # compile in a temporary one, loaded before it is removed.
                 try:
-                    jitted = ca.integrator("extremal", o.method, dae, 0.0, grid[1:], {
-                        **opts, "jit": True, "compiler": "shell",
-                        "jit_options": {"compiler": o.compiler, "flags": ["-O2"],
-                                        "directory": tempfile.gettempdir() + "/"}})
+                    with tempfile.TemporaryDirectory() as tmp, contextlib.chdir(tmp):
+                        jitted = ca.integrator("extremal", o.method, dae, 0.0, grid[1:], {
+                            **opts, "jit": True, "compiler": "shell",
+                            "jit_options": {"compiler": o.compiler, "flags": ["-O2"]}})
                     self.jit_active = True
                     return jitted
                 except RuntimeError:         # no working compiler: plain evaluation
