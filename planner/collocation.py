@@ -331,7 +331,7 @@ def _path_of(problem: Problem, sol: _Solution, b: _Basis) -> tuple[Path, dict]:
                           p=sol.P.ravel(), lam=sol.lam.ravel(), cp=cp)["dH_du"]
     _, slope = _evaluate(sol, b, s)
     slope[is_colloc] = sol.P.ravel()
-    world = batch(_world_function(form), s=s, q=q, p=slope, cp=cp)
+    world = batch(form.world_point, s=s, q=q, p=slope, cp=cp)
     A = batch(form.metric, s=s[is_colloc], q=sol.Qc.ravel(), cp=cp)["A"]
     margin = 1 - sol.lam.ravel() ** 2 / A
     order = slice(None, None, -1) if problem.reversed else slice(None)
@@ -346,15 +346,6 @@ def _path_of(problem: Problem, sol: _Solution, b: _Basis) -> tuple[Path, dict]:
     return path, {"max_abs_dH_du": float(np.nanmax(np.abs(dH))),
                   "min_band_margin": float(margin[k]),
                   "band_margin_at": float(s[is_colloc][k])}
-
-
-def _world_function(form) -> ca.Function:
-    S = form.sym
-    s, q, p, cp = S.sym("s"), S.sym("q"), S.sym("p"), S.sym("cp", 2)
-    x, y = form.chart.world(s, q, cp)
-    return ca.Function("world", [s, q, p, cp],
-                       [x, y, form.terrain.function(x, y), form.chart.heading(s, q, p)],
-                       ["s", "q", "p", "cp"], ["x", "y", "z", "u"])
 
 
 def _extrapolate(nodes: np.ndarray, values: np.ndarray, at: float) -> float:
@@ -430,9 +421,8 @@ def _guess_from_path(problem: Problem, path: Path, edges: np.ndarray, b: _Basis)
 def _assemble(problem: Problem, job: _Collocator, found, elapsed: float,
               options: CollocationOptions, dH_du_tol: float) -> PlanResult:
     extremals, candidates = [], []
-    b = _Basis.build(options.degree, options.scheme)
     for turn, sol, refinements in found:
-        path, checks = _path_of(problem, sol, b)
+        path, checks = _path_of(problem, sol, job.nlp(len(sol.edges) - 1).basis)
         length = float(np.sum(sol.dense_length))
         quad_err = abs(length - sol.objective) / length
         miss = abs(sol.Qm[-1] - (problem.forward[0][1] + turn))

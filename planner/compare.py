@@ -25,6 +25,7 @@ from .result import PlanResult
 from .scenarios import SCENARIOS, Case
 from .search import plan_global
 from .shooting import shoot
+from .terrain import Terrain
 from .verification import second_order
 
 #: Obstacle threshold (elevation) of the potential field and Bug2, per scenario.
@@ -39,6 +40,7 @@ COLUMNS = ["scenario", "figure", "start", "goal", "method", "success", "minimum"
 class CaseReport:
     scenario: str
     case: Case
+    terrain: Terrain
     results: dict[str, PlanResult]
     mesh_lengths: list[float]
     mesh_spacings: list[float]
@@ -103,7 +105,8 @@ def run_case(name: str, case: Case, *, quick: bool = False) -> CaseReport:
     results["mesh-geodesic"] = meshes[-1]
     conjugate = {k: second_order(problem, r) for k, r in results.items()
                  if r.formulation == "polar" and r.converged}
-    return CaseReport(name, case, results, [m.length for m in meshes], spacings, conjugate)
+    return CaseReport(name, case, terrain, results, [m.length for m in meshes], spacings,
+                      conjugate)
 
 
 def all_cases(quick: bool = False) -> list[tuple[str, Case]]:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 
 import casadi as ca
 import numpy as np
@@ -56,6 +57,73 @@ def _result(terrain: Terrain, method: str, mode: str, x: np.ndarray, y: np.ndarr
                       iterations=iterations, solve_time_s=elapsed, path=path, info=info)
 
 
+_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _cached(terrain: Terrain, key: tuple, build):
+    per_terrain = _CACHE.setdefault(terrain, {})
+    if key not in per_terrain:
+        per_terrain[key] = build()
+    return per_terrain[key]
+
+
+def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max_iter: int,
+                  verbose: bool):
+    """The free-parameter collocation NLP (start and goal are its parameters), its speed
+    function and basis, built once per terrain and settings."""
+    def build():
+        sym, xs, ys, _, grad, _ = _surface(terrain)
+        b = _Basis.build(d, scheme)
+        u = sym.sym("u", 2)
+        speed2 = ca.Function("speed2", [xs, ys, u], [ca.dot(u, u) + ca.dot(grad, u) ** 2])
+        Xm, Xc, U = sym.sym("Xm", 2, N + 1), sym.sym("Xc", 2, N * d), sym.sym("U", 2, N * d)
+        L, ends = sym.sym("L"), sym.sym("ends", 4)
+        h = 1.0 / N
+        g = []
+        for k in range(N):
+            pts = ca.horzcat(Xm[:, k], Xc[:, k * d:(k + 1) * d])
+            for j in range(1, d + 1):
+                c = k * d + j - 1
+                g.append(h * U[:, c] - pts @ ca.DM(b.C[:, j]))
+                g.append(speed2(Xc[0, c], Xc[1, c], U[:, c]) - L**2)
+            g.append(Xm[:, k + 1] - pts @ ca.DM(b.D))
+        g += [Xm[:, 0] - ends[0:2], Xm[:, N] - ends[2:4]]
+        w = ca.vertcat(ca.vec(Xm), ca.vec(Xc), ca.vec(U), L)
+        solver = ca.nlpsol("geodesic", "ipopt",
+                           {"x": w, "f": L, "g": ca.vertcat(*g), "p": ends},
+                           {"ipopt.tol": tol, "ipopt.max_iter": max_iter,
+                            "ipopt.print_level": 5 if verbose else 0, "print_time": verbose,
+                            "ipopt.sb": "yes"})
+        return solver, speed2, b
+    return _cached(terrain, ("nlp", N, d, scheme, tol, max_iter, verbose), build)
+
+
+def _geodesic_residual(terrain: Terrain, points: int) -> ca.Function:
+    """(heading, length, start, goal) -> (end miss, its Jacobian, trajectory), one
+    integrator per terrain and output grid."""
+    def build():
+        sym, xs, ys, _, grad, hess = _surface(terrain)
+        v = sym.sym("v", 2)
+        Lp = sym.sym("L")
+        acc = -grad * ca.dot(v, hess @ v) / (1 + ca.dot(grad, grad))
+        dae = {"x": ca.vertcat(xs, ys, v), "p": Lp, "ode": Lp * ca.vertcat(v, acc)}
+        opts = {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 20000,
+                "linear_multistep_method": "adams", "nonlinear_solver_iteration": "functional",
+                "disable_internal_warnings": True, "show_eval_warnings": False}
+        F = ca.integrator("geodesic", "cvodes", dae, 0.0, np.linspace(0, 1, points)[1:], opts)
+        phi, L = ca.MX.sym("phi"), ca.MX.sym("Lv")
+        start, goal = ca.MX.sym("start", 2), ca.MX.sym("goal", 2)
+        gradient = ca.Function("gradient", [xs, ys], [grad])
+        dvec = ca.vertcat(ca.cos(phi), ca.sin(phi))
+        g0 = gradient(start[0], start[1])
+        v0 = dvec / ca.sqrt(1 + ca.dot(g0, dvec) ** 2)            # unit 3D speed
+        traj = F(x0=ca.vertcat(start, v0), p=L)["xf"]
+        end = traj[0:2, -1]
+        return ca.Function("residual", [phi, L, start, goal],
+                           [end - goal, ca.jacobian(end, ca.vertcat(phi, L)), traj])
+    return _cached(terrain, ("shooting", points), build)
+
+
 def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
                        options: CollocationOptions | None = None,
                        guess: tuple[np.ndarray, np.ndarray] | None = None,
@@ -69,29 +137,9 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     if start == goal:
         raise DomainError("start and goal are the same point")
     t0 = time.perf_counter()
-    sym, xs, ys, z, grad, _ = _surface(terrain)
-    b = _Basis.build(o.degree, o.scheme)
-    N, d = o.intervals, o.degree
-    u = sym.sym("u", 2)
-    speed2 = ca.Function("speed2", [xs, ys, u],
-                         [ca.dot(u, u) + ca.dot(grad, u) ** 2])
-    Xm, Xc, U = sym.sym("Xm", 2, N + 1), sym.sym("Xc", 2, N * d), sym.sym("U", 2, N * d)
-    L = sym.sym("L")
-    h = 1.0 / N
-    g, J = [], L
-    for k in range(N):
-        pts = ca.horzcat(Xm[:, k], Xc[:, k * d:(k + 1) * d])
-        for j in range(1, d + 1):
-            c = k * d + j - 1
-            g.append(h * U[:, c] - pts @ ca.DM(b.C[:, j]))
-            g.append(speed2(Xc[0, c], Xc[1, c], U[:, c]) - L**2)
-        g.append(Xm[:, k + 1] - pts @ ca.DM(b.D))
-    g += [Xm[:, 0] - ca.DM(start), Xm[:, N] - ca.DM(goal)]
-    w = ca.vertcat(ca.vec(Xm), ca.vec(Xc), ca.vec(U), L)
-    solver = ca.nlpsol("geodesic", "ipopt", {"x": w, "f": J, "g": ca.vertcat(*g)},
-                       {"ipopt.tol": o.tol, "ipopt.max_iter": o.max_iter,
-                        "ipopt.print_level": 5 if o.verbose else 0, "print_time": o.verbose,
-                        "ipopt.sb": "yes"})
+    solver, speed2, b = _geodesic_nlp(terrain, o.intervals, o.degree, o.scheme, o.tol,
+                                      o.max_iter, o.verbose)
+    N, d, h = o.intervals, o.degree, 1.0 / o.intervals
     # Initial guess: the polyline parameterised by its 3D arc length, so that it has
     # (nearly) the constant speed the constraints ask for.
     gx, gy = guess if guess is not None else (np.array([start[0], goal[0]]),
@@ -117,7 +165,7 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     try:
         lbx = np.full(w0.shape, -np.inf)
         lbx[-1] = 0.0                                   # L >= 0: the speed condition is L^2
-        out = solver(x0=w0, lbg=0, ubg=0, lbx=lbx)
+        out = solver(x0=w0, lbg=0, ubg=0, lbx=lbx, p=np.r_[start, goal])
         stats = solver.stats()
     except RuntimeError as exc:
         return _result(terrain, "collocation", o.scheme, np.array([start[0]]),
@@ -159,29 +207,13 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
     """Geodesic shooting from ``start`` with unknowns (initial heading, length), Newton
     from the given guesses (for example a collocation result's)."""
     t0 = time.perf_counter()
-    sym, xs, ys, z, grad, hess = _surface(terrain)
-    v = sym.sym("v", 2)
-    Lp = sym.sym("L")
-    acc = -grad * ca.dot(v, hess @ v) / (1 + ca.dot(grad, grad))
-    dae = {"x": ca.vertcat(xs, ys, v), "p": Lp, "ode": Lp * ca.vertcat(v, acc)}
-    opts = {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 20000,
-            "linear_multistep_method": "adams", "nonlinear_solver_iteration": "functional",
-            "disable_internal_warnings": True, "show_eval_warnings": False}
-    F = ca.integrator("geodesic", "cvodes", dae, 0.0, np.linspace(0, 1, points)[1:], opts)
-    phi, L = sym.sym("phi"), sym.sym("Lv")
-    dvec = ca.vertcat(ca.cos(phi), ca.sin(phi))
-    g0 = ca.substitute(grad, ca.vertcat(xs, ys), ca.DM(start))
-    v0 = dvec / ca.sqrt(1 + ca.dot(g0, dvec) ** 2)            # unit 3D speed
-    traj = F(x0=ca.vertcat(ca.DM(start), v0), p=L)["xf"]
-    end = traj[0:2, -1]
-    residual = ca.Function("residual", [phi, L], [end - ca.DM(goal), ca.jacobian(end, ca.vertcat(
-        phi, L)), traj])
+    residual = _geodesic_residual(terrain, points)
     unknown = np.array([heading, length], float)
     history = []
     ok, message = False, f"no convergence in {max_iter} Newton iterations"
     for _ in range(max_iter):
         try:
-            r, Jm, path = (np.asarray(v) for v in residual(*unknown))
+            r, Jm, path = (np.asarray(v) for v in residual(*unknown, start, goal))
         except RuntimeError as exc:
             message = f"integration failed: {str(exc).splitlines()[-1]}"
             break

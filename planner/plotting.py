@@ -88,7 +88,7 @@ def plot_comparison(report) -> plt.Figure:
     paths = {k: r.path for k, r in results.items() if r.path is not None and r.path.x.size > 1}
     xs = np.concatenate([p.x for p in paths.values()])
     ys = np.concatenate([p.y for p in paths.values()])
-    terrain = report_terrain(report)
+    terrain = report.terrain
     x0, x1, y0, y1 = _window(terrain, xs, ys)
     gx, gy = np.meshgrid(np.linspace(x0, x1, 140), np.linspace(y0, y1, 140))
     gz = terrain(gx, gy)
@@ -127,11 +127,6 @@ def plot_comparison(report) -> plt.Figure:
                  f"{report.case.goal} (r, deg); mesh reference {report.reference:.6f}")
     fig.tight_layout()
     return fig
-
-
-def report_terrain(report) -> Terrain:
-    from .scenarios import SCENARIOS
-    return SCENARIOS[report.scenario].build()
 
 
 def plot_sensitivity(curve) -> plt.Figure:

@@ -149,6 +149,16 @@ class Formulation:
                            ["s", "q", "p", "lam", "cp"], ["H_uu"])
 
     @cached_property
+    def world_point(self) -> ca.Function:
+        """(x, y, z, heading u)(s, q, p, cp): where a chart point lies and which way a path
+        of slope p through it heads."""
+        e = self._symbols
+        s, q, p, cp = e["s"], e["q"], e["p"], e["cp"]
+        return ca.Function("world_point", [s, q, p, cp],
+                           [e["x"], e["y"], e["z"], self.chart.heading(s, q, p)],
+                           ["s", "q", "p", "cp"], ["x", "y", "z", "u"])
+
+    @cached_property
     def path_quantities(self) -> ca.Function:
         """Everything reported per path point, from (s, q, lam, cp, branch): world x, y, z,
         control p, heading u, dH/du, the paper quadratic's residual, the band margin."""
