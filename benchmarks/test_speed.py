@@ -124,10 +124,14 @@ def test_scaling_with_bspline_size_and_intervals(record):
     bspline = []
     for n in sizes:
         axis = np.linspace(-30, 30, n)
+        t0 = time.perf_counter()
         spline = sampled_terrain(axis, axis, sample(exact, axis, axis))
         problem = problem_of(spline)
-        t, r = _best_time(lambda p=problem: shoot(p), 1)
-        bspline.append({"samples": n, "time_s": t, "converged": r.converged})
+        shoot(problem)                                   # builds the integrators
+        build = time.perf_counter() - t0
+        t, r = _best_time(lambda p=problem: shoot(p), 2)
+        bspline.append({"samples": n, "time_s": t, "fit_and_build_s": build,
+                        "converged": r.converged})
     colloc = []
     form_problem = problem_of(exact)
     for N in ((25, 50, 100) if QUICK else (25, 50, 100, 200, 400)):
@@ -136,32 +140,41 @@ def test_scaling_with_bspline_size_and_intervals(record):
         colloc.append({"intervals": N, "time_s": t, "iterations": r.iterations})
     record("scaling", {"bspline": bspline, "collocation": colloc})
     assert all(b["converged"] for b in bspline)
-    # Local support keeps the cost far below proportional to the number of samples (n^2);
-    # measured here it still grows about like n (CasADi's B-spline evaluation carries a
-    # per-call cost in the coefficient count), not flat as local support alone would give.
-    grow = (sizes[-1] / sizes[0]) ** 2
-    assert bspline[-1]["time_s"] < bspline[0]["time_s"] * grow / 4
+    # Local support keeps one evaluation's cost flat; what grows is the number of steps, the
+    # path crossing more knots (where the bicubic's third derivatives jump). Held: slower
+    # than the square root of the samples per axis (measured 64 -> 1024: 3x, for 16x).
+    grow = sizes[-1] / sizes[0]
+    assert bspline[-1]["time_s"] < bspline[0]["time_s"] * math.sqrt(grow)
 
 
-def test_jit_speedup(record):
-    """CasADi JIT of the extremal right-hand side with the machine's C compiler."""
+def test_jit_speedup(record, tmp_path, monkeypatch):
+    """The extremal right-hand side compiled with the machine's C compiler, cached on disk:
+    per-solve speed-up, and the first solve with compilation and from the cache."""
     from planner.scenarios import horseshoe
+    monkeypatch.setenv("PLANNER_CACHE_DIR", str(tmp_path))
+    axis = np.linspace(-30, 30, 64)
+    spline = sampled_terrain(axis, axis, sample(paraboloid(), axis, axis))
     rows = []
-    for name, terrain, goal in (("paraboloid", paraboloid(), (21.5, math.pi / 4)),
-                                ("horseshoe", horseshoe(), (21.5, math.pi / 4))):
-        form = Formulation(terrain, PolarChart())
-        problem = Problem(form, (1.0, 0.0), goal)
+    for name, terrain_of, goal in (("paraboloid", paraboloid, (21.5, math.pi / 4)),
+                                   ("horseshoe", horseshoe, (21.5, math.pi / 4)),
+                                   ("paraboloid B-spline 64^2", lambda: spline,
+                                    (21.5, math.pi / 4))):
         times = {}
-        for jit in (False, True):
-            options = IntegratorOptions(jit=jit)
+        for build in ("plain", "compile", "cache"):       # a new formulation each time
+            problem = Problem(Formulation(terrain_of(), PolarChart()), (1.0, 0.0), goal)
+            options = IntegratorOptions(jit=build != "plain")
             t0 = time.perf_counter()
-            shoot(problem, integrator=options)           # builds (and compiles) once
-            build = time.perf_counter() - t0
+            shoot(problem, integrator=options)            # builds (compiles or loads) once
+            first = time.perf_counter() - t0
             t, result = _best_time(lambda o=options, p=problem: shoot(p, integrator=o),
                                    2 if QUICK else 5)
-            times[jit] = (build, t, result.length)
-        rows.append({"terrain": name, "solve_s": times[False][1], "solve_jit_s": times[True][1],
-                     "speedup": times[False][1] / times[True][1],
-                     "first_solve_with_compile_s": times[True][0]})
-        assert times[True][2] == pytest.approx(times[False][2], rel=1e-12)
+            times[build] = (first, t, result.length)
+        rows.append({"terrain": name, "solve_s": times["plain"][1],
+                     "solve_jit_s": times["cache"][1],
+                     "speedup": times["plain"][1] / times["cache"][1],
+                     "first_solve_s": times["plain"][0],
+                     "first_solve_with_compile_s": times["compile"][0],
+                     "first_solve_from_cache_s": times["cache"][0]})
+        assert times["cache"][2] == pytest.approx(times["plain"][2], rel=1e-12)
+        assert times["cache"][0] < times["compile"][0]
     record("speed_jit", {"rows": rows})

@@ -23,9 +23,7 @@ bracket, step halving) and the per-iteration record need to sit between iteratio
 
 from __future__ import annotations
 
-import contextlib
 import math
-import tempfile
 import time
 import weakref
 from dataclasses import dataclass, field
@@ -35,6 +33,7 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import brentq
 
+from .compiled import CompileError, compiled
 from .errors import OptionError
 from .problem import (
     BAND_EDGE,
@@ -61,13 +60,19 @@ class IntegratorOptions:
     of an adaptive integration. CVODES runs Adams with functional iteration (the extremal
     ODE is not stiff: 3 to 4 times faster than BDF here, and more accurate at the same
     tolerances); ``stiff=True`` selects BDF with Newton iteration. ``jit=True`` compiles the
-    right-hand side with the machine's C compiler (``compiler``) for CVODES; where that
-    fails (no compiler) the integrator is built without it and ``jit_active`` says so.
+    right-hand side with the machine's C compiler (``compiler``) for CVODES, cached on disk
+    (:mod:`planner.compiled`); where that fails (no compiler) the integrator is built
+    without it and ``jit_active`` and ``jit_error`` say so.
+
+    With CVODES the variational (sensitivity) equations are integrated in a second pass at
+    ``sensitivity_tol``: they feed only Newton's derivative and the Jacobi check, and held
+    to the path's own tolerance they would set the step size wherever the terrain's third
+    derivatives jump (every knot of a bicubic B-spline: 5x the steps at 1024^2 samples).
     """
 
     method: str = "cvodes"
-    abstol: float = 1e-12
-    reltol: float = 1e-12
+    abstol: float = 1e-13
+    reltol: float = 1e-13
     max_num_steps: int = 5000
     steps: int = 400
     step: float | None = None
@@ -75,19 +80,21 @@ class IntegratorOptions:
     stiff: bool = False
     jit: bool = False
     compiler: str = "gcc"
+    sensitivity_tol: float = 1e-8
 
     def __post_init__(self) -> None:
         if self.method not in INTEGRATORS:
             raise OptionError(f"integrator must be one of {INTEGRATORS}, got {self.method!r}")
-        if not (self.abstol > 0 and self.reltol > 0):
+        if not (self.abstol > 0 and self.reltol > 0 and self.sensitivity_tol > 0):
             raise OptionError("integrator tolerances must be positive")
         if self.steps < 1 or self.points < 2 or self.max_num_steps < 1:
             raise OptionError("steps >= 1, points >= 2 and max_num_steps >= 1 are required")
         if self.step is not None and not self.step > 0:
             raise OptionError(f"step must be positive, got {self.step}")
 
-    def cvodes_options(self) -> dict:
-        opts = {"abstol": self.abstol, "reltol": self.reltol,
+    def cvodes_options(self, sensitivity: bool = False) -> dict:
+        tol = (self.sensitivity_tol,) * 2 if sensitivity else (self.abstol, self.reltol)
+        opts = {"abstol": tol[0], "reltol": tol[1],
                 "max_num_steps": self.max_num_steps, "disable_internal_warnings": True,
                 "show_eval_warnings": False}
         if not self.stiff:
@@ -132,6 +139,8 @@ class ExtremalIntegrator:
         self._cache: dict[tuple[bool, int], ca.Function] = {}
         self.integrations = 0.0
         self.jit_active = False
+        self.jit_cached = False
+        self.jit_error = ""
 
     def _dae(self, sensitivity: bool) -> tuple:
         S = self.formulation.sym
@@ -176,19 +185,19 @@ class ExtremalIntegrator:
             opts = {"number_of_finite_elements": 1}
         else:
             grid = np.linspace(0, 1, o.points)
-            opts = o.cvodes_options()
+            opts = o.cvodes_options(sensitivity)
             if o.jit:
-                # CasADi writes its C source and library into the working directory:
-                # compile in a temporary one, loaded before it is removed.
+                S = self.formulation.sym
+                none = S.sym("none", 0)
+                rhs = ca.Function("extremal_ode_sens" if sensitivity else "extremal_ode",
+                                  [tau, X, none, P, none], [ode, none, none, none],
+                                  ca.dyn_in(), ca.dyn_out())
                 try:
-                    with tempfile.TemporaryDirectory() as tmp, contextlib.chdir(tmp):
-                        jitted = ca.integrator("extremal", o.method, dae, 0.0, grid[1:], {
-                            **opts, "jit": True, "compiler": "shell",
-                            "jit_options": {"compiler": o.compiler, "flags": ["-O2"]}})
+                    rhs, self.jit_cached = compiled(rhs, o.compiler)
                     self.jit_active = True
-                    return jitted
-                except RuntimeError:         # no working compiler: plain evaluation
-                    self.jit_active = False
+                    return ca.integrator("extremal", o.method, rhs, 0.0, grid[1:], opts)
+                except CompileError as exc:       # no working compiler: plain evaluation
+                    self.jit_active, self.jit_error = False, str(exc)
         return ca.integrator("extremal", o.method, dae, 0.0, grid[1:], opts)
 
     def run(self, problem: Problem, lam0: float, *, branch: float = CLOSED_FORM,
@@ -207,12 +216,15 @@ class ExtremalIntegrator:
         x0 = [q0, lam0, 0.0, 0.0] + ([0.0, 1.0] if sensitivity else [])
         p = [s0, span, *problem.chart.params, branch]
         self.integrations += 2 if sensitivity else 1
+        two_pass = sensitivity and self.options.method == "cvodes"
         try:
-            xs = self.function(sensitivity, steps)(x0=x0, p=p)["xf"]
+            xs = np.asarray(self.function(sensitivity, steps)(x0=x0, p=p)["xf"])
+            if two_pass:          # the path at the path's tolerance, see IntegratorOptions
+                xs[:4] = np.asarray(self.function(False, steps)(x0=x0[:4], p=p)["xf"])
         except RuntimeError as exc:
             return self._infeasible(lam0, s0, q0, f"integration failed: {_first_line(exc)}")
-        xs = np.hstack([np.array(x0)[:, None], np.asarray(xs)]) \
-            if self.options.method != "euler" else np.asarray(xs)
+        if self.options.method != "euler":
+            xs = np.hstack([np.array(x0)[:, None], xs])
         tau = np.linspace(0, 1, xs.shape[1])
         traj = Trajectory(lam0, s0 + tau * span, xs[0], xs[1], xs[2], True,
                           dq_dlam0=xs[4] if sensitivity else None)

@@ -89,16 +89,27 @@ def test_a_path_that_leaves_the_domain_says_where():
     assert result.path is not None and result.path.y.min() < -1.0
 
 
-def test_jit_gives_the_same_extremal_and_falls_back_without_a_compiler():
-    form = Formulation(paraboloid(), PolarChart())
-    problem = Problem(form, (1.0, 0.0), (21.5, math.radians(45)))
-    plain = shoot(problem)
+def test_jit_gives_the_same_extremal_caches_it_and_falls_back_without_a_compiler(
+        tmp_path, monkeypatch):
     from planner.shooting import integrator_for
+    monkeypatch.setenv("PLANNER_CACHE_DIR", str(tmp_path / "jit"))
     jit = IntegratorOptions(jit=True)
-    compiled = shoot(problem, integrator=jit)
-    assert integrator_for(form, jit).jit_active
-    assert compiled.converged and compiled.length == pytest.approx(plain.length, rel=1e-12)
+    lengths = []
+    for build in ("compiled", "cached"):            # a new formulation: new CasADi graphs
+        form = Formulation(paraboloid(), PolarChart())
+        problem = Problem(form, (1.0, 0.0), (21.5, math.radians(45)))
+        compiled = shoot(problem, integrator=jit)
+        integ = integrator_for(form, jit)
+        assert integ.jit_active and integ.jit_cached == (build == "cached")
+        lengths.append(compiled.length)
+        if build == "compiled":
+            libraries = sorted(p.name for p in (tmp_path / "jit").iterdir())
+    assert sorted(p.name for p in (tmp_path / "jit").iterdir()) == libraries
+    assert len(libraries) == 2 and all(n.endswith(".so") for n in libraries)
+    plain = shoot(problem)
+    assert compiled.converged and lengths == pytest.approx([plain.length] * 2, rel=1e-12)
     missing = IntegratorOptions(jit=True, compiler="no-such-compiler-here")
     fallback = shoot(problem, integrator=missing)
     assert not integrator_for(form, missing).jit_active
+    assert "no-such-compiler-here" in integrator_for(form, missing).jit_error
     assert fallback.converged and fallback.length == pytest.approx(plain.length, rel=1e-12)

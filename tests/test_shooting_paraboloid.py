@@ -8,7 +8,7 @@ from conftest import PAPER_CASES, polar_point
 
 from planner.clairaut import geodesic
 from planner.problem import Problem
-from planner.shooting import PaperOptions, shoot
+from planner.shooting import ExtremalIntegrator, IntegratorOptions, PaperOptions, shoot
 
 
 def paraboloid_slope(r):
@@ -128,3 +128,19 @@ def test_paper_mode_random_restarts_are_seeded(paraboloid_polar):
     stuck = shoot(Problem(paraboloid_polar, start, goal), mode="paper",
                   paper=PaperOptions(M=20, delta=0.01, max_restarts=2))
     assert not stuck.converged and "no extremal" in stuck.message
+
+
+def test_sensitivities_in_a_second_pass_leave_the_path_exact(paraboloid_bspline_polar):
+    # The variational equations run at their own, looser tolerance: the path must be the
+    # one the path's tolerance gives, and d q / d lambda0 within that looser tolerance of
+    # the sensitivities held to the path's tolerance.
+    problem = Problem(paraboloid_bspline_polar, polar_point((1, 0)), polar_point((21.5, 45)))
+    tight = IntegratorOptions(sensitivity_tol=IntegratorOptions().reltol)
+    plain = ExtremalIntegrator(paraboloid_bspline_polar, IntegratorOptions()).run(problem, -0.5)
+    loose = ExtremalIntegrator(paraboloid_bspline_polar, IntegratorOptions()).run(
+        problem, -0.5, sensitivity=True)
+    exact = ExtremalIntegrator(paraboloid_bspline_polar, tight).run(problem, -0.5,
+                                                                    sensitivity=True)
+    assert np.array_equal(loose.q, plain.q) and np.array_equal(loose.length, plain.length)
+    scale = np.max(np.abs(exact.dq_dlam0))
+    assert 0 < np.max(np.abs(loose.dq_dlam0 - exact.dq_dlam0)) / scale <= 1e-6
