@@ -110,6 +110,17 @@ class _Basis:
     def derivatives(self, t: np.ndarray) -> np.ndarray:
         return np.column_stack([np.polyder(self._poly(r))(t) for r in range(len(self.tau))])
 
+    def evaluate(self, edges: np.ndarray, coef: np.ndarray,
+                 s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Value and derivative at ``s`` of the piecewise polynomial on the mesh ``edges``
+        with coefficients ``coef[k, r, ...]`` (interval k, basis r)."""
+        k = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, len(edges) - 2)
+        h = np.diff(edges)[k]
+        t = (s - edges[k]) / h
+        value = np.einsum("ir,ir...->i...", self.values(t), coef[k])
+        slope = np.einsum("ir,ir...->i...", self.derivatives(t), coef[k])
+        return value, slope / h.reshape(-1, *[1] * (coef.ndim - 2))
+
     def _poly(self, r: int) -> np.poly1d:
         poly = np.poly1d([1.0])
         for m in range(len(self.tau)):
@@ -267,16 +278,9 @@ class _Collocator:
         total = float(np.sum(sol.dense_length))
         threshold = self.options.quadrature_tol * total / max(len(sol.nlp_length), 1) ** 0.5
         error = np.abs(sol.dense_length - sol.nlp_length)
-        if not np.any(error > threshold):
+        new_edges = split_intervals(sol.edges, error, threshold, self.options.degree)
+        if new_edges is None:
             return None
-        # Split each flagged interval into enough pieces for its error, which falls at
-        # least as h^(d + 1), to reach the threshold (2 to 8 pieces).
-        pieces = np.where(error > threshold, np.clip(np.ceil(
-            (error / threshold) ** (1 / (self.options.degree + 1))), 2, 8), 1).astype(int)
-        edges = sol.edges
-        new_edges = np.unique(np.concatenate(
-            [np.linspace(a, b, n + 1)[:-1] for a, b, n in
-             zip(edges[:-1], edges[1:], pieces, strict=True)] + [edges[-1:]]))
         return new_edges, self.interpolate(sol, new_edges)
 
     def interpolate(self, sol: _Solution, edges: np.ndarray) -> tuple:
@@ -293,14 +297,21 @@ class _Collocator:
 
 def _evaluate(sol: _Solution, b: _Basis, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """q(s) and dq/ds(s) of the piecewise polynomial of a solution."""
-    edges = sol.edges
-    k = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, len(edges) - 2)
-    h = np.diff(edges)[k]
-    t = (s - edges[k]) / h
-    coef = np.column_stack([sol.Qm[:-1], sol.Qc])[k]
-    q = np.einsum("ij,ij->i", coef, b.values(t))
-    p = np.einsum("ij,ij->i", coef, b.derivatives(t)) / h
-    return q, p
+    return b.evaluate(sol.edges, np.column_stack([sol.Qm[:-1], sol.Qc]), s)
+
+
+def split_intervals(edges: np.ndarray, error: np.ndarray, threshold: float,
+                    degree: int) -> np.ndarray | None:
+    """The mesh with every interval whose error exceeds ``threshold`` split into enough
+    pieces for it, as its error falls at least as h^(d + 1) (2 to 8 pieces); None when no
+    interval does."""
+    if not np.any(error > threshold):
+        return None
+    pieces = np.where(error > threshold, np.clip(np.ceil(
+        (error / threshold) ** (1 / (degree + 1))), 2, 8), 1).astype(int)
+    return np.unique(np.concatenate(
+        [np.linspace(a, b, n + 1)[:-1] for a, b, n in
+         zip(edges[:-1], edges[1:], pieces, strict=True)] + [edges[-1:]]))
 
 
 def _straight_guess(problem: Problem, edges: np.ndarray, b: _Basis, turn: float) -> tuple:

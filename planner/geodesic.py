@@ -19,13 +19,15 @@ from __future__ import annotations
 import math
 import time
 import weakref
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-from .collocation import CollocationOptions, _Basis
+from .collocation import CollocationOptions, _Basis, split_intervals
 from .errors import DomainError
 from .result import Path, PlanResult
+from .shooting import IntegratorOptions
 from .terrain import Terrain
 
 Point = tuple[float, float]
@@ -69,28 +71,32 @@ def _cached(terrain: Terrain, key: tuple, build):
 
 def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max_iter: int,
                   verbose: bool):
-    """The free-parameter collocation NLP (start and goal are its parameters), its speed
-    function and basis, built once per terrain and settings."""
+    """The free-parameter collocation NLP on N intervals, built once per terrain and
+    settings; start, goal and the mesh are its parameters. Positions are scaled by the
+    start-goal distance D (x = start + D X), so IPOPT sees numbers of order one whatever
+    the map units; the objective is L / D."""
     def build():
         sym, xs, ys, _, grad, _ = _surface(terrain)
         b = _Basis.build(d, scheme)
         u = sym.sym("u", 2)
         speed2 = ca.Function("speed2", [xs, ys, u], [ca.dot(u, u) + ca.dot(grad, u) ** 2])
         Xm, Xc, U = sym.sym("Xm", 2, N + 1), sym.sym("Xc", 2, N * d), sym.sym("U", 2, N * d)
-        L, ends = sym.sym("L"), sym.sym("ends", 4)
-        h = 1.0 / N
+        L, par = sym.sym("L"), sym.sym("par", 4 + N)      # start, goal, mesh fractions
+        start, goal, frac = par[0:2], par[2:4], par[4:]
+        D = ca.norm_2(goal - start)
         g = []
         for k in range(N):
             pts = ca.horzcat(Xm[:, k], Xc[:, k * d:(k + 1) * d])
             for j in range(1, d + 1):
                 c = k * d + j - 1
-                g.append(h * U[:, c] - pts @ ca.DM(b.C[:, j]))
-                g.append(speed2(Xc[0, c], Xc[1, c], U[:, c]) - L**2)
+                world = start + D * Xc[:, c]
+                g.append(frac[k] * U[:, c] - pts @ ca.DM(b.C[:, j]))
+                g.append(speed2(world[0], world[1], U[:, c]) - L**2)
             g.append(Xm[:, k + 1] - pts @ ca.DM(b.D))
-        g += [Xm[:, 0] - ends[0:2], Xm[:, N] - ends[2:4]]
+        g += [Xm[:, 0], Xm[:, N] - (goal - start) / D]
         w = ca.vertcat(ca.vec(Xm), ca.vec(Xc), ca.vec(U), L)
         solver = ca.nlpsol("geodesic", "ipopt",
-                           {"x": w, "f": L, "g": ca.vertcat(*g), "p": ends},
+                           {"x": w, "f": L, "g": ca.vertcat(*g), "p": par},
                            {"ipopt.tol": tol, "ipopt.max_iter": max_iter,
                             "ipopt.print_level": 5 if verbose else 0, "print_time": verbose,
                             "ipopt.sb": "yes"})
@@ -107,10 +113,12 @@ def _geodesic_residual(terrain: Terrain, points: int) -> ca.Function:
         Lp = sym.sym("L")
         acc = -grad * ca.dot(v, hess @ v) / (1 + ca.dot(grad, grad))
         dae = {"x": ca.vertcat(xs, ys, v), "p": Lp, "ode": Lp * ca.vertcat(v, acc)}
-        opts = {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 20000,
-                "linear_multistep_method": "adams", "nonlinear_solver_iteration": "functional",
-                "disable_internal_warnings": True, "show_eval_warnings": False}
+        opts = IntegratorOptions(max_num_steps=20000, abstol=1e-14, reltol=1e-14).cvodes_options()
         F = ca.integrator("geodesic", "cvodes", dae, 0.0, np.linspace(0, 1, points)[1:], opts)
+        # The Jacobian from a second integration at the sensitivity tolerance (as in
+        # planner.shooting: held to the path's, the variational equations stall at knots).
+        loose = ca.integrator("geodesic_end", "cvodes", dae, 0.0, 1.0,
+                              IntegratorOptions(max_num_steps=20000).cvodes_options(True))
         phi, L = ca.MX.sym("phi"), ca.MX.sym("Lv")
         start, goal = ca.MX.sym("start", 2), ca.MX.sym("goal", 2)
         gradient = ca.Function("gradient", [xs, ys], [grad])
@@ -118,30 +126,56 @@ def _geodesic_residual(terrain: Terrain, points: int) -> ca.Function:
         g0 = gradient(start[0], start[1])
         v0 = dvec / ca.sqrt(1 + ca.dot(g0, dvec) ** 2)            # unit 3D speed
         traj = F(x0=ca.vertcat(start, v0), p=L)["xf"]
-        end = traj[0:2, -1]
+        end = loose(x0=ca.vertcat(start, v0), p=L)["xf"][0:2]
         return ca.Function("residual", [phi, L, start, goal],
-                           [end - goal, ca.jacobian(end, ca.vertcat(phi, L)), traj])
+                           [traj[0:2, -1] - goal, ca.jacobian(end, ca.vertcat(phi, L)), traj])
     return _cached(terrain, ("shooting", points), build)
 
 
 def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
                        options: CollocationOptions | None = None,
-                       guess: tuple[np.ndarray, np.ndarray] | None = None,
-                       length_tol: float = 1e-9) -> PlanResult:
+                       guess: tuple[np.ndarray, np.ndarray] | None = None) -> PlanResult:
     """Shortest path between two world points by direct collocation with a free
     parameterisation. ``guess`` is an initial polyline (x, y); the straight segment if
-    None."""
+    None. Intervals whose recomputed length disagrees with the NLP's are split, at most
+    ``options.max_refinements`` times, until the total agrees to ``options.quadrature_tol``.
+    """
     o = options or CollocationOptions()
     for point, what in ((start, "start"), (goal, "goal")):
         terrain.require_inside(*point, what)
     if start == goal:
         raise DomainError("start and goal are the same point")
     t0 = time.perf_counter()
-    solver, speed2, b = _geodesic_nlp(terrain, o.intervals, o.degree, o.scheme, o.tol,
-                                      o.max_iter, o.verbose)
-    N, d, h = o.intervals, o.degree, 1.0 / o.intervals
-    # Initial guess: the polyline parameterised by its 3D arc length, so that it has
-    # (nearly) the constant speed the constraints ask for.
+    origin, D = np.asarray(start, float), math.dist(start, goal)
+    edges = np.linspace(0, 1, o.intervals + 1)
+    sol = _GeodesicSolution.solve(terrain, o, edges, _polyline_guess(terrain, guess, start,
+                                                                     goal, edges, o), origin,
+                                  D, goal)
+    iterations, refinements = sol.iterations, 0
+    while sol.success and sol.quad_err > o.quadrature_tol and refinements < o.max_refinements:
+        threshold = o.quadrature_tol * sol.dense.sum() / math.sqrt(len(sol.dense))
+        refined = split_intervals(sol.edges, np.abs(sol.dense - sol.nlp), threshold, o.degree)
+        if refined is None:
+            break
+        sol = _GeodesicSolution.solve(terrain, o, refined, sol.on(refined), origin, D, goal)
+        iterations += sol.iterations
+        refinements += 1
+    ok = bool(sol.success and sol.quad_err <= o.quadrature_tol)
+    message = (f"{'converged: ' if ok else ''}IPOPT {sol.status}, length check "
+               f"{sol.quad_err:.1e} after {refinements} refinements")
+    return _result(terrain, "collocation", o.scheme, *sol.polyline(origin, D), ok, message,
+                   float(sol.dense.sum()), iterations, time.perf_counter() - t0,
+                   {"intervals": len(sol.edges) - 1, "degree": o.degree,
+                    "nlp_length": sol.L * D, "quadrature_rel_error": sol.quad_err,
+                    "refinements": refinements})
+
+
+def _polyline_guess(terrain: Terrain, guess, start: Point, goal: Point, edges: np.ndarray,
+                    o: CollocationOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """(mesh points, collocation points, slopes, L) in world units from a polyline
+    parameterised by its 3D arc length, so that it has (nearly) the constant speed the
+    constraints ask for."""
+    b = _Basis.build(o.degree, o.scheme)
     gx, gy = guess if guess is not None else (np.array([start[0], goal[0]]),
                                               np.array([start[1], goal[1]]))
     planar = np.r_[0, np.cumsum(np.hypot(np.diff(gx), np.diff(gy)))]
@@ -150,67 +184,103 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     fz = terrain(fx, fy)
     arc3 = np.r_[0, np.cumsum(np.sqrt(np.diff(fx) ** 2 + np.diff(fy) ** 2 + np.diff(fz) ** 2))]
     L0 = float(arc3[-1])
-    tau_m = np.linspace(0, 1, N + 1)
-    tau_c = (tau_m[:-1, None] + h * b.tau[None, 1:]).ravel()
+    tau_c = (edges[:-1, None] + np.diff(edges)[:, None] * b.tau[None, 1:]).ravel()
 
     def at(t):
-        return np.interp(t * L0, arc3, fx), np.interp(t * L0, arc3, fy)
+        return np.column_stack([np.interp(t * L0, arc3, fx), np.interp(t * L0, arc3, fy)])
 
-    xm, ym = at(tau_m)
-    xc, yc = at(tau_c)
-    ux = np.interp(tau_c * L0, arc3, np.gradient(fx, arc3)) * L0
-    uy = np.interp(tau_c * L0, arc3, np.gradient(fy, arc3)) * L0
-    w0 = np.r_[np.column_stack([xm, ym]).ravel(), np.column_stack([xc, yc]).ravel(),
-               np.column_stack([ux, uy]).ravel(), L0]
-    try:
+    slope = np.column_stack([np.interp(tau_c * L0, arc3, np.gradient(fx, arc3)),
+                             np.interp(tau_c * L0, arc3, np.gradient(fy, arc3))]) * L0
+    return at(edges), at(tau_c), slope, L0
+
+
+@dataclass
+class _GeodesicSolution:
+    """One solved geodesic NLP on one mesh (world units), with its length check."""
+
+    edges: np.ndarray
+    Xm: np.ndarray         # (N + 1, 2)
+    Xc: np.ndarray         # (N d, 2)
+    L: float               # scaled: length / D
+    dense: np.ndarray      # length per interval, 24-point Gauss along the polynomials
+    nlp: np.ndarray        # the NLP's length per interval (speed L times its width)
+    status: str
+    success: bool
+    iterations: int
+    basis: _Basis
+
+    @property
+    def quad_err(self) -> float:
+        return float(abs(self.dense.sum() - self.nlp.sum()) / self.dense.sum())
+
+    @classmethod
+    def solve(cls, terrain: Terrain, o: CollocationOptions, edges: np.ndarray, guess,
+              origin: np.ndarray, D: float, goal: Point) -> _GeodesicSolution:
+        N, d = len(edges) - 1, o.degree
+        solver, speed2, b = _geodesic_nlp(terrain, N, d, o.scheme, o.tol, o.max_iter,
+                                          o.verbose)
+        Xm, Xc, U, L = guess
+        w0 = np.r_[((Xm - origin) / D).ravel(), ((Xc - origin) / D).ravel(),
+                   (U / D).ravel(), L / D]
         lbx = np.full(w0.shape, -np.inf)
         lbx[-1] = 0.0                                   # L >= 0: the speed condition is L^2
-        out = solver(x0=w0, lbg=0, ubg=0, lbx=lbx, p=np.r_[start, goal])
-        stats = solver.stats()
-    except RuntimeError as exc:
-        return _result(terrain, "collocation", o.scheme, np.array([start[0]]),
-                       np.array([start[1]]), False, f"IPOPT error: {exc}", math.nan, 0,
-                       time.perf_counter() - t0, {})
-    wv = np.asarray(out["x"]).ravel()
-    Xm_v = wv[: 2 * (N + 1)].reshape(N + 1, 2)
-    Xc_v = wv[2 * (N + 1): 2 * (N + 1) + 2 * N * d].reshape(N * d, 2)
-    L_v = float(wv[-1])
-    # Independent length: 24-point Gauss rule along the interpolating polynomials.
-    nodes, weights = np.polynomial.legendre.leggauss(24)
-    t = (nodes + 1) / 2
-    V, dV = b.values(t), b.derivatives(t)
-    dense = 0.0
-    px, py = [], []
-    for k in range(N):
-        coef = np.vstack([Xm_v[k], Xc_v[k * d:(k + 1) * d]])          # (d + 1, 2)
-        q, dq = V @ coef, dV @ coef / h
-        speed = np.sqrt(np.asarray(speed2.map(len(t))(q[:, 0], q[:, 1], dq.T))).ravel()
-        dense += float(np.dot(weights / 2, speed) * h)
-        fine = b.values(np.linspace(0, 1, 6)[:-1]) @ coef
-        px.extend(fine[:, 0])
-        py.extend(fine[:, 1])
-    px.append(Xm_v[-1, 0])
-    py.append(Xm_v[-1, 1])
-    quad_err = abs(dense - L_v) / dense
-    ok = bool(stats.get("success")) and quad_err <= length_tol
-    message = (f"converged: IPOPT {stats.get('return_status')}, length check {quad_err:.1e}"
-               if ok else f"IPOPT {stats.get('return_status')}, length check {quad_err:.1e}")
-    return _result(terrain, "collocation", o.scheme, np.array(px), np.array(py), ok, message,
-                   dense, int(stats.get("iter_count", 0)), time.perf_counter() - t0,
-                   {"intervals": N, "degree": d, "nlp_length": L_v,
-                    "quadrature_rel_error": quad_err})
+        try:
+            out = solver(x0=w0, lbg=0, ubg=0, lbx=lbx, p=np.r_[origin, goal, np.diff(edges)])
+            stats = solver.stats()
+        except RuntimeError as exc:
+            out = {"x": w0}
+            stats = {"return_status": f"error: {str(exc).splitlines()[-1]}", "success": False}
+        w = np.asarray(out["x"]).ravel()
+        Xm = origin + D * w[: 2 * (N + 1)].reshape(N + 1, 2)
+        Xc = origin + D * w[2 * (N + 1): 2 * (N + 1) + 2 * N * d].reshape(N * d, 2)
+        h = np.diff(edges)
+        nodes, weights = np.polynomial.legendre.leggauss(24)
+        t = (nodes + 1) / 2
+        coef = np.concatenate([Xm[:-1, None], Xc.reshape(N, d, 2)], axis=1)  # (N, d+1, 2)
+        q = np.einsum("tr,krc->ktc", b.values(t), coef).reshape(-1, 2)
+        dq = (np.einsum("tr,krc->ktc", b.derivatives(t), coef) / h[:, None, None]
+              ).reshape(-1, 2)
+        speed = np.sqrt(np.asarray(speed2.map(len(q))(q[:, 0], q[:, 1], dq.T))).reshape(N, -1)
+        dense = (speed * weights / 2).sum(axis=1) * h
+        return cls(edges, Xm, Xc, float(w[-1]), dense, float(w[-1]) * D * h,
+                   str(stats.get("return_status")), bool(stats.get("success")),
+                   int(stats.get("iter_count", 0)), b)
+
+    def _coef(self) -> np.ndarray:
+        N = len(self.edges) - 1
+        return np.concatenate([self.Xm[:-1, None], self.Xc.reshape(N, -1, 2)], axis=1)
+
+    def on(self, edges: np.ndarray) -> tuple:
+        """The initial guess on a new mesh from this solution's polynomials."""
+        b, h = self.basis, np.diff(edges)
+        tau_c = (edges[:-1, None] + h[:, None] * b.tau[None, 1:]).ravel()
+        Xc, U = b.evaluate(self.edges, self._coef(), tau_c)
+        Xm, _ = b.evaluate(self.edges, self._coef(), edges)
+        return Xm, Xc, U, float(self.nlp.sum())
+
+    def polyline(self, origin: np.ndarray, D: float) -> tuple[np.ndarray, np.ndarray]:
+        """Five points per interval and the goal."""
+        t = np.r_[(self.edges[:-1, None] + np.diff(self.edges)[:, None]
+                   * np.linspace(0, 1, 6)[None, :-1]).ravel(), 1.0]
+        pts, _ = self.basis.evaluate(self.edges, self._coef(), t)
+        pts[-1] = self.Xm[-1]
+        return pts[:, 0], pts[:, 1]
 
 
 def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: float,
                    length: float, tol: float = 1e-10, max_iter: int = 30,
                    points: int = 401) -> PlanResult:
     """Geodesic shooting from ``start`` with unknowns (initial heading, length), Newton
-    from the given guesses (for example a collocation result's)."""
+    from the given guesses (for example a collocation result's). ``tol`` bounds the
+    terminal miss relative to the start-goal distance (a miss changes the length by about
+    as much)."""
     t0 = time.perf_counter()
     residual = _geodesic_residual(terrain, points)
+    bound = tol * math.dist(start, goal)
     unknown = np.array([heading, length], float)
     history = []
-    ok, message = False, f"no convergence in {max_iter} Newton iterations"
+    best = (math.inf, unknown, None)
+    ok, message, stalls = False, f"no convergence in {max_iter} Newton iterations", 0
     for _ in range(max_iter):
         try:
             r, Jm, path = (np.asarray(v) for v in residual(*unknown, start, goal))
@@ -219,21 +289,27 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
             break
         miss = float(np.linalg.norm(r))
         history.append((float(unknown[0]), miss))
-        if miss <= tol:
+        stalls = stalls + 1 if miss > 0.9 * best[0] else 0
+        if miss < best[0]:
+            best = (miss, unknown, path)
+        if miss <= bound:
             ok, message = True, f"converged: terminal miss {miss:.2e}"
             break
-        step = np.linalg.solve(Jm, -r.ravel())
-        unknown = unknown + step
+        if stalls >= 6:                 # integration noise above the bound
+            message = f"Newton stagnated at |miss| = {best[0]:.3g} (bound {bound:.3g})"
+            break
+        unknown = unknown + np.linalg.solve(Jm, -r.ravel())
         if unknown[1] <= 0:
             message = "the length became negative"
             break
-    x = np.r_[start[0], path[0]] if history else np.array([start[0]])
-    y = np.r_[start[1], path[1]] if history else np.array([start[1]])
+    miss, unknown, path = best
+    x = np.r_[start[0], path[0]] if path is not None else np.array([start[0]])
+    y = np.r_[start[1], path[1]] if path is not None else np.array([start[1]])
     result = _result(terrain, "shooting", "geodesic", x, y, ok, message,
                      float(unknown[1]) if ok else math.nan, len(history),
                      time.perf_counter() - t0, {"heading0": float(unknown[0])})
     result.history = history
-    result.terminal_miss = history[-1][1] if history else math.nan
+    result.terminal_miss = miss
     return result
 
 

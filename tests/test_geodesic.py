@@ -52,10 +52,20 @@ def test_geodesic_shooting_needs_a_good_guess_and_says_so():
     assert not bad.converged and bad.message
 
 
-def test_geodesic_collocation_reports_its_length_check():
-    result = collocate_geodesic(paraboloid(), (1.0, 0.0), polar_xy(21.5, 45))
-    assert "length check" in result.message
-    assert result.info["quadrature_rel_error"] < 1e-6
+def test_geodesic_collocation_refines_until_its_length_check_passes():
+    from planner.collocation import CollocationOptions
+    start, goal = (1.0, 0.0), polar_xy(21.5, 45)
+    ref = geodesic(lambda r: 2 * r, 1, 21.5, math.radians(45)).length
+    coarse = collocate_geodesic(paraboloid(), start, goal,
+                                options=CollocationOptions(intervals=25, max_refinements=0))
+    assert not coarse.converged and "length check" in coarse.message
+    assert coarse.info["quadrature_rel_error"] > 1e-10
+    refined = collocate_geodesic(paraboloid(), start, goal,
+                                 options=CollocationOptions(intervals=25))
+    assert refined.converged, refined.message
+    assert refined.info["refinements"] >= 1 and refined.info["intervals"] > 25
+    assert refined.info["quadrature_rel_error"] <= 1e-10
+    assert abs(refined.length - ref) / ref < 1e-9
 
 
 def test_auto_pole_makes_the_segment_r_monotone():
@@ -117,8 +127,14 @@ def test_jacksboro_dem_in_metres():
     terrain = jacksboro()
     start, goal = (4000.0, 5000.0), (26000.0, 27000.0)
     grid_path = baselines.grid_shortest_path(terrain, start, goal, spacing=200)
-    result = collocate_geodesic(terrain, start, goal, guess=(grid_path.path.x,
-                                                             grid_path.path.y))
-    mesh = baselines.mesh_geodesic(terrain, start, goal, spacing=100).length
-    assert result.length == pytest.approx(mesh, rel=5e-4)
+    result = plan_geodesic(terrain, start, goal, guess=(grid_path.path.x, grid_path.path.y))
+    # Collocation passes its own length check after refinement, and geodesic shooting from
+    # it converges over 31 km of real terrain to the same length.
+    assert result.converged and result.method == "shooting", result.message
+    assert result.info["collocation_converged"]
+    assert result.info["length_rel_diff"] < 1e-9
+    # The exact polyhedral geodesic converges from below, more slowly than h^2 on this
+    # rough surface: the planner lies above the finest mesh by less than the last change.
+    mesh = [baselines.mesh_geodesic(terrain, start, goal, spacing=h).length for h in (100, 50)]
+    assert mesh[0] < mesh[1] < result.length < mesh[1] + (mesh[1] - mesh[0])
     assert result.length < grid_path.length
