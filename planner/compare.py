@@ -20,6 +20,7 @@ import numpy as np
 from . import baselines
 from .charts import PolarChart
 from .collocation import collocate
+from .geodesic import plan_geodesic
 from .problem import Formulation, Problem
 from .result import PlanResult
 from .scenarios import SCENARIOS, Case
@@ -92,6 +93,9 @@ def run_case(name: str, case: Case, *, quick: bool = False) -> CaseReport:
     results["grid-8"] = baselines.grid_shortest_path(terrain, start, goal, spacing=grid_h,
                                                      connectivity=8)
     results["grid-16"] = baselines.grid_shortest_path(terrain, start, goal, spacing=grid_h)
+    guess = results["grid-16"].path if results["grid-16"].converged else None
+    results["geodesic"] = plan_geodesic(terrain, start, goal,
+                                        guess=(guess.x, guess.y) if guess else None)
     results["multires-astar"] = baselines.multires_astar(terrain, start, goal,
                                                          spacing=2 * grid_h)
     threshold = THRESHOLDS.get(name, math.inf)

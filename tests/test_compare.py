@@ -3,6 +3,8 @@
 import csv
 import math
 
+import pytest
+
 from planner.compare import COLUMNS, run_comparison
 
 
@@ -13,7 +15,7 @@ def test_quick_comparison_writes_table_csv_and_figures(tmp_path):
     assert rows and set(rows[0]) == set(COLUMNS)
     methods = {r["method"] for r in rows}
     assert {"shooting-fast", "shooting-paper", "collocation", "global", "grid-8", "grid-16",
-            "multires-astar", "potential-field", "bug2", "mesh-geodesic"} <= methods
+            "multires-astar", "potential-field", "bug2", "mesh-geodesic", "geodesic"} <= methods
     assert len(list(tmp_path.glob("*.png"))) == 3
     table = (tmp_path / "compare.md").read_text()
     assert table.count("\n| ") >= len(rows)
@@ -25,6 +27,8 @@ def test_quick_comparison_writes_table_csv_and_figures(tmp_path):
         assert abs(a - b) / b < 1e-2
         for name in ("grid-8", "grid-16", "multires-astar"):
             assert report.results[name].length > best.length
+        # These optima are r-monotone: the unconstrained geodesic is the same path.
+        assert report.results["geodesic"].length == pytest.approx(best.length, rel=1e-9)
         if report.scenario == "haro-1":
             assert report.conjugate["shooting-paper"] is not None    # the paper's saddle
             assert report.conjugate["global"] is None
