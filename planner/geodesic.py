@@ -105,30 +105,38 @@ def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max
 
 
 def _geodesic_residual(terrain: Terrain, points: int) -> ca.Function:
-    """(heading, length, start, goal) -> (end miss, its Jacobian, trajectory), one
-    integrator per terrain and output grid."""
+    """(heading, length, start, goal) -> (end miss, its Jacobian, trajectory), built once
+    per terrain and output grid. The Jacobian comes from the variational equations in a
+    second integration at the sensitivity tolerance (as in planner.shooting: held to the
+    path's tolerance they would set the step size at every knot)."""
     def build():
         sym, xs, ys, _, grad, hess = _surface(terrain)
-        v = sym.sym("v", 2)
-        Lp = sym.sym("L")
+        v, Lp, S = sym.sym("v", 2), sym.sym("L"), sym.sym("S", 4, 2)
+        X = ca.vertcat(xs, ys, v)
         acc = -grad * ca.dot(v, hess @ v) / (1 + ca.dot(grad, grad))
-        dae = {"x": ca.vertcat(xs, ys, v), "p": Lp, "ode": Lp * ca.vertcat(v, acc)}
-        opts = IntegratorOptions(max_num_steps=20000, abstol=1e-14, reltol=1e-14).cvodes_options()
-        F = ca.integrator("geodesic", "cvodes", dae, 0.0, np.linspace(0, 1, points)[1:], opts)
-        # The Jacobian from a second integration at the sensitivity tolerance (as in
-        # planner.shooting: held to the path's, the variational equations stall at knots).
-        loose = ca.integrator("geodesic_end", "cvodes", dae, 0.0, 1.0,
-                              IntegratorOptions(max_num_steps=20000).cvodes_options(True))
+        rate = ca.vertcat(v, acc)                  # d X / d (arc length)
+        f = Lp * rate
+        path_opts = IntegratorOptions(max_num_steps=20000, abstol=1e-14, reltol=1e-14)
+        F = ca.integrator("geodesic", "cvodes", {"x": X, "p": Lp, "ode": f}, 0.0,
+                          np.linspace(0, 1, points)[1:], path_opts.cvodes_options())
+        # Columns of S: d X / d heading and d X / d length.
+        dS = ca.jtimes(f, X, S) + ca.horzcat(ca.DM.zeros(4, 1), rate)
+        variational = ca.integrator(
+            "geodesic_variational", "cvodes",
+            {"x": ca.vertcat(X, ca.vec(S)), "p": Lp, "ode": ca.vertcat(f, ca.vec(dS))},
+            0.0, 1.0, IntegratorOptions(max_num_steps=20000).cvodes_options(True))
         phi, L = ca.MX.sym("phi"), ca.MX.sym("Lv")
         start, goal = ca.MX.sym("start", 2), ca.MX.sym("goal", 2)
         gradient = ca.Function("gradient", [xs, ys], [grad])
         dvec = ca.vertcat(ca.cos(phi), ca.sin(phi))
         g0 = gradient(start[0], start[1])
         v0 = dvec / ca.sqrt(1 + ca.dot(g0, dvec) ** 2)            # unit 3D speed
-        traj = F(x0=ca.vertcat(start, v0), p=L)["xf"]
-        end = loose(x0=ca.vertcat(start, v0), p=L)["xf"][0:2]
+        x0 = ca.vertcat(start, v0)
+        S0 = ca.horzcat(ca.vertcat(0, 0, ca.jacobian(v0, phi)), ca.DM.zeros(4, 1))
+        traj = F(x0=x0, p=L)["xf"]
+        S_end = ca.reshape(variational(x0=ca.vertcat(x0, ca.vec(S0)), p=L)["xf"][4:], 4, 2)
         return ca.Function("residual", [phi, L, start, goal],
-                           [traj[0:2, -1] - goal, ca.jacobian(end, ca.vertcat(phi, L)), traj])
+                           [traj[0:2, -1] - goal, S_end[0:2, :], traj])
     return _cached(terrain, ("shooting", points), build)
 
 

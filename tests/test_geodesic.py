@@ -29,6 +29,9 @@ def test_geodesic_reproduces_the_polar_result_where_r_monotone(case):
     ref = geodesic(lambda r: 2 * r, r0, r1, math.radians(t1 - t0))
     assert abs(result.length - ref.length) / ref.length <= 1e-9
     assert result.info["length_rel_diff"] < 1e-6          # collocation agrees with shooting
+    # Newton with the variational equations' Jacobian: every step gains a factor > 10.
+    misses = [miss for _, miss in result.history]
+    assert len(misses) <= 6 and all(b < 0.1 * a for a, b in zip(misses, misses[1:], strict=False))
 
 
 def test_geodesic_solves_the_case_the_polar_chart_cannot():
