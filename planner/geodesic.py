@@ -325,17 +325,25 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
                   options: CollocationOptions | None = None,
                   guess: tuple[np.ndarray, np.ndarray] | None = None) -> PlanResult:
     """Collocation, then geodesic shooting from its heading and length; the shooting result
-    (with the collocation's in ``info``) when it converges, else the collocation's."""
+    (with the collocation's in ``info``) when it converges, else the collocation's. Its
+    ``iterations`` and ``solve_time_s`` are those of both (each is in ``info`` too)."""
     direct = collocate_geodesic(terrain, start, goal, options=options, guess=guess)
     if direct.path is None or not math.isfinite(direct.length):
         return direct
     x, y = direct.path.x, direct.path.y
     heading = math.atan2(y[1] - y[0], x[1] - x[0])
     indirect = shoot_geodesic(terrain, start, goal, heading=heading, length=direct.length)
-    indirect.info["collocation_length"] = direct.length
-    indirect.info["collocation_converged"] = direct.converged
+    split = {"collocation_iterations": direct.iterations, "collocation_s": direct.solve_time_s,
+             "shooting_iterations": indirect.iterations, "shooting_s": indirect.solve_time_s}
+    both = (direct.iterations + indirect.iterations, direct.solve_time_s + indirect.solve_time_s)
     if indirect.converged:
-        indirect.info["length_rel_diff"] = abs(indirect.length - direct.length) / direct.length
+        indirect.info.update(split, collocation_length=direct.length,
+                             collocation_converged=direct.converged,
+                             length_rel_diff=abs(indirect.length - direct.length) /
+                             direct.length)
+        indirect.iterations, indirect.solve_time_s = both
         return indirect
+    direct.info.update(split)
+    direct.iterations, direct.solve_time_s = both
     direct.message += f"; geodesic shooting from it: {indirect.message}"
     return direct

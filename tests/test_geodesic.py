@@ -31,6 +31,9 @@ def test_geodesic_reproduces_the_polar_result_where_r_monotone(case):
     assert result.info["length_rel_diff"] < 1e-6          # collocation agrees with shooting
     # Newton with the variational equations' Jacobian: every step gains a factor > 10.
     misses = [miss for _, miss in result.history]
+    assert result.iterations == len(misses) + result.info["collocation_iterations"]
+    assert result.solve_time_s == pytest.approx(result.info["collocation_s"]
+                                                + result.info["shooting_s"])
     assert len(misses) <= 6 and all(b < 0.1 * a for a, b in zip(misses, misses[1:], strict=False))
 
 
