@@ -178,3 +178,36 @@ def test_jit_speedup(record, tmp_path, monkeypatch):
         assert times["cache"][2] == pytest.approx(times["plain"][2], rel=1e-12)
         assert times["cache"][0] < times["compile"][0]
     record("speed_jit", {"rows": rows})
+
+
+def test_what_each_speedup_bought(record, tmp_path, monkeypatch):
+    """The integrator choices one at a time, on B-spline terrains (integrators built):
+    BDF with the sensitivities at the path's tolerance, then Adams, then the second
+    sensitivity pass, then the compiled right-hand side."""
+    monkeypatch.setenv("PLANNER_CACHE_DIR", str(tmp_path))
+    path_tol = IntegratorOptions().reltol
+    steps = [("bdf, coupled tolerances", IntegratorOptions(stiff=True, sensitivity_tol=path_tol)),
+             ("adams, coupled tolerances", IntegratorOptions(sensitivity_tol=path_tol)),
+             ("adams, second sensitivity pass", IntegratorOptions()),
+             ("adams, second pass, jit", IntegratorOptions(jit=True))]
+    rows = []
+    for n in ((64,) if QUICK else (64, 1024)):
+        axis = np.linspace(-30, 30, n)
+        spline = sampled_terrain(axis, axis, sample(paraboloid(), axis, axis))
+        problem = Problem(Formulation(spline, PolarChart()), (1.0, 0.0), (21.5, math.pi / 4))
+        times, lengths = [], []
+        for _, options in steps:
+            shoot(problem, integrator=options)                    # build (and compile)
+            t, result = _best_time(lambda o=options, p=problem: shoot(p, integrator=o),
+                                   1 if QUICK else 2)
+            assert result.converged, result.message
+            times.append(t)
+            lengths.append(result.length)
+        for (label, _), t, before in zip(steps, times, [times[0], *times[:-1]], strict=True):
+            rows.append({"samples": n, "step": label, "plan_s": t, "over_previous": before / t,
+                         "over_bdf": times[0] / t})
+        assert max(lengths) - min(lengths) <= 1e-9 * min(lengths)
+    record("speed_steps", {"rows": rows})
+    # Each step pays on the largest terrain (measured 64 -> 1024: see the results).
+    large = [r for r in rows if r["samples"] == rows[-1]["samples"]]
+    assert all(r["over_previous"] > 1.0 for r in large[1:])
