@@ -144,3 +144,17 @@ def test_jacksboro_dem_in_metres():
     mesh = [baselines.mesh_geodesic(terrain, start, goal, spacing=h).length for h in (100, 50)]
     assert mesh[0] < mesh[1] < result.length < mesh[1] + (mesh[1] - mesh[0])
     assert result.length < grid_path.length
+
+
+def test_jacksboro_demo_plans_and_draws(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "jacksboro.png"
+    run = subprocess.run([sys.executable, str(root / "benchmarks" / "demo_jacksboro.py"),
+                          str(out)], capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "MPLBACKEND": "Agg"})
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "(converged: terminal miss" in run.stdout and out.stat().st_size > 50_000
