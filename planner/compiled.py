@@ -50,9 +50,17 @@ def compiled(function: ca.Function, compiler: str = "gcc") -> tuple[ca.Function,
             ca.__version__.encode()])).hexdigest()[:24]
         library = cache_dir() / f"{name}_{key}.so"
         hit = library.exists()
-        if not hit:
-            _build(source, library, compiler)
-    return ca.external(name, str(library)), hit
+        if hit:
+            try:
+                return ca.external(name, str(library)), True
+            except RuntimeError:        # a damaged library in the cache: build it again
+                hit = False
+        _build(source, library, compiler)
+        try:
+            return ca.external(name, str(library)), False
+        except RuntimeError as exc:
+            raise CompileError(f"cannot load {library}: {str(exc).splitlines()[-1]}") \
+                from None
 
 
 def _build(source: Path, library: Path, compiler: str) -> None:

@@ -108,6 +108,23 @@ def test_jit_gives_the_same_extremal_caches_it_and_falls_back_without_a_compiler
     assert len(libraries) == 2 and all(n.endswith(".so") for n in libraries)
     plain = shoot(problem)
     assert compiled.converged and lengths == pytest.approx([plain.length] * 2, rel=1e-12)
+    for name in libraries:     # a damaged cache is rebuilt (new files: these are loaded)
+        (tmp_path / "jit" / name).unlink()
+        (tmp_path / "jit" / name).write_bytes(b"not a library")
+    script = ("import math; from planner.charts import PolarChart; "
+              "from planner.problem import Formulation, Problem; "
+              "from planner.shooting import IntegratorOptions, integrator_for, shoot; "
+              "from planner.terrain import paraboloid; "
+              "f = Formulation(paraboloid(), PolarChart()); o = IntegratorOptions(jit=True); "
+              "r = shoot(Problem(f, (1.0, 0.0), (21.5, math.radians(45))), integrator=o); "
+              "i = integrator_for(f, o); print(i.jit_active, i.jit_cached, repr(r.length))")
+    import subprocess
+    import sys
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=120)
+    active, cached, length = run.stdout.split()
+    assert (active, cached) == ("True", "False"), run.stderr[-1000:]
+    assert float(length) == pytest.approx(plain.length, rel=1e-12)
     missing = IntegratorOptions(jit=True, compiler="no-such-compiler-here")
     fallback = shoot(problem, integrator=missing)
     assert not integrator_for(form, missing).jit_active
