@@ -27,8 +27,7 @@ def test_scenario_against_mesh_geodesic(name, case, record):
     goal = tuple(float(v) for v in problem.chart.to_world(*problem.goal))
     span = math.dist(start, goal)
     polar = shoot(problem)
-    grid = baselines.grid_shortest_path(terrain, start, goal, spacing=span / 160)
-    geo = plan_geodesic(terrain, start, goal, guess=(grid.path.x, grid.path.y))
+    geo = plan_geodesic(terrain, start, goal)
     spacings = [span / n for n in ((50, 100) if QUICK else (100, 200, 400))]
     mesh = [baselines.mesh_geodesic(terrain, start, goal, spacing=h).length for h in spacings]
     limit = baselines.richardson(mesh, spacings)

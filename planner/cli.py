@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .baselines import grid_shortest_path
 from .charts import auto_pole, make_chart
 from .collocation import SCHEMES, CollocationOptions, collocate
 from .errors import PlannerError
@@ -139,11 +138,9 @@ def _geodesic(args, terrain):
     if not (args.start_xy and args.goal_xy) or args.start or args.goal:
         raise UsageError("the geodesic formulation takes --start-xy X,Y and --goal-xy X,Y")
     start, goal = _pair(args.start_xy, "--start-xy"), _pair(args.goal_xy, "--goal-xy")
-    grid = grid_shortest_path(terrain, start, goal, spacing=math.dist(start, goal) / 160)
-    guess = (grid.path.x, grid.path.y) if grid.converged else None
     colloc = CollocationOptions(intervals=args.intervals, degree=args.degree,
                                 scheme=args.scheme, verbose=args.verbose)
-    return plan_geodesic(terrain, start, goal, options=colloc, guess=guess)
+    return plan_geodesic(terrain, start, goal, options=colloc)
 
 
 def run_plan(args) -> PlanResult:

@@ -93,9 +93,7 @@ def run_case(name: str, case: Case, *, quick: bool = False) -> CaseReport:
     results["grid-8"] = baselines.grid_shortest_path(terrain, start, goal, spacing=grid_h,
                                                      connectivity=8)
     results["grid-16"] = baselines.grid_shortest_path(terrain, start, goal, spacing=grid_h)
-    guess = results["grid-16"].path if results["grid-16"].converged else None
-    results["geodesic"] = plan_geodesic(terrain, start, goal,
-                                        guess=(guess.x, guess.y) if guess else None)
+    results["geodesic"] = plan_geodesic(terrain, start, goal)
     results["multires-astar"] = baselines.multires_astar(terrain, start, goal,
                                                          spacing=2 * grid_h)
     threshold = THRESHOLDS.get(name, math.inf)

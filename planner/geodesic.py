@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .baselines import grid_shortest_path
 from .collocation import CollocationOptions, _Basis, split_intervals
 from .errors import DomainError
 from .result import Path, PlanResult
@@ -149,10 +150,7 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     ``options.max_refinements`` times, until the total agrees to ``options.quadrature_tol``.
     """
     o = options or CollocationOptions()
-    for point, what in ((start, "start"), (goal, "goal")):
-        terrain.require_inside(*point, what)
-    if start == goal:
-        raise DomainError("start and goal are the same point")
+    _require_points(terrain, start, goal)
     t0 = time.perf_counter()
     origin, D = np.asarray(start, float), math.dist(start, goal)
     edges = np.linspace(0, 1, o.intervals + 1)
@@ -321,12 +319,27 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
     return result
 
 
+def _require_points(terrain: Terrain, start: Point, goal: Point) -> None:
+    for point, what in ((start, "start"), (goal, "goal")):
+        terrain.require_inside(*point, what)
+    if start == goal:
+        raise DomainError("start and goal are the same point")
+
+
 def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
                   options: CollocationOptions | None = None,
                   guess: tuple[np.ndarray, np.ndarray] | None = None) -> PlanResult:
     """Collocation, then geodesic shooting from its heading and length; the shooting result
     (with the collocation's in ``info``) when it converges, else the collocation's. Its
-    ``iterations`` and ``solve_time_s`` are those of both (each is in ``info`` too)."""
+    ``iterations`` and ``solve_time_s`` are those of both (each is in ``info`` too).
+
+    ``guess`` is the collocation's initial polyline (x, y); by default the 16-connected
+    grid-graph shortest path at 1/160 of the start-goal distance (the straight segment
+    where the grid graph finds none)."""
+    _require_points(terrain, start, goal)
+    if guess is None:
+        grid = grid_shortest_path(terrain, start, goal, spacing=math.dist(start, goal) / 160)
+        guess = (grid.path.x, grid.path.y) if grid.converged else None
     direct = collocate_geodesic(terrain, start, goal, options=options, guess=guess)
     if direct.path is None or not math.isfinite(direct.length):
         return direct

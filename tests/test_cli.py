@@ -80,6 +80,10 @@ def test_python_function_terrain(tmp_path):
     (["--terrain", "missing.py:f", "--start", "1,0", "--goal", "2,40"], "does not exist"),
     (["--terrain", "paraboloid", "--formulation", "cartesian", "--start", "1,0",
       "--goal", "2,40"], "cartesian"),
+    (["--terrain", "paraboloid", "--formulation", "geodesic", "--start-xy", "3,4",
+      "--goal-xy", "3,4"], "same point"),
+    (["--terrain", "paraboloid", "--formulation", "geodesic", "--start-xy", "3,4",
+      "--goal-xy", "300,4"], "outside"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
     out = tmp_path / "never.json"

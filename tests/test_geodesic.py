@@ -41,7 +41,7 @@ def test_geodesic_solves_the_case_the_polar_chart_cannot():
     terrain = scenario_terrain("forbidden")
     start, goal = polar_xy(5, 45), polar_xy(31, 180)
     grid = baselines.grid_shortest_path(terrain, start, goal, spacing=0.2)
-    result = plan_geodesic(terrain, start, goal, guess=(grid.path.x, grid.path.y))
+    result = plan_geodesic(terrain, start, goal)               # from the grid graph's path
     assert result.converged, result.message
     r = np.hypot(result.path.x, result.path.y)
     assert np.min(r) < 5 - 1                                  # it dips toward the pole
