@@ -11,6 +11,7 @@ from conftest import QUICK
 from planner.charts import PolarChart
 from planner.clairaut import geodesic
 from planner.collocation import CollocationOptions, collocate
+from planner.geodesic import plan_geodesic
 from planner.problem import Formulation, Problem
 from planner.shooting import FastOptions, shoot
 from planner.terrain import from_function, sample, sampled_terrain
@@ -51,7 +52,7 @@ def test_surfaces_of_revolution(profile, record):
     terrain = from_function(lambda x, y: g(x**2 + y**2), (-30, 30, -30, 30), name=profile)
     form = Formulation(terrain, PolarChart())
     shooting_err, colloc_err, costate_err, colloc_costate_err = [], [], [], []
-    colloc_failures = []
+    colloc_failures, geodesic_diff = [], []
     for start, goal, ref in random_cases(dg, PAIRS, seed=zlib.crc32(profile.encode())):
         problem = Problem(form, start, goal)
         result = shoot(problem, fast=FastOptions(windings=(0,)))
@@ -65,6 +66,11 @@ def test_surfaces_of_revolution(profile, record):
         colloc = direct.path.extra["collocation_point"] > 0
         colloc_costate_err.append(float(np.max(np.abs(np.abs(direct.path.costate[colloc])
                                                       - abs(ref.c)))))
+        # The unconstrained geodesic between the same world points (from the grid path).
+        geo = plan_geodesic(terrain, *(tuple(map(float, problem.chart.to_world(*p)))
+                                       for p in (start, goal)))
+        assert geo.converged, geo.message
+        geodesic_diff.append((geo.length - ref.length) / ref.length)
     figures = {"pairs": PAIRS,
                "shooting_rel_length_error": {"max": max(shooting_err),
                                              "median": float(np.median(shooting_err))},
@@ -72,12 +78,16 @@ def test_surfaces_of_revolution(profile, record):
                "collocation_rel_length_error": {"max": max(colloc_err),
                                                 "median": float(np.median(colloc_err))},
                "collocation_costate_error_max": max(colloc_costate_err),
-               "collocation_not_converged": colloc_failures}
+               "collocation_not_converged": colloc_failures,
+               "geodesic_rel_diff": {"min": min(geodesic_diff), "max": max(geodesic_diff),
+                                     "within_1e-9": sum(abs(d) <= 1e-9 for d in geodesic_diff)}}
     record(f"accuracy_{profile}", figures)
     assert max(shooting_err) <= 1e-9
     assert max(colloc_err) <= 1e-7
     assert len(colloc_failures) <= PAIRS // 10       # rare, and only on the dH/du check
     assert all("dH/du" in f["message"] for f in colloc_failures)
+    # Never longer than the r-monotone geodesic; shorter only where another geodesic is.
+    assert max(geodesic_diff) <= 1e-9
 
 
 @pytest.mark.parametrize("profile", ["paraboloid", "gaussian-hill"])

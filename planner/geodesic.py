@@ -71,11 +71,15 @@ def _cached(terrain: Terrain, key: tuple, build):
 
 
 def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max_iter: int,
-                  verbose: bool):
+                  verbose: bool, energy: bool = False):
     """The free-parameter collocation NLP on N intervals, built once per terrain and
     settings; start, goal and the mesh are its parameters. Positions are scaled by the
     start-goal distance D (x = start + D X), so IPOPT sees numbers of order one whatever
-    the map units; the objective is L / D."""
+    the map units; the objective is L / D subject to the constant speed L. With ``energy``
+    it is instead the energy, the integral of the squared speed, with no speed condition:
+    its minimisers are the same geodesics at constant speed (E = L^2 there, by
+    Cauchy-Schwarz), and without the equality constraints IPOPT converges from rough
+    guesses (grid paths on steep bowls) where the length NLP fails."""
     def build():
         sym, xs, ys, _, grad, _ = _surface(terrain)
         b = _Basis.build(d, scheme)
@@ -85,24 +89,28 @@ def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max
         L, par = sym.sym("L"), sym.sym("par", 4 + N)      # start, goal, mesh fractions
         start, goal, frac = par[0:2], par[2:4], par[4:]
         D = ca.norm_2(goal - start)
-        g = []
+        g, E = [], 0
         for k in range(N):
             pts = ca.horzcat(Xm[:, k], Xc[:, k * d:(k + 1) * d])
             for j in range(1, d + 1):
                 c = k * d + j - 1
                 world = start + D * Xc[:, c]
                 g.append(frac[k] * U[:, c] - pts @ ca.DM(b.C[:, j]))
-                g.append(speed2(world[0], world[1], U[:, c]) - L**2)
+                v2 = speed2(world[0], world[1], U[:, c])
+                if energy:
+                    E += frac[k] * b.B[j] * v2
+                else:
+                    g.append(v2 - L**2)
             g.append(Xm[:, k + 1] - pts @ ca.DM(b.D))
         g += [Xm[:, 0], Xm[:, N] - (goal - start) / D]
-        w = ca.vertcat(ca.vec(Xm), ca.vec(Xc), ca.vec(U), L)
+        w = ca.vertcat(ca.vec(Xm), ca.vec(Xc), ca.vec(U), *([] if energy else [L]))
         solver = ca.nlpsol("geodesic", "ipopt",
-                           {"x": w, "f": L, "g": ca.vertcat(*g), "p": par},
+                           {"x": w, "f": E if energy else L, "g": ca.vertcat(*g), "p": par},
                            {"ipopt.tol": tol, "ipopt.max_iter": max_iter,
                             "ipopt.print_level": 5 if verbose else 0, "print_time": verbose,
                             "ipopt.sb": "yes"})
         return solver, speed2, b
-    return _cached(terrain, ("nlp", N, d, scheme, tol, max_iter, verbose), build)
+    return _cached(terrain, ("nlp", N, d, scheme, tol, max_iter, verbose, energy), build)
 
 
 def _geodesic_residual(terrain: Terrain, points: int) -> ca.Function:
@@ -154,10 +162,11 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     t0 = time.perf_counter()
     origin, D = np.asarray(start, float), math.dist(start, goal)
     edges = np.linspace(0, 1, o.intervals + 1)
-    sol = _GeodesicSolution.solve(terrain, o, edges, _polyline_guess(terrain, guess, start,
-                                                                     goal, edges, o), origin,
-                                  D, goal)
-    iterations, refinements = sol.iterations, 0
+    polyline = _polyline_guess(terrain, guess, start, goal, edges, o)
+    first = _GeodesicSolution.solve(terrain, o, edges, polyline, origin, D, goal, energy=True)
+    sol = _GeodesicSolution.solve(terrain, o, edges, first.on(edges) if first.success
+                                  else polyline, origin, D, goal)
+    iterations, refinements = first.iterations + sol.iterations, 0
     while sol.success and sol.quad_err > o.quadrature_tol and refinements < o.max_refinements:
         threshold = o.quadrature_tol * sol.dense.sum() / math.sqrt(len(sol.dense))
         refined = split_intervals(sol.edges, np.abs(sol.dense - sol.nlp), threshold, o.degree)
@@ -221,15 +230,17 @@ class _GeodesicSolution:
 
     @classmethod
     def solve(cls, terrain: Terrain, o: CollocationOptions, edges: np.ndarray, guess,
-              origin: np.ndarray, D: float, goal: Point) -> _GeodesicSolution:
+              origin: np.ndarray, D: float, goal: Point,
+              energy: bool = False) -> _GeodesicSolution:
         N, d = len(edges) - 1, o.degree
         solver, speed2, b = _geodesic_nlp(terrain, N, d, o.scheme, o.tol, o.max_iter,
-                                          o.verbose)
+                                          o.verbose, energy)
         Xm, Xc, U, L = guess
         w0 = np.r_[((Xm - origin) / D).ravel(), ((Xc - origin) / D).ravel(),
-                   (U / D).ravel(), L / D]
+                   (U / D).ravel(), [] if energy else L / D]
         lbx = np.full(w0.shape, -np.inf)
-        lbx[-1] = 0.0                                   # L >= 0: the speed condition is L^2
+        if not energy:
+            lbx[-1] = 0.0                               # L >= 0: the speed condition is L^2
         try:
             out = solver(x0=w0, lbg=0, ubg=0, lbx=lbx, p=np.r_[origin, goal, np.diff(edges)])
             stats = solver.stats()
@@ -248,7 +259,11 @@ class _GeodesicSolution:
               ).reshape(-1, 2)
         speed = np.sqrt(np.asarray(speed2.map(len(q))(q[:, 0], q[:, 1], dq.T))).reshape(N, -1)
         dense = (speed * weights / 2).sum(axis=1) * h
-        return cls(edges, Xm, Xc, float(w[-1]), dense, float(w[-1]) * D * h,
+        if energy:                               # E = L^2 at the optimum (scaled)
+            L = math.sqrt(float(out["f"])) if "f" in out else math.nan
+        else:
+            L = float(w[-1])
+        return cls(edges, Xm, Xc, L, dense, L * D * h,
                    str(stats.get("return_status")), bool(stats.get("success")),
                    int(stats.get("iter_count", 0)), b)
 
@@ -277,9 +292,11 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
                    length: float, tol: float = 1e-10, max_iter: int = 30,
                    points: int = 401) -> PlanResult:
     """Geodesic shooting from ``start`` with unknowns (initial heading, length), Newton
-    from the given guesses (for example a collocation result's). ``tol`` bounds the
-    terminal miss relative to the start-goal distance (a miss changes the length by about
-    as much)."""
+    from the given guesses (for example a collocation result's). Converged when the
+    terminal miss is below ``tol`` times the start-goal distance, or, where integration
+    noise of the end point (about 1e-10 of 31 km on real terrain) keeps it above that,
+    when it is below 100 times as much and the next Newton step would change the length
+    by less than ``tol`` relative (the length is then known to that accuracy)."""
     t0 = time.perf_counter()
     residual = _geodesic_residual(terrain, points)
     bound = tol * math.dist(start, goal)
@@ -298,13 +315,16 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
         stalls = stalls + 1 if miss > 0.9 * best[0] else 0
         if miss < best[0]:
             best = (miss, unknown, path)
-        if miss <= bound:
-            ok, message = True, f"converged: terminal miss {miss:.2e}"
+        step = np.linalg.solve(Jm, -r.ravel())
+        if miss <= bound or (miss <= 100 * bound and abs(step[1]) <= tol * unknown[1]):
+            ok, message = True, (f"converged: terminal miss {miss:.2e}, next length step "
+                                 f"{abs(step[1]) / unknown[1]:.1e} relative")
+            best = (miss, unknown, path)
             break
         if stalls >= 6:                 # integration noise above the bound
             message = f"Newton stagnated at |miss| = {best[0]:.3g} (bound {bound:.3g})"
             break
-        unknown = unknown + np.linalg.solve(Jm, -r.ravel())
+        unknown = unknown + step
         if unknown[1] <= 0:
             message = "the length became negative"
             break

@@ -158,3 +158,14 @@ def test_jacksboro_demo_plans_and_draws(tmp_path):
                          env={**os.environ, "MPLBACKEND": "Agg"})
     assert run.returncode == 0, run.stderr[-2000:]
     assert "(converged: terminal miss" in run.stdout and out.stat().st_size > 50_000
+
+
+def test_geodesic_from_a_rough_grid_path_around_a_steep_bowl():
+    # The grid path is 25% longer than the geodesic and zigzags across slopes of 40: the
+    # length NLP alone ended in IPOPT restoration here; the energy phase converges.
+    r0, r1, turn = 18.846220954084135, 24.13142080040317, -2.3867811677113684
+    start, goal = (r0, 0.0), (r1 * math.cos(turn), r1 * math.sin(turn))
+    result = plan_geodesic(paraboloid(), start, goal)
+    assert result.converged, result.message
+    ref = geodesic(lambda r: 2 * r, r0, r1, turn).length
+    assert abs(result.length - ref) / ref <= 1e-9
