@@ -121,6 +121,18 @@ class _Basis:
         slope = np.einsum("ir,ir...->i...", self.derivatives(t), coef[k])
         return value, slope / h.reshape(-1, *[1] * (coef.ndim - 2))
 
+    def gauss_points(self, edges: np.ndarray, coef: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The 24-point Gauss rule on every interval, for recomputing a length along the
+        piecewise polynomial (coefficients ``coef[k, r, ...]``): the points s (N, 24), the
+        values and slopes there (N, 24, ...) and the weights (N, 24), widths included."""
+        nodes, weights = np.polynomial.legendre.leggauss(24)
+        t, h = (nodes + 1) / 2, np.diff(edges)
+        scale = h.reshape(-1, 1, *[1] * (coef.ndim - 2))
+        value = np.einsum("tr,kr...->kt...", self.values(t), coef)
+        slope = np.einsum("tr,kr...->kt...", self.derivatives(t), coef) / scale
+        return (edges[:-1, None] + h[:, None] * t[None, :], value, slope,
+                h[:, None] * weights[None, :] / 2)
+
     def _poly(self, r: int) -> np.poly1d:
         poly = np.poly1d([1.0])
         for m in range(len(self.tau)):
@@ -262,16 +274,9 @@ class _Collocator:
         s_c = edges[:-1, None] + h[:, None] * b.tau[None, 1:]
         L_c = batch(form.running_cost, s=s_c.ravel(), q=Qc.ravel(), p=P.ravel(), cp=cp)["L"]
         nlp_length = (L_c.reshape(N, -1) * b.B[1:]).sum(axis=1) * h
-        nodes, weights = np.polynomial.legendre.leggauss(24)
-        t = (nodes + 1) / 2
-        V, dV = b.values(t), b.derivatives(t)
-        coef = np.column_stack([Qm[:-1], Qc])                       # (N, d + 1)
-        q = coef @ V.T
-        p = coef @ dV.T / h[:, None]
-        s = edges[:-1, None] + h[:, None] * t[None, :]
+        s, q, p, weights = b.gauss_points(edges, np.column_stack([Qm[:-1], Qc]))
         L = batch(form.running_cost, s=s.ravel(), q=q.ravel(), p=p.ravel(), cp=cp)["L"]
-        dense = (L.reshape(N, -1) * weights / 2).sum(axis=1) * h
-        return nlp_length, dense
+        return nlp_length, (L.reshape(N, -1) * weights).sum(axis=1)
 
     def refine(self, sol: _Solution) -> tuple[np.ndarray, tuple] | None:
         """Split the intervals whose lengths disagree; None when none do."""

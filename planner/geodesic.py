@@ -29,7 +29,7 @@ from .collocation import CollocationOptions, _Basis, split_intervals
 from .errors import DomainError
 from .result import Path, PlanResult
 from .shooting import IntegratorOptions
-from .terrain import Terrain
+from .terrain import Terrain, mapped
 
 Point = tuple[float, float]
 
@@ -209,6 +209,11 @@ def _polyline_guess(terrain: Terrain, guess, start: Point, goal: Point, edges: n
     return at(edges), at(tau_c), slope, L0
 
 
+def _coefficients(Xm: np.ndarray, Xc: np.ndarray) -> np.ndarray:
+    """Per interval, the mesh point and its collocation points: shape (N, d + 1, 2)."""
+    return np.concatenate([Xm[:-1, None], Xc.reshape(len(Xm) - 1, -1, 2)], axis=1)
+
+
 @dataclass
 class _GeodesicSolution:
     """One solved geodesic NLP on one mesh (world units), with its length check."""
@@ -250,40 +255,32 @@ class _GeodesicSolution:
         w = np.asarray(out["x"]).ravel()
         Xm = origin + D * w[: 2 * (N + 1)].reshape(N + 1, 2)
         Xc = origin + D * w[2 * (N + 1): 2 * (N + 1) + 2 * N * d].reshape(N * d, 2)
-        h = np.diff(edges)
-        nodes, weights = np.polynomial.legendre.leggauss(24)
-        t = (nodes + 1) / 2
-        coef = np.concatenate([Xm[:-1, None], Xc.reshape(N, d, 2)], axis=1)  # (N, d+1, 2)
-        q = np.einsum("tr,krc->ktc", b.values(t), coef).reshape(-1, 2)
-        dq = (np.einsum("tr,krc->ktc", b.derivatives(t), coef) / h[:, None, None]
-              ).reshape(-1, 2)
-        speed = np.sqrt(np.asarray(speed2.map(len(q))(q[:, 0], q[:, 1], dq.T))).reshape(N, -1)
-        dense = (speed * weights / 2).sum(axis=1) * h
+        _, q, dq, weights = b.gauss_points(edges, _coefficients(Xm, Xc))
+        q, dq = q.reshape(-1, 2), dq.reshape(-1, 2)
+        speed = np.sqrt(np.asarray(mapped(speed2, len(q))(q[:, 0], q[:, 1], dq.T)))
+        dense = (speed.reshape(N, -1) * weights).sum(axis=1)
         if energy:                               # E = L^2 at the optimum (scaled)
             L = math.sqrt(float(out["f"])) if "f" in out else math.nan
         else:
             L = float(w[-1])
-        return cls(edges, Xm, Xc, L, dense, L * D * h,
+        return cls(edges, Xm, Xc, L, dense, L * D * np.diff(edges),
                    str(stats.get("return_status")), bool(stats.get("success")),
                    int(stats.get("iter_count", 0)), b)
-
-    def _coef(self) -> np.ndarray:
-        N = len(self.edges) - 1
-        return np.concatenate([self.Xm[:-1, None], self.Xc.reshape(N, -1, 2)], axis=1)
 
     def on(self, edges: np.ndarray) -> tuple:
         """The initial guess on a new mesh from this solution's polynomials."""
         b, h = self.basis, np.diff(edges)
         tau_c = (edges[:-1, None] + h[:, None] * b.tau[None, 1:]).ravel()
-        Xc, U = b.evaluate(self.edges, self._coef(), tau_c)
-        Xm, _ = b.evaluate(self.edges, self._coef(), edges)
+        coef = _coefficients(self.Xm, self.Xc)
+        Xc, U = b.evaluate(self.edges, coef, tau_c)
+        Xm, _ = b.evaluate(self.edges, coef, edges)
         return Xm, Xc, U, float(self.nlp.sum())
 
     def polyline(self, origin: np.ndarray, D: float) -> tuple[np.ndarray, np.ndarray]:
         """Five points per interval and the goal."""
         t = np.r_[(self.edges[:-1, None] + np.diff(self.edges)[:, None]
                    * np.linspace(0, 1, 6)[None, :-1]).ravel(), 1.0]
-        pts, _ = self.basis.evaluate(self.edges, self._coef(), t)
+        pts, _ = self.basis.evaluate(self.edges, _coefficients(self.Xm, self.Xc), t)
         pts[-1] = self.Xm[-1]
         return pts[:, 0], pts[:, 1]
 

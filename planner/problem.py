@@ -11,14 +11,14 @@ D = A C - B^2, valid while |lambda| < sqrt(A) (see shared/design/math.md).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property, lru_cache
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
 
 from .charts import Chart
 from .errors import InfeasibleProblem
-from .terrain import Terrain
+from .terrain import Terrain, mapped
 
 #: An extremal whose band margin falls below this anywhere is reported infeasible.
 BAND_EDGE = 1e-10
@@ -182,20 +182,14 @@ class Formulation:
         return batch(self.path_quantities, s=s, q=q, lam=lam, cp=cp, branch=branch)
 
 
-@lru_cache(maxsize=512)
-def _mapped(function: ca.Function, n: int) -> ca.Function:
-    """``function.map(n)``, built once per function and size."""
-    return function.map(n)
-
-
 def batch(function: ca.Function, **inputs) -> dict[str, np.ndarray]:
     """Evaluate a scalar-input CasADi Function at arrays of points (1-D inputs are mapped,
     others are broadcast), returning flat numpy arrays by output name."""
     scalar = {k for k in inputs if function.numel_in(k) == 1 and np.ndim(inputs[k]) == 1}
     n = max((np.size(inputs[k]) for k in scalar), default=1)
-    mapped = _mapped(function, n)
+    mapped_fn = mapped(function, n)
     args = {k: np.asarray(v, float)[None, :] if k in scalar else v for k, v in inputs.items()}
-    out = mapped.call(args)
+    out = mapped_fn.call(args)
     return {k: np.asarray(out[k]).ravel() for k in out}
 
 

@@ -19,6 +19,7 @@ from .errors import OptionError, PlannerError
 from .problem import Problem
 from .result import PlanResult
 from .shooting import FastOptions, IntegratorOptions, _newton, _Solve, integrator_for, shoot
+from .terrain import mapped
 
 
 @dataclass
@@ -66,7 +67,7 @@ def sensitivity_curve(problem: Problem, lambdas: Iterable[float], *,
         x0 = np.vstack([np.full(idx.size, q0), lambdas[idx], np.zeros((2, idx.size))])
         p = np.tile(np.r_[s0, s1 - s0, problem.chart.params, 0.0][:, None], (1, idx.size))
         try:
-            xs = np.asarray(F.map(idx.size)(x0, p))     # all at once
+            xs = np.asarray(mapped(F, idx.size)(x0, p))     # all at once
             xs = xs.reshape(4, idx.size, -1)
             integ.integrations += idx.size
             m = xs.shape[2]

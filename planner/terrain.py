@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property, lru_cache
 
 import casadi as ca
 import numpy as np
@@ -18,6 +19,12 @@ from .errors import DomainError, TerrainError
 
 Domain = tuple[float, float, float, float]
 UNBOUNDED: Domain = (-np.inf, np.inf, -np.inf, np.inf)
+
+
+@lru_cache(maxsize=512)
+def mapped(function: ca.Function, n: int) -> ca.Function:
+    """``function.map(n)``, built once per function and size."""
+    return function.map(n)
 
 
 @dataclass(frozen=True)
@@ -35,19 +42,21 @@ class Terrain:
     def __call__(self, x, y) -> np.ndarray:
         """Elevation at arrays of points (broadcast), as a numpy array."""
         x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
-        flat = self._batch(x.size)(x.ravel()[None, :], y.ravel()[None, :])
+        flat = mapped(self.function, x.size)(x.ravel()[None, :], y.ravel()[None, :])
         return np.asarray(flat).reshape(x.shape)
 
-    def _batch(self, n: int) -> ca.Function:
-        return self.function.map(n)
+    @cached_property
+    def _gradient(self) -> ca.Function:
+        xs, ys = ca.MX.sym("x"), ca.MX.sym("y")
+        z = self.function(xs, ys)
+        return ca.Function("grad", [xs, ys], [ca.horzcat(ca.jacobian(z, xs),
+                                                         ca.jacobian(z, ys))])
 
     def gradient(self, x, y) -> np.ndarray:
         """(df/dx, df/dy) at arrays of points, shape (..., 2), by automatic differentiation."""
         x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
-        xs, ys = ca.MX.sym("x"), ca.MX.sym("y")
-        z = self.function(xs, ys)
-        grad = ca.Function("grad", [xs, ys], [ca.horzcat(ca.jacobian(z, xs), ca.jacobian(z, ys))])
-        out = np.asarray(grad.map(x.size)(x.ravel()[None, :], y.ravel()[None, :]))
+        out = np.asarray(mapped(self._gradient, x.size)(x.ravel()[None, :],
+                                                        y.ravel()[None, :]))
         return out.reshape(*x.shape, 2)
 
     def contains(self, x, y, *, tol: float = 0.0) -> np.ndarray:
