@@ -76,9 +76,13 @@ def test_peers_at_matched_accuracy(record):
     problem = Problem(form, (1.0, 0.0), (21.5, math.pi / 4))
     integ = ExtremalIntegrator(form, IntegratorOptions())
     shoot(problem, extremal_integrator=integ)
-    one_winding = FastOptions(windings=(0,))      # the mesh geodesic is one homotopy class
+    # The mesh geodesic is one homotopy class and has no global start: the peer of the
+    # local solve of one winding (the default adds the grid-graph start, timed apart).
+    one_winding = FastOptions(windings=(0,), informed=False)
     ours_t, ours = _best_time(lambda: shoot(problem, extremal_integrator=integ,
                                             fast=one_winding), 5)
+    informed_t, _ = _best_time(lambda: shoot(problem, extremal_integrator=integ,
+                                             fast=FastOptions(windings=(0,))), 5)
     ours_err = abs(ours.length - exact) / exact
     spacings = [0.8, 0.4, 0.2] if QUICK else [0.8, 0.4, 0.2, 0.1, 0.05]
     mesh, grid = [], []
@@ -102,6 +106,7 @@ def test_peers_at_matched_accuracy(record):
                                  "mesh_over_planner_time": t_mesh / ours_t,
                                  "grid16_reaches": any(g[2] <= target for g in grid)}
     record("speed_peers", {"planner_time_s": ours_t, "planner_rel_error": ours_err,
+                           "planner_with_grid_start_time_s": informed_t,
                            "mesh": [dict(zip(("spacing", "time_s", "rel_error", "vertices"),
                                              m, strict=True)) for m in mesh],
                            "grid16": [dict(zip(("spacing", "time_s", "rel_error"), g,

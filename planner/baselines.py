@@ -16,95 +16,17 @@ from __future__ import annotations
 import heapq
 import math
 import time
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import distance_transform_edt
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
 
+from . import lattice
 from .errors import OptionError
+from .lattice import STENCILS, Grid2D
 from .result import Path, PlanResult
 from .terrain import Terrain
 
 Point = tuple[float, float]
-
-STENCILS = {
-    8: [(1, 0), (0, 1), (1, 1), (1, -1)],
-    16: [(1, 0), (0, 1), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1)],
-}
-
-
-@dataclass(frozen=True)
-class Grid2D:
-    """A lattice of world points with the start and goal on nodes, inside a box."""
-
-    x: np.ndarray
-    y: np.ndarray
-    z: np.ndarray            # (ny, nx)
-    start: tuple[int, int]   # (j, i)
-    goal: tuple[int, int]
-
-    @classmethod
-    def around(cls, terrain: Terrain, start: Point, goal: Point, spacing: float,
-               box: tuple[float, float, float, float] | None = None) -> Grid2D:
-        """Nodes every ~``spacing`` over ``box`` (default: the start-goal box widened by half
-        its size, inside the domain), spaced so that start and goal are nodes exactly."""
-        if not spacing > 0:
-            raise OptionError(f"grid spacing must be positive, got {spacing}")
-        for point, what in ((start, "start"), (goal, "goal")):
-            terrain.require_inside(*point, what)
-        if box is None:
-            pad = 0.5 * max(abs(goal[0] - start[0]), abs(goal[1] - start[1]), 4 * spacing)
-            box = (min(start[0], goal[0]) - pad, max(start[0], goal[0]) + pad,
-                   min(start[1], goal[1]) - pad, max(start[1], goal[1]) + pad)
-        d = terrain.domain
-        box = (max(box[0], d[0]), min(box[1], d[1]), max(box[2], d[2]), min(box[3], d[3]))
-        axes, index = [], []
-        for a, b, lo, hi in ((start[0], goal[0], box[0], box[1]),
-                             (start[1], goal[1], box[2], box[3])):
-            n = round(abs(b - a) / spacing)
-            h = abs(b - a) / n if n >= 1 else spacing    # nearly equal: one shared node
-            k_lo, k_hi = math.floor((min(a, b) - lo) / h + 1e-9), math.floor(
-                (hi - max(a, b)) / h + 1e-9)
-            axis = min(a, b) + h * np.arange(-k_lo, n + k_hi + 1)
-            axes.append(axis)
-            index.append((int(np.argmin(np.abs(axis - a))), int(np.argmin(np.abs(axis - b)))))
-        xx, yy = np.meshgrid(*axes)
-        z = terrain(xx, yy)
-        return cls(axes[0], axes[1], z, (index[1][0], index[0][0]), (index[1][1], index[0][1]))
-
-    def node(self, j: int, i: int) -> int:
-        return j * self.x.size + i
-
-    def world(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        j, i = np.divmod(nodes, self.x.size)
-        return self.x[i], self.y[j], self.z[j, i]
-
-
-def _graph(grid: Grid2D, connectivity: int, blocked: np.ndarray | None = None):
-    if connectivity not in STENCILS:
-        raise OptionError(f"connectivity must be 8 or 16, got {connectivity}")
-    ny, nx = grid.z.shape
-    jj, ii = np.mgrid[0:ny, 0:nx]
-    rows, cols, weights = [], [], []
-    for di, dj in STENCILS[connectivity]:
-        j2, i2 = jj + dj, ii + di
-        ok = (j2 >= 0) & (j2 < ny) & (i2 >= 0) & (i2 < nx)
-        a, b = jj[ok], ii[ok]
-        c, d = j2[ok], i2[ok]
-        w = np.sqrt((grid.x[d] - grid.x[b]) ** 2 + (grid.y[c] - grid.y[a]) ** 2
-                    + (grid.z[c, d] - grid.z[a, b]) ** 2)
-        if blocked is not None:
-            keep = ~(blocked[a, b] | blocked[c, d])
-            a, b, c, d, w = a[keep], b[keep], c[keep], d[keep], w[keep]
-        rows.append(a * nx + b)
-        cols.append(c * nx + d)
-        weights.append(w)
-    r, c, w = (np.concatenate(v) for v in (rows, cols, weights))
-    n = nx * ny
-    return coo_matrix((w, (r, c)), shape=(n, n)).tocsr()
-
 
 def _result(method: str, x, y, z, ok: bool, message: str, elapsed: float,
             iterations: int = 0, info: dict | None = None) -> PlanResult:
@@ -121,22 +43,17 @@ def _result(method: str, x, y, z, ok: bool, message: str, elapsed: float,
 
 def grid_shortest_path(terrain: Terrain, start: Point, goal: Point, *, spacing: float,
                        connectivity: int = 16, box=None) -> PlanResult:
-    """Dijkstra on the lattice graph of elevation samples; edge weight the 3D chord."""
+    """Dijkstra on the lattice graph of elevation samples; edge weight the 3D chord
+    (:func:`planner.lattice.shortest_path`)."""
     t0 = time.perf_counter()
-    grid = Grid2D.around(terrain, start, goal, spacing, box)
-    graph = _graph(grid, connectivity)
-    src, dst = grid.node(*grid.start), grid.node(*grid.goal)
-    dist, pred = dijkstra(graph, directed=False, indices=src, return_predecessors=True)
-    if not np.isfinite(dist[dst]):
+    found = lattice.shortest_path(terrain, start, goal, spacing=spacing,
+                                  connectivity=connectivity, box=box)
+    if found is None:
         return _result(f"grid-{connectivity}", [start[0]], [start[1]], [np.nan], False,
                        "goal not reachable on the grid", time.perf_counter() - t0)
-    nodes = [dst]
-    while nodes[-1] != src:
-        nodes.append(pred[nodes[-1]])
-    x, y, z = grid.world(np.array(nodes[::-1]))
-    return _result(f"grid-{connectivity}", x, y, z, True,
-                   f"Dijkstra on {grid.z.size} nodes, spacing {spacing:g}",
-                   time.perf_counter() - t0, info={"nodes": int(grid.z.size)})
+    return _result(f"grid-{connectivity}", found.x, found.y, found.z, True,
+                   f"Dijkstra on {found.nodes} nodes, spacing {spacing:g}",
+                   time.perf_counter() - t0, info={"nodes": found.nodes})
 
 
 def multires_astar(terrain: Terrain, start: Point, goal: Point, *, spacing: float,

@@ -53,6 +53,12 @@ class PolarChart:
         s, q = np.asarray(s, float), np.asarray(q, float)
         return self.pole[0] + s * np.cos(q), self.pole[1] + s * np.sin(q)
 
+    @staticmethod
+    def velocity(s, q, p) -> tuple[np.ndarray, np.ndarray]:
+        """(dx/ds, dy/ds) of a path q(s) with slope p."""
+        s, q, p = (np.asarray(v, float) for v in (s, q, p))
+        return np.cos(q) - s * p * np.sin(q), np.sin(q) + s * p * np.cos(q)
+
     def to_chart(self, x, y) -> tuple[np.ndarray, np.ndarray]:
         dx, dy = np.asarray(x, float) - self.pole[0], np.asarray(y, float) - self.pole[1]
         return np.hypot(dx, dy), np.arctan2(dy, dx)
@@ -98,6 +104,12 @@ class CartesianChart:
     @staticmethod
     def to_world(s, q) -> tuple[np.ndarray, np.ndarray]:
         return np.asarray(s, float), np.asarray(q, float)
+
+    @staticmethod
+    def velocity(s, q, p) -> tuple[np.ndarray, np.ndarray]:
+        """(dx/ds, dy/ds) of a path q(s) with slope p."""
+        p = np.asarray(p, float)
+        return np.ones_like(p), p
 
     @staticmethod
     def to_chart(x, y) -> tuple[np.ndarray, np.ndarray]:

@@ -27,10 +27,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .certify import ChartCandidate, best, certify_chart
 from .errors import OptionError
+from .lattice import InformedStart, informed_start
 from .problem import Problem, batch
-from .result import Extremal, Path, PlanResult
-from .shooting import BINDING_MARGIN
+from .result import Path, PlanResult
 
 SCHEMES = ("legendre", "radau")
 
@@ -38,8 +39,7 @@ SCHEMES = ("legendre", "radau")
 #: IPOPT meets stationarity in the scaled NLP to its tolerance, and dividing the
 #: multipliers by B_j h and multiplying by dp/du (large where the path climbs a wall
 #: steeply) magnifies that residual.
-DH_DU_TOL = 1e-6
-
+COLLOCATION_DH_DU_TOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,8 @@ class CollocationOptions:
     ``mesh`` "uniform" or "steep" (intervals denser where the terrain along the initial
     guess is steep); IPOPT ``tol`` and ``max_iter``; ``quadrature_tol``, the relative
     disagreement between the NLP's and the recomputed length allowed; at most
-    ``max_refinements`` rounds of splitting; ``windings`` as in the shooting.
+    ``max_refinements`` rounds of splitting; ``windings`` as in the shooting; ``informed``:
+    also start from the grid-graph shortest path (:mod:`planner.lattice`).
     """
 
     intervals: int = 100
@@ -63,6 +64,7 @@ class CollocationOptions:
     max_refinements: int = 4
     windings: tuple[int, ...] = (-1, 0, 1)
     verbose: bool = False
+    informed: bool = True
 
     def __post_init__(self) -> None:
         if self.intervals < 1:
@@ -328,10 +330,11 @@ def _straight_guess(problem: Problem, edges: np.ndarray, b: _Basis, turn: float)
     return Qm, q0 + slope * (s_c - s0), np.full_like(s_c, slope)
 
 
-def _path_of(problem: Problem, sol: _Solution, b: _Basis) -> tuple[Path, dict]:
-    """Mesh and collocation points in order; costates at mesh points from the degree d - 1
-    polynomial through each interval's collocation costates; dH/du at collocation points
-    (NaN at mesh points, where the NLP has no control)."""
+def _candidate(problem: Problem, sol: _Solution, b: _Basis, turn: float,
+               source: str) -> ChartCandidate:
+    """Mesh and collocation points in increasing s; costates at mesh points from the degree
+    d - 1 polynomial through each interval's collocation costates; the control (and so
+    dH/du) only at collocation points."""
     form, cp = problem.formulation, problem.chart.params
     N, d = sol.Qc.shape
     h = np.diff(sol.edges)
@@ -342,26 +345,24 @@ def _path_of(problem: Problem, sol: _Solution, b: _Basis) -> tuple[Path, dict]:
     lam_mesh = np.r_[[_extrapolate(b.tau[1:], sol.lam[k], 0.0) for k in range(N)],
                      _extrapolate(b.tau[1:], sol.lam[-1], 1.0)]
     lam = np.concatenate([np.r_[lam_mesh[k], sol.lam[k]] for k in range(N)] + [lam_mesh[-1:]])
-    dH = np.full(s.shape, np.nan)
-    dH[is_colloc] = batch(form.stationarity, s=s[is_colloc], q=sol.Qc.ravel(),
-                          p=sol.P.ravel(), lam=sol.lam.ravel(), cp=cp)["dH_du"]
     _, slope = _evaluate(sol, b, s)
     slope[is_colloc] = sol.P.ravel()
+    # From the left, a mesh point has the slope of the previous interval's polynomial.
+    coef = np.column_stack([sol.Qm[:-1], sol.Qc])
+    ends = (b.derivatives(np.array([1.0])) @ coef.T).ravel() / h
+    slope_left = slope.copy()
+    mesh = np.nonzero(~is_colloc)[0]
+    slope_left[mesh[1:]] = ends
     world = batch(form.world_point, s=s, q=q, p=slope, cp=cp)
-    A = batch(form.metric, s=s[is_colloc], q=sol.Qc.ravel(), cp=cp)["A"]
-    margin = 1 - sol.lam.ravel() ** 2 / A
-    order = slice(None, None, -1) if problem.reversed else slice(None)
-    u = world["u"] + (np.pi if problem.reversed else 0.0)
     along = np.r_[0, np.cumsum(np.sqrt(np.diff(world["x"]) ** 2 + np.diff(world["y"]) ** 2
                                        + np.diff(world["z"]) ** 2))]
-    extra = {"collocation_point": is_colloc[order].astype(float),
-             "polyline_length": along[order] if not problem.reversed else along[-1] - along[::-1]}
-    path = Path(s[order], q[order], world["x"][order], world["y"][order], world["z"][order],
-                lam[order], np.mod(u + np.pi, 2 * np.pi)[order] - np.pi, dH[order], extra)
-    k = int(np.argmin(margin))
-    return path, {"max_abs_dH_du": float(np.nanmax(np.abs(dH))),
-                  "min_band_margin": float(margin[k]),
-                  "band_margin_at": float(s[is_colloc][k])}
+    if problem.reversed:
+        along = along[-1] - along
+    miss = abs(sol.Qm[-1] - (problem.forward[0][1] + turn))
+    return ChartCandidate(turn, s, q, slope, lam, float(np.sum(sol.dense_length)), miss,
+                          source, control=is_colloc, p_left=slope_left,
+                          extra={"collocation_point": is_colloc.astype(float),
+                                 "polyline_length": along})
 
 
 def _extrapolate(nodes: np.ndarray, values: np.ndarray, at: float) -> float:
@@ -373,7 +374,8 @@ def _extrapolate(nodes: np.ndarray, values: np.ndarray, at: float) -> float:
 
 def collocate(problem: Problem, options: CollocationOptions | None = None, *,
               guess: Path | None = None, turns: list[float] | None = None,
-              dH_du_tol: float = DH_DU_TOL) -> PlanResult:
+              dH_du_tol: float = COLLOCATION_DH_DU_TOL,
+              informed: InformedStart | None = None, grid_guess: bool = False) -> PlanResult:
     """Solve ``problem`` by direct collocation with IPOPT.
 
     Parameters
@@ -382,32 +384,52 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
     options : CollocationOptions
     guess : Path, optional
         An initial path (for example a shooting result); without it the straight chart
-        line of each winding is the initial guess.
+        line of each winding is the initial guess, and (with ``options.informed``) the
+        grid-graph shortest path too.
     turns : list of float, optional
-        The changes of state to solve for, instead of the windings of ``options``.
+        The changes of state to solve for, instead of the windings of ``options``; from
+        the straight line, or from ``informed``'s grid-graph path with ``grid_guess``.
     dH_du_tol : float
         Bound on max |dH/du| at the collocation points for converged = True.
+    informed : InformedStart, optional
+        The grid-graph start; computed when None and needed.
 
     Returns
     -------
     PlanResult
         ``method`` "collocation", ``mode`` the scheme, ``iterations`` the IPOPT iterations
         of every solve, ``info`` with ``intervals``, ``degree`` and the quadrature check.
+        Every solution is certified (:mod:`planner.certify`); the shortest certified one
+        is returned.
     """
     options = options or CollocationOptions()
     job = _Collocator(problem, options)
     t_start = time.perf_counter()
+    starts: list[tuple[float, str, tuple[np.ndarray, np.ndarray] | None]] = []
     if guess is not None:
-        turns = [_turn_of(problem, guess)]
-    elif turns is None:
-        turns = problem.turns(options.windings)
+        s, q = (guess.s[::-1], guess.state[::-1]) if problem.reversed else \
+            (guess.s, guess.state)
+        starts.append((float(q[-1] - q[0]), "guess", (s, q)))
+    elif turns is not None and grid_guess and informed is not None and informed.usable:
+        starts += [(turn, "grid", (informed.s, informed.q)) for turn in turns]
+    elif turns is not None:
+        starts += [(turn, "straight", None) for turn in turns]
+    else:
+        if options.informed and informed is None:
+            informed = informed_start(problem)
+        if informed is not None and informed.lattice is not None and informed.reversal:
+            return _stopped(problem, options, informed, time.perf_counter() - t_start)
+        starts += [(turn, "straight", None) for turn in problem.turns(options.windings)]
+        if informed is not None and informed.usable:
+            turn = problem.turns((problem.winding_of(informed.turn),))[0]
+            starts.append((turn, "grid", (informed.s, informed.q)))
     found = []
-    for turn in turns:
+    (_, q0), _ = problem.forward
+    for turn, source, shape in starts:
         edges = job.initial_mesh(turn)
         b = job.nlp(len(edges) - 1).basis
-        start = _guess_from_path(problem, guess, edges, b) if guess is not None else \
-            _straight_guess(problem, edges, b, turn)
-        (_, q0), _ = problem.forward
+        start = _straight_guess(problem, edges, b, turn) if shape is None else \
+            _guess_from_samples(*shape, edges, b)
         sol = job.solve(edges, start, q0 + turn)
         refinements = 0
         while sol.success and refinements < options.max_refinements:
@@ -416,18 +438,24 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
                 break
             refinements += 1
             sol = job.solve(refined[0], refined[1], q0 + turn)
-        found.append((turn, sol, refinements))
+        found.append((turn, source, sol, refinements))
     elapsed = time.perf_counter() - t_start
-    return _assemble(problem, job, found, elapsed, options, dH_du_tol)
+    grid = None if informed is None else informed.length
+    return _assemble(problem, job, found, elapsed, options, dH_du_tol, grid)
 
 
-def _turn_of(problem: Problem, path: Path) -> float:
-    state = path.state[::-1] if problem.reversed else path.state
-    return float(state[-1] - state[0])
+def _stopped(problem: Problem, options: CollocationOptions, informed: InformedStart,
+             elapsed: float) -> PlanResult:
+    """The result when the grid-graph path shows that the chart cannot represent the
+    shortest path."""
+    return PlanResult("collocation", problem.chart.name, options.scheme, False,
+                      f"{informed.reversal}; the {problem.chart.name} chart cannot represent "
+                      f"it (plan with the geodesic formulation)", solve_time_s=elapsed,
+                      info={"restriction_binding": True, "grid_length": informed.length})
 
 
-def _guess_from_path(problem: Problem, path: Path, edges: np.ndarray, b: _Basis) -> tuple:
-    s, q = (path.s[::-1], path.state[::-1]) if problem.reversed else (path.s, path.state)
+def _guess_from_samples(s: np.ndarray, q: np.ndarray, edges: np.ndarray, b: _Basis) -> tuple:
+    """The initial guess on a mesh from samples q(s) in increasing s."""
     h = np.diff(edges)
     s_c = edges[:-1, None] + h[:, None] * b.tau[None, 1:]
     slope = np.gradient(q, s)
@@ -435,54 +463,39 @@ def _guess_from_path(problem: Problem, path: Path, edges: np.ndarray, b: _Basis)
 
 
 def _assemble(problem: Problem, job: _Collocator, found, elapsed: float,
-              options: CollocationOptions, dH_du_tol: float) -> PlanResult:
-    extremals, candidates = [], []
-    for turn, sol, refinements in found:
-        path, checks = _path_of(problem, sol, job.nlp(len(sol.edges) - 1).basis)
-        length = float(np.sum(sol.dense_length))
+              options: CollocationOptions, dH_du_tol: float,
+              grid_length: float | None) -> PlanResult:
+    certified, solutions = [], {}
+    for turn, source, sol, refinements in found:
+        cand = _candidate(problem, sol, job.nlp(len(sol.edges) - 1).basis, turn, source)
+        length = cand.length
         quad_err = abs(length - sol.objective) / length
-        miss = abs(sol.Qm[-1] - (problem.forward[0][1] + turn))
-        ok, message = _verify(problem, sol, path, quad_err, checks, options, dH_du_tol,
-                              refinements)
-        extremals.append(Extremal(turn, length, float(path.costate[0]), ok, message))
-        candidates.append((ok, length, turn, path, sol, quad_err, miss, checks, message,
-                           refinements))
-    ok, length, turn, path, sol, quad_err, miss, checks, message, refinements = min(
-        candidates, key=lambda c: (not c[0], c[1]))
-    return PlanResult(
-        "collocation", problem.chart.name, options.scheme, ok, message, length=length,
-        lambda0=float(path.costate[0]), max_abs_dH_du=checks["max_abs_dH_du"],
-        terminal_miss=miss, iterations=job.iterations, integrations=0, solve_time_s=elapsed,
-        extremals=extremals, path=path,
-        info={"intervals": len(sol.edges) - 1, "degree": options.degree, "turn": turn,
-              "nlp_objective": sol.objective, "quadrature_rel_error": quad_err,
-              "refinements": refinements, "ipopt_status": sol.status,
-              "min_band_margin": checks["min_band_margin"],
-              "restriction_binding": checks["min_band_margin"] < BINDING_MARGIN})
-
-
-def _verify(problem: Problem, sol: _Solution, path: Path, quad_err: float, checks: dict,
-            options: CollocationOptions, dH_du_tol: float, refinements: int) -> tuple[bool, str]:
-    max_dH = checks["max_abs_dH_du"]
-    if not sol.success:
-        return False, f"IPOPT: {sol.status}"
-    if checks["min_band_margin"] < BINDING_MARGIN:
-        return False, (f"the {problem.chart.s_label}-monotone restriction binds at "
-                       f"{problem.chart.s_label} = {checks['band_margin_at']:.6g}: the path "
-                       f"turns tangent to a level line of {problem.chart.s_label} (band margin "
-                       f"{checks['min_band_margin']:.1e}); the optimum would need "
-                       f"{problem.chart.s_label} to reverse there")
-    inside = problem.formulation.terrain.contains(path.x, path.y, tol=1e-9)
-    if not np.all(inside):
-        k = int(np.argmin(inside))
-        return False, (f"the path leaves the terrain domain at (x, y) = "
-                       f"({path.x[k]:.6g}, {path.y[k]:.6g})")
-    if quad_err > options.quadrature_tol:
-        return False, (f"the NLP's quadrature disagrees with the recomputed path length by "
+        failure = ""
+        if quad_err > options.quadrature_tol:
+            failure = (f"the NLP's quadrature disagrees with the recomputed path length by "
                        f"{quad_err:.2e} relative after {refinements} refinements "
                        f"(quadrature tunnelling)")
-    if not max_dH <= dH_du_tol:
-        return False, f"max |dH/du| = {max_dH:.3g} exceeds {dH_du_tol:.3g}"
-    return True, (f"converged: IPOPT {sol.status}, quadrature check {quad_err:.1e}, "
-                  f"max |dH/du| {max_dH:.2e}")
-
+        checked = certify_chart(problem, cand, miss_tol=1e-9 * max(1.0, abs(turn)),
+                                dH_du_tol=dH_du_tol, grid_length=grid_length,
+                                first_order=failure,
+                                solver_failure="" if sol.success else f"IPOPT: {sol.status}")
+        if checked.ok:
+            checked.certificate.message = (f"converged: IPOPT {sol.status}, quadrature check "
+                                           f"{quad_err:.1e}, " + checked.certificate.message
+                                           .removeprefix("converged: "))
+        certified.append(checked)
+        solutions[id(checked)] = (sol, quad_err, refinements)
+    chosen = best(certified)
+    sol, quad_err, refinements = solutions[id(chosen)]
+    cert, cand = chosen.certificate, chosen.candidate
+    return PlanResult(
+        "collocation", problem.chart.name, options.scheme, cert.ok, cert.message,
+        length=cand.length if cert.ok else float("nan"),
+        lambda0=float(chosen.path.costate[0]), max_abs_dH_du=chosen.max_abs_dH_du,
+        terminal_miss=cand.terminal_miss, iterations=job.iterations, integrations=0,
+        solve_time_s=elapsed, extremals=[c.extremal() for c in certified], path=chosen.path,
+        info={"intervals": len(sol.edges) - 1, "degree": options.degree, "turn": cand.turn,
+              "nlp_objective": sol.objective, "quadrature_rel_error": quad_err,
+              "refinements": refinements, "ipopt_status": sol.status,
+              "start_source": cand.start_source, "candidate_length": cand.length,
+              **cert.checks()})

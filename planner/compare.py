@@ -27,7 +27,6 @@ from .scenarios import SCENARIOS, Case
 from .search import plan_global
 from .shooting import shoot
 from .terrain import Terrain
-from .verification import second_order
 
 #: Obstacle threshold (elevation) of the potential field and Bug2, per scenario.
 THRESHOLDS = {"horseshoe": 5.0, "forbidden": 20.0, "haro-1": 5.0, "haro-2": 5.0,
@@ -105,8 +104,8 @@ def run_case(name: str, case: Case, *, quick: bool = False) -> CaseReport:
     spacings = [span / n for n in ((50, 100) if quick else (100, 200, 400))]
     meshes = [baselines.mesh_geodesic(terrain, start, goal, spacing=h) for h in spacings]
     results["mesh-geodesic"] = meshes[-1]
-    conjugate = {k: second_order(problem, r) for k, r in results.items()
-                 if r.formulation == "polar" and r.converged}
+    conjugate = {k: r.info.get("conjugate_point") for k, r in results.items()
+                 if r.formulation == "polar" and r.path is not None}
     return CaseReport(name, case, terrain, results, [m.length for m in meshes], spacings,
                       conjugate)
 

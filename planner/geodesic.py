@@ -24,11 +24,12 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .baselines import grid_shortest_path
+from .certify import WorldCurve, certify
 from .collocation import CollocationOptions, _Basis, split_intervals
 from .errors import DomainError
+from .lattice import INFORMED_RESOLUTION, shortest_path
 from .result import Path, PlanResult
-from .shooting import IntegratorOptions
+from .shooting import MAX_OUTPUT_POINTS, SAMPLES_PER_FEATURE, IntegratorOptions
 from .terrain import Terrain, mapped
 
 Point = tuple[float, float]
@@ -43,21 +44,28 @@ def _surface(terrain: Terrain):
     return sym, x, y, z, grad, hess
 
 
-def _result(terrain: Terrain, method: str, mode: str, x: np.ndarray, y: np.ndarray, ok: bool,
-            message: str, length: float, iterations: int, elapsed: float,
-            info: dict) -> PlanResult:
+def _result(terrain: Terrain, method: str, mode: str, curve: WorldCurve, failure: str,
+            message: str, length: float, iterations: int, elapsed: float, info: dict,
+            grid_length: float | None = None) -> PlanResult:
+    """The certified result (:func:`planner.certify.certify`) of a geodesic solver's path;
+    ``failure`` is '' when the solver met its own tolerances, else why not."""
+    x, y = curve.x, curve.y
     z = terrain(x, y)
     seg = np.sqrt(np.diff(x) ** 2 + np.diff(y) ** 2 + np.diff(z) ** 2)
     s = np.r_[0.0, np.cumsum(seg)]
     nan = np.full(x.shape, np.nan)
-    heading = np.r_[np.arctan2(np.diff(y), np.diff(x)), np.nan]
+    heading = np.arctan2(curve.dy, curve.dx)
     path = Path(s, nan, x, y, z, nan, heading, nan)
-    inside = terrain.contains(x, y, tol=1e-9)
-    if ok and not np.all(inside):
-        k = int(np.argmin(inside))
-        ok, message = False, f"the path leaves the terrain domain at ({x[k]:.6g}, {y[k]:.6g})"
-    return PlanResult(method, "geodesic", mode, ok, message, length=length,
-                      iterations=iterations, solve_time_s=elapsed, path=path, info=info)
+    cert = certify(terrain, curve, length if math.isfinite(length) else math.inf,
+                   first_order=failure, grid_length=grid_length, s_label="arc length")
+    if cert.ok:
+        cert.message = f"converged: {message}, " + cert.message.removeprefix("converged: ")
+    elif not failure and not math.isfinite(length):
+        cert.message = message
+    return PlanResult(method, "geodesic", mode, cert.ok, cert.message,
+                      length=length if cert.ok else math.nan, iterations=iterations,
+                      solve_time_s=elapsed, path=path,
+                      info={**info, "candidate_length": length, **cert.checks()})
 
 
 _CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -113,7 +121,7 @@ def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max
     return _cached(terrain, ("nlp", N, d, scheme, tol, max_iter, verbose, energy), build)
 
 
-def _geodesic_residual(terrain: Terrain, points: int) -> ca.Function:
+def _geodesic_residual(terrain: Terrain, points: int, max_step: float) -> ca.Function:
     """(heading, length, start, goal) -> (end miss, its Jacobian, trajectory), built once
     per terrain and output grid. The Jacobian comes from the variational equations in a
     second integration at the sensitivity tolerance (as in planner.shooting: held to the
@@ -126,8 +134,11 @@ def _geodesic_residual(terrain: Terrain, points: int) -> ca.Function:
         rate = ca.vertcat(v, acc)                  # d X / d (arc length)
         f = Lp * rate
         path_opts = IntegratorOptions(max_num_steps=20000, abstol=1e-14, reltol=1e-14)
+        cvodes = path_opts.cvodes_options()
+        if max_step > 0:
+            cvodes["max_step_size"] = max_step
         F = ca.integrator("geodesic", "cvodes", {"x": X, "p": Lp, "ode": f}, 0.0,
-                          np.linspace(0, 1, points)[1:], path_opts.cvodes_options())
+                          np.linspace(0, 1, points)[1:], cvodes)
         # Columns of S: d X / d heading and d X / d length.
         dS = ca.jtimes(f, X, S) + ca.horzcat(ca.DM.zeros(4, 1), rate)
         variational = ca.integrator(
@@ -146,16 +157,18 @@ def _geodesic_residual(terrain: Terrain, points: int) -> ca.Function:
         S_end = ca.reshape(variational(x0=ca.vertcat(x0, ca.vec(S0)), p=L)["xf"][4:], 4, 2)
         return ca.Function("residual", [phi, L, start, goal],
                            [traj[0:2, -1] - goal, S_end[0:2, :], traj])
-    return _cached(terrain, ("shooting", points), build)
+    return _cached(terrain, ("shooting", points, max_step), build)
 
 
 def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
                        options: CollocationOptions | None = None,
-                       guess: tuple[np.ndarray, np.ndarray] | None = None) -> PlanResult:
+                       guess: tuple[np.ndarray, np.ndarray] | None = None,
+                       grid_length: float | None = None) -> PlanResult:
     """Shortest path between two world points by direct collocation with a free
     parameterisation. ``guess`` is an initial polyline (x, y); the straight segment if
     None. Intervals whose recomputed length disagrees with the NLP's are split, at most
     ``options.max_refinements`` times, until the total agrees to ``options.quadrature_tol``.
+    ``grid_length`` is the grid-graph path's surface length, evidence for the certificate.
     """
     o = options or CollocationOptions()
     _require_points(terrain, start, goal)
@@ -176,13 +189,13 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
         iterations += sol.iterations
         refinements += 1
     ok = bool(sol.success and sol.quad_err <= o.quadrature_tol)
-    message = (f"{'converged: ' if ok else ''}IPOPT {sol.status}, length check "
-               f"{sol.quad_err:.1e} after {refinements} refinements")
-    return _result(terrain, "collocation", o.scheme, *sol.polyline(origin, D), ok, message,
-                   float(sol.dense.sum()), iterations, time.perf_counter() - t0,
+    message = (f"IPOPT {sol.status}, length check {sol.quad_err:.1e} after "
+               f"{refinements} refinements")
+    return _result(terrain, "collocation", o.scheme, sol.curve(), "" if ok else message,
+                   message, float(sol.dense.sum()), iterations, time.perf_counter() - t0,
                    {"intervals": len(sol.edges) - 1, "degree": o.degree,
                     "nlp_length": sol.L * D, "quadrature_rel_error": sol.quad_err,
-                    "refinements": refinements})
+                    "refinements": refinements}, grid_length)
 
 
 def _polyline_guess(terrain: Terrain, guess, start: Point, goal: Point, edges: np.ndarray,
@@ -257,7 +270,7 @@ class _GeodesicSolution:
         Xc = origin + D * w[2 * (N + 1): 2 * (N + 1) + 2 * N * d].reshape(N * d, 2)
         _, q, dq, weights = b.gauss_points(edges, _coefficients(Xm, Xc))
         q, dq = q.reshape(-1, 2), dq.reshape(-1, 2)
-        speed = np.sqrt(np.asarray(mapped(speed2, len(q))(q[:, 0], q[:, 1], dq.T)))
+        speed = np.sqrt(mapped(speed2, len(q))(q[:, 0], q[:, 1], dq.T).full())
         dense = (speed.reshape(N, -1) * weights).sum(axis=1)
         if energy:                               # E = L^2 at the optimum (scaled)
             L = math.sqrt(float(out["f"])) if "f" in out else math.nan
@@ -276,18 +289,25 @@ class _GeodesicSolution:
         Xm, _ = b.evaluate(self.edges, coef, edges)
         return Xm, Xc, U, float(self.nlp.sum())
 
-    def polyline(self, origin: np.ndarray, D: float) -> tuple[np.ndarray, np.ndarray]:
-        """Five points per interval and the goal."""
+    def curve(self) -> WorldCurve:
+        """Five points per interval and the goal, with the polynomials' derivatives."""
         t = np.r_[(self.edges[:-1, None] + np.diff(self.edges)[:, None]
                    * np.linspace(0, 1, 6)[None, :-1]).ravel(), 1.0]
-        pts, _ = self.basis.evaluate(self.edges, _coefficients(self.Xm, self.Xc), t)
+        coef = _coefficients(self.Xm, self.Xc)
+        pts, slope = self.basis.evaluate(self.edges, coef, t)
         pts[-1] = self.Xm[-1]
-        return pts[:, 0], pts[:, 1]
+        # From the left, a mesh point has the slope of the previous interval's polynomial.
+        ends = np.einsum("r,kri->ki", self.basis.derivatives(np.array([1.0]))[0], coef) \
+            / np.diff(self.edges)[:, None]
+        left = slope.copy()
+        left[5::5] = ends
+        return WorldCurve(t, pts[:, 0], pts[:, 1], slope[:, 0], slope[:, 1], left[:, 0],
+                          left[:, 1])
 
 
 def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: float,
                    length: float, tol: float = 1e-10, max_iter: int = 30,
-                   points: int = 401) -> PlanResult:
+                   points: int = 401, grid_length: float | None = None) -> PlanResult:
     """Geodesic shooting from ``start`` with unknowns (initial heading, length), Newton
     from the given guesses (for example a collocation result's). Converged when the
     terminal miss is below ``tol`` times the start-goal distance, or, where integration
@@ -295,7 +315,11 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
     when it is below 100 times as much and the next Newton step would change the length
     by less than ``tol`` relative (the length is then known to that accuracy)."""
     t0 = time.perf_counter()
-    residual = _geodesic_residual(terrain, points)
+    max_step = _max_step(terrain, length)
+    if max_step > 0:          # as many samples per feature length as the polar shooting's
+        points = max(points, min(round(SAMPLES_PER_FEATURE / max_step) + 1,
+                                 MAX_OUTPUT_POINTS))
+    residual = _geodesic_residual(terrain, points, max_step)
     bound = tol * math.dist(start, goal)
     unknown = np.array([heading, length], float)
     history = []
@@ -314,7 +338,7 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
             best = (miss, unknown, path)
         step = np.linalg.solve(Jm, -r.ravel())
         if miss <= bound or (miss <= 100 * bound and abs(step[1]) <= tol * unknown[1]):
-            ok, message = True, (f"converged: terminal miss {miss:.2e}, next length step "
+            ok, message = True, (f"terminal miss {miss:.2e}, next length step "
                                  f"{abs(step[1]) / unknown[1]:.1e} relative")
             best = (miss, unknown, path)
             break
@@ -326,14 +350,35 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
             message = "the length became negative"
             break
     miss, unknown, path = best
-    x = np.r_[start[0], path[0]] if path is not None else np.array([start[0]])
-    y = np.r_[start[1], path[1]] if path is not None else np.array([start[1]])
-    result = _result(terrain, "shooting", "geodesic", x, y, ok, message,
+    if path is None:
+        path = np.full((4, 1), np.nan)
+    first = np.r_[start, _unit_velocity(terrain, start, float(unknown[0]))]
+    states = np.column_stack([first, path])
+    t = np.linspace(0.0, 1.0, states.shape[1])
+    curve = WorldCurve(t, states[0], states[1], unknown[1] * states[2], unknown[1] * states[3])
+    result = _result(terrain, "shooting", "geodesic", curve, "" if ok else message, message,
                      float(unknown[1]) if ok else math.nan, len(history),
-                     time.perf_counter() - t0, {"heading0": float(unknown[0])})
+                     time.perf_counter() - t0, {"heading0": float(unknown[0])}, grid_length)
     result.history = history
     result.terminal_miss = miss
     return result
+
+
+def _unit_velocity(terrain: Terrain, point: Point, heading: float) -> np.ndarray:
+    """The planar velocity of unit 3D speed in direction ``heading`` at ``point``."""
+    direction = np.array([math.cos(heading), math.sin(heading)])
+    grad = terrain.gradient(*point)
+    return direction / math.sqrt(1 + float(np.dot(grad, direction)) ** 2)
+
+
+def _max_step(terrain: Terrain, length: float) -> float:
+    """The largest adaptive step in tau (arc length / L): the terrain's feature length over
+    twice the length guess, rounded down to a power of two (0: unbounded)."""
+    feature = terrain.feature_length
+    if feature is None or not length > 0:
+        return 0.0
+    ratio = feature / (2 * length)
+    return 0.0 if ratio >= 1 else 2.0 ** math.floor(math.log2(ratio))
 
 
 def _require_points(terrain: Terrain, start: Point, goal: Point) -> None:
@@ -354,23 +399,28 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     grid-graph shortest path at 1/160 of the start-goal distance (the straight segment
     where the grid graph finds none)."""
     _require_points(terrain, start, goal)
-    if guess is None:
-        grid = grid_shortest_path(terrain, start, goal, spacing=math.dist(start, goal) / 160)
-        guess = (grid.path.x, grid.path.y) if grid.converged else None
-    direct = collocate_geodesic(terrain, start, goal, options=options, guess=guess)
-    if direct.path is None or not math.isfinite(direct.length):
+    lattice = shortest_path(terrain, start, goal,
+                            spacing=math.dist(start, goal) / INFORMED_RESOLUTION)
+    grid_length = None if lattice is None else lattice.surface_length(terrain)
+    if guess is None and lattice is not None:
+        guess = (lattice.x, lattice.y)
+    direct = collocate_geodesic(terrain, start, goal, options=options, guess=guess,
+                                grid_length=grid_length)
+    guess_length = direct.info["candidate_length"]
+    if direct.path is None or not math.isfinite(guess_length):
         return direct
     x, y = direct.path.x, direct.path.y
     heading = math.atan2(y[1] - y[0], x[1] - x[0])
-    indirect = shoot_geodesic(terrain, start, goal, heading=heading, length=direct.length)
+    indirect = shoot_geodesic(terrain, start, goal, heading=heading, length=guess_length,
+                              grid_length=grid_length)
     split = {"collocation_iterations": direct.iterations, "collocation_s": direct.solve_time_s,
              "shooting_iterations": indirect.iterations, "shooting_s": indirect.solve_time_s}
     both = (direct.iterations + indirect.iterations, direct.solve_time_s + indirect.solve_time_s)
     if indirect.converged:
-        indirect.info.update(split, collocation_length=direct.length,
+        indirect.info.update(split, collocation_length=guess_length,
                              collocation_converged=direct.converged,
-                             length_rel_diff=abs(indirect.length - direct.length) /
-                             direct.length)
+                             length_rel_diff=abs(indirect.length - guess_length) /
+                             guess_length)
         indirect.iterations, indirect.solve_time_s = both
         return indirect
     direct.info.update(split)

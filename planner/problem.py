@@ -23,6 +23,9 @@ from .terrain import Terrain, mapped
 #: An extremal whose band margin falls below this anywhere is reported infeasible.
 BAND_EDGE = 1e-10
 
+#: Band margin 1 - lambda^2 / A below which the chart's restriction is reported binding.
+BINDING_MARGIN = 1e-6
+
 #: Control laws: the closed-form sign-consistent root, or the paper's quadratic roots.
 CLOSED_FORM, UPPER_ROOT, LOWER_ROOT = 0.0, 1.0, -1.0
 
@@ -190,7 +193,7 @@ def batch(function: ca.Function, **inputs) -> dict[str, np.ndarray]:
     mapped_fn = mapped(function, n)
     args = {k: np.asarray(v, float)[None, :] if k in scalar else v for k, v in inputs.items()}
     out = mapped_fn.call(args)
-    return {k: np.asarray(out[k]).ravel() for k in out}
+    return {k: out[k].full().ravel() for k in out}
 
 
 @dataclass(frozen=True)
@@ -230,6 +233,17 @@ class Problem:
     def forward(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """(first, last) point in the direction of increasing s."""
         return (self.goal, self.start) if self.reversed else (self.start, self.goal)
+
+    def first_costate(self, path) -> float:
+        """The costate at the first point, in increasing s, of a reported path."""
+        return float(path.costate[-1] if self.reversed else path.costate[0])
+
+    def winding_of(self, turn: float) -> int:
+        """The winding k of a change of state: turn = wrapped difference + 2 pi k."""
+        if not self.chart.period:
+            return 0
+        (_, q0), (_, q1) = self.forward
+        return round((turn - float(wrap_angle(q1 - q0))) / self.chart.period)
 
     def turns(self, windings: tuple[int, ...]) -> list[float]:
         """The change in q to match, per winding: wrapped to (-pi, pi], plus 2 pi k (polar);

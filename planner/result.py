@@ -44,7 +44,9 @@ class Path:
 @dataclass
 class Extremal:
     """One extremal searched for: its total turn (the change in state it realises), length,
-    costate at the start, and the forward-integration equivalents its search cost."""
+    costate at the start, the forward-integration equivalents its search cost, and which
+    predictor found it (``start_source``: straight, clairaut, grid, collocation, bent,
+    scan)."""
 
     turn: float
     length: float
@@ -53,11 +55,12 @@ class Extremal:
     message: str = ""
     integrations: int = 0
     conjugate_point: float | None = None
+    start_source: str = "straight"
 
     def to_dict(self, angular: bool) -> dict[str, Any]:
         out = {"length": _float(self.length), "lambda0": _float(self.lambda0),
                "converged": self.converged, "message": self.message,
-               "integrations": int(self.integrations),
+               "integrations": int(self.integrations), "start_source": self.start_source,
                "conjugate_point": None if self.conjugate_point is None
                else _float(self.conjugate_point)}
         if angular:

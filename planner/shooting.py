@@ -33,8 +33,10 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import brentq
 
+from .certify import CertifiedPath, ChartCandidate, best, certify_chart
 from .compiled import CompileError, compiled
 from .errors import OptionError
+from .lattice import InformedStart, informed_start
 from .problem import (
     BAND_EDGE,
     CLOSED_FORM,
@@ -45,9 +47,12 @@ from .problem import (
     batch,
     wrap_angle,
 )
-from .result import Extremal, Path, PlanResult
+from .result import Extremal, PlanResult
 
 INTEGRATORS = ("cvodes", "rk", "euler")
+#: Output samples of an adaptive integration per feature length of the terrain, and at most.
+SAMPLES_PER_FEATURE = 4
+MAX_OUTPUT_POINTS = 4097
 
 
 @dataclass(frozen=True)
@@ -159,14 +164,36 @@ class ExtremalIntegrator:
             X += [dq_dl0, dlam_dl0]
         return tau, ca.vertcat(*X), P, ca.vertcat(*ode)
 
-    def function(self, sensitivity: bool, steps: int) -> ca.Function:
-        """F(x0, p) -> xf with the states at every output point (columns)."""
-        key = (sensitivity, steps if self.options.method != "cvodes" else 0)
+    def function(self, sensitivity: bool, steps: int, max_step: float = 0.0) -> ca.Function:
+        """F(x0, p) -> xf with the states at every output point (columns); adaptive steps
+        at most ``max_step`` in tau (0: unbounded)."""
+        cvodes = self.options.method == "cvodes"
+        key = (sensitivity, 0 if cvodes else steps, max_step if cvodes else 0.0)
         if key not in self._cache:
-            self._cache[key] = self._build(sensitivity, steps)
+            self._cache[key] = self._build(sensitivity, steps, max_step)
         return self._cache[key]
 
-    def _build(self, sensitivity: bool, steps: int) -> ca.Function:
+    def max_step(self, problem: Problem) -> float:
+        """The largest adaptive step in tau: the terrain's feature length over the larger of
+        the start-goal distance and the span of s (about the world distance a step of 1 in
+        tau covers along a path that does not wind), rounded down to a power of two so that
+        few integrators are built. 0 (unbounded) for a terrain without a feature length.
+
+        On flat ground the extremal's right-hand side vanishes and CVODES' steps grow
+        without bound; this keeps them from stepping over a ridge narrower than a step.
+        The output grid has SAMPLES_PER_FEATURE points per such step (at least
+        ``IntegratorOptions.points``), so that the certificate's independent length check
+        resolves the terrain too."""
+        feature = self.formulation.terrain.feature_length
+        if feature is None:
+            return 0.0
+        first, last = (np.asarray(problem.chart.to_world(*p), float) for p in problem.forward)
+        (s0, _), (s1, _) = problem.forward
+        scale = max(float(np.linalg.norm(last - first)), s1 - s0)
+        ratio = feature / scale
+        return 0.0 if ratio >= 1 else 2.0 ** math.floor(math.log2(ratio))
+
+    def _build(self, sensitivity: bool, steps: int, max_step: float) -> ca.Function:
         o = self.options
         tau, X, P, ode = self._dae(sensitivity)
         if o.method == "euler":
@@ -184,8 +211,12 @@ class ExtremalIntegrator:
             grid = np.linspace(0, 1, steps + 1)
             opts = {"number_of_finite_elements": 1}
         else:
-            grid = np.linspace(0, 1, o.points)
+            grid = np.linspace(0, 1, max(o.points, min(
+                round(SAMPLES_PER_FEATURE / max_step) + 1 if max_step > 0 else 0,
+                MAX_OUTPUT_POINTS)))
             opts = o.cvodes_options(sensitivity)
+            if max_step > 0:
+                opts["max_step_size"] = max_step
             if o.jit:
                 S = self.formulation.sym
                 none = S.sym("none", 0)
@@ -208,6 +239,7 @@ class ExtremalIntegrator:
         (s0, q0), (s1, _) = problem.forward
         span = s1 - s0
         steps = self.options.fixed_steps(span)
+        max_step = self.max_step(problem)
         A0 = float(self.formulation.metric(s0, q0, problem.chart.params)[0])
         if not (lam0**2 < A0 * (1 - BAND_EDGE)):
             return self._infeasible(lam0, s0, q0,
@@ -218,9 +250,10 @@ class ExtremalIntegrator:
         self.integrations += 2 if sensitivity else 1
         two_pass = sensitivity and self.options.method == "cvodes"
         try:
-            xs = np.asarray(self.function(sensitivity, steps)(x0=x0, p=p)["xf"])
+            xs = self.function(sensitivity, steps, max_step)(x0=x0, p=p)["xf"].full()
             if two_pass:          # the path at the path's tolerance, see IntegratorOptions
-                xs[:4] = np.asarray(self.function(False, steps)(x0=x0[:4], p=p)["xf"])
+                xs[:4] = self.function(False, steps, max_step)(x0=x0[:4],
+                                                               p=p)["xf"].full()
         except RuntimeError as exc:
             return self._infeasible(lam0, s0, q0, f"integration failed: {_first_line(exc)}")
         if self.options.method != "euler":
@@ -283,13 +316,18 @@ def _first_line(exc: Exception) -> str:
 class FastOptions:
     """Fast mode: terminal tolerance ``tol`` (radians or units of q), at most ``max_iter``
     Newton iterations per start, ``scan_points`` costates in a band scan, the windings k
-    searched (polar), and an optional ``initial_costate`` that replaces the predictors."""
+    searched (polar), an optional ``initial_costate`` that replaces the predictors (found
+    by ``initial_source``), and ``informed``: also start from the grid-graph shortest path
+    (:mod:`planner.lattice`), whose initial slope predicts the costate of the globally
+    shortest winding."""
 
     tol: float = 1e-10
     max_iter: int = 40
     scan_points: int = 32
     windings: tuple[int, ...] = (-1, 0, 1)
     initial_costate: float | None = None
+    initial_source: str = "collocation"
+    informed: bool = True
 
     def __post_init__(self) -> None:
         if not self.tol > 0:
@@ -323,9 +361,7 @@ class PaperOptions:
 
 
 #: Default tolerance of the independent check of stationarity along a returned path.
-DH_DU_TOL = 1e-8
-#: Band margin 1 - lambda^2 / A below which the chart's restriction is reported binding.
-BINDING_MARGIN = 1e-6
+SHOOTING_DH_DU_TOL = 1e-8
 
 
 # ----------------------------------------------------------------------------- fast mode
@@ -335,15 +371,63 @@ class _TimeLimit(Exception):
 
 
 @dataclass
+class _Found:
+    """One extremal searched for: its trajectory (None when none was found) and why not,
+    the integrations its search cost, which start found it, and its certificate."""
+
+    turn: float
+    traj: Trajectory | None
+    why: str
+    integrations: float
+    start_source: str = ""
+    branch: float = CLOSED_FORM
+    certified: CertifiedPath | None = None
+
+    def extremal(self) -> Extremal:
+        return Extremal(self.turn, math.nan, math.nan, False, self.why,
+                        round(self.integrations), None, self.start_source)
+
+
+@dataclass
 class _Solve:
-    """Bookkeeping of one solve: the integrator, counts and the Newton record."""
+    """One solve: the integrator, counts, the Newton record, and every extremal found with
+    its certificate."""
 
     problem: Problem
     integrator: ExtremalIntegrator
     scan_points: int = 32
+    miss_tol: float = 1e-10
+    dH_du_tol: float = 1e-8
+    mode: str = "fast"
+    informed: InformedStart | None = None
     iterations: int = 0
     history: list[tuple[float, float]] = field(default_factory=list)
     deadline: float = math.inf
+    found: list[_Found] = field(default_factory=list)
+    info: dict = field(default_factory=dict)
+    stop: str = ""
+
+    @property
+    def certified(self) -> list[CertifiedPath]:
+        return [f.certified for f in self.found if f.certified is not None]
+
+    def add(self, found: _Found) -> None:
+        """Record an extremal searched for, certified at once when one was found; one that
+        was found already (same turn and initial costate) only adds its cost."""
+        if found.traj is not None:
+            for known in self.found:
+                if known.traj is not None and known.turn == found.turn and abs(
+                        known.traj.lam0 - found.traj.lam0) <= 1e-8 * max(1.0, abs(
+                            known.traj.lam0)):
+                    known.integrations += found.integrations
+                    known.certified.candidate.integrations = known.integrations
+                    return
+            grid = None if self.informed is None else self.informed.length
+            found.certified = certify_chart(self.problem, _candidate(self.problem, found,
+                                                                     self.mode),
+                                            miss_tol=self.miss_tol, dH_du_tol=self.dH_du_tol,
+                                            grid_length=grid)
+        self.found.append(found)
 
     def run(self, lam0: float, sensitivity: bool = True, branch: float = CLOSED_FORM):
         if time.perf_counter() > self.deadline:
@@ -368,10 +452,17 @@ class _Solve:
 _GAUSS_64 = np.polynomial.legendre.leggauss(64)
 
 
-def _predictors(problem: Problem, turn: float) -> list[float]:
-    """Initial costates for a winding: the costate frozen along the straight chart line
-    (solving int p*(lambda) ds = turn, exact on surfaces of revolution) and the costate of
-    the straight line itself at the start."""
+def slope_costate(problem: Problem, slope: float) -> float:
+    """The costate lambda = -dL/dp of a path leaving the first point with slope p."""
+    (s0, q0), _ = problem.forward
+    A0, B0, C0 = (float(v) for v in problem.formulation.metric(s0, q0, problem.chart.params))
+    return -(A0 * slope + B0) / math.sqrt(C0 + 2 * B0 * slope + A0 * slope**2)
+
+
+def _predictors(problem: Problem, turn: float) -> list[tuple[float, str]]:
+    """Initial costates for a winding, with their sources: the costate frozen along the
+    straight chart line (solving int p*(lambda) ds = turn, exact on surfaces of revolution:
+    "clairaut") and the costate of the straight line itself at the start ("straight")."""
     form = problem.formulation
     (s0, q0), (s1, _) = problem.forward
     cp = problem.chart.params
@@ -392,9 +483,8 @@ def _predictors(problem: Problem, turn: float) -> list[float]:
 
     lo, hi = -bound, bound
     if np.all(np.isfinite([excess(lo), excess(hi)])) and excess(lo) * excess(hi) < 0:
-        out.append(brentq(excess, lo, hi, xtol=1e-15, rtol=1e-15))
-    A0, B0, C0 = (float(v) for v in form.metric(s0, q0, cp))
-    out.append(-(A0 * slope + B0) / math.sqrt(C0 + 2 * B0 * slope + A0 * slope**2))
+        out.append((brentq(excess, lo, hi, xtol=1e-15, rtol=1e-15), "clairaut"))
+    out.append((slope_costate(problem, slope), "straight"))
     return out
 
 
@@ -453,19 +543,23 @@ def _rebracket(lo: Trajectory, hi: Trajectory, t: Trajectory, target: float):
     return lo, t
 
 
-def _solve_winding(job: _Solve, turn: float, opts: FastOptions) -> tuple[Trajectory | None, str]:
-    """The extremal realising ``turn``, or None and why not."""
+def _solve_winding(job: _Solve, turn: float, opts: FastOptions,
+                   guesses: list[tuple[float, str]] | None = None
+                   ) -> tuple[Trajectory | None, str, str]:
+    """The extremal realising ``turn``, or None and why not, and which start found it."""
     (_, q0), _ = job.problem.forward
     target = q0 + turn
-    guesses = [opts.initial_costate] if opts.initial_costate is not None else \
-        _unique(_predictors(job.problem, turn))
-    starts = [t for t in (job.run(lam) for lam in guesses) if t.feasible]
+    if guesses is None:
+        guesses = [(opts.initial_costate, opts.initial_source)] \
+            if opts.initial_costate is not None else _unique(_predictors(job.problem, turn))
+    starts = [(t, source) for t, source in ((job.run(lam), source) for lam, source in guesses)
+              if t.feasible]
     reasons = []
     if starts:
-        first = min(starts, key=lambda t: abs(t.q_end - target))
+        first, source = min(starts, key=lambda ts: abs(ts[0].q_end - target))
         traj, why = _newton(job, first, target, opts)
         if not why:
-            return traj, ""
+            return traj, "", source
         reasons.append(why)
     # Fallback: brackets from a scan of the band.
     feasible = [t for t in job.scan if t.feasible]
@@ -480,9 +574,9 @@ def _solve_winding(job: _Solve, turn: float, opts: FastOptions) -> tuple[Traject
         seed = min((a, b), key=lambda t: abs(t.q_end - target))
         traj, why = _newton(job, job.run(seed.lam0), target, opts, bracket=(a, b))
         if not why:
-            return traj, ""
+            return traj, "", "scan"
         reasons.append(why)
-    return None, "; ".join(dict.fromkeys(reasons))
+    return None, "; ".join(dict.fromkeys(reasons)), ""
 
 
 def _all_roots(job: _Solve, turn: float, opts: FastOptions) -> list[Trajectory]:
@@ -498,24 +592,6 @@ def _all_roots(job: _Solve, turn: float, opts: FastOptions) -> list[Trajectory]:
             if not why:
                 found.append(traj)
     return found
-
-
-def conjugate_point(traj: Trajectory) -> float | None:
-    """The first s after the start where d q / d lambda0 vanishes (a point conjugate to the
-    first point: the Jacobi condition fails, the extremal is not a minimum), or None."""
-    S = traj.dq_dlam0
-    if S is None:
-        return None
-    nonzero = np.nonzero(S[1:])[0]
-    if nonzero.size == 0:
-        return None
-    first = int(nonzero[0]) + 1
-    crossed = np.nonzero(np.sign(S[first + 1:]) == -np.sign(S[first]))[0]
-    if crossed.size == 0:
-        return None
-    k = int(crossed[0]) + first + 1
-    a, b = S[k - 1], S[k]
-    return float(traj.s[k - 1] + (traj.s[k] - traj.s[k - 1]) * a / (a - b))
 
 
 def _edge_brackets(job: _Solve, feasible: list[Trajectory], target: float,
@@ -537,60 +613,48 @@ def _edge_brackets(job: _Solve, feasible: list[Trajectory], target: float,
     return []
 
 
-def _needs_second_order_search(candidates: list) -> bool:
-    """True when the shortest extremal found has a conjugate point (a saddle, as the
-    straight-line guess gives on symmetric obstacles)."""
-    found = [c for c in candidates if c[1] is not None]
-    if not found:
-        return False
-    return conjugate_point(min(found, key=lambda c: c[1].length[-1])[1]) is not None
-
-
-def _second_order_search(job: _Solve, candidates: list, opts: FastOptions) -> list:
+def _second_order_search(job: _Solve, opts: FastOptions) -> None:
     """The other extremals of every winding, from the band scan's brackets."""
-    known = [c[1].lam0 for c in candidates if c[1] is not None]
-    extra = []
-    for turn in dict.fromkeys(c[0] for c in candidates):
+    known = [f.traj.lam0 for f in job.found if f.traj is not None]
+    for turn in dict.fromkeys(f.turn for f in job.found):
         before = job.integrator.integrations
         for traj in _all_roots(job, turn, opts):
             if all(abs(traj.lam0 - lam) > 1e-8 * max(1.0, abs(lam)) for lam in known):
                 known.append(traj.lam0)
-                extra.append((turn, traj, "", CLOSED_FORM,
-                              job.integrator.integrations - before))
-    return extra
+                job.add(_Found(turn, traj, "", job.integrator.integrations - before, "scan"))
+                before = job.integrator.integrations
 
 
-def _collocation_warm_start(job: _Solve, candidates: list, opts: FastOptions) -> list:
-    """Newton from the costate of the collocation solution of every winding."""
+def _collocation_warm_start(job: _Solve, opts: FastOptions) -> None:
+    """Newton from the costate of the collocation solution of every winding that has no
+    certified extremal, from its straight line."""
     from .collocation import collocate  # collocation imports this module
 
-    out = []
-    (_, q0), _ = job.problem.forward
-    for turn, traj, why, branch, cost in candidates:
+    problem = job.problem
+    (_, q0), _ = problem.forward
+    for found in [f for f in job.found if f.certified is None and f.start_source != "bound"
+                  or f.certified is not None and not f.certified.ok]:
         before = job.integrator.integrations
-        direct = collocate(job.problem, turns=[turn])
+        direct = collocate(problem, turns=[found.turn])
         if direct.converged:
-            traj, failure = _newton(job, job.run(_first_costate(job.problem, direct)),
-                                    q0 + turn, opts)
-            why = f"{why}; warm start from collocation: {failure or 'converged'}"
-            traj = None if failure else traj
+            traj, failure = _newton(job, job.run(problem.first_costate(direct.path)),
+                                    q0 + found.turn, opts)
+            why = f"{found.why}; warm start from collocation: {failure or 'converged'}"
+            if not failure:
+                job.add(_Found(found.turn, traj, why, job.integrator.integrations - before,
+                               "collocation"))
+                continue
         else:
-            why = f"{why}; collocation did not converge either ({direct.message})"
-        out.append((turn, traj, why, branch, cost + job.integrator.integrations - before))
-    return out
+            why = f"{found.why}; collocation did not converge either ({direct.message})"
+        found.why = why
+        found.integrations += job.integrator.integrations - before
 
 
-def _first_costate(problem: Problem, result: PlanResult) -> float:
-    """The costate at the first point in increasing s of a result's path."""
-    costate = result.path.costate
-    return float(costate[-1] if problem.reversed else costate[0])
-
-
-def _unique(values: list[float]) -> list[float]:
-    out: list[float] = []
-    for v in values:
-        if all(abs(v - w) > 1e-14 * max(1.0, abs(w)) for w in out):
-            out.append(v)
+def _unique(guesses: list[tuple[float, str]]) -> list[tuple[float, str]]:
+    out: list[tuple[float, str]] = []
+    for v, source in guesses:
+        if all(abs(v - w) > 1e-14 * max(1.0, abs(w)) for w, _ in out):
+            out.append((v, source))
     return out
 
 
@@ -675,9 +739,10 @@ def _paper_search(job: _Solve, branch: float, opts: PaperOptions,
 
 def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions | None = None,
           fast: FastOptions | None = None, paper: PaperOptions | None = None,
-          dH_du_tol: float = DH_DU_TOL, warm_start: bool = True,
+          dH_du_tol: float = SHOOTING_DH_DU_TOL, warm_start: bool = True,
           time_limit: float | None = None,
-          extremal_integrator: ExtremalIntegrator | None = None) -> PlanResult:
+          extremal_integrator: ExtremalIntegrator | None = None,
+          informed: InformedStart | None = None) -> PlanResult:
     """Solve ``problem`` by indirect shooting.
 
     Parameters
@@ -697,12 +762,15 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
         assessed (converged = False with the reason if none is).
     extremal_integrator : ExtremalIntegrator, optional
         Reuse integrators already built for this formulation.
+    informed : InformedStart, optional
+        The grid-graph start (fast mode with ``fast.informed``); computed when None.
 
     Returns
     -------
     PlanResult
-        ``converged`` is False, with the reason in ``message``, when no extremal met the
-        terminal tolerance and the stationarity check.
+        Every extremal found is certified (:mod:`planner.certify`); the shortest certified
+        one is returned. ``converged`` is False, with the reason in ``message``, when none
+        is.
     """
     if mode not in ("fast", "paper"):
         raise OptionError(f"mode must be 'fast' or 'paper', got {mode!r}")
@@ -712,134 +780,166 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
         raise OptionError(f"time_limit must be positive, got {time_limit}")
     integ = extremal_integrator or integrator_for(problem.formulation, integrator)
     counted_from = integ.integrations
-    job = _Solve(problem, integ, scan_points=(fast or FastOptions()).scan_points)
+    fast = fast or FastOptions()
+    paper = paper or PaperOptions()
+    tol = fast.tol if mode == "fast" else paper.epsilon
+    if mode == "fast" and fast.informed and fast.initial_costate is None and informed is None:
+        informed = informed_start(problem)
+    elif mode == "paper":
+        informed = None
+    job = _Solve(problem, integ, scan_points=fast.scan_points, miss_tol=tol,
+                 dH_du_tol=dH_du_tol, mode=mode, informed=informed)
     t_start = time.perf_counter()
-    candidates: list[tuple[float, Trajectory | None, str, float, float]] = []
-    info: dict = {}
-    tol = (fast or FastOptions()).tol if mode == "fast" else (paper or PaperOptions()).epsilon
     if time_limit is not None:
         job.deadline = t_start + time_limit
     try:
-        _run_mode(job, mode, fast, paper, warm_start, candidates, info)
+        if mode == "fast":
+            _run_fast(job, fast, warm_start)
+        else:
+            _run_paper(job, paper)
     except _TimeLimit:
-        info["time_limit_reached"] = True
+        job.info["time_limit_reached"] = True
     elapsed = time.perf_counter() - t_start
-    return _assemble(problem, mode, candidates, job, integ.integrations - counted_from,
-                     elapsed, tol, dH_du_tol, info)
+    return _assemble(job, integ.integrations - counted_from, elapsed)
 
 
-def _run_mode(job: _Solve, mode: str, fast: FastOptions | None, paper: PaperOptions | None,
-              warm_start: bool, candidates: list, info: dict) -> None:
-    """Run the fast or paper search, appending to ``candidates`` as extremals are found."""
-    integ, problem = job.integrator, job.problem
-    if mode == "fast":
-        opts = fast or FastOptions()
-        for turn in problem.turns(opts.windings):
-            before = integ.integrations
-            traj, why = _solve_winding(job, turn, opts)
-            candidates.append((turn, traj, why, CLOSED_FORM, integ.integrations - before))
-        if warm_start and all(c[1] is None for c in candidates):
-            candidates[:] = _collocation_warm_start(job, candidates, opts)
-            info["warm_start"] = "collocation"
-        if _needs_second_order_search(candidates):
-            candidates += _second_order_search(job, candidates, opts)
-            info["second_order_search"] = True
+def _run_fast(job: _Solve, opts: FastOptions, warm_start: bool) -> None:
+    """The grid-graph start first, then every winding from the straight-line predictors
+    (unless a bound shows it cannot beat the certified length already found), then the
+    second-order search and the collocation warm start where they are needed."""
+    problem, integ, informed = job.problem, job.integrator, job.informed
+    if informed is not None and informed.lattice is not None and informed.reversal:
+        job.info["restriction_binding"] = True
+        job.stop = (f"{informed.reversal}; the {problem.chart.name} chart cannot represent "
+                    f"it (plan with the geodesic formulation)")
         return
-    opts = paper or PaperOptions()
+    if informed is not None and informed.usable:
+        _grid_start(job, informed, opts, warm_start)
+    for turn in problem.turns(opts.windings):
+        certified = [c.length for c in job.certified if c.ok]
+        bound = _length_bound(problem, turn)
+        if certified and bound > min(certified) * (1 + 1e-9):
+            job.add(_Found(turn, None, (
+                f"pruned: every {problem.chart.s_label}-monotone path with this turn is at "
+                f"least {bound:.9g} long (its planar length), more than the certified "
+                f"{min(certified):.9g}"), 0, "bound"))
+            continue
+        before = integ.integrations
+        traj, why, source = _solve_winding(job, turn, opts)
+        job.add(_Found(turn, traj, why, integ.integrations - before, source))
+    if _needs_second_order_search(job):
+        _second_order_search(job, opts)
+        job.info["second_order_search"] = True
+    if warm_start and not any(c.ok for c in job.certified):
+        _collocation_warm_start(job, opts)
+        job.info["warm_start"] = "collocation"
+
+
+def _length_bound(problem: Problem, turn: float) -> float:
+    """A lower bound of the length of every path realising ``turn``: its planar length is
+    at least sqrt(ds^2 + (r_min turn)^2) in polar (r >= r_min along an r-monotone path,
+    then the triangle inequality in the (r, r_min theta) plane), at least |ds| otherwise."""
+    (s0, _), (s1, _) = problem.forward
+    if not problem.chart.period:
+        return abs(s1 - s0)
+    return math.hypot(s1 - s0, min(abs(s0), abs(s1)) * turn)
+
+
+def _grid_start(job: _Solve, informed: InformedStart, opts: FastOptions,
+                warm_start: bool) -> None:
+    """The extremal of the grid-graph path's winding: Newton from the costate of its
+    initial slope, or (with ``warm_start``) from the costate of the collocation that starts
+    from the whole grid-graph path, whichever converges first."""
+    problem = job.problem
+    turn = problem.turns((problem.winding_of(informed.turn),))[0]
+    target = problem.forward[0][1] + turn
+    before = job.integrator.integrations
+    first = job.run(slope_costate(problem, informed.slope))
+    if first.feasible:
+        traj, why = _newton(job, first, target, opts)
+        if not why:
+            job.add(_Found(turn, traj, "", job.integrator.integrations - before, "grid"))
+            if job.found[-1].certified.ok:
+                return
+    if warm_start:
+        from .collocation import collocate  # collocation imports this module
+
+        before = job.integrator.integrations
+        direct = collocate(problem, turns=[turn], informed=informed, grid_guess=True)
+        job.info["warm_start"] = "collocation"
+        if direct.converged:
+            traj, why = _newton(job, job.run(problem.first_costate(direct.path)), target, opts)
+            if not why:
+                job.add(_Found(turn, traj, "", job.integrator.integrations - before,
+                               "collocation"))
+
+
+def _needs_second_order_search(job: _Solve) -> bool:
+    """True when the shortest stationary extremal found has a conjugate point (a saddle, as
+    the straight-line guess gives on symmetric obstacles)."""
+    stationary = [c for c in job.certified
+                  if c.ok or c.certificate.conjugate_point is not None]
+    return bool(stationary) and \
+        min(stationary, key=lambda c: c.length).certificate.conjugate_point is not None
+
+
+def _run_paper(job: _Solve, opts: PaperOptions) -> None:
+    problem, integ = job.problem, job.integrator
     rng = np.random.default_rng(opts.seed)
-    info["outer_iterations"] = 0
-    info["newton_iterations"] = 0
+    job.info["outer_iterations"] = 0
+    job.info["newton_iterations"] = 0
     for branch in _paper_branches(problem, opts.root):
         before, newton_before = integ.integrations, job.iterations
         traj, why, n_outer = _paper_search(job, branch, opts, rng)
-        info["outer_iterations"] += n_outer
-        info["newton_iterations"] += job.iterations - newton_before
+        job.info["outer_iterations"] += n_outer
+        job.info["newton_iterations"] += job.iterations - newton_before
         job.iterations += n_outer
         turn = traj.q_end - problem.forward[0][1] if traj is not None else math.nan
-        candidates.append((turn, traj, why, branch, integ.integrations - before))
+        job.add(_Found(turn, traj, why, integ.integrations - before, "paper", branch))
 
 
-def _assemble(problem: Problem, mode: str, candidates, job: _Solve, integrations: float,
-              elapsed: float, tol: float, dH_du_tol: float, info: dict) -> PlanResult:
-    """Verify every extremal found (independently of the solver) and keep the shortest."""
-    form = problem.formulation
-    extremals, verified = [], []
-    for turn, traj, why, branch, cost in candidates:
-        if traj is None:
-            extremals.append(Extremal(turn, math.nan, math.nan, False, why, round(cost)))
-            continue
-        path, checks = _path_of(problem, traj, branch)
-        miss = abs(_paper_miss(problem, traj)) if mode == "paper" else \
-            abs(traj.q_end - (problem.forward[0][1] + turn))
-        ok, message = _verify(problem, path, miss, tol, checks["max_abs_dH_du"], dH_du_tol)
-        lam_start = float(path.costate[0])
-        if checks["restriction_binding"]:
-            message += (f"; the {problem.chart.s_label}-monotone restriction nearly binds at "
-                        f"{problem.chart.s_label} = {checks['band_margin_at']:.6g} (band margin "
-                        f"{checks['min_band_margin']:.1e}: the path runs tangent to a level "
-                        f"line)")
-        if ok and checks["conjugate_point"] is not None:
-            message += (f"; not a minimum: conjugate point at {problem.chart.s_label} = "
-                        f"{checks['conjugate_point']:.6g}")
-        extremals.append(Extremal(turn, float(traj.length[-1]), lam_start, ok, message,
-                                  round(cost), checks["conjugate_point"]))
-        verified.append((ok, float(traj.length[-1]), turn, path, miss, checks, message))
-    why = "; ".join(e.message for e in extremals)
-    if info.get("time_limit_reached"):
+def _assemble(job: _Solve, integrations: float, elapsed: float) -> PlanResult:
+    """The shortest certified extremal, every extremal searched for reported."""
+    problem = job.problem
+    extremals = [f.extremal() if f.certified is None else f.certified.extremal()
+                 for f in job.found]
+    why = job.stop or "; ".join(e.message for e in extremals)
+    if job.info.get("time_limit_reached"):
         why = f"time limit reached before an extremal converged; {why}".rstrip("; ")
-    result = PlanResult("shooting", form.chart.name, mode, False,
+    result = PlanResult("shooting", problem.chart.name, job.mode, False,
                         "no extremal found: " + why,
                         iterations=job.iterations, integrations=int(round(integrations)),
                         solve_time_s=elapsed, extremals=extremals, history=job.history,
-                        info=info)
-    if verified:
-        ok, length, turn, path, miss, checks, message = min(
-            verified, key=lambda v: (not v[0], v[5]["conjugate_point"] is not None, v[1]))
-        result.converged, result.message = ok, message
-        result.length, result.path, result.terminal_miss = length, path, miss
-        result.lambda0 = float(path.costate[0])
-        result.max_abs_dH_du = checks["max_abs_dH_du"]
-        result.info.update(turn=turn, **{k: v for k, v in checks.items()
-                                         if k != "max_abs_dH_du"})
+                        info=job.info)
+    if job.informed is not None:
+        result.info["grid_length"] = job.informed.length
+    chosen = best(job.certified)
+    if chosen is not None:
+        cert, cand = chosen.certificate, chosen.candidate
+        result.converged, result.message = cert.ok, cert.message
+        result.length = cand.length if cert.ok else math.nan
+        result.path, result.terminal_miss = chosen.path, cand.terminal_miss
+        result.lambda0 = float(chosen.path.costate[0])
+        result.max_abs_dH_du = chosen.max_abs_dH_du
+        result.info.update(turn=cand.turn, start_source=cand.start_source,
+                           candidate_length=cand.length, **cert.checks())
+        if cand.branch != CLOSED_FORM:
+            result.info["max_abs_quadratic_residual"] = float(np.max(np.abs(
+                chosen.path.extra["quadratic_residual"])))
     return result
 
 
-def _path_of(problem: Problem, traj: Trajectory, branch: float) -> tuple[Path, dict]:
-    """The reported path (start to goal) and its independent checks."""
-    form = problem.formulation
-    q = form.evaluate_path(traj.s, traj.q, traj.lam, problem.chart.params, branch)
-    order = slice(None, None, -1) if problem.reversed else slice(None)
-    heading = q["heading"] + (np.pi if problem.reversed else 0.0)
-    extra = {"length_along": traj.length[order] if not problem.reversed
-             else traj.length[-1] - traj.length[::-1]}
-    if branch != CLOSED_FORM:
-        extra["quadratic_residual"] = q["quadratic_residual"][order]
-    path = Path(traj.s[order], traj.q[order], q["x"][order], q["y"][order], q["z"][order],
-                traj.lam[order], wrap_angle(heading)[order], q["dH_du"][order], extra)
-    conjugate = conjugate_point(traj)
-    k = int(np.argmin(q["margin"]))
-    checks = {"max_abs_dH_du": float(np.max(np.abs(q["dH_du"]))),
-              "min_band_margin": float(q["margin"][k]),
-              "restriction_binding": bool(q["margin"][k] < BINDING_MARGIN),
-              "band_margin_at": float(traj.s[k]),
-              "legendre_clebsch_min": float(np.min(q["H_uu"])),
-              "conjugate_point": conjugate}
-    if branch != CLOSED_FORM:
-        checks["max_abs_quadratic_residual"] = float(np.max(np.abs(q["quadratic_residual"])))
-    return path, checks
-
-
-def _verify(problem: Problem, path: Path, miss: float, tol: float, max_dH_du: float,
-            dH_du_tol: float) -> tuple[bool, str]:
-    """Converged only if the terminal miss, stationarity and domain all check out."""
-    terrain = problem.formulation.terrain
-    inside = terrain.contains(path.x, path.y, tol=1e-9)
-    if not np.all(inside):
-        k = int(np.argmin(inside))
-        return False, (f"the path leaves the terrain domain at (x, y) = "
-                       f"({path.x[k]:.6g}, {path.y[k]:.6g})")
-    if not miss <= tol:
-        return False, f"terminal miss {miss:.3g} exceeds tolerance {tol:.3g}"
-    if not max_dH_du <= dH_du_tol:
-        return False, f"max |dH/du| = {max_dH_du:.3g} exceeds {dH_du_tol:.3g}"
-    return True, f"converged: terminal miss {miss:.2e}, max |dH/du| {max_dH_du:.2e}"
+def _candidate(problem: Problem, found: _Found, mode: str) -> ChartCandidate:
+    """A trajectory as the certification layer takes it (increasing s)."""
+    traj = found.traj
+    q = problem.formulation.evaluate_path(traj.s, traj.q, traj.lam, problem.chart.params,
+                                          found.branch)
+    miss = abs(_paper_miss(problem, traj)) if mode == "paper" else \
+        abs(traj.q_end - (problem.forward[0][1] + found.turn))
+    along = traj.length if not problem.reversed else traj.length[-1] - traj.length
+    extra = {"length_along": along}
+    if found.branch != CLOSED_FORM:
+        extra["quadratic_residual"] = q["quadratic_residual"]
+    return ChartCandidate(found.turn, traj.s, traj.q, q["p"], traj.lam,
+                          float(traj.length[-1]), miss, found.start_source,
+                          found.integrations, found.branch, arc=traj.length, extra=extra)

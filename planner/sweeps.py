@@ -61,13 +61,13 @@ def sensitivity_curve(problem: Problem, lambdas: Iterable[float], *,
     n = lambdas.size
     q_end, length, band = (np.full(n, np.nan) for _ in range(3))
     left = np.full(n, np.nan)
-    F = integ.function(False, integ.options.fixed_steps(s1 - s0))
+    F = integ.function(False, integ.options.fixed_steps(s1 - s0), integ.max_step(problem))
     idx = np.nonzero(inside)[0]
     if idx.size:
         x0 = np.vstack([np.full(idx.size, q0), lambdas[idx], np.zeros((2, idx.size))])
         p = np.tile(np.r_[s0, s1 - s0, problem.chart.params, 0.0][:, None], (1, idx.size))
         try:
-            xs = np.asarray(mapped(F, idx.size)(x0, p))     # all at once
+            xs = mapped(F, idx.size)(x0, p).full()     # all at once
             xs = xs.reshape(4, idx.size, -1)
             integ.integrations += idx.size
             m = xs.shape[2]

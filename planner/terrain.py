@@ -19,6 +19,8 @@ from .errors import DomainError, TerrainError
 
 Domain = tuple[float, float, float, float]
 UNBOUNDED: Domain = (-np.inf, np.inf, -np.inf, np.inf)
+#: Default feature length of an analytic terrain, as a fraction of its domain's shorter side.
+FEATURE_FRACTION = 1 / 200
 
 
 @lru_cache(maxsize=512)
@@ -38,12 +40,24 @@ class Terrain:
     function: ca.Function
     domain: Domain = UNBOUNDED
     name: str = "terrain"
+    feature_scale: float | None = None
+
+    @property
+    def feature_length(self) -> float | None:
+        """The smallest length over which the terrain may change shape: ``feature_scale`` if
+        given (a B-spline's smallest knot interval), else 1/200 of the shorter side of a
+        bounded domain (FEATURE_FRACTION), None for an unbounded one. Integrators take no
+        step longer than this across the terrain, so that no ridge is stepped over."""
+        if self.feature_scale is not None:
+            return self.feature_scale
+        sides = (self.domain[1] - self.domain[0], self.domain[3] - self.domain[2])
+        return FEATURE_FRACTION * min(sides) if np.all(np.isfinite(sides)) else None
 
     def __call__(self, x, y) -> np.ndarray:
         """Elevation at arrays of points (broadcast), as a numpy array."""
         x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
         flat = mapped(self.function, x.size)(x.ravel()[None, :], y.ravel()[None, :])
-        return np.asarray(flat).reshape(x.shape)
+        return flat.full().reshape(x.shape)
 
     @cached_property
     def _gradient(self) -> ca.Function:
@@ -55,9 +69,25 @@ class Terrain:
     def gradient(self, x, y) -> np.ndarray:
         """(df/dx, df/dy) at arrays of points, shape (..., 2), by automatic differentiation."""
         x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
-        out = np.asarray(mapped(self._gradient, x.size)(x.ravel()[None, :],
-                                                        y.ravel()[None, :]))
+        out = mapped(self._gradient, x.size)(x.ravel()[None, :], y.ravel()[None, :]).full()
         return out.reshape(*x.shape, 2)
+
+    @cached_property
+    def _derivatives(self) -> ca.Function:
+        sym = _symbol_of(self.function)
+        xs, ys = sym.sym("x"), sym.sym("y")
+        z = self.function(xs, ys)
+        grad = ca.gradient(z, ca.vertcat(xs, ys))
+        hess = ca.jacobian(grad, ca.vertcat(xs, ys))
+        return ca.Function("derivatives", [xs, ys],
+                           [z, grad, ca.vertcat(hess[0, 0], hess[0, 1], hess[1, 1])])
+
+    def derivatives(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, ...]:
+        """z, the gradient (n, 2) and the Hessian (f_xx, f_xy, f_yy) (n, 3) at 1-D arrays of
+        points, by automatic differentiation."""
+        x, y = np.asarray(x, float).ravel(), np.asarray(y, float).ravel()
+        z, g, h = mapped(self._derivatives, x.size)(x[None, :], y[None, :])
+        return z.full().ravel(), g.full().T, h.full().T
 
     def contains(self, x, y, *, tol: float = 0.0) -> np.ndarray:
         """True where (x, y) lies inside the domain (closed rectangle, widened by ``tol``)."""
@@ -85,8 +115,12 @@ def _symbol_of(function: ca.Function) -> type:
 
 
 def from_function(func: Callable, domain: Domain = UNBOUNDED, *, name: str = "analytic",
-                  symbol: type = ca.SX) -> Terrain:
+                  symbol: type = ca.SX, feature_scale: float | None = None) -> Terrain:
     """A terrain from a Python function f(x, y) written with casadi-compatible operations.
+
+    ``feature_scale`` is the smallest length over which it changes shape (the width of its
+    narrowest ridge); by default 1/200 of the domain's shorter side
+    (:attr:`Terrain.feature_length`).
 
     Raises TerrainError if ``func`` cannot be evaluated symbolically or does not return a
     scalar.
@@ -103,8 +137,10 @@ def from_function(func: Callable, domain: Domain = UNBOUNDED, *, name: str = "an
     if z.shape != (1, 1):
         raise TerrainError(f"terrain function {name!r} must return a scalar, got shape {z.shape}")
     _check_domain(domain)
+    if feature_scale is not None and not (np.isfinite(feature_scale) and feature_scale > 0):
+        raise TerrainError(f"feature_scale must be positive, got {feature_scale}")
     terrain = Terrain(ca.Function(_identifier(name), [x, y], [z]),
-                      tuple(float(v) for v in domain), name)
+                      tuple(float(v) for v in domain), name, feature_scale)
     probe = _probe_points(terrain.domain)
     values = terrain(probe[0], probe[1])
     if not np.all(np.isfinite(values)):
@@ -212,8 +248,9 @@ def bspline_terrain(fit: BSplineFit, *, name: str = "bspline") -> Terrain:
     x, y = ca.MX.sym("x"), ca.MX.sym("y")
     inner = ca.Function("bspline_xy", [xy], [expr])
     domain = (fit.tx[0], fit.tx[-1], fit.ty[0], fit.ty[-1])
+    knot_gaps = np.r_[np.diff(np.unique(fit.tx)), np.diff(np.unique(fit.ty))]
     return Terrain(ca.Function(_identifier(name), [x, y], [inner(ca.vertcat(x, y))]),
-                   tuple(float(v) for v in domain), name)
+                   tuple(float(v) for v in domain), name, float(np.min(knot_gaps)))
 
 
 def sampled_terrain(x: np.ndarray, y: np.ndarray, z: np.ndarray, *, knot_spacing: int = 2,
@@ -248,8 +285,11 @@ def with_mobility(terrain: Terrain, mobility: Terrain | Callable, height: float 
     domain = terrain.domain
     if isinstance(mobility, Terrain):
         domain = _intersect(domain, mobility.domain)
+    scales = [t.feature_scale for t in (terrain, mobility)
+              if isinstance(t, Terrain) and t.feature_scale is not None]
     return from_function(lambda x, y: terrain.function(x, y) + height * mu(x, y), domain,
-                         name=name or f"{terrain.name}+mobility", symbol=symbol)
+                         name=name or f"{terrain.name}+mobility", symbol=symbol,
+                         feature_scale=min(scales, default=None))
 
 
 def _intersect(a: Domain, b: Domain) -> Domain:

@@ -9,7 +9,7 @@ import numpy as np
 from .collocation import CollocationOptions, collocate
 from .problem import Problem, wrap_angle
 from .result import PlanResult
-from .shooting import FastOptions, IntegratorOptions, conjugate_point, integrator_for, shoot
+from .shooting import FastOptions, IntegratorOptions, integrator_for, shoot
 
 
 def compare(problem: Problem, shooting: PlanResult, collocation: PlanResult) -> dict[str, float]:
@@ -31,18 +31,6 @@ def compare(problem: Problem, shooting: PlanResult, collocation: PlanResult) -> 
                max_abs_costate_diff=float(np.max(np.abs(along
                                                         - collocation.path.costate[colloc]))))
     return out
-
-
-def second_order(problem: Problem, result: PlanResult) -> float | None:
-    """The conjugate point (Jacobi condition) of the extremal through ``result``'s initial
-    costate, from one integration with sensitivities of the closed-form control law: None
-    when there is none. Works for a result of any method that reports costates."""
-    if result.path is None or not math.isfinite(result.lambda0):
-        return None
-    costate = result.path.costate
-    first = float(costate[-1] if problem.reversed else costate[0])
-    traj = integrator_for(problem.formulation).run(problem, first, sensitivity=True)
-    return conjugate_point(traj) if traj.feasible else None
 
 
 def cross_check(problem: Problem, *, collocation: CollocationOptions | None = None,

@@ -44,16 +44,19 @@ def test_explicit_euler_with_unit_step_reproduces_figure6(meridian_problem):
     # Starting Newton from the heading of a 24-unit jump, Euler with dx = 1 converges to a
     # discrete extremal that leaps across the valley in its first step: at the origin the
     # gradient vanishes, so the step is charged its planar length only (D1 << D2, fig. 7).
+    # The certificate sees it: the discrete length is below the polyline through its own
+    # points, so the extremal is reported, and not as converged.
     euler = IntegratorOptions(method="euler", step=1.0)
     result = shoot(meridian_problem, integrator=euler,
-                   fast=FastOptions(initial_costate=-24 / math.sqrt(577)))
-    assert result.converged, result.message
+                   fast=FastOptions(initial_costate=-24 / math.sqrt(577)), warm_start=False)
+    assert not result.converged and "below the 3D polyline" in result.message
     path = result.path
     assert path.s[1] == pytest.approx(1.0) and path.state[1] > 20
     true_length = path.length_3d()                  # the same polyline on the real surface
-    assert result.length < 0.1 * true_length
+    discrete = result.info["candidate_length"]
+    assert discrete < 0.1 * true_length
     meridian = shoot(meridian_problem, fast=FastOptions(tol=1e-5))
-    assert result.length < meridian.length < true_length
+    assert discrete < meridian.length < true_length
 
 
 def ridge(x, y):

@@ -64,7 +64,10 @@ def test_convergence_order_at_least_2d_minus_1():
     for N in Ns:
         direct = collocate(problem, CollocationOptions(intervals=int(N), windings=(0,),
                                                        max_refinements=0))
-        errors.append(abs(direct.length - reference.length) / reference.length)
+        # Unrefined coarse meshes miss the quadrature check: their length is the
+        # candidate's, not a converged result's.
+        errors.append(abs(direct.info["candidate_length"] - reference.length)
+                      / reference.length)
     order = -np.polyfit(np.log(Ns), np.log(errors), 1)[0]
     assert order >= 2 * 3 - 1, (order, errors)
     assert errors[-1] < 1e-10

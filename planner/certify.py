@@ -1,0 +1,494 @@
+"""The one certification layer: every solver's path is judged here, the same way.
+
+A solver hands over what it found (samples of its path and its own claims: the length, the
+terminal miss); :func:`certify` decides whether ``converged = True`` may be said. Every
+check is recomputed from the terrain and the path samples alone, independently of the
+solver that produced them:
+
+1. **Domain**: every sample inside the terrain's domain.
+2. **First order** (chart formulations): the terminal miss, and max |dH/du| evaluated from
+   the formulation at the path's own (s, q, p, lambda).
+3. **Smoothness**: along each piece of the path the fundamental theorem of calculus must
+   hold for the elevation (the integral of grad f . dx equals the change of f) and for the
+   slope (the integral of Hess f dx equals the change of grad f). A jump of the terrain
+   (``if_else``) or a kink (``fabs``) breaks them by the size of the jump, whatever the
+   quadrature, where a smooth terrain meets them to rounding.
+4. **Length**: recomputed by a Gauss rule along the cubic Hermite interpolant of the
+   samples, with z taken from the terrain; and the 3D polyline through the samples, a
+   lower bound of the length of any path through them. A solver length below that bound
+   (an integrator that stepped over a ridge) or apart from the recomputation fails.
+5. **Second order**: the Legendre-Clebsch condition (H_uu > 0 along the path) and the
+   Jacobi condition, from the Jacobi equation J'' + K J = 0 in arc length along the path
+   itself (K the Gaussian curvature of the surface, J(0) = 0, J'(0) = 1). Conjugate points
+   are intrinsic: this is the same condition as d q / d lambda(s_start) = 0 of a chart's
+   family of extremals, but it needs no costate and no solver.
+6. **Evidence of globality**: a path longer than the grid-graph path between the same
+   points (``grid_length``) is flagged in the message.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .problem import BINDING_MARGIN, CLOSED_FORM, Problem, batch, wrap_angle
+from .result import Extremal, Path
+from .terrain import Terrain
+
+#: Largest relative difference between a solver's length and its recomputation, unless the
+#: recomputation's own interpolation error (estimated from every other sample) is larger.
+LENGTH_CHECK_TOL = 1e-6
+#: Above this estimated interpolation error the samples cannot certify a length at all.
+RESOLUTION_CAP = 1e-3
+#: Relative slack of the polyline lower bound (rounding of the path samples).
+POLYLINE_SLACK = 1e-9
+#: A piece of the path breaks the fundamental theorem of calculus when its mismatch exceeds
+#: this fraction of the variation along it, and keeps doing so on SMOOTH_SUBDIVISIONS
+#: sub-pieces (a quadrature error shrinks there, a jump does not).
+SMOOTH_TOL = 1e-6
+SMOOTH_SUBDIVISIONS = 16
+#: Gauss points per piece of the length rule.
+GAUSS_POINTS = 8
+
+_GAUSS = np.polynomial.legendre.leggauss(GAUSS_POINTS)
+
+
+@dataclass(frozen=True)
+class WorldCurve:
+    """A path as samples of a world curve: parameter ``t`` increasing from the first to the
+    last sample, positions ``x``, ``y`` and their derivatives ``dx``, ``dy`` by t (from the
+    right); ``dx_left``, ``dy_left`` the derivatives from the left where they differ (the
+    mesh points of a collocation, where the polynomials meet with a kink)."""
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    dx: np.ndarray
+    dy: np.ndarray
+    dx_left: np.ndarray | None = None
+    dy_left: np.ndarray | None = None
+
+    def subset(self, keep) -> WorldCurve:
+        """The samples ``keep`` (an index or a mask)."""
+        left = (None, None) if self.dx_left is None else (self.dx_left[keep],
+                                                          self.dy_left[keep])
+        return WorldCurve(self.t[keep], self.x[keep], self.y[keep], self.dx[keep],
+                          self.dy[keep], *left)
+
+    def at(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        """x, y and their derivatives at ``t``: on each piece the cubic Hermite through its
+        two samples, with the right derivative of the first and the left one of the last."""
+        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 2)
+        h = self.t[k + 1] - self.t[k]
+        u = (t - self.t[k]) / h
+        h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, \
+            -2 * u**3 + 3 * u**2, u**3 - u**2
+        d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, \
+            3 * u**2 - 2 * u
+        out = []
+        for value, right, left in ((self.x, self.dx, self.dx_left),
+                                   (self.y, self.dy, self.dy_left)):
+            left = right if left is None else left
+            m0, m1 = right[k] * h, left[k + 1] * h
+            out.append((h00 * value[k] + h10 * m0 + h01 * value[k + 1] + h11 * m1,
+                        (d00 * value[k] + d10 * m0 + d01 * value[k + 1] + d11 * m1) / h))
+        (x, dx), (y, dy) = out
+        return x, y, dx, dy
+
+
+@dataclass
+class Certificate:
+    """The verdict on one path and every figure it rests on.
+
+    Attributes
+    ----------
+    ok : bool
+        True only when every check passed.
+    message : str
+        Why not, or what was verified.
+    length : float
+        The recomputed length (Gauss rule along the path, z from the terrain).
+    polyline_length : float
+        The 3D polyline through the samples: a lower bound of the path's length.
+    length_rel_diff : float
+        |solver length - recomputed length| / recomputed length.
+    legendre_clebsch_min, conjugate_point : float, float or None
+        Second order: min H_uu along the path, and where the Jacobi field first vanishes
+        (in the chart's independent variable, or arc length for the geodesic).
+    """
+
+    ok: bool
+    message: str
+    length: float = math.nan
+    polyline_length: float = math.nan
+    length_rel_diff: float = math.nan
+    smooth: bool = True
+    max_abs_dH_du: float = math.nan
+    legendre_clebsch_min: float = math.nan
+    conjugate_point: float | None = None
+    min_band_margin: float = math.nan
+    band_margin_at: float = math.nan
+    restriction_binding: bool = False
+    grid_length: float | None = None
+    extra: dict = field(default_factory=dict)
+
+    def checks(self) -> dict:
+        """The figures for a result's ``info`` (JSON)."""
+        out = {"length_check": self.length, "polyline_length": self.polyline_length,
+               "length_check_rel_diff": self.length_rel_diff, "smooth": self.smooth,
+               "legendre_clebsch_min": self.legendre_clebsch_min,
+               "conjugate_point": self.conjugate_point, "grid_length": self.grid_length}
+        if math.isfinite(self.min_band_margin):
+            out.update(min_band_margin=self.min_band_margin,
+                       restriction_binding=self.restriction_binding,
+                       band_margin_at=self.band_margin_at)
+        return {**out, **self.extra}
+
+
+def domain_exit(terrain: Terrain, x: np.ndarray, y: np.ndarray) -> str:
+    """'' when every point is inside the terrain's domain, else where the path leaves it."""
+    inside = terrain.contains(x, y, tol=1e-9)
+    if np.all(inside):
+        return ""
+    k = int(np.argmin(inside))
+    return f"the path leaves the terrain domain at (x, y) = ({x[k]:.6g}, {y[k]:.6g})"
+
+
+# ----------------------------------------------------------------------- the pieces
+
+@dataclass
+class _Pieces:
+    """The Hermite interpolant of a curve at the Gauss points of every piece."""
+
+    x: np.ndarray          # (n, G)
+    y: np.ndarray
+    vx: np.ndarray         # derivatives by t
+    vy: np.ndarray
+    weights: np.ndarray    # (n, G), piece widths included
+
+    @classmethod
+    def of(cls, curve: WorldCurve, t_edges: np.ndarray | None = None) -> _Pieces:
+        edges = curve.t if t_edges is None else t_edges
+        nodes, w = _GAUSS
+        h = np.diff(edges)
+        t = edges[:-1, None] + h[:, None] * (nodes[None, :] + 1) / 2
+        return cls(*curve.at(t), h[:, None] * w[None, :] / 2)
+
+
+def _speed(terrain: Terrain, pieces: _Pieces):
+    z, grad, hess = terrain.derivatives(pieces.x, pieces.y)
+    shape = pieces.x.shape
+    gx, gy = grad[:, 0].reshape(shape), grad[:, 1].reshape(shape)
+    dz = gx * pieces.vx + gy * pieces.vy
+    speed = np.sqrt(pieces.vx**2 + pieces.vy**2 + dz**2)
+    return speed, dz, (gx, gy), tuple(h.reshape(shape) for h in hess.T)
+
+
+def _ftc_mismatch(pieces: _Pieces, z_ends: np.ndarray, grad_ends: np.ndarray, dz: np.ndarray,
+                  hess) -> tuple[np.ndarray, ...]:
+    """Per piece: |change of f - integral of grad f . dx| and |change of grad f - integral
+    of Hess f dx|, with the variation each is measured against."""
+    fxx, fxy, fyy = hess
+    w = pieces.weights
+    z_err = np.abs(np.diff(z_ends) - np.sum(w * dz, axis=1))
+    z_scale = np.sum(w * np.abs(dz), axis=1)
+    hx, hy = fxx * pieces.vx + fxy * pieces.vy, fxy * pieces.vx + fyy * pieces.vy
+    g_change = np.diff(grad_ends, axis=0)
+    g_err = np.hypot(g_change[:, 0] - np.sum(w * hx, axis=1),
+                     g_change[:, 1] - np.sum(w * hy, axis=1))
+    g_scale = np.sum(w * np.hypot(hx, hy), axis=1)
+    return z_err, z_scale, g_err, g_scale
+
+
+def _rough_piece(terrain: Terrain, curve: WorldCurve, pieces: _Pieces, dz, hess) -> str:
+    """Where the terrain is not smooth along the path (a jump or a kink), or ''."""
+    z_ends, grad_ends, _ = terrain.derivatives(curve.x, curve.y)
+    z_err, z_scale, g_err, g_scale = _ftc_mismatch(pieces, z_ends, grad_ends, dz, hess)
+    z_floor = 1e-12 * (1 + np.abs(z_ends).max())
+    suspects = np.nonzero((z_err > SMOOTH_TOL * z_scale + z_floor)
+                          | (g_err > SMOOTH_TOL * g_scale + 1e-9))[0]
+    for k in suspects:
+        t = np.linspace(curve.t[k], curve.t[k + 1], SMOOTH_SUBDIVISIONS + 1)
+        fine = _Pieces.of(curve, t)
+        _, fine_dz, _, fine_hess = _speed(terrain, fine)
+        fine_x, fine_y, _, _ = curve.at(t)
+        fine_z, fine_grad, _ = terrain.derivatives(fine_x, fine_y)
+        ze, zs, ge, gs = _ftc_mismatch(fine, fine_z, fine_grad, fine_dz, fine_hess)
+        where = (f"between (x, y) = ({curve.x[k]:.6g}, {curve.y[k]:.6g}) and "
+                 f"({curve.x[k + 1]:.6g}, {curve.y[k + 1]:.6g})")
+        if ze.sum() > 0.5 * z_err[k] and ze.sum() > SMOOTH_TOL * zs.sum() + z_floor:
+            return (f"the terrain is not smooth along the path: its elevation jumps by "
+                    f"{ze.sum():.3g} {where}, which its gradient does not account for")
+        if ge.sum() > 0.5 * g_err[k] and ge.sum() > SMOOTH_TOL * gs.sum() + 1e-9:
+            return (f"the terrain is not smooth along the path: its slope jumps by "
+                    f"{ge.sum():.3g} {where} (a kink), which its Hessian does not account "
+                    f"for")
+    return ""
+
+
+def _conjugate_point(arc_steps: np.ndarray, curvature: np.ndarray) -> int | None:
+    """The first step after which the Jacobi field has vanished again, or None.
+
+    J'' + K J = 0 in arc length, J(0) = 0, J'(0) = 1, propagated exactly through steps of
+    arc length ``arc_steps`` on which K is held at ``curvature`` (the Gauss points of the
+    length rule, each standing for its weight's share of the arc): a second-order
+    (Magnus) integrator whose transfer matrices are rotations or boosts."""
+    h, K = arc_steps, curvature
+    root = np.sqrt(np.abs(K))
+    wh = root * h
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.where(K > 0, np.cos(wh), np.cosh(wh))
+        sinc = np.where(wh > 1e-8, np.where(K > 0, np.sin(wh), np.sinh(wh)) / root, h)
+        msin = np.where(K > 0, -root * np.sin(wh), root * np.sinh(wh))
+    J, dJ = 0.0, 1.0
+    for k, (c, sn, ms) in enumerate(zip(cos.tolist(), sinc.tolist(), msin.tolist(),
+                                        strict=True)):
+        J, dJ = c * J + sn * dJ, ms * J + c * dJ
+        if J <= 0.0 and k > 0:
+            return k
+    return None
+
+
+# ----------------------------------------------------------------------- the verdict
+
+def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
+            first_order: str = "", legendre_clebsch: np.ndarray | None = None,
+            report_at: np.ndarray | None = None, grid_length: float | None = None,
+            binding: tuple[float, float] | None = None, s_label: str = "s",
+            quantity: str = "path", solver_failure: str = "") -> Certificate:
+    """Judge a path: the one certification every planner's result goes through.
+
+    Parameters
+    ----------
+    terrain : Terrain
+    curve : WorldCurve
+        The path's samples, from start to goal or from goal to start.
+    claimed_length : float
+        The solver's length, checked against the recomputation and the polyline bound.
+    first_order : str
+        '' when the solver's first-order conditions (terminal miss, dH/du) hold, else why
+        not.
+    solver_failure : str
+        '' when the solver ended normally, else how it failed (IPOPT's status); decides
+        the verdict before any check.
+    legendre_clebsch : array, optional
+        H_uu at the samples; the parametric Legendre function det(g) / |T|_g^3 when None.
+    report_at : array, optional
+        The chart's independent variable at the samples, in which the conjugate point is
+        reported (arc length when None).
+    grid_length : float, optional
+        The grid-graph path's length between the same points (evidence of globality).
+    binding : (min band margin, where), optional
+        The chart's band margin: below BINDING_MARGIN the chart's restriction binds.
+
+    Returns
+    -------
+    Certificate
+    """
+    cert = Certificate(False, "", grid_length=grid_length)
+    if solver_failure:
+        cert.message = solver_failure
+        return cert
+    if not all(np.all(np.isfinite(a)) for a in (curve.x, curve.y, curve.dx, curve.dy)) \
+            or not math.isfinite(claimed_length):
+        cert.message = first_order or f"non-finite values along the {quantity}"
+        return cert
+    distinct = np.r_[True, np.diff(curve.t) > 0]      # Radau: a mesh point twice
+    if not np.all(distinct):
+        curve = curve.subset(distinct)
+        report_at = None if report_at is None else report_at[distinct]
+    exit_message = domain_exit(terrain, curve.x, curve.y)
+    if binding is not None:
+        cert.min_band_margin, cert.band_margin_at = binding
+        cert.restriction_binding = bool(binding[0] < BINDING_MARGIN)
+    pieces = _Pieces.of(curve)
+    speed, dz, grad, hess = _speed(terrain, pieces)
+    seg3d = np.sum(pieces.weights * speed, axis=1)
+    cert.length = float(seg3d.sum())
+    z = terrain(curve.x, curve.y)
+    cert.polyline_length = float(np.sum(np.sqrt(np.diff(curve.x) ** 2 + np.diff(curve.y) ** 2
+                                                + np.diff(z) ** 2)))
+    cert.length_rel_diff = abs(claimed_length - cert.length) / cert.length
+    # The interpolant's own error, estimated from the same rule on every other sample
+    # (the error of a cubic Hermite length falls as h^4: this overestimates it 15-fold).
+    if curve.t.size >= 5:
+        every_other = np.r_[0:curve.t.size - 1:2, curve.t.size - 1]
+        coarse = _Pieces.of(curve.subset(every_other))
+        cert.extra["length_interpolation_error"] = float(abs(
+            np.sum(coarse.weights * _speed(terrain, coarse)[0]) - cert.length) / cert.length)
+    tolerance = max(LENGTH_CHECK_TOL, cert.extra.get("length_interpolation_error", 0.0))
+    if tolerance > RESOLUTION_CAP:
+        first_order = first_order or (
+            f"the path's samples are too sparse to check its length independently "
+            f"(interpolation error {tolerance:.1e} relative, bound {RESOLUTION_CAP:g})")
+    fxx, fxy, fyy = hess
+    gx, gy = grad
+    if legendre_clebsch is None:          # det(g) / |T|_g^3 of the parametric problem
+        det = 1 + gx**2 + gy**2
+        legendre_clebsch = det / speed**3 * np.hypot(pieces.vx, pieces.vy) ** 3
+    cert.legendre_clebsch_min = float(np.min(legendre_clebsch))
+    K = (fxx * fyy - fxy**2) / (1 + gx**2 + gy**2) ** 2
+    step = _conjugate_point((pieces.weights * speed).ravel(), K.ravel())
+    if step is not None:
+        t_gauss = curve.t[:-1, None] + np.diff(curve.t)[:, None] * (_GAUSS[0][None, :] + 1) / 2
+        where = report_at if report_at is not None else np.r_[0.0, np.cumsum(seg3d)]
+        cert.conjugate_point = float(np.interp(t_gauss.ravel()[step], curve.t, where))
+    rough = _rough_piece(terrain, curve, pieces, dz, hess)
+    cert.smooth = not rough
+    cert.ok, cert.message = _verdict(cert, exit_message, first_order, rough, claimed_length,
+                                     s_label, tolerance)
+    if grid_length is not None and cert.ok and cert.length > grid_length * (1 + 1e-9):
+        cert.message += (f"; longer than the grid-graph path ({grid_length:.9g}): a shorter "
+                         f"path exists")
+    return cert
+
+
+def _verdict(cert: Certificate, exit_message: str, first_order: str, rough, claimed: float,
+             s_label: str, tolerance: float) -> tuple[bool, str]:
+    if cert.restriction_binding:
+        return False, (f"the {s_label}-monotone restriction binds at {s_label} = "
+                       f"{cert.band_margin_at:.6g}: the path turns tangent to a level line "
+                       f"of {s_label} (band margin {cert.min_band_margin:.1e}); the optimum "
+                       f"would need {s_label} to reverse there")
+    if exit_message:
+        return False, exit_message
+    if first_order:
+        return False, first_order
+    if rough:
+        return False, rough
+    if claimed < cert.polyline_length * (1 - POLYLINE_SLACK):
+        return False, (f"the solver's length {claimed:.10g} is below the 3D polyline "
+                       f"through its own path points ({cert.polyline_length:.10g}): the "
+                       f"integration stepped over terrain it did not resolve")
+    if cert.length_rel_diff > tolerance:
+        return False, (f"the solver's length {claimed:.10g} disagrees with its independent "
+                       f"recomputation {cert.length:.10g} by {cert.length_rel_diff:.1e} "
+                       f"relative (bound {tolerance:.1e})")
+    if not cert.legendre_clebsch_min > 0:
+        return False, (f"not a minimum: the Legendre-Clebsch condition fails (min H_uu = "
+                       f"{cert.legendre_clebsch_min:.3g})")
+    if cert.conjugate_point is not None:
+        return False, (f"not a minimum: conjugate point at {s_label} = "
+                       f"{cert.conjugate_point:.6g}")
+    return True, (f"converged: length check {cert.length_rel_diff:.1e}, no conjugate point")
+
+
+# ----------------------------------------------------------------------- chart paths
+
+@dataclass
+class ChartCandidate:
+    """What a chart solver found for one winding, in the direction of increasing s.
+
+    ``p`` is the slope dq/ds at the samples, ``lam`` the costate; ``control`` marks the
+    samples where the solver has a control (dH/du is reported there, NaN elsewhere).
+    ``p_left`` is the slope from the left where it differs from ``p`` (collocation mesh
+    points). ``arc`` is the solver's accumulated length at the samples, when it has one: the path
+    is then interpolated in it rather than in s, which stays well conditioned where the
+    path runs nearly tangent to a level line of s. ``extra`` holds further per-sample
+    arrays for the path (increasing s).
+    """
+
+    turn: float
+    s: np.ndarray
+    q: np.ndarray
+    p: np.ndarray
+    lam: np.ndarray
+    length: float
+    terminal_miss: float
+    start_source: str = "straight"
+    integrations: float = 0
+    branch: float = CLOSED_FORM
+    control: np.ndarray | None = None
+    arc: np.ndarray | None = None
+    p_left: np.ndarray | None = None
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass
+class CertifiedPath:
+    """A candidate with its path (start to goal) and its certificate."""
+
+    candidate: ChartCandidate
+    path: Path
+    certificate: Certificate
+    max_abs_dH_du: float
+
+    @property
+    def ok(self) -> bool:
+        return self.certificate.ok
+
+    @property
+    def length(self) -> float:
+        """The solver's length (verified against the certificate's recomputation)."""
+        return self.candidate.length
+
+    def extremal(self) -> Extremal:
+        c, cert = self.candidate, self.certificate
+        return Extremal(c.turn, c.length, float(self.path.costate[0]), cert.ok,
+                        cert.message, round(c.integrations), cert.conjugate_point,
+                        c.start_source)
+
+
+def certify_chart(problem: Problem, cand: ChartCandidate, *, miss_tol: float,
+                  dH_du_tol: float, grid_length: float | None = None,
+                  first_order: str = "", solver_failure: str = "") -> CertifiedPath:
+    """Certify a chart solver's candidate: stationarity and the band from the formulation at
+    the path's own samples, then :func:`certify`. ``first_order`` and ``solver_failure``
+    carry failures the solver already knows of (the quadrature check; IPOPT's status)."""
+    form, chart = problem.formulation, problem.chart
+    cp = chart.params
+    has_control = np.ones(cand.s.shape, bool) if cand.control is None else cand.control
+    world = batch(form.world_point, s=cand.s, q=cand.q, p=cand.p, cp=cp)
+    sc, qc, pc, lc = (a[has_control] for a in (cand.s, cand.q, cand.p, cand.lam))
+    dH = np.full(cand.s.shape, np.nan)
+    dH[has_control] = batch(form.stationarity, s=sc, q=qc, p=pc, lam=lc, cp=cp)["dH_du"]
+    H_uu = batch(form.legendre_clebsch, s=sc, q=qc, p=pc, lam=lc, cp=cp)["H_uu"]
+    A = batch(form.metric, s=sc, q=qc, cp=cp)["A"]
+    margin = 1 - lc**2 / A
+    k = int(np.argmin(margin))
+    max_dH = float(np.nanmax(np.abs(dH))) if np.any(has_control) else math.nan
+    if not first_order:
+        if not cand.terminal_miss <= miss_tol:
+            first_order = f"terminal miss {cand.terminal_miss:.3g} exceeds tolerance " \
+                          f"{miss_tol:.3g}"
+        elif not max_dH <= dH_du_tol:
+            first_order = f"max |dH/du| = {max_dH:.3g} exceeds {dH_du_tol:.3g}"
+    dx, dy = chart.velocity(cand.s, cand.q, cand.p)
+    dxl, dyl = (None, None) if cand.p_left is None else chart.velocity(cand.s, cand.q,
+                                                                       cand.p_left)
+    t = cand.s
+    if cand.arc is not None and np.all(np.diff(cand.arc) > 0):
+        grad = form.terrain.gradient(world["x"], world["y"])
+        speed = np.sqrt(dx**2 + dy**2 + (grad[:, 0] * dx + grad[:, 1] * dy) ** 2)
+        t, dx, dy = cand.arc, dx / speed, dy / speed
+    curve = WorldCurve(t, world["x"], world["y"], dx, dy, dxl, dyl)
+    cert = certify(form.terrain, curve, cand.length, first_order=first_order,
+                   legendre_clebsch=H_uu, report_at=cand.s, grid_length=grid_length,
+                   binding=(float(margin[k]), float(sc[k])), s_label=chart.s_label,
+                   solver_failure=solver_failure)
+    if cert.ok:
+        cert.message = (f"converged: terminal miss {cand.terminal_miss:.2e}, max |dH/du| "
+                        f"{max_dH:.2e}, " + cert.message.removeprefix("converged: "))
+    path = chart_path(problem, cand, world, dH)
+    return CertifiedPath(cand, path, cert, max_dH)
+
+
+def chart_path(problem: Problem, cand: ChartCandidate, world: dict, dH: np.ndarray) -> Path:
+    """The reported path, from start to goal (reversed when the goal has the smaller s)."""
+    order = slice(None, None, -1) if problem.reversed else slice(None)
+    heading = world["u"] + (np.pi if problem.reversed else 0.0)
+    extra = {k: v[order] for k, v in cand.extra.items()}
+    return Path(cand.s[order], cand.q[order], world["x"][order], world["y"][order],
+                world["z"][order], cand.lam[order], wrap_angle(heading)[order], dH[order],
+                extra)
+
+
+def best(certified: list[CertifiedPath]) -> CertifiedPath | None:
+    """The shortest certified path; without one, the shortest first-order path (reported as
+    not converged, with its reason), None when there is no path at all."""
+    if not certified:
+        return None
+    return min(certified, key=lambda c: (not c.ok, c.length if math.isfinite(c.length)
+                                         else math.inf))

@@ -1,0 +1,224 @@
+"""The grid-graph shortest path on elevation samples, and the globally informed start it
+gives every solver.
+
+A lattice of terrain samples with the start and goal on nodes, 16-connected (8 also), edge
+weight the 3D chord, solved by Dijkstra (scipy.sparse.csgraph): about 0.1 s, and never
+caught by a local optimum. Mapped into a chart, it tells the solvers which way round the
+obstacles the shortest path goes (its turn, its initial slope, its whole shape as a
+collocation guess), and whether the chart can represent it at all: a lattice path whose
+independent variable reverses by more than a few lattice steps means the shortest path is
+not monotone in it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import make_lsq_spline
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from .errors import OptionError
+from .problem import Problem
+from .terrain import Terrain
+
+Point = tuple[float, float]
+
+#: Lattice spacing of the informed start: the start-goal distance over this.
+INFORMED_RESOLUTION = 100
+#: Lattice nodes per interval of the least-squares spline that smooths the lattice path.
+SMOOTHING_NODES = 8
+#: Significant digits (decimals for the path) kept of the informed start.
+START_DECIMALS = 9
+#: A lattice path reverses the chart's independent variable when it falls back by more
+#: than this many lattice spacings (single steps of the stencil zigzag by less).
+REVERSAL_STEPS = 3
+
+STENCILS = {
+    8: [(1, 0), (0, 1), (1, 1), (1, -1)],
+    16: [(1, 0), (0, 1), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1)],
+}
+
+
+@dataclass(frozen=True)
+class Grid2D:
+    """A lattice of world points with the start and goal on nodes, inside a box."""
+
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray            # (ny, nx)
+    start: tuple[int, int]   # (j, i)
+    goal: tuple[int, int]
+
+    @classmethod
+    def around(cls, terrain: Terrain, start: Point, goal: Point, spacing: float,
+               box: tuple[float, float, float, float] | None = None) -> Grid2D:
+        """Nodes every ~``spacing`` over ``box`` (default: the start-goal box widened by half
+        its size, inside the domain), spaced so that start and goal are nodes exactly."""
+        if not spacing > 0:
+            raise OptionError(f"grid spacing must be positive, got {spacing}")
+        for point, what in ((start, "start"), (goal, "goal")):
+            terrain.require_inside(*point, what)
+        if box is None:
+            pad = 0.5 * max(abs(goal[0] - start[0]), abs(goal[1] - start[1]), 4 * spacing)
+            box = (min(start[0], goal[0]) - pad, max(start[0], goal[0]) + pad,
+                   min(start[1], goal[1]) - pad, max(start[1], goal[1]) + pad)
+        d = terrain.domain
+        box = (max(box[0], d[0]), min(box[1], d[1]), max(box[2], d[2]), min(box[3], d[3]))
+        axes, index = [], []
+        for a, b, lo, hi in ((start[0], goal[0], box[0], box[1]),
+                             (start[1], goal[1], box[2], box[3])):
+            n = round(abs(b - a) / spacing)
+            h = abs(b - a) / n if n >= 1 else spacing    # nearly equal: one shared node
+            k_lo, k_hi = math.floor((min(a, b) - lo) / h + 1e-9), math.floor(
+                (hi - max(a, b)) / h + 1e-9)
+            axis = min(a, b) + h * np.arange(-k_lo, n + k_hi + 1)
+            axes.append(axis)
+            index.append((int(np.argmin(np.abs(axis - a))), int(np.argmin(np.abs(axis - b)))))
+        xx, yy = np.meshgrid(*axes)
+        z = terrain(xx, yy)
+        return cls(axes[0], axes[1], z, (index[1][0], index[0][0]), (index[1][1], index[0][1]))
+
+    def node(self, j: int, i: int) -> int:
+        return j * self.x.size + i
+
+    def world(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        j, i = np.divmod(nodes, self.x.size)
+        return self.x[i], self.y[j], self.z[j, i]
+
+
+def graph(grid: Grid2D, connectivity: int, blocked: np.ndarray | None = None):
+    if connectivity not in STENCILS:
+        raise OptionError(f"connectivity must be 8 or 16, got {connectivity}")
+    ny, nx = grid.z.shape
+    jj, ii = np.mgrid[0:ny, 0:nx]
+    rows, cols, weights = [], [], []
+    for di, dj in STENCILS[connectivity]:
+        j2, i2 = jj + dj, ii + di
+        ok = (j2 >= 0) & (j2 < ny) & (i2 >= 0) & (i2 < nx)
+        a, b = jj[ok], ii[ok]
+        c, d = j2[ok], i2[ok]
+        w = np.sqrt((grid.x[d] - grid.x[b]) ** 2 + (grid.y[c] - grid.y[a]) ** 2
+                    + (grid.z[c, d] - grid.z[a, b]) ** 2)
+        if blocked is not None:
+            keep = ~(blocked[a, b] | blocked[c, d])
+            a, b, c, d, w = a[keep], b[keep], c[keep], d[keep], w[keep]
+        rows.append(a * nx + b)
+        cols.append(c * nx + d)
+        weights.append(w)
+    r, c, w = (np.concatenate(v) for v in (rows, cols, weights))
+    n = nx * ny
+    return coo_matrix((w, (r, c)), shape=(n, n)).tocsr()
+
+
+
+
+@dataclass(frozen=True)
+class LatticePath:
+    """A shortest path on the lattice: world points, the 3D length of its chords and the
+    lattice size."""
+
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    length: float
+    nodes: int
+    spacing: float
+
+    def surface_length(self, terrain: Terrain) -> float:
+        """The length of the path on the surface that runs straight in the plane between
+        the lattice nodes (z = f along it): a real path, so an upper bound of the shortest
+        one, where the chords' length is not (chords cut under a convex surface)."""
+        nodes, weights = np.polynomial.legendre.leggauss(8)
+        t = (nodes + 1) / 2
+        dx, dy = np.diff(self.x), np.diff(self.y)
+        px = self.x[:-1, None] + dx[:, None] * t[None, :]
+        py = self.y[:-1, None] + dy[:, None] * t[None, :]
+        grad = terrain.gradient(px, py)
+        dz = grad[..., 0] * dx[:, None] + grad[..., 1] * dy[:, None]
+        speed = np.sqrt(dx[:, None] ** 2 + dy[:, None] ** 2 + dz**2)
+        return float(np.sum(speed * weights[None, :] / 2))
+
+
+def shortest_path(terrain: Terrain, start: Point, goal: Point, *, spacing: float,
+                  connectivity: int = 16, box=None) -> LatticePath | None:
+    """Dijkstra on the lattice graph of elevation samples (edge weight the 3D chord); None
+    when the goal cannot be reached."""
+    grid = Grid2D.around(terrain, start, goal, spacing, box)
+    src, dst = grid.node(*grid.start), grid.node(*grid.goal)
+    dist, pred = dijkstra(graph(grid, connectivity), directed=False, indices=src,
+                          return_predecessors=True)
+    if not np.isfinite(dist[dst]):
+        return None
+    nodes = [dst]
+    while nodes[-1] != src:
+        nodes.append(pred[nodes[-1]])
+    x, y, z = grid.world(np.array(nodes[::-1]))
+    return LatticePath(x, y, z, float(dist[dst]), int(grid.z.size), spacing)
+
+
+@dataclass(frozen=True)
+class InformedStart:
+    """The grid-graph shortest path between a problem's points, in its chart.
+
+    ``s`` and ``q`` are a least-squares cubic spline of the lattice path's q(s) (a knot
+    every SMOOTHING_NODES nodes) in increasing s
+    (None when the path reverses s or the lattice has no path); ``slope`` its dq/ds at the
+    first point; ``turn`` its change of q; ``reversal`` '' or where s reverses; ``length``
+    the lattice path's length on the surface (an upper bound of the shortest path's).
+    """
+
+    lattice: LatticePath | None
+    length: float | None = None
+    s: np.ndarray | None = None
+    q: np.ndarray | None = None
+    slope: float = math.nan
+    turn: float = math.nan
+    reversal: str = ""
+
+    @property
+    def usable(self) -> bool:
+        return self.s is not None
+
+
+def informed_start(problem: Problem, resolution: int = INFORMED_RESOLUTION) -> InformedStart:
+    """The grid-graph path between the problem's points at 1/``resolution`` of their
+    distance, mapped to the chart and smoothed."""
+    chart = problem.chart
+    (s0, q0), (s1, q1) = problem.forward
+    first, last = (tuple(float(v) for v in chart.to_world(*p)) for p in problem.forward)
+    spacing = math.dist(first, last) / resolution
+    found = shortest_path(problem.formulation.terrain, first, last, spacing=spacing)
+    if found is None:
+        return InformedStart(None, reversal="the grid graph finds no path")
+    length = found.surface_length(problem.formulation.terrain)
+    s, q = chart.to_chart(found.x, found.y)
+    if chart.period:
+        q = np.unwrap(q)
+        q = q - q[0] + q0
+    s[0], s[-1] = s0, s1
+    fallback = np.maximum.accumulate(s) - s
+    k = int(np.argmax(fallback))
+    if fallback[k] > REVERSAL_STEPS * spacing:
+        top = int(np.argmax(s[: k + 1]))
+        return InformedStart(found, length, reversal=(
+            f"the grid-graph shortest path reverses {chart.s_label}: it falls from "
+            f"{s[top]:.6g} back to {s[k]:.6g} near (x, y) = ({found.x[k]:.6g}, "
+            f"{found.y[k]:.6g}), so the shortest path is not {chart.s_label}-monotone: the "
+            f"{chart.s_label}-monotone restriction binds"))
+    s = np.maximum.accumulate(s)
+    keep = np.r_[True, np.diff(s) > 1e-9 * max(1.0, abs(s1))]
+    s, q = s[keep], q[keep]
+    if s.size < 5:
+        return InformedStart(found, length, reversal="the grid-graph path has too few points")
+    inner = s[SMOOTHING_NODES:-SMOOTHING_NODES:SMOOTHING_NODES]
+    spline = make_lsq_spline(s, q, np.r_[[s[0]] * 4, inner, [s[-1]] * 4], k=3)
+    grid_s = np.linspace(s0, s1, 201)
+    # Rounded so that the start, and so the solvers' results to the last digit, do not
+    # depend on the summation order of the fit (BLAS threads differ between processes).
+    smooth = np.round(spline(grid_s), START_DECIMALS)
+    smooth[0], smooth[-1] = q0, q[-1]
+    slope = float(f"{float(spline.derivative()(s0)):.{START_DECIMALS}g}")
+    return InformedStart(found, length, grid_s, smooth, slope, float(q[-1] - q0))

@@ -1,0 +1,168 @@
+"""The one certification layer: what `converged = True` promises, checked on the cases
+that broke it (issue 12) and on random narrow ridges."""
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from planner.certify import WorldCurve, certify
+from planner.charts import CartesianChart, PolarChart, auto_pole, make_chart
+from planner.collocation import CollocationOptions, collocate
+from planner.geodesic import plan_geodesic
+from planner.problem import Formulation, Problem
+from planner.scenarios import SCENARIOS, scenario_terrain
+from planner.shooting import FastOptions, integrator_for, shoot
+from planner.terrain import from_function
+
+HORSESHOE_ACROSS = ((10.6, -7.98), (-13.25, -6.56))
+HORSESHOE_ACROSS_LENGTH = 23.9117606782        # geodesic, collocation and RK agree
+
+
+def world_problem(terrain, start_xy, goal_xy, chart="polar"):
+    chart = make_chart(chart, auto_pole(start_xy, goal_xy))
+    start = tuple(float(v) for v in chart.to_chart(*start_xy))
+    goal = tuple(float(v) for v in chart.to_chart(*goal_xy))
+    return Problem(Formulation(terrain, chart), start, goal)
+
+
+def polyline(result):
+    p = result.path
+    return float(np.sum(np.sqrt(np.diff(p.x) ** 2 + np.diff(p.y) ** 2 + np.diff(p.z) ** 2)))
+
+
+def test_the_ridge_the_integrator_stepped_over_is_now_seen():
+    problem = world_problem(scenario_terrain("horseshoe"), *HORSESHOE_ACROSS)
+    result = shoot(problem)
+    assert result.converged, result.message
+    assert result.length == pytest.approx(HORSESHOE_ACROSS_LENGTH, abs=1e-9)
+    assert result.length >= polyline(result)
+
+
+def test_a_length_below_its_own_polyline_is_not_converged():
+    # Without the feature-length step bound (feature_scale larger than the domain) CVODES
+    # steps over the ridge from flat ground, and only the polyline check can tell.
+    blind = from_function(lambda x, y: scenario_terrain("horseshoe").function(x, y),
+                          (-40, 40, -40, 40), name="horseshoe_blind", feature_scale=1e3)
+    problem = world_problem(blind, *HORSESHOE_ACROSS)
+    result = shoot(problem, fast=FastOptions(windings=(0,), informed=False),
+                   warm_start=False)
+    straight = result.extremals[0]
+    assert not straight.converged
+    assert "below the 3D polyline" in straight.message
+    assert not (result.converged and result.length < 23.9)
+
+
+def test_a_terrain_with_a_step_is_not_converged():
+    step = from_function(lambda x, y: ca.if_else(x > 10, 50, 0), (-30, 30, -30, 30),
+                         name="step")
+    problem = Problem(Formulation(step, CartesianChart()), (0.0, 0.0), (19.0, 3.5))
+    for result in (shoot(problem), collocate(problem, CollocationOptions(windings=(0,)))):
+        assert not result.converged
+        assert "not smooth" in result.message and "jumps by 50" in result.message
+        assert result.length is None or math.isnan(result.length)
+
+
+def test_a_kink_is_not_smooth_either():
+    roof = from_function(lambda x, y: 3 * ca.fabs(x - 10), (-30, 30, -30, 30), name="roof")
+    problem = Problem(Formulation(roof, CartesianChart()), (0.0, 0.0), (19.0, 3.5))
+    result = shoot(problem, fast=FastOptions(windings=(0,)))
+    assert not result.converged and "kink" in result.message
+
+
+def test_the_certificate_reports_every_figure():
+    problem = world_problem(scenario_terrain("paraboloid"), (3, 4), (-10, 12))
+    result = shoot(problem)
+    info = result.info
+    assert result.converged
+    assert info["length_check_rel_diff"] < 1e-9
+    assert info["polyline_length"] <= result.length
+    assert info["grid_length"] >= result.length              # a real path: an upper bound
+    assert info["start_source"] in ("straight", "clairaut", "grid", "collocation", "scan")
+    data = result.to_dict()
+    assert all("start_source" in e for e in data["extremals"])
+
+
+@pytest.mark.parametrize("name,length", [("haro-1", 43.264229), ("haro-3", 47.459851)])
+def test_collocation_goes_around_the_obstacles(name, length):
+    case = SCENARIOS[name].cases[0]
+    problem = Problem(Formulation(SCENARIOS[name].build(), PolarChart()), case.start_rad,
+                      case.goal_rad)
+    direct = collocate(problem)
+    assert direct.converged, direct.message
+    assert direct.info["conjugate_point"] is None
+    assert direct.length == pytest.approx(length, abs=1e-6)
+    saddles = [e for e in direct.extremals if e.conjugate_point is not None]
+    assert saddles and not any(e.converged for e in saddles)
+    assert direct.length == pytest.approx(shoot(problem).length, rel=1e-9)
+
+
+def test_jacobi_equation_agrees_with_the_family_of_extremals():
+    """The certificate's conjugate point (J'' + K J = 0 along the path alone) against the
+    zero of d theta / d lambda(r_s) of the shooting's variational equations."""
+    case = SCENARIOS["haro-1"].cases[0]
+    problem = Problem(Formulation(SCENARIOS["haro-1"].build(), PolarChart()), case.start_rad,
+                      case.goal_rad)
+    result = shoot(problem)
+    saddle = next(e for e in result.extremals if e.conjugate_point is not None)
+    traj = integrator_for(problem.formulation).run(problem, saddle.lambda0, sensitivity=True)
+    S = traj.dq_dlam0
+    k = int(np.nonzero(np.sign(S[2:]) == -np.sign(S[1]))[0][0]) + 2
+    family = traj.s[k - 1] + (traj.s[k] - traj.s[k - 1]) * S[k - 1] / (S[k - 1] - S[k])
+    assert saddle.conjugate_point == pytest.approx(family, rel=2e-3)
+
+
+def test_certify_rejects_a_claim_shorter_than_the_polyline():
+    terrain = scenario_terrain("paraboloid")
+    t = np.linspace(0, 1, 51)
+    curve = WorldCurve(t, 1 + 4 * t, 2 * t, np.full(t.shape, 4.0), np.full(t.shape, 2.0))
+    honest = certify(terrain, curve, 1.0)
+    assert not honest.ok and "below the 3D polyline" in honest.message
+    exact = certify(terrain, curve, honest.length)
+    assert exact.ok, exact.message
+    assert exact.length >= exact.polyline_length
+
+
+def test_the_reversing_grid_path_is_reported_at_once():
+    case = SCENARIOS["forbidden"].cases[1]
+    problem = Problem(Formulation(SCENARIOS["forbidden"].build(), PolarChart()),
+                      case.start_rad, case.goal_rad)
+    for result in (shoot(problem), collocate(problem)):
+        assert not result.converged
+        assert result.info["restriction_binding"]
+        assert "reverses r" in result.message and "geodesic" in result.message
+        assert result.iterations == 0
+
+
+# (offset, half-width, height) in units of (x + 0.3 y) / 20: half-widths from 1/100 of the
+# 40-wide domain up.
+ridge = st.tuples(st.floats(-0.8, 0.8), st.floats(0.02, 0.1), st.floats(1.0, 20.0))
+
+
+@settings(max_examples=4, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(ridge, min_size=1, max_size=2))
+def test_no_method_claims_less_than_its_own_polyline(ridges):
+    """Sums of steep narrow ridges (widths down to 1/100 of the domain) across flat ground,
+    start and goal on flat ground: whatever each method returns, converged = True never
+    comes with a length below its own output polyline's."""
+    def f(x, y):
+        z = 0
+        for offset, width, height in ridges:
+            z = z + height * ca.exp(-(((x + 0.3 * y) / 20 - offset) / width) ** 2)
+        return z
+    terrain = from_function(f, (-20, 20, -20, 20), name="ridges")
+    start, goal = (-18.0, -2.0), (18.0, 3.0)
+    few = CollocationOptions(intervals=30, windings=(0,), max_iter=150, informed=False)
+    results = [shoot(world_problem(terrain, start, goal), warm_start=False),
+               shoot(world_problem(terrain, start, goal, "cartesian"), warm_start=False),
+               collocate(world_problem(terrain, start, goal), few),
+               collocate(world_problem(terrain, start, goal, "cartesian"), few),
+               plan_geodesic(terrain, start, goal, options=few)]
+    for result in results:
+        if result.converged:
+            assert result.length >= polyline(result) * (1 - 1e-9), result.message
+            assert result.info["length_check_rel_diff"] <= 1e-6
