@@ -413,14 +413,14 @@ class _Solve:
 
     def add(self, found: _Found) -> None:
         """Record an extremal searched for, certified at once when one was found; one that
-        was found already (same turn and initial costate) only adds its cost."""
+        was found already (same turn and initial costate) is not listed twice (its cost
+        counts in the result's total, the extremal keeps the cost of the search that found
+        it first)."""
         if found.traj is not None:
             for known in self.found:
                 if known.traj is not None and known.turn == found.turn and abs(
                         known.traj.lam0 - found.traj.lam0) <= 1e-8 * max(1.0, abs(
                             known.traj.lam0)):
-                    known.integrations += found.integrations
-                    known.certified.candidate.integrations = known.integrations
                     return
             grid = None if self.informed is None else self.informed.length
             found.certified = certify_chart(self.problem, _candidate(self.problem, found,
