@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from .collocation import CollocationOptions, collocate
-from .problem import Problem, wrap_angle
+from .problem import Problem
 from .result import PlanResult
 from .shooting import FastOptions, IntegratorOptions, integrator_for, shoot
 
@@ -23,7 +23,7 @@ def compare(problem: Problem, shooting: PlanResult, collocation: PlanResult) -> 
     if shooting.path is None or collocation.path is None:
         return out
     colloc = collocation.path.extra["collocation_point"] > 0
-    first = shooting.path.costate[-1] if problem.reversed else shooting.path.costate[0]
+    first = problem.first_costate(shooting.path)
     along = integrator_for(problem.formulation).costate_at(
         problem, float(first), collocation.path.s[colloc])
     out.update(length_rel_diff=abs(shooting.length - collocation.length) / shooting.length,
@@ -41,13 +41,8 @@ def cross_check(problem: Problem, *, collocation: CollocationOptions | None = No
     direct = collocate(problem, collocation)
     fast = fast or FastOptions()
     if direct.path is not None and math.isfinite(direct.lambda0):
-        (_, q0), (_, q1) = problem.forward
-        winding = 0
-        if problem.chart.period:
-            winding = round((direct.info["turn"] - float(wrap_angle(q1 - q0))) / (2 * np.pi))
-        costate = direct.path.costate
-        first = float(costate[-1] if problem.reversed else costate[0])
         fast = FastOptions(tol=fast.tol, max_iter=fast.max_iter, scan_points=fast.scan_points,
-                           windings=(winding,), initial_costate=first)
+                           windings=(problem.winding_of(direct.info["turn"]),),
+                           initial_costate=problem.first_costate(direct.path))
     indirect = shoot(problem, integrator=integrator, fast=fast)
     return indirect, direct, compare(problem, indirect, direct)
