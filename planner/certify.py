@@ -485,6 +485,21 @@ def chart_path(problem: Problem, cand: ChartCandidate, world: dict, dH: np.ndarr
                 extra)
 
 
+def pruned(problem: Problem, turn: float, certified: list[CertifiedPath]) -> str:
+    """Why the winding ``turn`` need not be solved, or "": when its length bound
+    (:meth:`Problem.length_bound`) exceeds a length already certified, none of its
+    extremals can be the answer."""
+    lengths = [c.length for c in certified if c.ok]
+    if not lengths:
+        return ""
+    bound = problem.length_bound(turn)
+    if bound <= min(lengths) * (1 + 1e-9):
+        return ""
+    return (f"pruned: every {problem.chart.s_label}-monotone path with this turn is at least "
+            f"{bound:.9g} long (the shortest plane curve with it, lifted by the climb), more "
+            f"than the certified {min(lengths):.9g}")
+
+
 def best(certified: list[CertifiedPath]) -> CertifiedPath | None:
     """The shortest certified path; without one, the shortest first-order path (reported as
     not converged, with its reason), None when there is no path at all."""

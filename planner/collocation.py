@@ -21,17 +21,17 @@ recomputed one.
 from __future__ import annotations
 
 import time
-import weakref
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-from .certify import ChartCandidate, best, certify_chart
+from .certify import CertifiedPath, ChartCandidate, best, certify_chart, pruned
 from .errors import OptionError
 from .lattice import InformedStart, informed_start
 from .problem import Problem, batch
-from .result import Path, PlanResult
+from .result import Extremal, Path, PlanResult
+from .terrain import mapped
 
 SCHEMES = ("legendre", "radau")
 
@@ -155,24 +155,26 @@ class Transcription:
         self.solver = self._build()
 
     def _build(self) -> ca.Function:
-        S, N, d, b = self.formulation.sym, self.N, self.d, self.basis
-        Qm, Qc, P = S.sym("Qm", N + 1), S.sym("Qc", d, N), S.sym("P", d, N)
-        par = S.sym("par", 6 + N)           # s0, s1, cp (2), q_start, q_goal, mesh fractions
+        """The NLP in MX over whole-mesh matrices: L enters once, mapped over the N d
+        collocation points, so the build does not grow with N (unrolled, it took 0.2 s at
+        N = 100 and 0.75 s at N = 400 to build)."""
+        N, d, b = self.N, self.d, self.basis
+        Qm, Qc, P = ca.MX.sym("Qm", N + 1), ca.MX.sym("Qc", d, N), ca.MX.sym("P", d, N)
+        par = ca.MX.sym("par", 6 + N)       # s0, s1, cp (2), q_start, q_goal, mesh fractions
         s0, s1, cp, q_start, q_goal, frac = par[0], par[1], par[2:4], par[4], par[5], par[6:]
         span = s1 - s0
-        edges = ca.vertcat(0, ca.cumsum(frac))
-        L = self.formulation.running_cost
-        J, defects, continuity = 0, [], []
-        for k in range(N):
-            h = span * frac[k]
-            q = ca.vertcat(Qm[k], Qc[:, k])
-            for j in range(1, d + 1):
-                s_kj = s0 + span * (edges[k] + frac[k] * b.tau[j])
-                slope = ca.dot(ca.DM(b.C[:, j]), q)
-                defects.append(h * P[j - 1, k] - slope)
-                J += b.B[j] * h * L(s_kj, Qc[j - 1, k], P[j - 1, k], cp)
-            continuity.append(Qm[k + 1] - ca.dot(ca.DM(b.D), q))
-        g = ca.vertcat(*defects, *continuity, Qm[0] - q_start, Qm[N] - q_goal)
+        h = span * frac.T                                       # (1, N)
+        left = s0 + span * ca.cumsum(ca.vertcat(0, frac[:-1])).T
+        tau = ca.DM(b.tau[1:])                                  # (d, 1)
+        s_c = ca.repmat(left, d, 1) + tau @ h                   # (d, N), like Qc and P
+        points = N * d
+        L = mapped(self.formulation.running_cost, points)(
+            ca.vec(s_c).T, ca.vec(Qc).T, ca.vec(P).T, ca.repmat(cp, 1, points))
+        J = ca.dot(ca.vec(ca.DM(b.B[1:]) @ h), L.T)
+        nodes = ca.vertcat(Qm[:-1].T, Qc)                       # (d + 1, N): q_k0 .. q_kd
+        defects = ca.repmat(h, d, 1) * P - ca.DM(b.C[:, 1:]).T @ nodes
+        continuity = Qm[1:] - (ca.DM(b.D).T @ nodes).T
+        g = ca.vertcat(ca.vec(defects), continuity, Qm[0] - q_start, Qm[N] - q_goal)
         x = ca.vertcat(Qm, ca.vec(Qc), ca.vec(P))
         o = self.options
         opts = {"ipopt.tol": o.tol, "ipopt.max_iter": o.max_iter,
@@ -208,9 +210,6 @@ class _Solution:
     iterations: int
 
 
-_TRANSCRIPTIONS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
 class _Collocator:
     """Solves one problem by collocation: caches transcriptions by N, refines meshes."""
 
@@ -224,10 +223,9 @@ class _Collocator:
         goal, pole and mesh are its parameters)."""
         o = self.options
         key = (intervals, o.degree, o.scheme, o.tol, o.max_iter, o.verbose)
-        cache = _TRANSCRIPTIONS.setdefault(self.problem.formulation, {})
-        if key not in cache:
-            cache[key] = Transcription(self.problem, intervals, o)
-        return cache[key]
+        form = self.problem.formulation
+        return form.terrain.cached(("collocation", form.chart.name, *key),
+                                   lambda: Transcription(self.problem, intervals, o))
 
     def initial_mesh(self, turn: float) -> np.ndarray:
         (s0, q0), (s1, _) = self.problem.forward
@@ -419,13 +417,20 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
             informed = informed_start(problem)
         if informed is not None and informed.lattice is not None and informed.reversal:
             return _stopped(problem, options, informed, time.perf_counter() - t_start)
-        starts += [(turn, "straight", None) for turn in problem.turns(options.windings)]
         if informed is not None and informed.usable:
             turn = problem.turns((problem.winding_of(informed.turn),))[0]
             starts.append((turn, "grid", (informed.s, informed.q)))
-    found = []
+        starts += [(turn, "straight", None) for turn in problem.turns(options.windings)]
+    grid = None if informed is None else informed.length
+    solved: list[_Solved] = []
+    bounded: list[Extremal] = []
     (_, q0), _ = problem.forward
     for turn, source, shape in starts:
+        why = pruned(problem, turn, [c.certified for c in solved])
+        if why:
+            bounded.append(Extremal(turn, float("nan"), float("nan"), False, why,
+                                    start_source="bound"))
+            continue
         edges = job.initial_mesh(turn)
         b = job.nlp(len(edges) - 1).basis
         start = _straight_guess(problem, edges, b, turn) if shape is None else \
@@ -438,10 +443,9 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
                 break
             refinements += 1
             sol = job.solve(refined[0], refined[1], q0 + turn)
-        found.append((turn, source, sol, refinements))
-    elapsed = time.perf_counter() - t_start
-    grid = None if informed is None else informed.length
-    return _assemble(problem, job, found, elapsed, options, dH_du_tol, grid)
+        solved.append(_certified(problem, job, turn, source, sol, refinements, dH_du_tol,
+                                 grid))
+    return _assemble(problem, job, solved, bounded, time.perf_counter() - t_start, options)
 
 
 def _stopped(problem: Problem, options: CollocationOptions, informed: InformedStart,
@@ -462,40 +466,53 @@ def _guess_from_samples(s: np.ndarray, q: np.ndarray, edges: np.ndarray, b: _Bas
     return np.interp(edges, s, q), np.interp(s_c, s, q), np.interp(s_c, s, slope)
 
 
-def _assemble(problem: Problem, job: _Collocator, found, elapsed: float,
-              options: CollocationOptions, dH_du_tol: float,
-              grid_length: float | None) -> PlanResult:
-    certified, solutions = [], {}
-    for turn, source, sol, refinements in found:
-        cand = _candidate(problem, sol, job.nlp(len(sol.edges) - 1).basis, turn, source)
-        length = cand.length
-        quad_err = abs(length - sol.objective) / length
-        failure = ""
-        if quad_err > options.quadrature_tol:
-            failure = (f"the NLP's quadrature disagrees with the recomputed path length by "
-                       f"{quad_err:.2e} relative after {refinements} refinements "
-                       f"(quadrature tunnelling)")
-        checked = certify_chart(problem, cand, miss_tol=1e-9 * max(1.0, abs(turn)),
-                                dH_du_tol=dH_du_tol, grid_length=grid_length,
-                                first_order=failure,
-                                solver_failure="" if sol.success else f"IPOPT: {sol.status}")
-        if checked.ok:
-            checked.certificate.message = (f"converged: IPOPT {sol.status}, quadrature check "
-                                           f"{quad_err:.1e}, " + checked.certificate.message
-                                           .removeprefix("converged: "))
-        certified.append(checked)
-        solutions[id(checked)] = (sol, quad_err, refinements)
-    chosen = best(certified)
-    sol, quad_err, refinements = solutions[id(chosen)]
-    cert, cand = chosen.certificate, chosen.candidate
+@dataclass
+class _Solved:
+    """One start's final NLP solution, its certificate and how it was reached."""
+
+    certified: CertifiedPath
+    solution: _Solution
+    quadrature_rel_error: float
+    refinements: int
+
+
+def _certified(problem: Problem, job: _Collocator, turn: float, source: str, sol: _Solution,
+               refinements: int, dH_du_tol: float, grid_length: float | None) -> _Solved:
+    """A solution certified (:mod:`planner.certify`), the quadrature check first."""
+    cand = _candidate(problem, sol, job.nlp(len(sol.edges) - 1).basis, turn, source)
+    quad_err = abs(cand.length - sol.objective) / cand.length
+    failure = ""
+    if quad_err > job.options.quadrature_tol:
+        failure = (f"the NLP's quadrature disagrees with the recomputed path length by "
+                   f"{quad_err:.2e} relative after {refinements} refinements "
+                   f"(quadrature tunnelling)")
+    checked = certify_chart(problem, cand, miss_tol=1e-9 * max(1.0, abs(turn)),
+                            dH_du_tol=dH_du_tol, grid_length=grid_length, first_order=failure,
+                            solver_failure="" if sol.success else f"IPOPT: {sol.status}")
+    if checked.ok:
+        checked.certificate.message = (f"converged: IPOPT {sol.status}, quadrature check "
+                                       f"{quad_err:.1e}, " + checked.certificate.message
+                                       .removeprefix("converged: "))
+    return _Solved(checked, sol, quad_err, refinements)
+
+
+def _assemble(problem: Problem, job: _Collocator, solved: list[_Solved],
+              bounded: list[Extremal], elapsed: float,
+              options: CollocationOptions) -> PlanResult:
+    """The shortest certified solution; every start reported, pruned ones included."""
+    chosen = best([c.certified for c in solved])
+    record = next(c for c in solved if c.certified is chosen)
+    sol, cert, cand = record.solution, chosen.certificate, chosen.candidate
     return PlanResult(
         "collocation", problem.chart.name, options.scheme, cert.ok, cert.message,
         length=cand.length if cert.ok else float("nan"),
         lambda0=float(chosen.path.costate[0]), max_abs_dH_du=chosen.max_abs_dH_du,
         terminal_miss=cand.terminal_miss, iterations=job.iterations, integrations=0,
-        solve_time_s=elapsed, extremals=[c.extremal() for c in certified], path=chosen.path,
+        solve_time_s=elapsed,
+        extremals=[c.certified.extremal() for c in solved] + bounded, path=chosen.path,
         info={"intervals": len(sol.edges) - 1, "degree": options.degree, "turn": cand.turn,
-              "nlp_objective": sol.objective, "quadrature_rel_error": quad_err,
-              "refinements": refinements, "ipopt_status": sol.status,
+              "nlp_objective": sol.objective,
+              "quadrature_rel_error": record.quadrature_rel_error,
+              "refinements": record.refinements, "ipopt_status": sol.status,
               "start_source": cand.start_source, "candidate_length": cand.length,
               **cert.checks()})

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import time
-import weakref
 from dataclasses import dataclass
 
 import casadi as ca
@@ -68,16 +67,6 @@ def _result(terrain: Terrain, method: str, mode: str, curve: WorldCurve, failure
                       info={**info, "candidate_length": length, **cert.checks()})
 
 
-_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def _cached(terrain: Terrain, key: tuple, build):
-    per_terrain = _CACHE.setdefault(terrain, {})
-    if key not in per_terrain:
-        per_terrain[key] = build()
-    return per_terrain[key]
-
-
 def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max_iter: int,
                   verbose: bool, energy: bool = False):
     """The free-parameter collocation NLP on N intervals, built once per terrain and
@@ -118,7 +107,7 @@ def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max
                             "ipopt.print_level": 5 if verbose else 0, "print_time": verbose,
                             "ipopt.sb": "yes"})
         return solver, speed2, b
-    return _cached(terrain, ("nlp", N, d, scheme, tol, max_iter, verbose, energy), build)
+    return terrain.cached(("geodesic nlp", N, d, scheme, tol, max_iter, verbose, energy), build)
 
 
 def _geodesic_residual(terrain: Terrain, points: int, max_step: float) -> ca.Function:
@@ -157,7 +146,7 @@ def _geodesic_residual(terrain: Terrain, points: int, max_step: float) -> ca.Fun
         S_end = ca.reshape(variational(x0=ca.vertcat(x0, ca.vec(S0)), p=L)["xf"][4:], 4, 2)
         return ca.Function("residual", [phi, L, start, goal],
                            [traj[0:2, -1] - goal, S_end[0:2, :], traj])
-    return _cached(terrain, ("shooting", points, max_step), build)
+    return terrain.cached(("geodesic shooting", points, max_step), build)
 
 
 def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,

@@ -10,6 +10,7 @@ D = A C - B^2, valid while |lambda| < sqrt(A) (see shared/design/math.md).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -244,6 +245,30 @@ class Problem:
             return 0
         (_, q0), (_, q1) = self.forward
         return round((turn - float(wrap_angle(q1 - q0))) / self.chart.period)
+
+    def length_bound(self, turn: float) -> float:
+        """A lower bound of the length of every path from start to goal that is monotone in
+        s and realises ``turn``: the shortest such plane curve, lifted by the climb.
+
+        Polar: the path keeps r >= r_a = min(r_start, r_goal), so its plane projection is
+        at least the taut string around the disk r < r_a with that turn: the chord while
+        |turn| <= alpha = arccos(r_a / r_b) (then the chord itself is r-monotone), else the
+        arc r_a (|turn| - alpha) of the circle r = r_a and its tangent sqrt(r_b^2 - r_a^2)
+        to the farther end. Cartesian: the straight distance. The surface length is at
+        least sqrt(plane^2 + dz^2) (Minkowski's inequality for the integral of (dl, dz)).
+        """
+        (s0, q0), (s1, q1) = self.forward
+        chart, terrain = self.chart, self.formulation.terrain
+        if chart.period:
+            r_a, r_b, angle = min(abs(s0), abs(s1)), max(abs(s0), abs(s1)), abs(turn)
+            alpha = math.acos(r_a / r_b)
+            plane = math.sqrt(max(r_a**2 + r_b**2 - 2 * r_a * r_b * math.cos(angle), 0.0)) \
+                if angle <= alpha else r_a * (angle - alpha) + math.sqrt(r_b**2 - r_a**2)
+        else:
+            plane = math.hypot(s1 - s0, q1 - q0)
+        ends = np.array([chart.to_world(s0, q0), chart.to_world(s1, q1)], float)
+        dz = np.ptp(terrain(ends[:, 0], ends[:, 1]))
+        return math.hypot(plane, float(dz))
 
     def turns(self, windings: tuple[int, ...]) -> list[float]:
         """The change in q to match, per winding: wrapped to (-pi, pi], plus 2 pi k (polar);

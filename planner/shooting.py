@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import math
 import time
-import weakref
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -33,7 +32,7 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import brentq
 
-from .certify import CertifiedPath, ChartCandidate, best, certify_chart
+from .certify import CertifiedPath, ChartCandidate, best, certify_chart, pruned
 from .compiled import CompileError, compiled
 from .errors import OptionError
 from .lattice import InformedStart, informed_start
@@ -291,18 +290,15 @@ class ExtremalIntegrator:
         return Trajectory(lam0, np.array([s0]), np.array([q0]), one, one, False, reason)
 
 
-_INTEGRATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
 def integrator_for(formulation: Formulation,
                    options: IntegratorOptions | None = None) -> ExtremalIntegrator:
-    """The ExtremalIntegrator of a formulation and options, built once and then reused by
-    every solve, sweep and check of that formulation."""
+    """The ExtremalIntegrator of a formulation's terrain and chart with these options, built
+    once and then reused by every solve, sweep and check on that terrain and chart, whatever
+    the pole (a parameter of its integrators)."""
     options = options or IntegratorOptions()
-    per_formulation = _INTEGRATORS.setdefault(formulation, {})
-    if options not in per_formulation:
-        per_formulation[options] = ExtremalIntegrator(formulation, options)
-    return per_formulation[options]
+    return formulation.terrain.cached(
+        ("extremal integrator", formulation.chart.name, options),
+        lambda: ExtremalIntegrator(formulation, options))
 
 
 def _first_line(exc: Exception) -> str:
@@ -489,9 +485,11 @@ def _predictors(problem: Problem, turn: float) -> list[tuple[float, str]]:
 
 
 def _newton(job: _Solve, start: Trajectory, target: float, opts: FastOptions,
-            bracket: tuple[Trajectory, Trajectory] | None = None) -> tuple[Trajectory, str]:
-    """Safeguarded Newton on miss(lambda0) = q(s_end) - target. Returns the last trajectory
-    and '' on success or the reason of failure."""
+            bracket: tuple[Trajectory, Trajectory] | None = None,
+            halvings: int = 12) -> tuple[Trajectory, str]:
+    """Safeguarded Newton on miss(lambda0) = q(s_end) - target, a step that leaves the
+    feasible band halved up to ``halvings`` times. Returns the last trajectory and '' on
+    success or the reason of failure."""
     traj = start
     lo = hi = None
     if bracket is not None:
@@ -518,7 +516,7 @@ def _newton(job: _Solve, start: Trajectory, target: float, opts: FastOptions,
             return traj, "Newton step undefined (zero or non-finite sensitivity)"
         if abs(cand) >= job.band:
             cand = 0.5 * (traj.lam0 + math.copysign(job.band, cand))
-        for _halving in range(12):
+        for _halving in range(halvings):
             trial = job.run(cand)
             if trial.feasible:
                 break
@@ -544,9 +542,12 @@ def _rebracket(lo: Trajectory, hi: Trajectory, t: Trajectory, target: float):
 
 
 def _solve_winding(job: _Solve, turn: float, opts: FastOptions,
-                   guesses: list[tuple[float, str]] | None = None
+                   guesses: list[tuple[float, str]] | None = None, scan: bool = True
                    ) -> tuple[Trajectory | None, str, str]:
-    """The extremal realising ``turn``, or None and why not, and which start found it."""
+    """The extremal realising ``turn``, or None and why not, and which start found it.
+    With ``scan`` False (the winding already has a certified extremal, and only another
+    one from these predictors is sought) the band scan is not the fallback, and a Newton
+    step that leaves the band is halved only three times."""
     (_, q0), _ = job.problem.forward
     target = q0 + turn
     if guesses is None:
@@ -557,10 +558,12 @@ def _solve_winding(job: _Solve, turn: float, opts: FastOptions,
     reasons = []
     if starts:
         first, source = min(starts, key=lambda ts: abs(ts[0].q_end - target))
-        traj, why = _newton(job, first, target, opts)
+        traj, why = _newton(job, first, target, opts, halvings=12 if scan else 3)
         if not why:
             return traj, "", source
         reasons.append(why)
+    if not scan:
+        return None, "; ".join(reasons) or "no predictor is feasible", ""
     # Fallback: brackets from a scan of the band.
     feasible = [t for t in job.scan if t.feasible]
     brackets = [(a, b) for a, b in zip(feasible, feasible[1:], strict=False)
@@ -816,16 +819,14 @@ def _run_fast(job: _Solve, opts: FastOptions, warm_start: bool) -> None:
     if informed is not None and informed.usable:
         _grid_start(job, informed, opts, warm_start)
     for turn in problem.turns(opts.windings):
-        certified = [c.length for c in job.certified if c.ok]
-        bound = _length_bound(problem, turn)
-        if certified and bound > min(certified) * (1 + 1e-9):
-            job.add(_Found(turn, None, (
-                f"pruned: every {problem.chart.s_label}-monotone path with this turn is at "
-                f"least {bound:.9g} long (its planar length), more than the certified "
-                f"{min(certified):.9g}"), 0, "bound"))
+        why = pruned(problem, turn, job.certified)
+        if why:
+            job.add(_Found(turn, None, why, 0, "bound"))
             continue
         before = integ.integrations
-        traj, why, source = _solve_winding(job, turn, opts)
+        known = any(f.turn == turn and f.certified is not None and f.certified.ok
+                    for f in job.found)
+        traj, why, source = _solve_winding(job, turn, opts, scan=not known)
         job.add(_Found(turn, traj, why, integ.integrations - before, source))
     if _needs_second_order_search(job):
         _second_order_search(job, opts)
@@ -835,32 +836,17 @@ def _run_fast(job: _Solve, opts: FastOptions, warm_start: bool) -> None:
         job.info["warm_start"] = "collocation"
 
 
-def _length_bound(problem: Problem, turn: float) -> float:
-    """A lower bound of the length of every path realising ``turn``: its planar length is
-    at least sqrt(ds^2 + (r_min turn)^2) in polar (r >= r_min along an r-monotone path,
-    then the triangle inequality in the (r, r_min theta) plane), at least |ds| otherwise."""
-    (s0, _), (s1, _) = problem.forward
-    if not problem.chart.period:
-        return abs(s1 - s0)
-    return math.hypot(s1 - s0, min(abs(s0), abs(s1)) * turn)
-
-
 def _grid_start(job: _Solve, informed: InformedStart, opts: FastOptions,
                 warm_start: bool) -> None:
-    """The extremal of the grid-graph path's winding: Newton from the costate of its
-    initial slope, or (with ``warm_start``) from the costate of the collocation that starts
-    from the whole grid-graph path, whichever converges first."""
+    """The extremal of the grid-graph path's winding: Newton from the costate of the
+    collocation that starts from the whole grid-graph path (with ``warm_start``), else from
+    the costate of the path's initial slope. The collocation goes first: it costs a few
+    integrations' worth, and the initial slope of a lattice path is often too crude for
+    Newton (the wrong sign on the horseshoe), whose failing steps near the band edge are
+    the most expensive integrations of all."""
     problem = job.problem
     turn = problem.turns((problem.winding_of(informed.turn),))[0]
     target = problem.forward[0][1] + turn
-    before = job.integrator.integrations
-    first = job.run(slope_costate(problem, informed.slope))
-    if first.feasible:
-        traj, why = _newton(job, first, target, opts)
-        if not why:
-            job.add(_Found(turn, traj, "", job.integrator.integrations - before, "grid"))
-            if job.found[-1].certified.ok:
-                return
     if warm_start:
         from .collocation import collocate  # collocation imports this module
 
@@ -872,6 +858,14 @@ def _grid_start(job: _Solve, informed: InformedStart, opts: FastOptions,
             if not why:
                 job.add(_Found(turn, traj, "", job.integrator.integrations - before,
                                "collocation"))
+                if job.found[-1].certified.ok:
+                    return
+    before = job.integrator.integrations
+    first = job.run(slope_costate(problem, informed.slope))
+    if first.feasible:
+        traj, why = _newton(job, first, target, opts)
+        if not why:
+            job.add(_Found(turn, traj, "", job.integrator.integrations - before, "grid"))
 
 
 def _needs_second_order_search(job: _Solve) -> bool:

@@ -34,7 +34,8 @@ class Terrain:
     """A smooth elevation z = f(x, y) on the rectangle ``domain`` = (xmin, xmax, ymin, ymax).
 
     ``function`` is a CasADi Function of two scalars (x, y) returning z; it may be built
-    from SX (analytic terrains) or MX (B-spline terrains) operations.
+    from SX (analytic terrains, and B-spline terrains around a call of the spline) or MX
+    operations.
     """
 
     function: ca.Function
@@ -52,6 +53,20 @@ class Terrain:
             return self.feature_scale
         sides = (self.domain[1] - self.domain[0], self.domain[3] - self.domain[2])
         return FEATURE_FRACTION * min(sides) if np.all(np.isfinite(sides)) else None
+
+    @cached_property
+    def built(self) -> dict:
+        """The integrators and NLPs solvers have built for this terrain, by what they depend
+        on (chart, transcription, options; never the pole or the end points, which are
+        their parameters). Held by the terrain, so that every plan on the same terrain
+        reuses them, and they go when the terrain goes."""
+        return {}
+
+    def cached(self, key: tuple, build: Callable):
+        """``built[key]``, from ``build()`` the first time."""
+        if key not in self.built:
+            self.built[key] = build()
+        return self.built[key]
 
     def __call__(self, x, y) -> np.ndarray:
         """Elevation at arrays of points (broadcast), as a numpy array."""
@@ -245,11 +260,17 @@ def bspline_terrain(fit: BSplineFit, *, name: str = "bspline") -> Terrain:
     xy = ca.MX.sym("xy", 2)
     expr = ca.bspline(xy, ca.DM(fit.c.ravel(order="F")), [list(fit.tx), list(fit.ty)],
                       [fit.degree, fit.degree], 1, {})
-    x, y = ca.MX.sym("x"), ca.MX.sym("y")
     inner = ca.Function("bspline_xy", [xy], [expr])
+    # The surface is an SX function around one call of the spline (a call node, never
+    # inlined): every formula built on it is then SX, evaluated without the MX virtual
+    # machine, and the spline and its derivatives (splines of the differentiated
+    # coefficients) are evaluated by CasADi's compiled de Boor routine. Half the time of
+    # an MX extremal integration on the 161^2 horseshoe.
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    z = inner.call([ca.vertcat(x, y)], False, True)[0]
     domain = (fit.tx[0], fit.tx[-1], fit.ty[0], fit.ty[-1])
     knot_gaps = np.r_[np.diff(np.unique(fit.tx)), np.diff(np.unique(fit.ty))]
-    return Terrain(ca.Function(_identifier(name), [x, y], [inner(ca.vertcat(x, y))]),
+    return Terrain(ca.Function(_identifier(name), [x, y], [z]),
                    tuple(float(v) for v in domain), name, float(np.min(knot_gaps)))
 
 

@@ -166,3 +166,77 @@ def test_no_method_claims_less_than_its_own_polyline(ridges):
         if result.converged:
             assert result.length >= polyline(result) * (1 - 1e-9), result.message
             assert result.info["length_check_rel_diff"] <= 1e-6
+
+
+def _flat_monotone_minimum(r0, r1, turn, nodes):
+    """The shortest r-monotone plane curve from (r0, 0) to (r1, turn), minimised directly
+    over theta at r nodes: the length sum sqrt(dr^2 + r_mid^2 dtheta^2) (the midpoint rule
+    for the integral of sqrt(1 + r^2 theta'^2) dr) is convex in theta; scipy's Newton-CG
+    with its exact gradient and Hessian."""
+    from scipy.optimize import minimize
+    r = np.linspace(r0, r1, nodes)
+    dr, mid = np.diff(r), 0.5 * (r[1:] + r[:-1])
+
+    def parts(inner):
+        step = np.diff(np.r_[0.0, inner, turn])
+        return step, np.sqrt(dr**2 + (mid * step) ** 2)
+
+    def length(inner):
+        return parts(inner)[1].sum()
+
+    def gradient(inner):
+        step, element = parts(inner)
+        g = mid**2 * step / element
+        return g[:-1] - g[1:]
+
+    def hessian_times(inner, v):
+        _, element = parts(inner)
+        w = (mid * dr) ** 2 / element**3          # second derivative of each element
+        dv = np.diff(np.r_[0.0, v, 0.0])
+        wd = w * dv
+        return wd[:-1] - wd[1:]
+
+    out = minimize(length, np.linspace(0, turn, nodes)[1:-1], jac=gradient,
+                   hessp=hessian_times, method="Newton-CG",
+                   options={"xtol": 1e-14, "maxiter": 2000})
+    return out.fun
+
+
+@pytest.mark.parametrize("turn_deg", [30, 80, 200, 400])
+def test_the_winding_bound_is_the_shortest_monotone_plane_curve(turn_deg):
+    flat = from_function(lambda x, y: 0 * x, (-30, 30, -30, 30), name="flat")
+    problem = Problem(Formulation(flat, PolarChart()), (2.0, 0.0), (20.0, 0.0))
+    turn = math.radians(turn_deg)
+    bound = problem.length_bound(turn)
+    coarse, fine = (_flat_monotone_minimum(2.0, 20.0, turn, n) for n in (100, 400))
+    # The bound is the infimum itself (the taut string): every discrete monotone curve is
+    # longer, and refining brings it closer (slowly where the string hugs r = r_min, which
+    # an r grid resolves poorly).
+    assert bound <= fine * (1 + 1e-9) and fine <= coarse * (1 + 1e-12)
+    assert fine - bound <= 0.5 * (coarse - bound) + 1e-9 * bound
+    assert fine <= bound * (1 + 5e-3)
+
+
+def test_no_certified_extremal_is_shorter_than_its_winding_bound():
+    terrain = scenario_terrain("paraboloid")
+    for start, goal in (((1, 0), (21.5, 90)), ((5, 45), (25, 270)), ((1, 180), (21, 180))):
+        problem = Problem(Formulation(terrain, PolarChart()),
+                          (start[0], math.radians(start[1])), (goal[0], math.radians(goal[1])))
+        result = shoot(problem, fast=FastOptions(windings=(-1, 0, 1, 2)))
+        certified = [e for e in result.extremals if e.converged]
+        assert certified
+        for e in certified:
+            assert e.length >= problem.length_bound(e.turn) * (1 - 1e-12)
+
+
+def test_windings_that_cannot_win_are_pruned_and_reported():
+    problem = Problem(Formulation(scenario_terrain("horseshoe"), PolarChart()), (1.0, 0.0),
+                      (21.5, math.radians(45)))
+    for result in (shoot(problem), collocate(problem)):
+        assert result.converged, result.message
+        pruned = [e for e in result.extremals if e.start_source == "bound"]
+        assert {round(math.degrees(e.turn)) for e in pruned} == {-315, 405}
+        for e in pruned:
+            assert e.integrations == 0 and not e.converged and math.isnan(e.length)
+            assert e.message.startswith("pruned:")
+            assert problem.length_bound(e.turn) > result.length

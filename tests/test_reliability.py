@@ -37,8 +37,11 @@ def test_time_limit_ends_as_not_converged():
     sc = SCENARIOS["forbidden"]
     problem = Problem(Formulation(sc.build(), PolarChart()), sc.cases[0].start_rad,
                       sc.cases[0].goal_rad)
-    result = shoot(problem, time_limit=0.3)
+    unlimited = shoot(problem)
+    assert unlimited.converged, unlimited.message
+    result = shoot(problem, time_limit=unlimited.solve_time_s / 10)
     assert not result.converged and "time limit" in result.message
+    assert math.isnan(result.length)
     assert result.solve_time_s < 5
 
 
