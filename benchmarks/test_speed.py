@@ -4,6 +4,7 @@ problem, paper mode against fast mode, collocation against shooting, and the pee
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -78,9 +79,13 @@ def test_peers_at_matched_accuracy(record):
     shoot(problem, extremal_integrator=integ)
     # The mesh geodesic is one homotopy class and has no global start: the peer of the
     # local solve of one winding (the default adds the grid-graph start, timed apart).
-    one_winding = FastOptions(windings=(0,), informed=False)
+    # The value-gradient certificate (about 10 integrations' worth) adds nothing to the
+    # accuracy compared here; its cost is recorded beside.
+    one_winding = FastOptions(windings=(0,), informed=False, value_gradient=False)
     ours_t, ours = _best_time(lambda: shoot(problem, extremal_integrator=integ,
                                             fast=one_winding), 5)
+    certified_t, _ = _best_time(lambda: shoot(problem, extremal_integrator=integ, fast=replace(
+        one_winding, value_gradient=True)), 5)
     informed_t, _ = _best_time(lambda: shoot(problem, extremal_integrator=integ,
                                              fast=FastOptions(windings=(0,))), 5)
     ours_err = abs(ours.length - exact) / exact
@@ -106,6 +111,7 @@ def test_peers_at_matched_accuracy(record):
                                  "mesh_over_planner_time": t_mesh / ours_t,
                                  "grid16_reaches": any(g[2] <= target for g in grid)}
     record("speed_peers", {"planner_time_s": ours_t, "planner_rel_error": ours_err,
+                           "planner_with_value_gradient_check_s": certified_t,
                            "planner_with_grid_start_time_s": informed_t,
                            "mesh": [dict(zip(("spacing", "time_s", "rel_error", "vertices"),
                                              m, strict=True)) for m in mesh],

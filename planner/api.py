@@ -9,6 +9,7 @@ from .problem import Formulation, Problem
 from .result import PlanResult
 from .shooting import FastOptions, IntegratorOptions, PaperOptions, shoot
 from .terrain import Terrain
+from .verification import with_value_gradient
 
 
 def plan(terrain: Terrain, start: tuple[float, float], goal: tuple[float, float], *,
@@ -42,5 +43,5 @@ def plan(terrain: Terrain, start: tuple[float, float], goal: tuple[float, float]
         raise OptionError(f"method must be 'shooting' or 'collocation', got {method!r}")
     problem = Problem(Formulation(terrain, make_chart(formulation, pole)), start, goal)
     if method == "collocation":
-        return collocate(problem, collocation)
+        return with_value_gradient(problem, collocate(problem, collocation))
     return shoot(problem, mode=mode, integrator=integrator, fast=fast, paper=paper)

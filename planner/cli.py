@@ -26,7 +26,7 @@ from .readers import load_terrain
 from .result import PlanResult
 from .search import plan_global
 from .shooting import INTEGRATORS, IntegratorOptions, PaperOptions, shoot
-from .verification import cross_check
+from .verification import cross_check, with_value_gradient
 
 
 class UsageError(PlannerError):
@@ -101,6 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--start", help="R,THETA_DEG")
     w.add_argument("--goal", help="R,THETA_DEG")
     w.add_argument("--lambda", dest="lambdas", help="LO:HI:N initial costates")
+    w.add_argument("--curve", action="store_true",
+                   help="lambda*(r_s) by continuation along --start-ray to --goal")
+    w.add_argument("--start-ray", help="R0:R1:N,THETA_DEG: N starts from r = R0 to R1 at "
+                                       "one angle (degrees), for --curve")
     w.add_argument("--pairs", help="CSV with start_r,start_theta_deg,goal_r,goal_theta_deg")
     w.add_argument("--csv", help="output CSV for --pairs")
     w.add_argument("--method", choices=("shooting", "collocation"), default="shooting")
@@ -170,7 +174,7 @@ def run_plan(args) -> PlanResult:
         result.converged = result.converged and direct.converged
     else:
         if args.method == "collocation":
-            result = collocate(problem, colloc)
+            result = with_value_gradient(problem, collocate(problem, colloc))
         elif args.search == "global":
             result = plan_global(problem, collocation=colloc, integrator=integrator)
         else:
@@ -220,6 +224,8 @@ def run_sweep(args) -> int:
                 os.unlink(tmp)
         print(f"{sum(r['converged'] for r in rows)} of {len(rows)} converged; wrote {args.csv}")
         return 0
+    if args.curve:
+        return _run_curve(args, sweeps)
     if not (args.start and args.goal and args.lambdas):
         raise UsageError("a sensitivity curve needs --start, --goal and --lambda LO:HI:N "
                          "(or give --pairs FILE.csv --csv OUT.csv)")
@@ -233,12 +239,7 @@ def run_sweep(args) -> int:
     problem = Problem(Formulation(terrain, make_chart("polar")), (r0, math.radians(t0)),
                       (r1, math.radians(t1)))
     curve = sweeps.sensitivity_curve(problem, lambdas)
-    text = json.dumps(curve.to_dict(), indent=1)
-    if args.json == "-":
-        sys.stdout.write(text + "\n")
-    elif args.json:
-        _make_parent(Path(args.json))
-        _write_atomic(Path(args.json), text + "\n")
+    _write_json(args.json, curve.to_dict())
     if args.plot:
         from .plotting import plot_sensitivity, save_figure
         _make_parent(Path(args.plot))
@@ -247,6 +248,39 @@ def run_sweep(args) -> int:
         print(f"{int(curve.feasible.sum())} of {lambdas.size} costates feasible; "
               f"{len(curve.roots)} roots")
     return 0
+
+
+def _run_curve(args, sweeps) -> int:
+    """``sweep --curve``: the costate curve lambda*(r_s) as JSON."""
+    if not (args.start_ray and args.goal):
+        raise UsageError("--curve needs --start-ray R0:R1:N,THETA_DEG and --goal R,THETA_DEG")
+    try:
+        span, theta = args.start_ray.split(",")
+        r0, r1, n = span.split(":")
+        starts = [(float(r), math.radians(float(theta)))
+                  for r in np.linspace(float(r0), float(r1), int(n))]
+    except ValueError:
+        raise UsageError(f"--start-ray must be R0:R1:N,THETA_DEG, got {args.start_ray!r}") \
+            from None
+    terrain = load_terrain(args.terrain)
+    r_f, t_f = _pair(args.goal, "--goal")
+    curve = sweeps.costate_curve(terrain, starts, (r_f, math.radians(t_f)))
+    _write_json(args.json, curve.to_dict())
+    if args.json != "-":
+        solved = curve.status.count("solved")
+        print(f"{solved} of {len(starts)} starts on the curve"
+              + (f"; {curve.end}" if curve.end else ""))
+    return 0
+
+
+def _write_json(target: str | None, data: dict) -> None:
+    """A sweep's JSON to stdout (``-``), to a file, or nowhere."""
+    text = json.dumps(data, indent=1) + "\n"
+    if target == "-":
+        sys.stdout.write(text)
+    elif target:
+        _make_parent(Path(target))
+        _write_atomic(Path(target), text)
 
 
 def _write_atomic(path: Path, text: str) -> None:

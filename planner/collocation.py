@@ -29,7 +29,7 @@ import numpy as np
 from .certify import CertifiedPath, ChartCandidate, best, certify_chart, pruned
 from .errors import OptionError
 from .lattice import InformedStart, informed_start
-from .problem import Problem, batch
+from .problem import BINDING_MARGIN, Problem, batch
 from .result import Extremal, Path, PlanResult
 from .terrain import mapped
 
@@ -279,7 +279,12 @@ class _Collocator:
         return nlp_length, (L.reshape(N, -1) * weights).sum(axis=1)
 
     def refine(self, sol: _Solution) -> tuple[np.ndarray, tuple] | None:
-        """Split the intervals whose lengths disagree; None when none do."""
+        """Split the intervals whose lengths disagree; None when none do, or when the
+        solution lies on the band edge (the chart's restriction binds there: refining only
+        makes IPOPT crawl along the edge, 1756 iterations at the fifth refinement of
+        forbidden's straight start, and certification reports the binding anyway)."""
+        if self.binds(sol):
+            return None
         total = float(np.sum(sol.dense_length))
         threshold = self.options.quadrature_tol * total / max(len(sol.nlp_length), 1) ** 0.5
         error = np.abs(sol.dense_length - sol.nlp_length)
@@ -287,6 +292,15 @@ class _Collocator:
         if new_edges is None:
             return None
         return new_edges, self.interpolate(sol, new_edges)
+
+    def binds(self, sol: _Solution) -> bool:
+        """True when the band margin 1 - lambda^2 / A falls below BINDING_MARGIN at a
+        collocation point."""
+        h = np.diff(sol.edges)
+        s_c = sol.edges[:-1, None] + h[:, None] * self.nlp(len(h)).basis.tau[None, 1:]
+        A = batch(self.problem.formulation.metric, s=s_c.ravel(), q=sol.Qc.ravel(),
+                  cp=self.problem.chart.params)["A"]
+        return bool(np.min(1 - sol.lam.ravel() ** 2 / A) < BINDING_MARGIN)
 
     def interpolate(self, sol: _Solution, edges: np.ndarray) -> tuple:
         """Initial guess on a new mesh from the polynomials of a solution."""

@@ -23,9 +23,12 @@ bracket, step halving) and the per-iteration record need to sit between iteratio
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import casadi as ca
@@ -34,7 +37,7 @@ from scipy.optimize import brentq
 
 from .certify import CertifiedPath, ChartCandidate, best, certify_chart, pruned
 from .compiled import CompileError, compiled
-from .errors import OptionError
+from .errors import OptionError, SolverFailure
 from .lattice import InformedStart, informed_start
 from .problem import (
     BAND_EDGE,
@@ -127,6 +130,140 @@ class Trajectory:
         return float(self.q[-1])
 
 
+@contextlib.contextmanager
+def stderr_silenced():
+    """File descriptor 2 sent to the null device: an integration that fails inside the
+    rootfinder (a trial iterate whose path leaves the band) makes CasADi write the inputs
+    of every enclosing Function to stderr, dozens of lines for one recoverable step; the
+    failure itself still reaches Python as an exception or a NaN residual. Process-wide
+    while it lasts (the planner evaluates in one thread)."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
+
+
+class _NewtonResidual(ca.Callback):
+    """G(lambda0, par) -> (miss, states) for ``casadi.rootfinder``, evaluated by the
+    integrator's own functions: the miss q(s_last) - target at the path's tolerance, and
+    (its Jacobian, :class:`_NewtonJacobian`) d miss / d lambda0 from the variational
+    equations at ``sensitivity_tol``, exactly as the safeguarded Newton gets them. par =
+    (s_first, q_first, s_last, target, chart parameters (2), branch); only lambda0 and the
+    miss are differentiable. Every evaluation is recorded (the Newton history) and counted
+    as one integration; an initial costate outside the band is NaN without integrating."""
+
+    def __init__(self, integ: ExtremalIntegrator, steps: int, max_step: float) -> None:
+        ca.Callback.__init__(self)
+        self.integ, self.steps, self.max_step = integ, steps, max_step
+        self.columns = integ.function(False, steps, max_step).size2_out(0)
+        self.records: list[tuple[float, float]] = []
+        self.construct("newton_residual", {"is_diff_in": [True, False],
+                                           "is_diff_out": [True, False]})
+
+    def get_n_in(self) -> int:
+        return 2
+
+    def get_n_out(self) -> int:
+        return 2
+
+    def get_name_in(self, i: int) -> str:
+        return ("lam0", "par")[i]
+
+    def get_name_out(self, i: int) -> str:
+        return ("miss", "states")[i]
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity.dense(7, 1)
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity.dense(4, self.columns)
+
+    def start(self, arg, sensitivity: bool) -> tuple[list[float], list[float]] | None:
+        """(x0, p) of the integrator, or None outside the band."""
+        lam0 = float(arg[0])
+        s0, q0, s1, _, c0, c1, branch = (float(v) for v in np.asarray(arg[1]).ravel())
+        A0 = float(self.integ.formulation.metric(s0, q0, [c0, c1])[0])
+        if not lam0**2 < A0 * (1 - BAND_EDGE):
+            return None
+        return [q0, lam0, 0.0, 0.0] + ([0.0, 1.0] if sensitivity else []), \
+            [s0, s1 - s0, c0, c1, branch]
+
+    def eval(self, arg):
+        target = float(np.asarray(arg[1]).ravel()[3])
+        states = ca.DM.nan(4, self.columns)
+        begin = self.start(arg, False)
+        if begin is not None:
+            self.integ.integrations += 1
+            try:
+                with stderr_silenced():
+                    states = self.integ.function(False, self.steps, self.max_step)(
+                        x0=begin[0], p=begin[1])["xf"]
+            except RuntimeError:
+                pass
+        end = np.asarray(states[:, -1]).ravel()
+        miss = end[0] - target if np.all(np.isfinite(end)) and end[3] <= 0 else math.nan
+        self.records.append((float(arg[0]), miss))
+        return [ca.DM(miss), states]
+
+    def has_jacobian(self) -> bool:
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts) -> ca.Function:
+        self.jacobian_callback = _NewtonJacobian(self, name, inames, onames)
+        return self.jacobian_callback
+
+
+class _NewtonJacobian(ca.Callback):
+    """d miss / d lambda0 of :class:`_NewtonResidual` by the variational pass (the other
+    blocks are structurally zero: par and the states are declared non-differentiable)."""
+
+    def __init__(self, residual: _NewtonResidual, name: str, inames, onames) -> None:
+        ca.Callback.__init__(self)
+        self.residual, self.inames, self.onames = residual, list(inames), list(onames)
+        self.construct(name, {})
+
+    def get_n_in(self) -> int:
+        return 4
+
+    def get_n_out(self) -> int:
+        return 4
+
+    def get_name_in(self, i: int) -> str:
+        return self.inames[i]
+
+    def get_name_out(self, i: int) -> str:
+        return self.onames[i]
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return self.residual.get_sparsity_in(i) if i < 2 else \
+            self.residual.get_sparsity_out(i - 2)
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        rows = (1, 1, 4 * self.residual.columns, 4 * self.residual.columns)[i]
+        return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity(rows, (1, 7, 1, 7)[i])
+
+    def eval(self, arg):
+        slope = math.nan
+        r = self.residual
+        begin = r.start(arg, True)
+        if begin is not None:
+            r.integ.integrations += 1
+            try:
+                with stderr_silenced():
+                    xs = r.integ.function(True, r.steps, r.max_step)(x0=begin[0],
+                                                                     p=begin[1])["xf"]
+                slope = float(xs[4, -1])
+            except RuntimeError:
+                pass
+        return [ca.DM(slope)] + [ca.DM(self.get_sparsity_out(i)) for i in (1, 2, 3)]
+
+
 class ExtremalIntegrator:
     """Integrators of the extremal ODE for one formulation, built once and reused for every
     problem, initial costate, winding and Newton iteration.
@@ -192,7 +329,11 @@ class ExtremalIntegrator:
         ratio = feature / scale
         return 0.0 if ratio >= 1 else 2.0 ** math.floor(math.log2(ratio))
 
-    def _build(self, sensitivity: bool, steps: int, max_step: float) -> ca.Function:
+    def _build(self, sensitivity: bool, steps: int, max_step: float,
+               differentiable: bool = False) -> ca.Function:
+        """The integrator; ``differentiable``: for CasADi's own sensitivities (the
+        rootfinder's), built from the symbolic DAE (never the compiled right-hand side,
+        which has no derivatives) and with the sensitivities outside CVODES' error test."""
         o = self.options
         tau, X, P, ode = self._dae(sensitivity)
         if o.method == "euler":
@@ -214,9 +355,10 @@ class ExtremalIntegrator:
                 round(SAMPLES_PER_FEATURE / max_step) + 1 if max_step > 0 else 0,
                 MAX_OUTPUT_POINTS)))
             opts = o.cvodes_options(sensitivity)
+            opts["fsens_err_con"] = not differentiable
             if max_step > 0:
                 opts["max_step_size"] = max_step
-            if o.jit:
+            if o.jit and not differentiable:
                 S = self.formulation.sym
                 none = S.sym("none", 0)
                 rhs = ca.Function("extremal_ode_sens" if sensitivity else "extremal_ode",
@@ -255,7 +397,15 @@ class ExtremalIntegrator:
                                                                p=p)["xf"].full()
         except RuntimeError as exc:
             return self._infeasible(lam0, s0, q0, f"integration failed: {_first_line(exc)}")
+        return self._trajectory(problem, lam0, xs, sensitivity)
+
+    def _trajectory(self, problem: Problem, lam0: float, xs: np.ndarray,
+                    sensitivity: bool = False) -> Trajectory:
+        """The Trajectory of the states ``xs`` at the output points (after the first)."""
+        (s0, q0), (s1, _) = problem.forward
+        span = s1 - s0
         if self.options.method != "euler":
+            x0 = [q0, lam0, 0.0, 0.0] + ([0.0, 1.0] if sensitivity else [])
             xs = np.hstack([np.array(x0)[:, None], xs])
         tau = np.linspace(0, 1, xs.shape[1])
         traj = Trajectory(lam0, s0 + tau * span, xs[0], xs[1], xs[2], True,
@@ -269,6 +419,85 @@ class ExtremalIntegrator:
                            f"turns tangent to a level line of {problem.chart.s_label}) near "
                            f"{problem.chart.s_label} = {traj.s[max(k - 1, 0)]:.6g}")
         return traj
+
+    def cached(self, key: tuple, build) -> ca.Function:
+        """A Function built from this integrator, once per ``key``."""
+        if key not in self._cache:
+            self._cache[key] = build()
+        return self._cache[key]
+
+    def shooting_residual(self, problem: Problem) -> ca.Function:
+        """G(lambda0, par) -> (miss, states): the terminal miss q(s_last) - target of the
+        extremal from lambda(s_first) = lambda0, and its states at run()'s output points,
+        with par = (s_first, q_first, s_last, target, chart parameters (2), branch), as a
+        symbolic integrator call, differentiable in every input through CasADi's
+        integrator sensitivities, so that the implicit function theorem differentiates the
+        rootfinder's root in start and goal (:func:`parametric_solution`)."""
+        max_step, steps = self._grid(problem)
+        key = ("residual", steps, max_step)
+        if key not in self._cache:
+            integrate = self._build(False, steps, max_step, differentiable=True)
+            lam0, par = ca.MX.sym("lam0"), ca.MX.sym("par", 7)
+            s0, q0, s1, target = par[0], par[1], par[2], par[3]
+            xs = integrate(x0=ca.vertcat(q0, lam0, 0, 0),
+                           p=ca.vertcat(s0, s1 - s0, par[4:7]))["xf"]
+            self._cache[key] = ca.Function("shooting_residual", [lam0, par],
+                                           [xs[0, -1] - target, xs], ["lam0", "par"],
+                                           ["miss", "states"])
+        return self._cache[key]
+
+    def _grid(self, problem: Problem) -> tuple[float, int]:
+        """The largest adaptive step and the fixed step count of ``problem``'s integrator."""
+        steps = self.options.fixed_steps(problem.forward[1][0] - problem.forward[0][0])
+        return self.max_step(problem), steps if self.options.method != "cvodes" else 0
+
+    def newton(self, problem: Problem, tol: float, max_iter: int,
+               differentiable: bool = False) -> ca.Function:
+        """``casadi.rootfinder`` (its "newton" plugin, plain Newton steps without line
+        search as the paper's Newton-Raphson, to |miss| <= ``tol`` in at most ``max_iter``
+        iterations): R(lambda0 guess, par) -> (lambda0*, states at lambda0*). On the
+        :class:`_NewtonResidual` (the integrator's own functions, the recorded history);
+        ``differentiable``: on :meth:`shooting_residual`, for derivatives of the root."""
+        max_step, steps = self._grid(problem)
+        key = ("newton", steps, max_step, tol, max_iter, differentiable)
+        if key not in self._cache:
+            residual = self.shooting_residual(problem) if differentiable else \
+                self.newton_residual(problem)
+            self._cache[key] = ca.rootfinder("shooting_newton", "newton", residual, {
+                "abstol": tol, "max_iter": max_iter, "error_on_fail": False,
+                "line_search": False, "show_eval_warnings": False})
+        return self._cache[key]
+
+    def newton_residual(self, problem: Problem) -> _NewtonResidual:
+        """The :class:`_NewtonResidual` of ``problem``'s integrator, built once."""
+        max_step, steps = self._grid(problem)
+        key = ("newton residual", steps, max_step)
+        if key not in self._cache:
+            self._cache[key] = _NewtonResidual(self, steps, max_step)
+        return self._cache[key]
+
+    def solve_root(self, problem: Problem, lam0: float, target: float, *, tol: float,
+                   max_iter: int, branch: float = CLOSED_FORM
+                   ) -> tuple[Trajectory, list[tuple[float, float]], bool]:
+        """Newton by ``casadi.rootfinder`` from ``lam0`` toward q(s_last) = ``target``: the
+        trajectory at its last iterate, every evaluation's (lambda0, miss), and whether it
+        met ``tol``. An iteration costs a plain integration and a sensitivity pass, as one
+        of :meth:`run` with sensitivities; the path at the root is its auxiliary output."""
+        (s0, q0), (s1, _) = problem.forward
+        solver = self.newton(problem, tol, max_iter)
+        residual = self.newton_residual(problem)
+        residual.records.clear()
+        par = [s0, q0, s1, target, *problem.chart.params, branch]
+        try:
+            root, states = solver(lam0, par)
+        except RuntimeError as exc:
+            return self._infeasible(lam0, s0, q0, f"rootfinder failed: {_first_line(exc)}"), \
+                list(residual.records), False
+        iterates = list(residual.records)
+        traj = self._trajectory(problem, float(root), states.full())
+        ok = bool(solver.stats().get("success")) and traj.feasible and \
+            abs(traj.q_end - target) <= tol
+        return traj, iterates, ok
 
     def costate_at(self, problem: Problem, lam0: float, s: np.ndarray) -> np.ndarray:
         """The costate of the extremal from lambda(s_first) = lam0 at the points ``s``
@@ -313,9 +542,11 @@ class FastOptions:
     """Fast mode: terminal tolerance ``tol`` (radians or units of q), at most ``max_iter``
     Newton iterations per start, ``scan_points`` costates in a band scan, the windings k
     searched (polar), an optional ``initial_costate`` that replaces the predictors (found
-    by ``initial_source``), and ``informed``: also start from the grid-graph shortest path
+    by ``initial_source``), ``informed``: also start from the grid-graph shortest path
     (:mod:`planner.lattice`), whose initial slope predicts the costate of the globally
-    shortest winding."""
+    shortest winding, and ``value_gradient``: report ``value_gradient_check`` on a
+    converged result (the implicit-function derivatives of the length, about 10
+    integrations' worth; docs/method.md)."""
 
     tol: float = 1e-10
     max_iter: int = 40
@@ -324,6 +555,7 @@ class FastOptions:
     initial_costate: float | None = None
     initial_source: str = "collocation"
     informed: bool = True
+    value_gradient: bool = True
 
     def __post_init__(self) -> None:
         if not self.tol > 0:
@@ -396,6 +628,7 @@ class _Solve:
     dH_du_tol: float = 1e-8
     mode: str = "fast"
     informed: InformedStart | None = None
+    value_gradient: bool = True
     iterations: int = 0
     history: list[tuple[float, float]] = field(default_factory=list)
     deadline: float = math.inf
@@ -429,6 +662,22 @@ class _Solve:
         if time.perf_counter() > self.deadline:
             raise _TimeLimit
         return self.integrator.run(self.problem, lam0, branch=branch, sensitivity=sensitivity)
+
+    def root(self, lam0: float, target: float, tol: float, max_iter: int,
+             branch: float = CLOSED_FORM) -> tuple[Trajectory, bool]:
+        """Newton by ``casadi.rootfinder`` (:meth:`ExtremalIntegrator.solve_root`) from
+        ``lam0``, its iterations and last iterate recorded."""
+        if time.perf_counter() > self.deadline:
+            raise _TimeLimit
+        traj, iterates, ok = self.integrator.solve_root(
+            self.problem, lam0, target, tol=tol, max_iter=max_iter, branch=branch)
+        self.iterations += len(iterates)
+        self.info["rootfinder_iterations"] = self.info.get("rootfinder_iterations", 0) + \
+            len(iterates)
+        # History in the mode's own terms: the paper's lambda and its miss, target - q_end.
+        self.history += [(lam, miss) for lam, miss in iterates] if self.mode == "fast" \
+            else [(-branch * lam, -miss) for lam, miss in iterates]
+        return traj, ok
 
     @cached_property
     def band(self) -> float:
@@ -484,24 +733,33 @@ def _predictors(problem: Problem, turn: float) -> list[tuple[float, str]]:
     return out
 
 
+#: |miss| below which, after a tenfold decrease, a Newton iterate counts as inside the
+#: region of quadratic convergence and CasADi's rootfinder polishes the root.
+QUADRATIC_REGION = 1e-3
+
+
 def _newton(job: _Solve, start: Trajectory, target: float, opts: FastOptions,
             bracket: tuple[Trajectory, Trajectory] | None = None,
             halvings: int = 12) -> tuple[Trajectory, str]:
     """Safeguarded Newton on miss(lambda0) = q(s_end) - target, a step that leaves the
-    feasible band halved up to ``halvings`` times. Returns the last trajectory and '' on
-    success or the reason of failure."""
+    feasible band halved up to ``halvings`` times; inside the quadratic region
+    (QUADRATIC_REGION) ``casadi.rootfinder`` takes over from the next iterate, and the
+    safeguarded loop resumes if it fails. Returns the last trajectory and '' on success or
+    the reason of failure."""
     traj = start
     lo = hi = None
     if bracket is not None:
         lo, hi = sorted(bracket, key=lambda t: t.lam0)
     best = math.inf
     stalls = 0
-    for _ in range(opts.max_iter):
+    quadratic = False
+    for k in range(opts.max_iter):
         miss = traj.q_end - target
         job.iterations += 1
         job.history.append((traj.lam0, miss))
         if abs(miss) <= opts.tol:
             return traj, ""
+        quadratic = quadratic or (abs(miss) <= 0.1 * best and abs(miss) < QUADRATIC_REGION)
         stalls = stalls + 1 if abs(miss) > 0.9 * best else 0
         best = min(best, abs(miss))
         if stalls >= 8:
@@ -516,6 +774,12 @@ def _newton(job: _Solve, start: Trajectory, target: float, opts: FastOptions,
             return traj, "Newton step undefined (zero or non-finite sensitivity)"
         if abs(cand) >= job.band:
             cand = 0.5 * (traj.lam0 + math.copysign(job.band, cand))
+        elif quadratic:
+            # Inside the region of quadratic convergence: CasADi's rootfinder finishes.
+            polished, ok = job.root(cand, target, opts.tol, opts.max_iter - k)
+            if ok:
+                return polished, ""
+            quadratic = False
         for _halving in range(halvings):
             trial = job.run(cand)
             if trial.feasible:
@@ -716,26 +980,127 @@ def _paper_search(job: _Solve, branch: float, opts: PaperOptions,
             traj = job.run(-branch * lam, sensitivity=False, branch=branch)
             D = abs(_paper_miss(job.problem, traj)) if traj.feasible else math.inf
             if D < opts.zeta:
-                lam_i = lam
-                for _i in range(opts.N):
-                    t = job.run(-branch * lam_i, sensitivity=True, branch=branch)
-                    if not t.feasible:
-                        break
-                    f = _paper_miss(job.problem, t)
-                    job.iterations += 1
-                    job.history.append((lam_i, f))
-                    if abs(f) < opts.epsilon:
-                        return t, "", outer
-                    df = branch * t.dq_dlam0[-1]       # d f / d lambda_paper
-                    if df == 0 or not math.isfinite(df):
-                        break
-                    lam_i = lam_i - f / df
+                # The inner Newton-Raphson (to epsilon, at most N iterations) is CasADi's
+                # rootfinder, toward the goal angle nearest the bracketed end.
+                target = traj.q_end + _paper_miss(job.problem, traj)
+                t, ok = job.root(-branch * lam, target, opts.epsilon, opts.N, branch)
+                if ok:
+                    return t, "", outer
             lam += opts.Delta
         gamma = float(rng.uniform(0, 1) * opts.delta)
         if restart < opts.max_restarts:
             job.history.append((math.nan, math.nan))
     return None, (f"paper algorithm found no extremal in {opts.max_restarts + 1} runs of "
                   f"M = {opts.M} bracketing steps"), outer
+
+
+# ----------------------------------------------------------------------------- the solution
+
+def parametric_solution(problem: Problem, integ: ExtremalIntegrator, tol: float,
+                        branch: float = CLOSED_FORM) -> ca.Function:
+    """S(start, goal, guess, offset) -> (lam0, length): the rootfinder's solution from the
+    initial costate ``guess``, lambda and the length at the start, for start and goal in
+    chart coordinates (in the problem's order, on the same side in s as the problem's),
+    the goal reached at its angle plus ``offset`` (the winding's multiple of the period,
+    see :func:`winding_offset`). CasADi differentiates it in start and goal by the
+    implicit function theorem (its derivative in ``guess`` is zero). Built once per
+    integrator, orientation, tolerance and branch, with its Jacobian."""
+    residual = integ.shooting_residual(problem)
+
+    def build() -> ca.Function:
+        start, goal = ca.MX.sym("start", 2), ca.MX.sym("goal", 2)
+        guess, offset = ca.MX.sym("guess"), ca.MX.sym("offset")
+        first, last = (goal, start) if problem.reversed else (start, goal)
+        par = ca.vertcat(first[0], first[1], last[0], last[1] + offset, problem.chart.params,
+                         branch)
+        root, states = integ.newton(problem, tol, 50, differentiable=True)(guess, par)
+        lam_start = states[1, -1] if problem.reversed else root
+        return ca.Function("solution", [start, goal, guess, offset],
+                           [lam_start, states[2, -1]], ["start", "goal", "guess", "offset"],
+                           ["lam0", "length"])
+
+    return integ.cached(("solution", residual, problem.reversed, tol, branch), build)
+
+
+def winding_offset(problem: Problem, turn: float) -> float:
+    """What the end angle must exceed the goal's by for the extremal to realise ``turn``
+    (q_first + turn - q_last in increasing s)."""
+    (_, q_first), (_, q_last) = problem.forward
+    return q_first + turn - q_last
+
+
+def solution_function(problem: Problem, winding: int = 0, *,
+                      integrator: IntegratorOptions | None = None,
+                      fast: FastOptions | None = None) -> ca.Function:
+    """The optimal solution of one winding as a differentiable CasADi Function.
+
+    Parameters
+    ----------
+    problem : Problem
+        The base problem; its extremal of ``winding`` is solved first (fast mode, that
+        winding only) and is the rootfinder's starting point.
+    winding : int
+        k in turn = wrapped difference + 2 pi k (0 for charts without a period).
+    integrator, fast : options; defaults when None (``fast.windings`` is replaced).
+
+    Returns
+    -------
+    casadi.Function
+        ``solution(start, goal) -> (lam0, length)``: lambda at the start and the length of
+        the extremal of that winding, start and goal in chart coordinates (polar: r,
+        theta in radians) in the problem's order. It solves q(s_last; lambda0) = goal by
+        ``casadi.rootfinder`` at every call, and its Jacobian comes from the implicit
+        function theorem through CasADi's integrator sensitivities, not from finite
+        differences. With H = L + lambda p, d length / d goal = (H, -lambda) and
+        d length / d start = (-H, lambda) at the two ends (docs/method.md).
+
+    Raises
+    ------
+    SolverFailure
+        When the base problem's extremal of that winding does not converge.
+    """
+    fast = replace(fast or FastOptions(), windings=(winding,), informed=False)
+    result = shoot(problem, integrator=integrator, fast=fast, warm_start=False)
+    if not result.converged:
+        raise SolverFailure(f"no extremal of winding {winding} to continue from: "
+                            f"{result.message}")
+    integ = integrator_for(problem.formulation, integrator)
+    solution = parametric_solution(problem, integ, fast.tol)
+    start, goal = ca.MX.sym("start", 2), ca.MX.sym("goal", 2)
+    return ca.Function("solution", [start, goal],
+                       solution(start, goal, problem.first_costate(result.path),
+                                winding_offset(problem, result.info["turn"])),
+                       ["start", "goal"], ["lam0", "length"])
+
+
+def value_gradient_check(problem: Problem, integ: ExtremalIntegrator, path, turn: float,
+                         tol: float, branch: float = CLOSED_FORM) -> float:
+    """The largest difference between the derivatives of the optimal length with respect
+    to the start and the goal (by the implicit function theorem, :func:`solution_function`)
+    and what the costate and the Hamiltonian at the two ends of ``path`` say they are:
+    d L*/d(s, q) = (H, -lambda) at the last point in increasing s, (-H, lambda) at the
+    first. Relative to max(1, |H|, |lambda|) at the ends."""
+    first_last = [0, -1] if not problem.reversed else [-1, 0]
+    ends = np.array([[path.s[k], path.state[k]] for k in first_last])      # first, last
+    start, goal = (ends[1], ends[0]) if problem.reversed else (ends[0], ends[1])
+    lam_first = float(path.costate[first_last[0]])
+    solution = parametric_solution(problem, integ, tol, branch)
+    jacobian = integ.cached(("jacobian", solution), solution.jacobian)
+    with stderr_silenced():
+        out = jacobian(start=start, goal=goal, guess=lam_first,
+                       offset=winding_offset(problem, turn))
+    d_start = np.asarray(out["jac_length_start"]).ravel()
+    d_goal = np.asarray(out["jac_length_goal"]).ravel()
+    d_first, d_last = (d_goal, d_start) if problem.reversed else (d_start, d_goal)
+    form, cp = problem.formulation, problem.chart.params
+    lam = np.array([path.costate[k] for k in first_last])
+    p = batch(form.control, s=ends[:, 0], q=ends[:, 1], lam=lam, cp=cp, branch=branch)["p_law"]
+    H = batch(form.hamiltonian, s=ends[:, 0], q=ends[:, 1], p=p, lam=lam, cp=cp)["out0"]
+    expected_first = np.array([-H[0], lam[0]])
+    expected_last = np.array([H[1], -lam[1]])
+    scale = max(1.0, *np.abs(H), *np.abs(lam))
+    return float(max(np.max(np.abs(d_first - expected_first)),
+                     np.max(np.abs(d_last - expected_last))) / scale)
 
 
 # ----------------------------------------------------------------------------- entry point
@@ -791,7 +1156,8 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
     elif mode == "paper":
         informed = None
     job = _Solve(problem, integ, scan_points=fast.scan_points, miss_tol=tol,
-                 dH_du_tol=dH_du_tol, mode=mode, informed=informed)
+                 dH_du_tol=dH_du_tol, mode=mode, informed=informed,
+                 value_gradient=fast.value_gradient or mode == "paper")
     t_start = time.perf_counter()
     if time_limit is not None:
         job.deadline = t_start + time_limit
@@ -920,7 +1286,20 @@ def _assemble(job: _Solve, integrations: float, elapsed: float) -> PlanResult:
         if cand.branch != CLOSED_FORM:
             result.info["max_abs_quadratic_residual"] = float(np.max(np.abs(
                 chosen.path.extra["quadratic_residual"])))
+        if cert.ok and job.value_gradient:
+            result.info["value_gradient_check"] = _checked_value_gradient(
+                job, chosen.path, cand.turn, cand.branch)
     return result
+
+
+def _checked_value_gradient(job: _Solve, path, turn: float, branch: float) -> float | None:
+    """:func:`value_gradient_check` of the returned path, None if the rootfinder's
+    integrations fail there."""
+    try:
+        return value_gradient_check(job.problem, job.integrator, path, turn, job.miss_tol,
+                                    branch)
+    except RuntimeError:
+        return None
 
 
 def _candidate(problem: Problem, found: _Found, mode: str) -> ChartCandidate:

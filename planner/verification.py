@@ -1,4 +1,5 @@
-"""Independent checks of results: the shooting and collocation cross-check."""
+"""Independent checks of results: the shooting and collocation cross-check, and the
+value-function check of a collocation's multiplier costates."""
 
 from __future__ import annotations
 
@@ -9,7 +10,13 @@ import numpy as np
 from .collocation import CollocationOptions, collocate
 from .problem import Problem
 from .result import PlanResult
-from .shooting import FastOptions, IntegratorOptions, integrator_for, shoot
+from .shooting import (
+    FastOptions,
+    IntegratorOptions,
+    integrator_for,
+    shoot,
+    value_gradient_check,
+)
 
 
 def compare(problem: Problem, shooting: PlanResult, collocation: PlanResult) -> dict[str, float]:
@@ -33,12 +40,30 @@ def compare(problem: Problem, shooting: PlanResult, collocation: PlanResult) -> 
     return out
 
 
+def with_value_gradient(problem: Problem, result: PlanResult) -> PlanResult:
+    """``result`` (a converged collocation, say) with ``info["value_gradient_check"]``:
+    the derivatives of the optimal length with respect to the start and the goal, by the
+    implicit function theorem through the shooting's rootfinder started from the result's
+    own first costate, against the result's costate and Hamiltonian at its two ends
+    (docs/method.md). None when it did not converge or the rootfinder's integrations
+    fail."""
+    check = None
+    if result.converged and result.path is not None:
+        try:
+            check = value_gradient_check(problem, integrator_for(problem.formulation),
+                                         result.path, result.info["turn"], 1e-10)
+        except RuntimeError:
+            check = None
+    result.info["value_gradient_check"] = check
+    return result
+
+
 def cross_check(problem: Problem, *, collocation: CollocationOptions | None = None,
                 integrator: IntegratorOptions | None = None,
                 fast: FastOptions | None = None) -> tuple[PlanResult, PlanResult, dict]:
     """Collocation first, then shooting warm-started from its costate on its winding
     (von Stryk and Bulirsch 1992); returns (shooting, collocation, comparison)."""
-    direct = collocate(problem, collocation)
+    direct = with_value_gradient(problem, collocate(problem, collocation))
     fast = fast or FastOptions()
     if direct.path is not None and math.isfinite(direct.lambda0):
         fast = FastOptions(tol=fast.tol, max_iter=fast.max_iter, scan_points=fast.scan_points,
