@@ -7,7 +7,6 @@ JSON still says why), 2 for bad input (one line on stderr, nothing written).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import re
@@ -17,16 +16,24 @@ from pathlib import Path
 
 import numpy as np
 
+from . import __version__
 from .charts import auto_pole, make_chart
 from .collocation import SCHEMES, CollocationOptions, collocate
 from .errors import PlannerError
 from .geodesic import plan_geodesic
 from .problem import Formulation, Problem
 from .readers import load_terrain
-from .result import PlanResult
+from .result import PlanResult, json_text
 from .search import plan_global
 from .shooting import INTEGRATORS, IntegratorOptions, PaperOptions, shoot
 from .verification import cross_check, with_value_gradient
+
+EXAMPLES = """examples:
+  planner plan --terrain paraboloid --start 1,0 --goal 21.5,45 --json out.json
+  planner plan --terrain jacksboro --start-xy 3000,3000 --goal-xy 26000,28000
+  planner plan --terrain horseshoe --start 1,0 --goal 21.5,45 --method collocation
+  planner sweep --terrain horseshoe --curve --start-ray 1:11:21,0 --goal 33,180 --json -
+angles on the command line are in degrees; the JSON and the Python API use radians."""
 
 
 class UsageError(PlannerError):
@@ -55,7 +62,9 @@ def _pair(text: str, what: str) -> tuple[float, float]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="planner", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="planner", description=__doc__.splitlines()[0],
+                     epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"planner {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     p = sub.add_parser("plan", help="plan one path")
     p.add_argument("--terrain", required=True,
@@ -169,8 +178,8 @@ def run_plan(args) -> PlanResult:
     if args.method == "both":
         result, direct, comparison = cross_check(problem, collocation=colloc,
                                                  integrator=integrator)
-        text = json.dumps({"shooting": result.to_dict(), "collocation": direct.to_dict(),
-                           "comparison": comparison}, indent=1)
+        text = json_text({"shooting": result.to_dict(), "collocation": direct.to_dict(),
+                          "comparison": comparison})
         result.converged = result.converged and direct.converged
     else:
         if args.method == "collocation":
@@ -188,7 +197,7 @@ def run_plan(args) -> PlanResult:
 
 def _emit(args, result: PlanResult, text: str, terrain) -> None:
     if args.json == "-":
-        sys.stdout.write(text + "\n")
+        _write_stdout(text + "\n")
     elif args.json:
         _write_atomic(Path(args.json), text + "\n")
     if args.plot:
@@ -275,23 +284,78 @@ def _run_curve(args, sweeps) -> int:
 
 def _write_json(target: str | None, data: dict) -> None:
     """A sweep's JSON to stdout (``-``), to a file, or nowhere."""
-    text = json.dumps(data, indent=1) + "\n"
+    text = json_text(data) + "\n"
     if target == "-":
-        sys.stdout.write(text)
+        _write_stdout(text)
     elif target:
         _make_parent(Path(target))
         _write_atomic(Path(target), text)
 
 
+def _write_stdout(text: str) -> None:
+    """``text`` to stdout, a failure (a full disk, a closed pipe) as one UsageError; what
+    could not be written is dropped, so that the interpreter's exit does not fail again."""
+    try:
+        sys.stdout.write(text)
+        sys.stdout.flush()
+    except OSError as exc:
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, sys.stdout.fileno())
+        os.close(null)
+        raise UsageError(f"cannot write to stdout: {exc.strerror}") from None
+
+
+def _check_output(path: Path) -> None:
+    """Before solving: the folder exists (made if needed) and is writable, and the path is
+    not a directory, so that nothing is half-done when the solve ends."""
+    _make_parent(path)
+    try:
+        target = path.resolve() if path.is_symlink() else path
+        if target.is_dir():
+            raise UsageError(f"cannot write {str(path)!r}: it is a directory")
+        if not (target.exists() and not target.is_file()) and \
+                not os.access(target.resolve().parent, os.W_OK):
+            raise UsageError(f"cannot write {str(path)!r}: its folder is not writable")
+    except OSError as exc:
+        raise UsageError(f"cannot write {str(path)!r}: {exc.strerror}") from None
+
+
 def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    """Write ``text`` to ``path`` without ever destroying what is there: a symlink is
+    followed and its target replaced; a character device or a FIFO is written through;
+    a regular file (or a new path) is replaced atomically, keeping an existing file's mode
+    (a new one gets the umask's). Any failure is one UsageError and leaves the path as it
+    was."""
+    try:
+        target = path.resolve() if path.is_symlink() else path
+        if target.exists() and not target.is_file():
+            if target.is_dir():
+                raise UsageError(f"cannot write {str(path)!r}: it is a directory")
+            with open(target, "w") as f:                   # a device or a FIFO
+                f.write(text)
+            return
+        mode = target.stat().st_mode & 0o7777 if target.exists() else _default_mode()
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name[:32]}.",
+                                   suffix=".tmp")
+    except OSError as exc:
+        raise UsageError(f"cannot write {str(path)!r}: {exc.strerror}") from None
     try:
         with os.fdopen(fd, "w") as f:
             f.write(text)
-        os.replace(tmp, path)
+        os.chmod(tmp, mode)
+        os.replace(tmp, target)
+    except OSError as exc:
+        raise UsageError(f"cannot write {str(path)!r}: {exc.strerror}") from None
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def _default_mode() -> int:
+    """The mode a new file gets from the umask (0666 & ~umask)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
 
 
 def _make_parent(path: Path) -> None:
@@ -302,6 +366,11 @@ def _make_parent(path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv:
+        sys.stderr.write(build_parser().format_usage() + "run 'planner -h' for the "
+                         "commands and examples\n")
+        return 2
     try:
         args = build_parser().parse_args(argv)
         if args.command == "plan" and args.plot and not args.plot.lower().endswith(".png"):
@@ -315,7 +384,7 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         for output in (args.json, args.plot):
             if output and output != "-":
-                _make_parent(Path(output))
+                _check_output(Path(output))
         result = run_plan(args)
     except PlannerError as exc:
         print(f"planner: error: {exc}", file=sys.stderr)

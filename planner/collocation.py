@@ -179,7 +179,7 @@ class Transcription:
         o = self.options
         opts = {"ipopt.tol": o.tol, "ipopt.max_iter": o.max_iter,
                 "ipopt.print_level": 5 if o.verbose else 0, "print_time": o.verbose,
-                "ipopt.sb": "yes"}
+                "ipopt.sb": "yes", "show_eval_warnings": False}
         return ca.nlpsol("collocation", "ipopt", {"x": x, "f": J, "g": g, "p": par}, opts)
 
     def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -105,7 +105,7 @@ def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max
                            {"x": w, "f": E if energy else L, "g": ca.vertcat(*g), "p": par},
                            {"ipopt.tol": tol, "ipopt.max_iter": max_iter,
                             "ipopt.print_level": 5 if verbose else 0, "print_time": verbose,
-                            "ipopt.sb": "yes"})
+                            "ipopt.sb": "yes", "show_eval_warnings": False})
         return solver, speed2, b
     return terrain.cached(("geodesic nlp", N, d, scheme, tol, max_iter, verbose, energy), build)
 

@@ -121,7 +121,7 @@ class PlanResult:
         return out
 
     def to_json(self, indent: int | None = 1) -> str:
-        return json.dumps(self.to_dict(), indent=indent, allow_nan=True)
+        return json_text(self.to_dict(), indent)
 
     def __repr__(self) -> str:
         return (f"PlanResult(method={self.method!r}, formulation={self.formulation!r}, "
@@ -141,10 +141,23 @@ def _floats(a) -> list[float | None]:
 
 
 def _jsonable(v):
+    """``v`` with every non-finite number (at any depth) as None, numpy as Python."""
+    if isinstance(v, dict):
+        return {k: _jsonable(w) for k, w in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(w) for w in v]
     if isinstance(v, np.ndarray):
-        return _floats(v)
+        return _jsonable(v.tolist())
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
     if isinstance(v, (np.floating, float)):
         return _float(v)
     if isinstance(v, np.integer):
         return int(v)
     return v
+
+
+def json_text(data, indent: int | None = 1) -> str:
+    """Strict JSON of any result block: NaN and infinities become null, so that every
+    block (results, comparisons, sweeps) parses with any JSON reader."""
+    return json.dumps(_jsonable(data), indent=indent, allow_nan=False)

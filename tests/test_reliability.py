@@ -133,3 +133,71 @@ def test_jit_gives_the_same_extremal_caches_it_and_falls_back_without_a_compiler
     assert not integrator_for(form, missing).jit_active
     assert "no-such-compiler-here" in integrator_for(form, missing).jit_error
     assert fallback.converged and fallback.length == pytest.approx(plain.length, rel=1e-12)
+
+
+def test_every_json_block_is_strict_json(tmp_path):
+    # A terrain of 1e300 (x^2 + y^2) overflows everything: the comparison block of
+    # --method both once carried NaN, which strict JSON readers refuse.
+    f = tmp_path / "huge.py"
+    f.write_text("def f(x, y):\n    return 1e300 * (x**2 + y**2)\n")
+    out = tmp_path / "both.json"
+    run = subprocess.run([sys.executable, "-m", "planner", "plan", "--terrain", f"{f}:f",
+                          "--start", "1,0", "--goal", "5,45", "--method", "both", "--json",
+                          str(out)], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 1, run.stderr
+    text = out.read_text()
+    json.loads(text, parse_constant=lambda c: pytest.fail(f"non-standard JSON constant {c}"))
+    assert "NaN" not in text and "Infinity" not in text
+
+
+def _plan_cli(*extra, stdout=subprocess.PIPE):
+    return subprocess.run([sys.executable, "-m", "planner", "plan", "--terrain", "paraboloid",
+                           "--start", "1,0", "--goal", "21.5,45", *extra], stdout=stdout,
+                          stderr=subprocess.PIPE, text=True, timeout=120)
+
+
+def test_output_never_destroys_what_is_at_the_path(tmp_path):
+    import os
+    import stat
+    import threading
+    real = tmp_path / "real.json"
+    real.write_text("old")
+    os.chmod(real, 0o640)
+    link = tmp_path / "link.json"
+    link.symlink_to(real)
+    assert _plan_cli("--json", str(link)).returncode == 0
+    assert link.is_symlink() and json.loads(real.read_text())["converged"]
+    assert stat.S_IMODE(real.stat().st_mode) == 0o640               # its mode is kept
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_text()))
+    reader.start()
+    assert _plan_cli("--json", str(fifo)).returncode == 0
+    reader.join(timeout=60)
+    assert stat.S_ISFIFO(fifo.stat().st_mode) and json.loads(got[0])["converged"]
+    assert _plan_cli("--json", os.devnull).returncode == 0
+    assert stat.S_ISCHR(os.stat(os.devnull).st_mode)
+    new = tmp_path / "new.json"
+    assert _plan_cli("--json", str(new)).returncode == 0
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(new.stat().st_mode) == 0o666 & ~umask
+
+
+@pytest.mark.parametrize("make_target", [
+    lambda d: str(d),                                   # an existing directory
+    lambda d: str(d / ("a" * 300 + ".json")),           # a name too long for the system
+])
+def test_a_bad_output_path_is_one_line_before_solving(tmp_path, make_target):
+    run = _plan_cli("--json", make_target(tmp_path))
+    assert run.returncode == 2 and run.stderr.count("\n") == 1
+    assert run.stderr.startswith("planner: error: cannot write")
+    assert not list(tmp_path.glob("*.tmp")) and not list(tmp_path.glob(".*.tmp"))
+
+
+def test_a_full_stdout_is_one_line():
+    with open("/dev/full", "w") as full:
+        run = _plan_cli("--json", "-", stdout=full)
+    assert run.returncode == 2
+    assert run.stderr == "planner: error: cannot write to stdout: No space left on device\n"
