@@ -6,12 +6,13 @@ optima. ``plan_global`` starts from several globally informed guesses and certif
 candidate by shooting (first order: terminal miss and dH/du; second order: no conjugate
 point), returning the shortest and reporting every extremal found:
 
-1. fast shooting on every winding and from the grid-graph path's initial slope (its own
-   band scan when the shortest has a conjugate point);
-2. the grid-graph shortest path (:mod:`planner.lattice`), mapped to the chart, as the
-   initial guess of a collocation, then shooting from its costate;
-3. collocations from the straight chart line bent sideways (a sine bump of several
-   amplitudes, both ways), each followed by shooting: other homotopy classes.
+1. the default fast shooting: every winding, and the grid-graph shortest path
+   (:mod:`planner.lattice`) mapped to the chart, through the collocation warm-started
+   from it (its own band scan when the shortest has a conjugate point);
+2. collocations from the straight chart line bent sideways (a sine bump of several
+   amplitudes, both ways), each followed by shooting: other homotopy classes. Each
+   collocation gets at most GLOBAL_IPOPT_ITERATIONS: a bent guess that needs more is
+   crawling along the band edge (forbidden: 19 s of 20 went to two such guesses).
 """
 
 from __future__ import annotations
@@ -25,6 +26,9 @@ from .lattice import informed_start
 from .problem import Problem, wrap_angle
 from .result import Extremal, Path, PlanResult
 from .shooting import FastOptions, IntegratorOptions, shoot
+
+#: IPOPT iterations allowed to each bent-guess collocation of the global search.
+GLOBAL_IPOPT_ITERATIONS = 200
 
 
 def _bent_guesses(problem: Problem, amplitudes: tuple[float, ...]) -> list[Path]:
@@ -50,19 +54,13 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
     state (radians in polar).
     """
     t0 = time.perf_counter()
-    collocation = collocation or CollocationOptions(mesh="steep")
+    collocation = collocation or CollocationOptions(mesh="steep",
+                                                    max_iter=GLOBAL_IPOPT_ITERATIONS)
     informed = informed_start(problem)
-    first = shoot(problem, integrator=integrator, warm_start=False, informed=informed)
+    first = shoot(problem, integrator=integrator, informed=informed)
     found: list[tuple[str, PlanResult]] = [("shooting", first)]
-    guesses = []
-    if informed.usable:
-        nan = np.full(informed.s.shape, np.nan)
-        order = slice(None, None, -1) if problem.reversed else slice(None)
-        guesses.append(("grid-graph guess", "grid",
-                        Path(informed.s[order], informed.q[order], nan, nan, nan, nan, nan,
-                             nan)))
-    guesses += [(f"bent guess {a:+g}", "bent", g) for a, g in
-                zip(amplitudes, _bent_guesses(problem, amplitudes), strict=True)]
+    guesses = [(f"bent guess {a:+g}", "bent", g) for a, g in
+               zip(amplitudes, _bent_guesses(problem, amplitudes), strict=True)]
     iterations, integrations = first.iterations, first.integrations
     binding = [first.message] if first.info.get("restriction_binding") else []
     for label, source, guess in guesses if not binding else []:
@@ -75,7 +73,7 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
         warm = shoot(problem, integrator=integrator, warm_start=False, informed=informed,
                      fast=FastOptions(windings=(problem.winding_of(direct.info["turn"]),),
                                       initial_costate=problem.first_costate(direct.path),
-                                      initial_source=source, informed=False))
+                                      initial_source=source, informed=False, scan=False))
         iterations += warm.iterations
         integrations += warm.integrations
         found.append((f"{label} -> collocation -> shooting", warm))

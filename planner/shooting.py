@@ -544,9 +544,11 @@ class FastOptions:
     searched (polar), an optional ``initial_costate`` that replaces the predictors (found
     by ``initial_source``), ``informed``: also start from the grid-graph shortest path
     (:mod:`planner.lattice`), whose initial slope predicts the costate of the globally
-    shortest winding, and ``value_gradient``: report ``value_gradient_check`` on a
+    shortest winding, ``value_gradient``: report ``value_gradient_check`` on a
     converged result (the implicit-function derivatives of the length, about 10
-    integrations' worth; docs/method.md)."""
+    integrations' worth; docs/method.md), and ``scan``: when a winding's predictors fail,
+    look for brackets in a scan of the band (off: only the predictors, as when another
+    search has already scanned)."""
 
     tol: float = 1e-10
     max_iter: int = 40
@@ -556,6 +558,7 @@ class FastOptions:
     initial_source: str = "collocation"
     informed: bool = True
     value_gradient: bool = True
+    scan: bool = True
 
     def __post_init__(self) -> None:
         if not self.tol > 0:
@@ -1192,7 +1195,7 @@ def _run_fast(job: _Solve, opts: FastOptions, warm_start: bool) -> None:
         before = integ.integrations
         known = any(f.turn == turn and f.certified is not None and f.certified.ok
                     for f in job.found)
-        traj, why, source = _solve_winding(job, turn, opts, scan=not known)
+        traj, why, source = _solve_winding(job, turn, opts, scan=opts.scan and not known)
         job.add(_Found(turn, traj, why, integ.integrations - before, source))
     if _needs_second_order_search(job):
         _second_order_search(job, opts)
