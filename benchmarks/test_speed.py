@@ -140,9 +140,13 @@ def test_scaling_with_bspline_size_and_intervals(record):
         problem = problem_of(spline)
         shoot(problem)                                   # builds the integrators
         build = time.perf_counter() - t0
-        t, r = _best_time(lambda p=problem: shoot(p), 2)
+        # The scaling of the search itself; the value-gradient certificate (forward
+        # sensitivities held to the path's tolerance, which knots slow down) apart.
+        bare = FastOptions(value_gradient=False)
+        t, r = _best_time(lambda p=problem, o=bare: shoot(p, fast=o), 2)
+        checked, _ = _best_time(lambda p=problem: shoot(p), 1)
         bspline.append({"samples": n, "time_s": t, "fit_and_build_s": build,
-                        "converged": r.converged})
+                        "with_value_gradient_check_s": checked, "converged": r.converged})
     colloc = []
     form_problem = problem_of(exact)
     for N in ((25, 50, 100) if QUICK else (25, 50, 100, 200, 400)):

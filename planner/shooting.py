@@ -999,6 +999,12 @@ def _paper_search(job: _Solve, branch: float, opts: PaperOptions,
 
 # ----------------------------------------------------------------------------- the solution
 
+#: Options of the solution Functions: their Jacobians by forward sensitivities. CasADi's
+#: default here is reverse mode, an adjoint CVODES pass whose error on forbidden reached
+#: 1e-6 in dL*/dr_s (a value-gradient check of 1.2e-7, against 3e-10 forward).
+FORWARD_DERIVATIVES = {"ad_weight": 0, "jac_penalty": -1}
+
+
 def parametric_solution(problem: Problem, integ: ExtremalIntegrator, tol: float,
                         branch: float = CLOSED_FORM) -> ca.Function:
     """S(start, goal, guess, offset) -> (lam0, length): the rootfinder's solution from the
@@ -1020,7 +1026,7 @@ def parametric_solution(problem: Problem, integ: ExtremalIntegrator, tol: float,
         lam_start = states[1, -1] if problem.reversed else root
         return ca.Function("solution", [start, goal, guess, offset],
                            [lam_start, states[2, -1]], ["start", "goal", "guess", "offset"],
-                           ["lam0", "length"])
+                           ["lam0", "length"], FORWARD_DERIVATIVES)
 
     return integ.cached(("solution", residual, problem.reversed, tol, branch), build)
 
@@ -1073,7 +1079,7 @@ def solution_function(problem: Problem, winding: int = 0, *,
     return ca.Function("solution", [start, goal],
                        solution(start, goal, problem.first_costate(result.path),
                                 winding_offset(problem, result.info["turn"])),
-                       ["start", "goal"], ["lam0", "length"])
+                       ["start", "goal"], ["lam0", "length"], FORWARD_DERIVATIVES)
 
 
 def value_gradient_check(problem: Problem, integ: ExtremalIntegrator, path, turn: float,

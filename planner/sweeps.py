@@ -316,7 +316,7 @@ def costate_curve(terrain, starts: Iterable[tuple[float, float]], goal: tuple[fl
     lam_sym = solution(start_sym, goal_sym, guess_sym, offset)[0]
     # d lambda*/d r_s alone: one forward direction through the rootfinder (the IFT).
     slope_of = ca.Function("dlambda_dr_s", [start_sym, goal_sym, guess_sym],
-                           [ca.jacobian(lam_sym, start_sym)[0]])
+                           [ca.jtimes(lam_sym, start_sym, ca.DM([1, 0]))])
     lam = float(result.lambda0)
     span = abs(r[-1] - r[0])
     step = span / (n - 1)

@@ -64,16 +64,29 @@ def test_the_implicit_derivative_matches_independent_solves():
 
 @pytest.mark.parametrize("name, start, goal, bar", [
     ("paraboloid", (1, 0), (21.5, 90), 1e-8), ("horseshoe", (1, 0), (21.5, 45), 1e-8),
-    ("haro-1", (5, 0), (45, 0), 1e-8),
-    # The 100-high mobility walls: d L*/d r_s differs from -H(r_s) by 1e-6 (1.2e-7
-    # relative) while the other three derivatives agree to 1e-8; the 1e-8 bar is
-    # not met here yet.
-    ("forbidden", (5, 45), (31, 100), 2e-7)])
+    ("haro-1", (5, 0), (45, 0), 1e-8), ("haro-3", (5, 0), (45, 0), 1e-8),
+    # Next to 100-high mobility walls; with reverse-mode (adjoint) derivatives this was
+    # 1.2e-7 (shooting.FORWARD_DERIVATIVES).
+    ("forbidden", (5, 45), (31, 100), 1e-8)])
 def test_every_shooting_result_reports_its_value_gradient_check(name, start, goal, bar):
     result = shoot(_problem(scenario_terrain(name), start, goal))
     assert result.converged, result.message
     assert result.info["value_gradient_check"] <= bar
     assert result.info["rootfinder_iterations"] >= 1
+
+
+@pytest.mark.parametrize("start, goal, counts", [
+    ((1, 0), (21.5, 45), (95, 3)), ((1, 0), (21.5, 90), (220, 3)),
+    ((1, 180), (21, 180), (1, 1)), ((5, 45), (25, 270), (669, 3))])
+def test_paper_mode_counts_on_the_figures_are_those_of_the_hand_written_newton(
+        start, goal, counts):
+    # (bracketing steps, Newton iterations) of figures 12, 13, 14 and 16 as the
+    # hand-written Newton-Raphson recorded them before the rootfinder replaced it.
+    result = shoot(_problem(paraboloid(), start, goal), mode="paper")
+    assert result.converged, result.message
+    outer, newton = counts
+    assert (result.info["outer_iterations"], result.info["newton_iterations"]) == counts
+    assert result.integrations == outer + 2 * newton
 
 
 def test_paper_mode_newton_is_the_rootfinder():
