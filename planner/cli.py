@@ -157,6 +157,8 @@ def _geodesic(args, terrain):
 
 
 def run_plan(args) -> PlanResult:
+    if not args.mobility_height >= 0:
+        raise UsageError(f"--mobility-height must be >= 0, got {args.mobility_height:g}")
     terrain = load_terrain(args.terrain, knot_spacing=args.knot_spacing,
                            mobility_height=args.mobility_height)
     if args.formulation == "geodesic":

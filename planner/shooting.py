@@ -55,6 +55,8 @@ INTEGRATORS = ("cvodes", "rk", "euler")
 #: Output samples of an adaptive integration per feature length of the terrain, and at most.
 SAMPLES_PER_FEATURE = 4
 MAX_OUTPUT_POINTS = 4097
+#: The most fixed steps (rk, euler) one integration may take.
+MAX_FIXED_STEPS = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -96,6 +98,8 @@ class IntegratorOptions:
             raise OptionError("integrator tolerances must be positive")
         if self.steps < 1 or self.points < 2 or self.max_num_steps < 1:
             raise OptionError("steps >= 1, points >= 2 and max_num_steps >= 1 are required")
+        if self.steps > MAX_FIXED_STEPS:
+            raise OptionError(f"steps must be at most {MAX_FIXED_STEPS}, got {self.steps}")
         if self.step is not None and not self.step > 0:
             raise OptionError(f"step must be positive, got {self.step}")
 
@@ -109,7 +113,13 @@ class IntegratorOptions:
         return opts
 
     def fixed_steps(self, span: float) -> int:
-        return max(1, math.ceil(span / self.step - 1e-9)) if self.step else self.steps
+        """The fixed steps over ``span``; OptionError beyond MAX_FIXED_STEPS (a step of
+        1e-9 over the paraboloid's 20.5 asked for 153 GiB)."""
+        steps = max(1, math.ceil(span / self.step - 1e-9)) if self.step else self.steps
+        if steps > MAX_FIXED_STEPS:
+            raise OptionError(f"step {self.step:g} needs {steps} fixed steps over a span of "
+                              f"{span:g}; at most {MAX_FIXED_STEPS} are allowed")
+        return steps
 
 
 @dataclass
@@ -589,6 +599,8 @@ class PaperOptions:
             raise OptionError("M >= 1, N >= 1 and max_restarts >= 0 are required")
         if self.root not in ("table", "upper", "lower", "both"):
             raise OptionError(f"root must be table, upper, lower or both, got {self.root!r}")
+        if self.seed < 0:
+            raise OptionError(f"seed must be a non-negative integer, got {self.seed}")
 
 
 #: Default tolerance of the independent check of stationarity along a returned path.

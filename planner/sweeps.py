@@ -226,8 +226,14 @@ def read_pairs(path: str | FilePath, terrain: str, method: str = "shooting") -> 
             missing = set(PAIR_COLUMNS) - set(reader.fieldnames or ())
             if missing:
                 raise OptionError(f"{path}: missing columns {sorted(missing)}")
-            return [Task(terrain, *(float(row[c]) for c in PAIR_COLUMNS), method=method)
-                    for row in reader]
+            tasks = []
+            for line, row in enumerate(reader, start=2):
+                if any(row[c] in (None, "") for c in PAIR_COLUMNS):
+                    raise OptionError(f"{path}, line {line}: a row needs the four values "
+                                      f"{', '.join(PAIR_COLUMNS)}")
+                tasks.append(Task(terrain, *(float(row[c]) for c in PAIR_COLUMNS),
+                                  method=method))
+            return tasks
     except (OSError, ValueError, csv.Error) as exc:
         raise OptionError(f"{path}: cannot read the pairs ({exc})") from None
 
@@ -238,10 +244,6 @@ def write_rows(path: str | FilePath, rows: list[dict]) -> None:
         writer.writeheader()
         writer.writerows(rows)
 
-
-
-#: Status of a point of a costate curve.
-CURVE_STATUS = ("solved", "fold", "binding", "unreached")
 
 
 @dataclass

@@ -84,6 +84,14 @@ def test_python_function_terrain(tmp_path):
       "--goal-xy", "3,4"], "same point"),
     (["--terrain", "paraboloid", "--formulation", "geodesic", "--start-xy", "3,4",
       "--goal-xy", "300,4"], "outside"),
+    # A step that would need 2e10 fixed steps (153 GiB), a negative seed, a negative
+    # mobility height: one line each, not a traceback or a silent acceptance.
+    (["--terrain", "paraboloid", "--start", "1,0", "--goal", "21.5,45", "--integrator",
+      "rk", "--step", "1e-9"], "fixed steps"),
+    (["--terrain", "paraboloid", "--start", "1,0", "--goal", "21.5,45", "--mode", "paper",
+      "--seed", "-5"], "seed"),
+    (["--terrain", "paraboloid", "--start", "1,0", "--goal", "21.5,45",
+      "--mobility-height", "-3"], "mobility-height"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
     out = tmp_path / "never.json"

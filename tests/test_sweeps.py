@@ -103,3 +103,13 @@ def test_sweep_cli_contract(tmp_path, capsys):
     assert lines[0].startswith("start_r,start_theta_deg,goal_r,goal_theta_deg,length,")
     assert {"converged", "iterations", "solve_time_s", "message"} <= set(lines[0].split(","))
     assert len(lines) == 3 and lines[1].startswith("1.0,0.0,21.5,45.0,462.05891906")
+
+
+def test_a_short_pairs_row_is_one_line(tmp_path, capsys):
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text("start_r,start_theta_deg,goal_r,goal_theta_deg\n1,0,21.5,45\n1,0,21.5\n")
+    assert main(["sweep", "--terrain", "paraboloid", "--pairs", str(pairs), "--csv",
+                 str(tmp_path / "out.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "line 3: a row needs the four values" in err
+    assert not (tmp_path / "out.csv").exists()
