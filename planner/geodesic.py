@@ -403,8 +403,12 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     heading = math.atan2(y[1] - y[0], x[1] - x[0])
     indirect = shoot_geodesic(terrain, start, goal, heading=heading, length=guess_length,
                               grid_length=grid_length)
-    split = {"collocation_iterations": direct.iterations, "collocation_s": direct.solve_time_s,
-             "shooting_iterations": indirect.iterations, "shooting_s": indirect.solve_time_s}
+    # Timings sit under one key ("timings"), which with solve_time_s is all that differs
+    # between two runs of the same input.
+    split = {"collocation_iterations": direct.iterations,
+             "shooting_iterations": indirect.iterations,
+             "timings": {"collocation_s": direct.solve_time_s,
+                         "shooting_s": indirect.solve_time_s}}
     both = (direct.iterations + indirect.iterations, direct.solve_time_s + indirect.solve_time_s)
     if indirect.converged:
         indirect.info.update(split, collocation_length=guess_length,

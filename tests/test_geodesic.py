@@ -32,8 +32,8 @@ def test_geodesic_reproduces_the_polar_result_where_r_monotone(case):
     # Newton with the variational equations' Jacobian: every step gains a factor > 10.
     misses = [miss for _, miss in result.history]
     assert result.iterations == len(misses) + result.info["collocation_iterations"]
-    assert result.solve_time_s == pytest.approx(result.info["collocation_s"]
-                                                + result.info["shooting_s"])
+    assert result.solve_time_s == pytest.approx(result.info["timings"]["collocation_s"]
+                                                + result.info["timings"]["shooting_s"])
     assert len(misses) <= 6 and all(b < 0.1 * a for a, b in zip(misses, misses[1:], strict=False))
 
 

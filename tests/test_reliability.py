@@ -23,13 +23,17 @@ def _run(*args):
     out = subprocess.run([sys.executable, "-m", "planner.cli", "plan", *args, "--json", "-"],
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     data = json.loads(out.stdout)
-    data.pop("solve_time_s")
+    data.pop("solve_time_s")              # the documented run-dependent keys
+    data.pop("timings", None)
     return data
 
 
-@pytest.mark.parametrize("extra", [[], ["--mode", "paper", "--seed", "3"]])
-def test_same_input_gives_identical_json_across_processes(extra):
-    args = ["--terrain", "horseshoe", "--start", "1,0", "--goal", "21.5,90", *extra]
+@pytest.mark.parametrize("args", [
+    ["--start", "1,0", "--goal", "21.5,90"],
+    ["--start", "1,0", "--goal", "21.5,90", "--mode", "paper", "--seed", "3"],
+    ["--formulation", "geodesic", "--start-xy", "1,0", "--goal-xy", "15.2,15.2"]])
+def test_same_input_gives_identical_json_across_processes(args):
+    args = ["--terrain", "horseshoe", *args]
     assert _run(*args) == _run(*args)
 
 
