@@ -149,7 +149,7 @@ class Certificate:
 
 def domain_exit(terrain: Terrain, x: np.ndarray, y: np.ndarray) -> str:
     """'' when every point is inside the terrain's domain, else where the path leaves it."""
-    inside = terrain.contains(x, y, tol=1e-9)
+    inside = terrain.contains(x, y, tol=terrain.edge_tolerance)
     if np.all(inside):
         return ""
     k = int(np.argmin(inside))

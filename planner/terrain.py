@@ -110,11 +110,17 @@ class Terrain:
         x, y = np.asarray(x, float), np.asarray(y, float)
         return (x >= xmin - tol) & (x <= xmax + tol) & (y >= ymin - tol) & (y <= ymax + tol)
 
+    @property
+    def edge_tolerance(self) -> float:
+        """How far outside the domain a point still counts as on its edge (rounding):
+        1e-9 of the domain's largest coordinate, for the end points and for paths alike."""
+        return 1e-9 * _scale(self.domain)
+
     def require_inside(self, x: float, y: float, what: str) -> None:
-        """Raise DomainError unless the point is inside the domain."""
-        if not bool(self.contains(x, y, tol=1e-9 * _scale(self.domain))):
+        """Raise DomainError unless the point is inside the domain (to ``edge_tolerance``)."""
+        if not bool(self.contains(x, y, tol=self.edge_tolerance)):
             raise DomainError(
-                f"{what} ({x:.6g}, {y:.6g}) is outside the terrain domain "
+                f"{what} ({x:.12g}, {y:.12g}) is outside the terrain domain "
                 f"x in [{self.domain[0]:g}, {self.domain[1]:g}], "
                 f"y in [{self.domain[2]:g}, {self.domain[3]:g}]"
             )

@@ -205,3 +205,15 @@ def test_a_full_stdout_is_one_line():
         run = _plan_cli("--json", "-", stdout=full)
     assert run.returncode == 2
     assert run.stderr == "planner: error: cannot write to stdout: No space left on device\n"
+
+
+def test_domain_edges_are_exact():
+    # 1e-7 outside: refused, and the message shows the digits that put it outside;
+    # 1e-8 outside (within rounding of the edge): accepted, and its path is not then
+    # called a domain exit (both checks use Terrain.edge_tolerance).
+    from planner.charts import CartesianChart
+    form = Formulation(paraboloid(), CartesianChart())
+    with pytest.raises(DomainError, match=r"\(60\.0000001, 0\) is outside"):
+        Problem(form, (0.0, 1.0), (60.0000001, 0.0))
+    result = shoot(Problem(form, (0.0, 1.0), (60.00000001, 0.0)))
+    assert result.converged, result.message
