@@ -203,6 +203,9 @@ def _python_terrain(file: str, func: str) -> Terrain:
     module = importlib.util.module_from_spec(module_spec)
     try:
         module_spec.loader.exec_module(module)
+    except SystemExit as exc:  # sys.exit in the module must not end the planner
+        raise TerrainError(f"cannot import {file!r}: it calls sys.exit({exc.code!r})") \
+            from None
     except Exception as exc:  # the user's module may fail in any way
         raise TerrainError(f"cannot import {file!r}: {type(exc).__name__}: {exc}") from None
     f = getattr(module, func, None)

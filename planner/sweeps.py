@@ -199,6 +199,7 @@ def run_tasks(tasks: list[Task], *, workers: int = 1, scheduler: str | None = No
         return client.gather(futures)
     if workers < 1:
         raise OptionError(f"workers must be >= 1, got {workers}")
+    workers = min(workers, max(len(tasks), 1))         # never more processes than tasks
     if workers == 1:
         return [solve_task(t) for t in _bar(tasks, progress)]
     from concurrent.futures import ProcessPoolExecutor
@@ -221,7 +222,7 @@ OUT_COLUMNS = (*PAIR_COLUMNS, "length", "lambda0", "converged", "iterations", "i
 def read_pairs(path: str | FilePath, terrain: str, method: str = "shooting") -> list[Task]:
     """Tasks from a CSV with columns start_r,start_theta_deg,goal_r,goal_theta_deg."""
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8-sig") as f:      # a BOM is accepted
             reader = csv.DictReader(f)
             missing = set(PAIR_COLUMNS) - set(reader.fieldnames or ())
             if missing:

@@ -217,3 +217,11 @@ def test_domain_edges_are_exact():
         Problem(form, (0.0, 1.0), (60.0000001, 0.0))
     result = shoot(Problem(form, (0.0, 1.0), (60.00000001, 0.0)))
     assert result.converged, result.message
+
+
+def test_sys_exit_in_a_terrain_module_is_an_error(tmp_path):
+    from planner.readers import load_terrain
+    module = tmp_path / "quits.py"
+    module.write_text("import sys\nsys.exit(3)\n\ndef f(x, y):\n    return x\n")
+    with pytest.raises(TerrainError, match=r"calls sys\.exit\(3\)"):
+        load_terrain(f"{module}:f")

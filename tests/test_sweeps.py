@@ -113,3 +113,14 @@ def test_a_short_pairs_row_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "line 3: a row needs the four values" in err
     assert not (tmp_path / "out.csv").exists()
+
+
+def test_pairs_with_a_bom_and_more_workers_than_tasks(tmp_path, capsys):
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_bytes(b"\xef\xbb\xbfstart_r,start_theta_deg,goal_r,goal_theta_deg\n"
+                      b"1,0,21.5,45\n")
+    out = tmp_path / "out.csv"
+    # 50 workers for one task: capped at one process (no pool is even started).
+    assert main(["sweep", "--terrain", "paraboloid", "--pairs", str(pairs), "--csv", str(out),
+                 "--workers", "50"]) == 0
+    assert out.read_text().splitlines()[1].startswith("1.0,0.0,21.5,45.0,462.05891906")
