@@ -315,9 +315,7 @@ class ExtremalIntegrator:
         at most ``max_step`` in tau (0: unbounded)."""
         cvodes = self.options.method == "cvodes"
         key = (sensitivity, 0 if cvodes else steps, max_step if cvodes else 0.0)
-        if key not in self._cache:
-            self._cache[key] = self._build(sensitivity, steps, max_step)
-        return self._cache[key]
+        return self.cached(key, lambda: self._build(sensitivity, steps, max_step))
 
     def max_step(self, problem: Problem) -> float:
         """The largest adaptive step in tau: the terrain's feature length over the larger of
@@ -389,8 +387,7 @@ class ExtremalIntegrator:
         says ``feasible = False`` and why."""
         (s0, q0), (s1, _) = problem.forward
         span = s1 - s0
-        steps = self.options.fixed_steps(span)
-        max_step = self.max_step(problem)
+        max_step, steps = self._grid(problem)
         A0 = float(self.formulation.metric(s0, q0, problem.chart.params)[0])
         if not (lam0**2 < A0 * (1 - BAND_EDGE)):
             return self._infeasible(lam0, s0, q0,
@@ -430,8 +427,9 @@ class ExtremalIntegrator:
                            f"{problem.chart.s_label} = {traj.s[max(k - 1, 0)]:.6g}")
         return traj
 
-    def cached(self, key: tuple, build) -> ca.Function:
-        """A Function built from this integrator, once per ``key``."""
+    def cached(self, key: tuple, build):
+        """What ``build()`` makes from this integrator (a Function, a Callback), once per
+        ``key``."""
         if key not in self._cache:
             self._cache[key] = build()
         return self._cache[key]
@@ -444,17 +442,17 @@ class ExtremalIntegrator:
         integrator sensitivities, so that the implicit function theorem differentiates the
         rootfinder's root in start and goal (:func:`parametric_solution`)."""
         max_step, steps = self._grid(problem)
-        key = ("residual", steps, max_step)
-        if key not in self._cache:
+
+        def build() -> ca.Function:
             integrate = self._build(False, steps, max_step, differentiable=True)
             lam0, par = ca.MX.sym("lam0"), ca.MX.sym("par", 7)
             s0, q0, s1, target = par[0], par[1], par[2], par[3]
             xs = integrate(x0=ca.vertcat(q0, lam0, 0, 0),
                            p=ca.vertcat(s0, s1 - s0, par[4:7]))["xf"]
-            self._cache[key] = ca.Function("shooting_residual", [lam0, par],
-                                           [xs[0, -1] - target, xs], ["lam0", "par"],
-                                           ["miss", "states"])
-        return self._cache[key]
+            return ca.Function("shooting_residual", [lam0, par], [xs[0, -1] - target, xs],
+                               ["lam0", "par"], ["miss", "states"])
+
+        return self.cached(("residual", steps, max_step), build)
 
     def _grid(self, problem: Problem) -> tuple[float, int]:
         """The largest adaptive step and the fixed step count of ``problem``'s integrator."""
@@ -469,22 +467,18 @@ class ExtremalIntegrator:
         :class:`_NewtonResidual` (the integrator's own functions, the recorded history);
         ``differentiable``: on :meth:`shooting_residual`, for derivatives of the root."""
         max_step, steps = self._grid(problem)
-        key = ("newton", steps, max_step, tol, max_iter, differentiable)
-        if key not in self._cache:
-            residual = self.shooting_residual(problem) if differentiable else \
-                self.newton_residual(problem)
-            self._cache[key] = ca.rootfinder("shooting_newton", "newton", residual, {
-                "abstol": tol, "max_iter": max_iter, "error_on_fail": False,
-                "line_search": False, "show_eval_warnings": False})
-        return self._cache[key]
+        residual = self.shooting_residual(problem) if differentiable else \
+            self.newton_residual(problem)
+        return self.cached(("newton", steps, max_step, tol, max_iter, differentiable),
+                           lambda: ca.rootfinder("shooting_newton", "newton", residual, {
+                               "abstol": tol, "max_iter": max_iter, "error_on_fail": False,
+                               "line_search": False, "show_eval_warnings": False}))
 
     def newton_residual(self, problem: Problem) -> _NewtonResidual:
         """The :class:`_NewtonResidual` of ``problem``'s integrator, built once."""
         max_step, steps = self._grid(problem)
-        key = ("newton residual", steps, max_step)
-        if key not in self._cache:
-            self._cache[key] = _NewtonResidual(self, steps, max_step)
-        return self._cache[key]
+        return self.cached(("newton residual", steps, max_step),
+                           lambda: _NewtonResidual(self, steps, max_step))
 
     def solve_root(self, problem: Problem, lam0: float, target: float, *, tol: float,
                    max_iter: int, branch: float = CLOSED_FORM

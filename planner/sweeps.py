@@ -17,7 +17,7 @@ import numpy as np
 
 from .charts import make_chart
 from .errors import OptionError, PlannerError
-from .problem import Problem
+from .problem import Formulation, Problem
 from .result import PlanResult
 from .shooting import (
     FastOptions,
@@ -156,7 +156,6 @@ class Task:
 def _formulation(terrain: str, pole: tuple[float, float]):
     """One formulation per terrain and pole in each worker process (CasADi functions and
     integrators are built once and reused across its tasks)."""
-    from .problem import Formulation
     from .readers import load_terrain
     return Formulation(load_terrain(terrain), make_chart("polar", pole))
 
@@ -300,7 +299,7 @@ def costate_curve(terrain, starts: Iterable[tuple[float, float]], goal: tuple[fl
         raise OptionError("the starts must be in order of r, all nearer the pole than the "
                           "goal (r_s < r_f)")
     theta = starts[0][1]
-    form = _formulation_of(terrain)
+    form = Formulation(terrain, make_chart("polar"))
     n = r.size
     out = {k: np.full(n, np.nan) for k in ("lambda0", "length", "dlambda_dr_s",
                                             "band_margin")}
@@ -358,11 +357,6 @@ def costate_curve(terrain, starts: Iterable[tuple[float, float]], goal: tuple[fl
                         out["band_margin"], status, end, steps)
 
 
-def _formulation_of(terrain):
-    from .problem import Formulation
-    return Formulation(terrain, make_chart("polar"))
-
-
 def _corrected(problem: Problem, integ, guess: float, turn: float,
                tol: float) -> tuple[float, bool]:
     """The rootfinder's lambda* of ``problem`` on the winding ``turn`` from ``guess``."""
@@ -397,7 +391,6 @@ def start_sweep(terrain, starts: Iterable[tuple[float, float]], goal: tuple[floa
                 warm_start: bool = True) -> list[dict]:
     """The optimal initial costate lambda*(r_s) for a family of polar starts (r, theta in
     radians) to one goal (paper figure 9b), with each run's Newton record."""
-    from .problem import Formulation
     form = Formulation(terrain, make_chart("polar"))
     rows = []
     for start in starts:
