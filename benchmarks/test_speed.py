@@ -146,7 +146,7 @@ def test_scaling_with_bspline_size_and_intervals(record):
         # The scaling of the search itself; the value-gradient certificate (forward
         # sensitivities held to the path's tolerance, which knots slow down) apart.
         bare = FastOptions(value_gradient=False)
-        t, r = _best_time(lambda p=problem, o=bare: shoot(p, fast=o), 2)
+        t, r = _best_time(lambda p=problem, o=bare: shoot(p, fast=o), 4)  # min of 4: CI noise
         checked, _ = _best_time(lambda p=problem: shoot(p), 1)
         bspline.append({"samples": n, "time_s": t, "fit_and_build_s": build,
                         "with_value_gradient_check_s": checked, "converged": r.converged})
