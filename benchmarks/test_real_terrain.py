@@ -3,11 +3,15 @@ start to goal. The unconstrained geodesic (collocation, then geodesic shooting) 
 polar planner with the automatic pole (fast mode; the global search in the full run)
 against exact polyhedral geodesics on ever finer meshes."""
 
+import math
 import time
 
+import numpy as np
 from conftest import QUICK
+from scipy.spatial import cKDTree
 
 from planner import baselines
+from planner.api import plan
 from planner.charts import auto_pole, make_chart
 from planner.geodesic import plan_geodesic
 from planner.problem import Formulation, Problem
@@ -63,3 +67,76 @@ def test_jacksboro(record):
     assert fast.converged and fast.length > geo.length * (1 - 1e-9)
     if not QUICK:
         assert abs(rows["polar_global"][0] - geo.length) / geo.length < 1e-9
+
+
+def _segment_distance(pts: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    d = b - a
+    w = np.clip(np.einsum("ij,ij->i", pts - a, d) /
+                np.maximum(np.einsum("ij,ij->i", d, d), 1e-300), 0, 1)
+    return np.linalg.norm(pts - a - w[:, None] * d, axis=1)
+
+
+def _largest_gap(x: np.ndarray, y: np.ndarray, ref_x: np.ndarray, ref_y: np.ndarray) -> float:
+    """The largest plan distance from a point of (x, y) to the polyline (ref_x, ref_y): the
+    reference resampled every metre, the nearest vertex found by a k-d tree, the exact
+    distance to its two segments."""
+    t = np.r_[0, np.cumsum(np.hypot(np.diff(ref_x), np.diff(ref_y)))]
+    u = np.linspace(0, t[-1], int(t[-1]) + 2)
+    ref = np.column_stack([np.interp(u, t, ref_x), np.interp(u, t, ref_y)])
+    pts = np.column_stack([x, y])
+    _, k = cKDTree(ref).query(pts)
+    before, after = np.maximum(k - 1, 0), np.minimum(k + 1, len(ref) - 1)
+    return float(np.max(np.minimum(_segment_distance(pts, ref[before], ref[k]),
+                                   _segment_distance(pts, ref[k], ref[after]))))
+
+
+def _random_pairs(terrain, count: int, seed: int = 12, least: float = 10000.0):
+    """``count`` seeded start-goal pairs inside the DEM (5 % in from its edges), at least
+    ``least`` metres apart."""
+    rng = np.random.default_rng(seed)
+    x0, x1, y0, y1 = terrain.domain
+    mx, my = 0.05 * (x1 - x0), 0.05 * (y1 - y0)
+    pairs = []
+    while len(pairs) < count:
+        a, b = (tuple(float(v) for v in rng.uniform((x0 + mx, y0 + my), (x1 - mx, y1 - my)))
+                for _ in range(2))
+        if math.dist(a, b) >= least:
+            pairs.append((a, b))
+    return pairs
+
+
+def test_jacksboro_default_finds_the_geodesic(record):
+    """The default polar plan (automatic pole) returns the geodesic whenever the geodesic
+    is r-monotone about that pole, to 1e-8 relative and within 1 m everywhere; where it is
+    not, the default reports the restriction binding. The issue's pair in the quick run;
+    10 seeded random pairs as well in the full run."""
+    terrain = jacksboro()
+    pairs = [((3000.0, 3000.0), (26000.0, 28000.0))]
+    if not QUICK:
+        pairs += _random_pairs(terrain, 10)
+    rows = []
+    for a, b in pairs:
+        pole = auto_pole(a, b)
+        chart = make_chart("polar", pole)
+        geo, geo_s = _timed(lambda a=a, b=b: plan_geodesic(terrain, a, b))
+        polar, polar_s = _timed(lambda a=a, b=b, chart=chart, pole=pole: plan(
+            terrain, chart.to_chart(*a), chart.to_chart(*b), pole=pole))
+        assert geo.converged, geo.message
+        r, _ = chart.to_chart(geo.path.x, geo.path.y)
+        monotone = bool(np.all(np.diff(r) > 0))
+        row = {"start": a, "goal": b, "geodesic_m": geo.length, "geodesic_s": geo_s,
+               "geodesic_r_monotone": monotone, "polar_converged": polar.converged,
+               "polar_m": polar.length, "polar_s": polar_s,
+               "polar_start_source": polar.info.get("start_source"),
+               "restriction_binding": bool(polar.info.get("restriction_binding"))}
+        if monotone:
+            assert polar.converged, polar.message
+            row["rel_diff"] = abs(polar.length - geo.length) / geo.length
+            row["largest_gap_m"] = max(
+                _largest_gap(polar.path.x, polar.path.y, geo.path.x, geo.path.y),
+                _largest_gap(geo.path.x, geo.path.y, polar.path.x, polar.path.y))
+            assert row["rel_diff"] < 1e-8 and row["largest_gap_m"] < 1.0, row
+        else:
+            assert not polar.converged and row["restriction_binding"], (row, polar.message)
+        rows.append(row)
+    record("jacksboro_pairs", {"pairs": rows})

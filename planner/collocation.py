@@ -157,9 +157,14 @@ class Transcription:
     def _build(self) -> ca.Function:
         """The NLP in MX over whole-mesh matrices: L enters once, mapped over the N d
         collocation points, so the build does not grow with N (unrolled, it took 0.2 s at
-        N = 100 and 0.75 s at N = 400 to build)."""
+        N = 100 and 0.75 s at N = 400 to build).
+
+        Scaled to the unit interval: the slopes are dq/dt with t = (s - s0) / (s1 - s0) and
+        the objective is the length over s1 - s0. In metres (a DEM: s ~ 5e4 m, dq/ds ~
+        1e-5 rad/m) the Hessian in dq/ds reached 1e12 and IPOPT stopped on
+        Search_Direction_Becomes_Too_Small within ten iterations."""
         N, d, b = self.N, self.d, self.basis
-        Qm, Qc, P = ca.MX.sym("Qm", N + 1), ca.MX.sym("Qc", d, N), ca.MX.sym("P", d, N)
+        Qm, Qc, P = ca.MX.sym("Qm", N + 1), ca.MX.sym("Qc", d, N), ca.MX.sym("P", d, N)  # dq/dt
         par = ca.MX.sym("par", 6 + N)       # s0, s1, cp (2), q_start, q_goal, mesh fractions
         s0, s1, cp, q_start, q_goal, frac = par[0], par[1], par[2:4], par[4], par[5], par[6:]
         span = s1 - s0
@@ -169,10 +174,10 @@ class Transcription:
         s_c = ca.repmat(left, d, 1) + tau @ h                   # (d, N), like Qc and P
         points = N * d
         L = mapped(self.formulation.running_cost, points)(
-            ca.vec(s_c).T, ca.vec(Qc).T, ca.vec(P).T, ca.repmat(cp, 1, points))
-        J = ca.dot(ca.vec(ca.DM(b.B[1:]) @ h), L.T)
+            ca.vec(s_c).T, ca.vec(Qc).T, ca.vec(P).T / span, ca.repmat(cp, 1, points))
+        J = ca.dot(ca.vec(ca.DM(b.B[1:]) @ frac.T), L.T)
         nodes = ca.vertcat(Qm[:-1].T, Qc)                       # (d + 1, N): q_k0 .. q_kd
-        defects = ca.repmat(h, d, 1) * P - ca.DM(b.C[:, 1:]).T @ nodes
+        defects = ca.repmat(frac.T, d, 1) * P - ca.DM(b.C[:, 1:]).T @ nodes
         continuity = Qm[1:] - (ca.DM(b.D).T @ nodes).T
         g = ca.vertcat(ca.vec(defects), continuity, Qm[0] - q_start, Qm[N] - q_goal)
         x = ca.vertcat(Qm, ca.vec(Qc), ca.vec(P))
@@ -182,15 +187,16 @@ class Transcription:
                 "ipopt.sb": "yes", "show_eval_warnings": False}
         return ca.nlpsol("collocation", "ipopt", {"x": x, "f": J, "g": g, "p": par}, opts)
 
-    def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def unpack(self, x: np.ndarray, span: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """States at the mesh and collocation points, and dq/ds (from the NLP's dq/dt)."""
         N, d = self.N, self.d
         Qm = x[: N + 1]
         Qc = x[N + 1: N + 1 + N * d].reshape(N, d)          # vec is column-major: (d, N)
-        P = x[N + 1 + N * d:].reshape(N, d)
+        P = x[N + 1 + N * d:].reshape(N, d) / span
         return Qm, Qc, P
 
-    def pack(self, Qm: np.ndarray, Qc: np.ndarray, P: np.ndarray) -> np.ndarray:
-        return np.r_[Qm, Qc.ravel(), P.ravel()]
+    def pack(self, Qm: np.ndarray, Qc: np.ndarray, P: np.ndarray, span: float) -> np.ndarray:
+        return np.r_[Qm, Qc.ravel(), P.ravel() * span]
 
 
 @dataclass
@@ -244,12 +250,13 @@ class _Collocator:
               q_goal: float) -> _Solution:
         nlp = self.nlp(len(edges) - 1)
         (s0, q0), (s1, _) = self.problem.forward
-        frac = np.diff(edges) / (s1 - s0)
+        span = s1 - s0
+        frac = np.diff(edges) / span
         par = np.r_[s0, s1, self.problem.chart.params, q0, q_goal, frac]
         try:
-            out = nlp.solver(x0=nlp.pack(*guess), p=par, lbg=0, ubg=0)
+            out = nlp.solver(x0=nlp.pack(*guess, span), p=par, lbg=0, ubg=0)
         except RuntimeError as exc:     # IPOPT or an evaluation error inside it
-            out = {"x": nlp.pack(*guess), "lam_g": np.zeros(nlp.solver.size1_out("lam_g")),
+            out = {"x": nlp.pack(*guess, span), "lam_g": np.zeros(nlp.solver.size1_out("lam_g")),
                    "f": np.nan}
             stats = {"return_status": f"solver error: {str(exc).splitlines()[-1]}",
                      "success": False, "iter_count": 0}
@@ -258,11 +265,12 @@ class _Collocator:
         self.iterations += int(stats.get("iter_count", 0))
         x = np.asarray(out["x"]).ravel()
         lam_g = np.asarray(out["lam_g"]).ravel()
-        Qm, Qc, P = nlp.unpack(x)
+        Qm, Qc, P = nlp.unpack(x, span)
         N, d, b = nlp.N, nlp.d, nlp.basis
-        lam = lam_g[: N * d].reshape(N, d) / b.B[1:]
+        # The scaled objective (length / span) scales the multipliers by 1 / span.
+        lam = lam_g[: N * d].reshape(N, d) * span / b.B[1:]
         nlp_length, dense = self._lengths(edges, Qm, Qc, P, b)
-        return _Solution(edges, Qm, Qc, P, lam, float(out["f"]), dense, nlp_length,
+        return _Solution(edges, Qm, Qc, P, lam, float(out["f"]) * span, dense, nlp_length,
                          str(stats.get("return_status", "unknown")),
                          bool(stats.get("success", False)), int(stats.get("iter_count", 0)))
 

@@ -385,7 +385,7 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     ``iterations`` and ``solve_time_s`` are those of both (each is in ``info`` too).
 
     ``guess`` is the collocation's initial polyline (x, y); by default the 16-connected
-    grid-graph shortest path at 1/INFORMED_RESOLUTION (1/100) of the start-goal distance
+    grid-graph shortest path at 1/INFORMED_RESOLUTION (1/200) of the start-goal distance
     (the straight segment where the grid graph finds none), whose surface length is also
     the results' ``grid_length``."""
     _require_points(terrain, start, goal)

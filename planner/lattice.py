@@ -27,9 +27,9 @@ from .terrain import Terrain
 Point = tuple[float, float]
 
 #: Lattice spacing of the informed start: the start-goal distance over this.
-INFORMED_RESOLUTION = 100
+INFORMED_RESOLUTION = 200
 #: Lattice nodes per interval of the least-squares spline that smooths the lattice path.
-SMOOTHING_NODES = 8
+SMOOTHING_NODES = 4
 #: Significant digits (decimals for the path) kept of the informed start.
 START_DECIMALS = 9
 #: A lattice path reverses the chart's independent variable when it falls back by more
@@ -72,8 +72,10 @@ class Grid2D:
                              (start[1], goal[1], box[2], box[3])):
             n = round(abs(b - a) / spacing)
             h = abs(b - a) / n if n >= 1 else spacing    # nearly equal: one shared node
-            k_lo, k_hi = math.floor((min(a, b) - lo) / h + 1e-9), math.floor(
-                (hi - max(a, b)) / h + 1e-9)
+            # At least 0: an end point on the domain's edge (to its edge tolerance) may lie
+            # a rounding outside the box, and must stay a node.
+            k_lo = max(0, math.floor((min(a, b) - lo) / h + 1e-9))
+            k_hi = max(0, math.floor((hi - max(a, b)) / h + 1e-9))
             axis = min(a, b) + h * np.arange(-k_lo, n + k_hi + 1)
             axes.append(axis)
             index.append((int(np.argmin(np.abs(axis - a))), int(np.argmin(np.abs(axis - b)))))

@@ -239,6 +239,16 @@ class Problem:
         """The costate at the first point, in increasing s, of a reported path."""
         return float(path.costate[-1] if self.reversed else path.costate[0])
 
+    @property
+    def q_unit(self) -> float:
+        """The unit of a terminal miss in q: 1 for an angle (polar); for a length
+        (cartesian), the largest end-point coordinate, at least 1, so that a tolerance on
+        the miss is relative to the problem's size (an integration cannot place the end
+        of a 3600-long path on a steep paraboloid to better than about 3e-9 in y)."""
+        if self.chart.period:
+            return 1.0
+        return max(1.0, *(abs(float(v)) for v in (*self.start, *self.goal)))
+
     def winding_of(self, turn: float) -> int:
         """The winding k of a change of state: turn = wrapped difference + 2 pi k."""
         if not self.chart.period:

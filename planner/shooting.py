@@ -543,7 +543,8 @@ def _first_line(exc: Exception) -> str:
 
 @dataclass(frozen=True)
 class FastOptions:
-    """Fast mode: terminal tolerance ``tol`` (radians or units of q), at most ``max_iter``
+    """Fast mode: terminal tolerance ``tol`` (radians in polar; relative to
+    ``Problem.q_unit``, the largest end-point coordinate, in cartesian), at most ``max_iter``
     Newton iterations per start, ``scan_points`` costates in a band scan, the windings k
     searched (polar), an optional ``initial_costate`` that replaces the predictors (found
     by ``initial_source``), ``informed``: also start from the grid-graph shortest path
@@ -1164,6 +1165,7 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
     integ = extremal_integrator or integrator_for(problem.formulation, integrator)
     counted_from = integ.integrations
     fast = fast or FastOptions()
+    fast = replace(fast, tol=fast.tol * problem.q_unit)
     paper = paper or PaperOptions()
     tol = fast.tol if mode == "fast" else paper.epsilon
     if mode == "fast" and fast.informed and fast.initial_costate is None and informed is None:

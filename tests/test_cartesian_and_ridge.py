@@ -21,8 +21,9 @@ def meridian_problem():
 def test_adaptive_cartesian_finds_the_meridian(meridian_problem):
     # Along y = x the cartesian costate grows like -2x while its band margin A - lambda^2
     # stays 1/2, so relative integration errors of 1e-12 reach y(20) amplified to ~1e-6:
-    # the terminal tolerance is set to what the chart allows here.
-    result = shoot(meridian_problem, fast=FastOptions(tol=1e-5))
+    # the terminal tolerance is set to what the chart allows here: 1e-5 in y (a tolerance
+    # relative to Problem.q_unit, the largest end-point coordinate, 20).
+    result = shoot(meridian_problem, fast=FastOptions(tol=1e-5 / meridian_problem.q_unit))
     assert result.converged, result.message
     assert np.max(np.abs(result.path.state - result.path.s)) < 1e-5
     exact = quad(lambda rho: math.sqrt(1 + 4 * rho**2), 0, 20 * math.sqrt(2), epsabs=0,
@@ -35,7 +36,7 @@ def test_adaptive_cartesian_finds_the_meridian(meridian_problem):
 def test_default_tolerance_reports_the_limit_instead_of_a_silent_path(meridian_problem):
     result = shoot(meridian_problem)
     if result.converged:
-        assert result.terminal_miss <= 1e-10
+        assert result.terminal_miss <= FastOptions().tol * meridian_problem.q_unit
     else:
         assert result.path is None and "stagnated" in result.message
 
@@ -55,7 +56,7 @@ def test_explicit_euler_with_unit_step_reproduces_figure6(meridian_problem):
     true_length = path.length_3d()                  # the same polyline on the real surface
     discrete = result.info["candidate_length"]
     assert discrete < 0.1 * true_length
-    meridian = shoot(meridian_problem, fast=FastOptions(tol=1e-5))
+    meridian = shoot(meridian_problem, fast=FastOptions(tol=1e-5 / meridian_problem.q_unit))
     assert discrete < meridian.length < true_length
 
 
