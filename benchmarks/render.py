@@ -1,6 +1,7 @@
 """Render benchmarks/results/*.json as the Markdown tables the README shows.
 
     python benchmarks/render.py [--quick] > benchmarks/results/README.md
+    python benchmarks/render.py --before-after     # the README's table of issue 12
 """
 
 import json
@@ -32,6 +33,36 @@ def main(quick: bool) -> str:
     return "\n".join(out)
 
 
+def before_after() -> str:
+    """The 13 comparison cases before this round and now: length (and time) of the
+    default, collocation and the global search, and which start won now."""
+    data = json.loads((RESULTS / "default_is_best.json").read_text())
+
+    def cell(run: dict | None, source: bool) -> str:
+        if run is None:
+            return "-"
+        if not run["converged"]:
+            what = "binding reported" if run.get("restriction_binding") else "fails"
+            return f"{what} ({run['time_s']:.2f} s)"
+        note = "" if run.get("minimum", "yes") == "yes" else ", conjugate point"
+        won = f", {run['start_source']}" if source and run.get("start_source") else ""
+        return f"{run['length']:.6f} ({run['time_s']:.2f} s{won}{note})"
+
+    out = ["| case | before: default | before: collocation | before: global "
+           "| now: default | now: collocation | now: global (x default) |",
+           "|---|---|---|---|---|---|---|"]
+    for r in data["rows"]:
+        case = f"{r['scenario']} {r['figure']}"
+        before = [cell(r["before"][m], False) for m in ("default", "collocation", "global")]
+        now = [cell(r[m], True) for m in ("default", "collocation")]
+        g = r["global"]
+        now.append(f"{g['length']:.6f} ({r['global_over_default']:.1f}x)" if g["converged"]
+                   else f"binding reported ({r['global_over_default']:.1f}x)"
+                   if g["restriction_binding"] else f"fails ({r['global_over_default']:.1f}x)")
+        out.append(f"| {case} | " + " | ".join(before + now) + " |")
+    return "\n".join(out)
+
+
 def _fmt(v) -> str:
     if isinstance(v, float):
         return f"{v:.3g}"
@@ -43,4 +74,4 @@ def _fmt(v) -> str:
 
 
 if __name__ == "__main__":
-    print(main("--quick" in sys.argv))
+    print(before_after() if "--before-after" in sys.argv else main("--quick" in sys.argv))

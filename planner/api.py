@@ -17,7 +17,8 @@ def plan(terrain: Terrain, start: tuple[float, float], goal: tuple[float, float]
          method: str = "shooting", mode: str = "fast",
          integrator: IntegratorOptions | None = None, fast: FastOptions | None = None,
          paper: PaperOptions | None = None,
-         collocation: CollocationOptions | None = None) -> PlanResult:
+         collocation: CollocationOptions | None = None,
+         time_limit: float | None = None) -> PlanResult:
     """Plan the shortest path on ``terrain`` from ``start`` to ``goal``.
 
     Parameters
@@ -34,6 +35,9 @@ def plan(terrain: Terrain, start: tuple[float, float], goal: tuple[float, float]
         runs both and compares them.
     mode : {"fast", "paper"}
         Shooting mode.
+    time_limit : float, optional
+        Seconds the solve may take (about: the integration or IPOPT iteration under way
+        when it passes finishes); the result says when it was reached.
 
     Returns
     -------
@@ -43,5 +47,7 @@ def plan(terrain: Terrain, start: tuple[float, float], goal: tuple[float, float]
         raise OptionError(f"method must be 'shooting' or 'collocation', got {method!r}")
     problem = Problem(Formulation(terrain, make_chart(formulation, pole)), start, goal)
     if method == "collocation":
-        return with_value_gradient(problem, collocate(problem, collocation))
-    return shoot(problem, mode=mode, integrator=integrator, fast=fast, paper=paper)
+        return with_value_gradient(problem, collocate(problem, collocation,
+                                                      time_limit=time_limit))
+    return shoot(problem, mode=mode, integrator=integrator, fast=fast, paper=paper,
+                 time_limit=time_limit)

@@ -28,6 +28,9 @@ from .search import plan_global
 from .shooting import INTEGRATORS, IntegratorOptions, PaperOptions, shoot
 from .verification import cross_check, with_value_gradient
 
+#: Seconds a `planner plan` solve may take unless --time-limit says otherwise.
+DEFAULT_TIME_LIMIT = 300.0
+
 EXAMPLES = """examples:
   planner plan --terrain paraboloid --start 1,0 --goal 21.5,45 --json out.json
   planner plan --terrain jacksboro --start-xy 3000,3000 --goal-xy 26000,28000
@@ -101,8 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="grid files: one interior B-spline knot every N samples [2]")
     p.add_argument("--mobility-height", type=float, default=100.0,
                    help="grid files: elevation added where mobility = 1 [100]")
-    p.add_argument("--time-limit", type=float, help="shooting: stop starting integrations "
-                                                     "after SECONDS")
+    p.add_argument("--time-limit", type=float, default=DEFAULT_TIME_LIMIT,
+                   help="bound the solve (shooting, collocation, both, global) to about "
+                        f"SECONDS; the result says when it was reached [{DEFAULT_TIME_LIMIT:g}]")
     p.add_argument("--json", help="write the result as JSON to PATH, or - for stdout")
     p.add_argument("--plot", help="write the paper-style figure to PATH.png")
     w = sub.add_parser("sweep", help="a lambda(r_s) sensitivity curve, or many problems")
@@ -159,6 +163,9 @@ def _geodesic(args, terrain):
 def run_plan(args) -> PlanResult:
     if not args.mobility_height >= 0:
         raise UsageError(f"--mobility-height must be >= 0, got {args.mobility_height:g}")
+    if not 0 < args.time_limit < float("inf"):
+        raise UsageError(f"--time-limit must be a positive number of seconds, got "
+                         f"{args.time_limit:g}")
     terrain = load_terrain(args.terrain, knot_spacing=args.knot_spacing,
                            mobility_height=args.mobility_height)
     if args.formulation == "geodesic":
@@ -177,21 +184,26 @@ def run_plan(args) -> PlanResult:
     integrator = IntegratorOptions(method=args.integrator, step=args.step, jit=args.jit)
     colloc = CollocationOptions(intervals=args.intervals, degree=args.degree,
                                 scheme=args.scheme, mesh=args.mesh, verbose=args.verbose)
+    limit = args.time_limit
     if args.method == "both":
         result, direct, comparison = cross_check(problem, collocation=colloc,
-                                                 integrator=integrator)
+                                                 integrator=integrator, time_limit=limit)
+        result.info["time_limit_s"] = direct.info["time_limit_s"] = limit
         text = json_text({"shooting": result.to_dict(), "collocation": direct.to_dict(),
                           "comparison": comparison})
         result.converged = result.converged and direct.converged
     else:
         if args.method == "collocation":
-            result = with_value_gradient(problem, collocate(problem, colloc))
+            result = with_value_gradient(problem, collocate(problem, colloc,
+                                                            time_limit=limit))
         elif args.search == "global":
-            result = plan_global(problem, collocation=colloc, integrator=integrator)
+            result = plan_global(problem, collocation=colloc, integrator=integrator,
+                                 time_limit=limit)
         else:
             result = shoot(problem, mode=args.mode, integrator=integrator,
                            paper=PaperOptions(seed=args.seed, root=args.root),
-                           time_limit=args.time_limit)
+                           time_limit=limit)
+        result.info["time_limit_s"] = limit
         text = result.to_json()
     _emit(args, result, text, terrain)
     return result

@@ -20,6 +20,7 @@ recomputed one.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -40,6 +41,49 @@ SCHEMES = ("legendre", "radau")
 #: multipliers by B_j h and multiplying by dp/du (large where the path climbs a wall
 #: steeply) magnifies that residual.
 COLLOCATION_DH_DU_TOL = 1e-6
+
+
+#: IPOPT's return status when DeadlineStop asked it to stop.
+STOPPED_AT_DEADLINE = "User_Requested_Stop"
+
+
+class DeadlineStop(ca.Callback):
+    """IPOPT's iteration callback: asks it to stop (status User_Requested_Stop) once
+    ``time.perf_counter()`` passes ``deadline``, which each solve sets. IPOPT's own
+    ``max_wall_time`` is fixed when the solver is built, and the solvers are built once
+    per terrain; the callback's deadline changes with every call."""
+
+    def __init__(self, nx: int, ng: int, n_par: int) -> None:
+        ca.Callback.__init__(self)
+        self.sizes = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "lam_p": n_par, "f": 1}
+        self.deadline = float("inf")
+        self.construct("deadline_stop", {})
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i: int) -> str:
+        return "stop"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self.sizes.get(ca.nlpsol_out(i), 0), 1)
+
+    def eval(self, arg):
+        return [1.0 if time.perf_counter() > self.deadline else 0.0]
+
+
+def ipopt_solver(name: str, nlp: dict, options: dict) -> tuple[ca.Function, DeadlineStop]:
+    """``casadi.nlpsol(name, "ipopt", nlp, options)`` with a DeadlineStop as its iteration
+    callback (kept with it: CasADi holds only a reference)."""
+    sizes = [nlp[k].numel() if k in nlp else 0 for k in ("x", "g", "p")]
+    stop = DeadlineStop(*sizes)
+    return ca.nlpsol(name, "ipopt", nlp, {**options, "iteration_callback": stop}), stop
 
 
 @dataclass(frozen=True)
@@ -152,9 +196,9 @@ class Transcription:
         self.N, self.d = intervals, options.degree
         self.basis = _Basis.build(options.degree, options.scheme)
         self.options = options
-        self.solver = self._build()
+        self.solver, self.stop = self._build()
 
-    def _build(self) -> ca.Function:
+    def _build(self) -> tuple[ca.Function, DeadlineStop]:
         """The NLP in MX over whole-mesh matrices: L enters once, mapped over the N d
         collocation points, so the build does not grow with N (unrolled, it took 0.2 s at
         N = 100 and 0.75 s at N = 400 to build).
@@ -185,7 +229,7 @@ class Transcription:
         opts = {"ipopt.tol": o.tol, "ipopt.max_iter": o.max_iter,
                 "ipopt.print_level": 5 if o.verbose else 0, "print_time": o.verbose,
                 "ipopt.sb": "yes", "show_eval_warnings": False}
-        return ca.nlpsol("collocation", "ipopt", {"x": x, "f": J, "g": g, "p": par}, opts)
+        return ipopt_solver("collocation", {"x": x, "f": J, "g": g, "p": par}, opts)
 
     def unpack(self, x: np.ndarray, span: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """States at the mesh and collocation points, and dq/ds (from the NLP's dq/dt)."""
@@ -219,10 +263,16 @@ class _Solution:
 class _Collocator:
     """Solves one problem by collocation: caches transcriptions by N, refines meshes."""
 
-    def __init__(self, problem: Problem, options: CollocationOptions) -> None:
+    def __init__(self, problem: Problem, options: CollocationOptions,
+                 deadline: float = float("inf")) -> None:
         self.problem = problem
         self.options = options
         self.iterations = 0
+        self.deadline = deadline
+
+    @property
+    def out_of_time(self) -> bool:
+        return time.perf_counter() > self.deadline
 
     def nlp(self, intervals: int) -> Transcription:
         """The NLP for ``intervals``, built once per formulation and solver settings (start,
@@ -253,6 +303,7 @@ class _Collocator:
         span = s1 - s0
         frac = np.diff(edges) / span
         par = np.r_[s0, s1, self.problem.chart.params, q0, q_goal, frac]
+        nlp.stop.deadline = self.deadline
         try:
             out = nlp.solver(x0=nlp.pack(*guess, span), p=par, lbg=0, ubg=0)
         except RuntimeError as exc:     # IPOPT or an evaluation error inside it
@@ -395,7 +446,8 @@ def _extrapolate(nodes: np.ndarray, values: np.ndarray, at: float) -> float:
 def collocate(problem: Problem, options: CollocationOptions | None = None, *,
               guess: Path | None = None, turns: list[float] | None = None,
               dH_du_tol: float = COLLOCATION_DH_DU_TOL,
-              informed: InformedStart | None = None, grid_guess: bool = False) -> PlanResult:
+              informed: InformedStart | None = None, grid_guess: bool = False,
+              time_limit: float | None = None) -> PlanResult:
     """Solve ``problem`` by direct collocation with IPOPT.
 
     Parameters
@@ -413,6 +465,9 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
         Bound on max |dH/du| at the collocation points for converged = True.
     informed : InformedStart, optional
         The grid-graph start; computed when None and needed.
+    time_limit : float, optional
+        Seconds; past it IPOPT is stopped at its next iteration and no further solve
+        starts (converged = False with the reason unless a solution was certified).
 
     Returns
     -------
@@ -423,8 +478,10 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
         is returned.
     """
     options = options or CollocationOptions()
-    job = _Collocator(problem, options)
+    if time_limit is not None and not time_limit > 0:
+        raise OptionError(f"time_limit must be positive, got {time_limit}")
     t_start = time.perf_counter()
+    job = _Collocator(problem, options, t_start + time_limit if time_limit else math.inf)
     starts: list[tuple[float, str, tuple[np.ndarray, np.ndarray] | None]] = []
     if guess is not None:
         s, q = (guess.s[::-1], guess.state[::-1]) if problem.reversed else \
@@ -448,10 +505,11 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
     bounded: list[Extremal] = []
     (_, q0), _ = problem.forward
     for turn, source, shape in starts:
-        why = pruned(problem, turn, [c.certified for c in solved])
+        why = "not solved: the time limit was reached" if job.out_of_time else \
+            pruned(problem, turn, [c.certified for c in solved])
         if why:
             bounded.append(Extremal(turn, float("nan"), float("nan"), False, why,
-                                    start_source="bound"))
+                                    start_source="bound" if not job.out_of_time else source))
             continue
         edges = job.initial_mesh(turn)
         b = job.nlp(len(edges) - 1).basis
@@ -459,7 +517,7 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
             _guess_from_samples(*shape, edges, b)
         sol = job.solve(edges, start, q0 + turn)
         refinements = 0
-        while sol.success and refinements < options.max_refinements:
+        while sol.success and refinements < options.max_refinements and not job.out_of_time:
             refined = job.refine(sol)
             if refined is None:
                 break
@@ -522,11 +580,18 @@ def _assemble(problem: Problem, job: _Collocator, solved: list[_Solved],
               bounded: list[Extremal], elapsed: float,
               options: CollocationOptions) -> PlanResult:
     """The shortest certified solution; every start reported, pruned ones included."""
+    limit = {"time_limit_reached": True} if job.out_of_time else {}
+    if not solved:
+        return PlanResult("collocation", problem.chart.name, options.scheme, False,
+                          "time limit reached before any start was solved",
+                          iterations=job.iterations, solve_time_s=elapsed, extremals=bounded,
+                          info=dict(limit))
     chosen = best([c.certified for c in solved])
     record = next(c for c in solved if c.certified is chosen)
     sol, cert, cand = record.solution, chosen.certificate, chosen.candidate
+    message = cert.message if cert.ok or not limit else f"time limit reached: {cert.message}"
     return PlanResult(
-        "collocation", problem.chart.name, options.scheme, cert.ok, cert.message,
+        "collocation", problem.chart.name, options.scheme, cert.ok, message,
         length=cand.length if cert.ok else float("nan"),
         lambda0=float(chosen.path.costate[0]), max_abs_dH_du=chosen.max_abs_dH_du,
         terminal_miss=cand.terminal_miss, iterations=job.iterations, integrations=0,
@@ -537,4 +602,4 @@ def _assemble(problem: Problem, job: _Collocator, solved: list[_Solved],
               "quadrature_rel_error": record.quadrature_rel_error,
               "refinements": record.refinements, "ipopt_status": sol.status,
               "start_source": cand.start_source, "candidate_length": cand.length,
-              **cert.checks()})
+              **cert.checks(), **limit})

@@ -10,13 +10,18 @@ point), returning the shortest and reporting every extremal found:
    (:mod:`planner.lattice`) mapped to the chart, through the collocation warm-started
    from it (its own band scan when the shortest has a conjugate point);
 2. collocations from the straight chart line bent sideways (a sine bump of several
-   amplitudes, both ways), each followed by shooting: other homotopy classes. Each
-   collocation gets at most GLOBAL_IPOPT_ITERATIONS: a bent guess that needs more is
-   crawling along the band edge (forbidden: 19 s of 20 went to two such guesses).
+   amplitudes, both ways), each followed by shooting from its costate: other homotopy
+   classes. Each collocation only has to find a basin: GLOBAL_INTERVALS intervals, no
+   refinement (the shooting then solves the extremal to full accuracy), at most
+   GLOBAL_IPOPT_ITERATIONS (a bent guess that needs more is crawling along the band edge;
+   forbidden: 19 s of 20 went to two such guesses; the solved ones take 10-25).
+
+Only the winner gets the value-function check (about 10 integrations' worth).
 """
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -26,9 +31,15 @@ from .lattice import informed_start
 from .problem import Problem, wrap_angle
 from .result import Extremal, Path, PlanResult
 from .shooting import FastOptions, IntegratorOptions, shoot
+from .verification import with_value_gradient
 
 #: IPOPT iterations allowed to each bent-guess collocation of the global search.
-GLOBAL_IPOPT_ITERATIONS = 200
+GLOBAL_IPOPT_ITERATIONS = 100
+#: Intervals of a bent-guess collocation: it only has to find the basin (unrefined), the
+#: shooting from its costate then solves the extremal to full accuracy.
+GLOBAL_INTERVALS = 30
+#: IPOPT's return statuses of a solved NLP.
+IPOPT_SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
 def _bent_guesses(problem: Problem, amplitudes: tuple[float, ...]) -> list[Path]:
@@ -47,42 +58,66 @@ def _bent_guesses(problem: Problem, amplitudes: tuple[float, ...]) -> list[Path]
 
 def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3, 0.3, 0.6),
                 collocation: CollocationOptions | None = None,
-                integrator: IntegratorOptions | None = None) -> PlanResult:
+                integrator: IntegratorOptions | None = None,
+                time_limit: float | None = None) -> PlanResult:
     """The shortest certified extremal over several globally informed starts.
 
     ``amplitudes`` are the sideways bends of the straight-line guesses, in units of the
-    state (radians in polar).
+    state (radians in polar). ``time_limit`` (seconds) bounds the whole search: each
+    solver gets what is left of it, and no bent guess starts after it.
     """
     t0 = time.perf_counter()
-    collocation = collocation or CollocationOptions(mesh="steep",
-                                                    max_iter=GLOBAL_IPOPT_ITERATIONS)
+    deadline = t0 + time_limit if time_limit is not None else math.inf
+
+    def left() -> float | None:
+        return None if math.isinf(deadline) else max(deadline - time.perf_counter(), 1e-9)
+
+    collocation = collocation or CollocationOptions(
+        intervals=GLOBAL_INTERVALS, mesh="steep", max_iter=GLOBAL_IPOPT_ITERATIONS,
+        max_refinements=0)
     informed = informed_start(problem)
-    first = shoot(problem, integrator=integrator, informed=informed)
+    # The value-function check costs about 10 integrations: made once, on the winner.
+    first = shoot(problem, integrator=integrator, informed=informed,
+                  fast=FastOptions(value_gradient=False), time_limit=time_limit)
     found: list[tuple[str, PlanResult]] = [("shooting", first)]
-    guesses = [(f"bent guess {a:+g}", "bent", g) for a, g in
+    guesses = [(f"bent guess {a:+g}", g) for a, g in
                zip(amplitudes, _bent_guesses(problem, amplitudes), strict=True)]
     iterations, integrations = first.iterations, first.integrations
     binding = [first.message] if first.info.get("restriction_binding") else []
-    for label, source, guess in guesses if not binding else []:
-        direct = collocate(problem, collocation, guess=guess, informed=informed)
+    for label, guess in guesses if not binding else []:
+        if time.perf_counter() > deadline:
+            found.append((label, PlanResult("collocation", problem.chart.name, "global",
+                                            False, "not solved: the time limit was reached",
+                                            info={"time_limit_reached": True})))
+            continue
+        direct = collocate(problem, collocation, guess=guess, informed=informed,
+                           time_limit=left())
         iterations += direct.iterations
         if direct.info.get("restriction_binding"):
             binding.append(f"{label} -> collocation: {direct.message}")
-        if direct.path is None or not np.isfinite(direct.lambda0):
+        # Shot from only when IPOPT solved it: from a stopped iterate (horseshoe (3, 0) ->
+        # (22.5, 315)) Newton spent 38 integrations leaving the band.
+        if direct.path is None or not np.isfinite(direct.lambda0) or \
+                direct.info.get("ipopt_status") not in IPOPT_SOLVED:
             continue
         warm = shoot(problem, integrator=integrator, warm_start=False, informed=informed,
                      fast=FastOptions(windings=(problem.winding_of(direct.info["turn"]),),
                                       initial_costate=problem.first_costate(direct.path),
-                                      initial_source=source, informed=False, scan=False))
+                                      initial_source="bent", informed=False, scan=False,
+                                      value_gradient=False), time_limit=left())
         iterations += warm.iterations
         integrations += warm.integrations
         found.append((f"{label} -> collocation -> shooting", warm))
     return _best(problem, found, informed.length, iterations, integrations,
-                 time.perf_counter() - t0, binding)
+                 time.perf_counter() - t0, binding, time.perf_counter() > deadline)
 
 
 def _best(problem: Problem, found, grid_length: float | None, iterations: int,
-          integrations: int, elapsed: float, binding: list[str]) -> PlanResult:
+          integrations: int, elapsed: float, binding: list[str],
+          out_of_time: bool) -> PlanResult:
+    """The shortest converged result of the searches, with every distinct converged
+    extremal; its value-function check unless the time limit has passed."""
+    limit = {"time_limit_reached": True} if out_of_time else {}
     extremals: list[Extremal] = []
     candidates = []
     for label, result in found:
@@ -99,13 +134,18 @@ def _best(problem: Problem, found, grid_length: float | None, iterations: int,
         message = f"no certified extremal: {reasons}"
         if binding:
             message = f"no interior extremal: {binding[0]}"
+        elif out_of_time:
+            message = f"time limit reached: {message}"
         out = PlanResult("shooting", problem.chart.name, "global", False, message,
                          iterations=iterations, integrations=integrations,
-                         solve_time_s=elapsed, extremals=extremals)
+                         solve_time_s=elapsed, extremals=extremals, info=dict(limit))
         out.info["grid_length"] = grid_length
         out.info["restriction_binding"] = bool(binding)
         return out
     best = min(candidates, key=lambda r: r.length)
+    if not out_of_time:
+        best = with_value_gradient(problem, best)
+    best.info.update(limit)
     best.mode = "global"
     best.extremals = sorted(extremals, key=lambda e: e.length)
     best.iterations, best.integrations, best.solve_time_s = iterations, integrations, elapsed

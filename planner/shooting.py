@@ -668,6 +668,16 @@ class _Solve:
                                             grid_length=grid)
         self.found.append(found)
 
+    def remaining(self) -> float | None:
+        """Seconds left before the deadline (None without one) for a collocation started
+        from here; raises _TimeLimit when none are."""
+        if math.isinf(self.deadline):
+            return None
+        left = self.deadline - time.perf_counter()
+        if left <= 0:
+            raise _TimeLimit
+        return left
+
     def run(self, lam0: float, sensitivity: bool = True, branch: float = CLOSED_FORM):
         if time.perf_counter() > self.deadline:
             raise _TimeLimit
@@ -912,7 +922,7 @@ def _collocation_warm_start(job: _Solve, opts: FastOptions) -> None:
     for found in [f for f in job.found if f.certified is None and f.start_source != "bound"
                   or f.certified is not None and not f.certified.ok]:
         before = job.integrator.integrations
-        direct = collocate(problem, turns=[found.turn])
+        direct = collocate(problem, turns=[found.turn], time_limit=job.remaining())
         if direct.converged:
             traj, failure = _newton(job, job.run(problem.first_costate(direct.path)),
                                     q0 + found.turn, opts)
@@ -1234,7 +1244,8 @@ def _grid_start(job: _Solve, informed: InformedStart, opts: FastOptions,
         from .collocation import collocate  # collocation imports this module
 
         before = job.integrator.integrations
-        direct = collocate(problem, turns=[turn], informed=informed, grid_guess=True)
+        direct = collocate(problem, turns=[turn], informed=informed, grid_guess=True,
+                           time_limit=job.remaining())
         job.info["warm_start"] = "collocation"
         if direct.converged:
             traj, why = _newton(job, job.run(problem.first_costate(direct.path)), target, opts)

@@ -4,6 +4,7 @@ value-function check of a collocation's multiplier costates."""
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -60,14 +61,20 @@ def with_value_gradient(problem: Problem, result: PlanResult) -> PlanResult:
 
 def cross_check(problem: Problem, *, collocation: CollocationOptions | None = None,
                 integrator: IntegratorOptions | None = None,
-                fast: FastOptions | None = None) -> tuple[PlanResult, PlanResult, dict]:
+                fast: FastOptions | None = None,
+                time_limit: float | None = None) -> tuple[PlanResult, PlanResult, dict]:
     """Collocation first, then shooting warm-started from its costate on its winding
-    (von Stryk and Bulirsch 1992); returns (shooting, collocation, comparison)."""
-    direct = with_value_gradient(problem, collocate(problem, collocation))
+    (von Stryk and Bulirsch 1992); returns (shooting, collocation, comparison).
+    ``time_limit`` (seconds) bounds both: the shooting gets what the collocation left."""
+    t_start = time.perf_counter()
+    direct = with_value_gradient(problem, collocate(problem, collocation,
+                                                    time_limit=time_limit))
     fast = fast or FastOptions()
     if direct.path is not None and math.isfinite(direct.lambda0):
         fast = FastOptions(tol=fast.tol, max_iter=fast.max_iter, scan_points=fast.scan_points,
                            windings=(problem.winding_of(direct.info["turn"]),),
                            initial_costate=problem.first_costate(direct.path))
-    indirect = shoot(problem, integrator=integrator, fast=fast)
+    left = None if time_limit is None else \
+        max(time_limit - (time.perf_counter() - t_start), 1e-9)
+    indirect = shoot(problem, integrator=integrator, fast=fast, time_limit=left)
     return indirect, direct, compare(problem, indirect, direct)

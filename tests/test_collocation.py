@@ -122,3 +122,21 @@ def test_fast_shooting_falls_back_to_collocation(horseshoe_problem):
     assert not alone.converged
     helped = shoot(horseshoe_problem, fast=crippled)
     assert helped.converged and helped.info["warm_start"] == "collocation"
+
+
+
+def test_collocation_in_metres_on_a_dem_converges():
+    # Jacksboro in metres: s ~ 5e4 m, dq/ds ~ 1e-5 rad/m. Unscaled, the Hessian in dq/ds
+    # reached 1e12: IPOPT took 38-72 iterations over the refinements, or stopped on
+    # Search_Direction_Becomes_Too_Small on a refined mesh; scaled to the unit interval,
+    # 13-20.
+    from planner.charts import auto_pole
+    from planner.lattice import informed_start
+    from planner.scenarios import jacksboro
+    a, b = (3000.0, 3000.0), (26000.0, 28000.0)
+    chart = PolarChart(auto_pole(a, b))
+    problem = Problem(Formulation(jacksboro(), chart), chart.to_chart(*a), chart.to_chart(*b))
+    informed = informed_start(problem)
+    result = collocate(problem, turns=[informed.turn], informed=informed, grid_guess=True)
+    assert result.converged, result.message
+    assert result.iterations <= 30

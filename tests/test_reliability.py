@@ -4,6 +4,7 @@ import json
 import math
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -47,6 +48,44 @@ def test_time_limit_ends_as_not_converged():
     assert not result.converged and "time limit" in result.message
     assert math.isnan(result.length)
     assert result.solve_time_s < 5
+
+
+def _jacksboro_problem():
+    from planner.charts import auto_pole
+    from planner.scenarios import jacksboro
+    a, b = (3000.0, 3000.0), (26000.0, 28000.0)
+    chart = PolarChart(auto_pole(a, b))
+    return Problem(Formulation(jacksboro(), chart), chart.to_chart(*a), chart.to_chart(*b))
+
+
+def test_time_limit_bounds_collocation_the_global_search_and_both():
+    # Unlimited, these take 1.5-4 s (collocation), 3-10 s (global) and 3-6 s (both) on
+    # Jacksboro. Each stops within the limit plus the integration or IPOPT iteration under
+    # way (one integration on this DEM: 0.4 s) and says so.
+    from planner.collocation import collocate
+    from planner.search import plan_global
+    from planner.verification import cross_check
+    problem = _jacksboro_problem()
+    runs = {"collocation": (0.5, lambda: collocate(problem, time_limit=0.5)),
+            "global": (1.0, lambda: plan_global(problem, time_limit=1.0)),
+            "both": (1.0, lambda: cross_check(problem, time_limit=1.0)[0])}
+    for name, (limit, run) in runs.items():
+        t = time.perf_counter()
+        result = run()
+        elapsed = time.perf_counter() - t
+        assert not result.converged and "time limit" in result.message, (name, result.message)
+        assert result.info["time_limit_reached"] and math.isnan(result.length), name
+        assert elapsed < limit + 1.0, (name, elapsed)
+
+
+def test_the_cli_has_a_default_time_limit_and_reports_it():
+    from planner.cli import DEFAULT_TIME_LIMIT
+    run = _plan_cli("--json", "-")
+    assert run.returncode == 0 and json.loads(run.stdout)["time_limit_s"] == DEFAULT_TIME_LIMIT
+    for bad in ("0", "-1", "inf", "nan"):
+        run = _plan_cli("--time-limit", bad)
+        assert run.returncode == 2 and "--time-limit" in run.stderr
+        assert len(run.stderr.strip().splitlines()) == 1, run.stderr
 
 
 @pytest.mark.parametrize("make", [

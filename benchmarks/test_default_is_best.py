@@ -1,0 +1,93 @@
+"""The default is the best the project finds: on each of the 13 comparison cases, the polar
+default (``planner.plan``) and ``method="collocation"`` each return the shortest certified
+extremal that any method of the project finds (within 1e-8), and the global search costs
+at most 3x the default. Where no method certifies a path (forbidden's (31, 180), whose
+shortest path is not r-monotone), each reports the binding restriction.
+
+The figures before this round (docs/compare.md at e1601b5) are kept in
+default_is_best_before.json and shown beside the new ones in the README.
+Timings are warm (each method run once first), the least of two, ratios in one run."""
+
+import json
+import time
+from pathlib import Path
+
+from conftest import QUICK
+
+from planner.api import plan
+from planner.charts import PolarChart
+from planner.compare import all_cases
+from planner.problem import Formulation, Problem
+from planner.scenarios import SCENARIOS
+from planner.search import plan_global
+from planner.shooting import shoot
+
+TOLERANCE = 1e-8
+#: The global search's cost bar, in units of the default's on the same case.
+GLOBAL_RATIO = 3.0
+BEFORE = Path(__file__).parent / "default_is_best_before.json"
+
+
+def _timed(fn):
+    """The result and the least of two warm timings."""
+    fn()
+    times = []
+    for _ in range(2):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return out, min(times)
+
+
+def _summary(result, elapsed: float) -> dict:
+    return {"converged": bool(result.converged),
+            "length": result.length if result.converged else None, "time_s": elapsed,
+            "start_source": result.info.get("start_source"),
+            "conjugate_point": result.info.get("conjugate_point"),
+            "restriction_binding": bool(result.info.get("restriction_binding")),
+            "message": result.message}
+
+
+def _runs(terrain, case, problem) -> dict:
+    runs = {
+        "default": _timed(lambda: plan(terrain, case.start_rad, case.goal_rad)),
+        "collocation": _timed(lambda: plan(terrain, case.start_rad, case.goal_rad,
+                                           method="collocation")),
+        "global": _timed(lambda: plan_global(problem)),
+    }
+    if not QUICK:
+        runs["paper"] = _timed(lambda: shoot(problem, mode="paper", time_limit=30))
+    return runs
+
+
+def test_default_and_collocation_return_the_best_certified_path(record):
+    before = {(r["scenario"], r["figure"], r["method"]): r
+              for r in json.loads(BEFORE.read_text())["rows"]}
+    rows = []
+    for name, case in all_cases(QUICK):
+        terrain = SCENARIOS[name].build()
+        problem = Problem(Formulation(terrain, PolarChart()), case.start_rad, case.goal_rad)
+        runs = _runs(terrain, case, problem)
+        found = [r.length for r, _ in runs.values() if r.converged]
+        best = min(found) if found else None
+        row = {"scenario": name, "figure": case.figure, "start": case.start,
+               "goal": case.goal, "best_length": best,
+               "global_over_default": runs["global"][1] / runs["default"][1],
+               **{k: _summary(*v) for k, v in runs.items()},
+               "before": {m: before.get((name, case.figure, m)) for m in
+                          ("default", "collocation", "global")}}
+        rows.append(row)
+        print(name, case.figure, {k: (v["length"], round(v["time_s"], 3), v["start_source"])
+                                  for k, v in row.items() if isinstance(v, dict) and
+                                  "time_s" in v}, flush=True)
+        for method in ("default", "collocation"):
+            result = runs[method][0]
+            if best is None:
+                assert not result.converged and result.info.get("restriction_binding"), \
+                    (name, case, method, result.message)
+            else:
+                assert result.converged, (name, case, method, result.message)
+                assert result.length <= best * (1 + TOLERANCE), (name, case, method, row)
+    record("default_is_best", {"rows": rows})
+    ratios = [r["global_over_default"] for r in rows]
+    assert max(ratios) <= GLOBAL_RATIO, ratios
