@@ -22,7 +22,7 @@ from .collocation import SCHEMES, CollocationOptions, collocate
 from .errors import PlannerError
 from .geodesic import plan_geodesic
 from .problem import Formulation, Problem
-from .readers import load_terrain
+from .readers import KNOT_SPACING, MOBILITY_HEIGHT, load_terrain
 from .result import PlanResult, json_text
 from .search import plan_global
 from .shooting import INTEGRATORS, IntegratorOptions, PaperOptions, shoot
@@ -100,10 +100,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheme", choices=SCHEMES, default="legendre")
     p.add_argument("--mesh", choices=("uniform", "steep"), default="uniform")
     p.add_argument("--verbose", action="store_true", help="show IPOPT's output")
-    p.add_argument("--knot-spacing", type=int, default=2,
-                   help="grid files: one interior B-spline knot every N samples [2]")
-    p.add_argument("--mobility-height", type=float, default=100.0,
-                   help="grid files: elevation added where mobility = 1 [100]")
+    p.add_argument("--knot-spacing", type=int,
+                   help=f"grid files: one interior B-spline knot every N samples "
+                        f"[{KNOT_SPACING}]")
+    p.add_argument("--mobility-height", type=float,
+                   help=f"grid files: elevation added where mobility = 1 [{MOBILITY_HEIGHT:g}]")
     p.add_argument("--time-limit", type=float, default=DEFAULT_TIME_LIMIT,
                    help="bound the solve (shooting, collocation, both, global) to about "
                         f"SECONDS; the result says when it was reached [{DEFAULT_TIME_LIMIT:g}]")
@@ -161,7 +162,7 @@ def _geodesic(args, terrain):
 
 
 def run_plan(args) -> PlanResult:
-    if not args.mobility_height >= 0:
+    if args.mobility_height is not None and not args.mobility_height >= 0:
         raise UsageError(f"--mobility-height must be >= 0, got {args.mobility_height:g}")
     if not 0 < args.time_limit < float("inf"):
         raise UsageError(f"--time-limit must be a positive number of seconds, got "

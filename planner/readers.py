@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import TerrainError
+from .errors import OptionError, TerrainError
 from .scenarios import SCENARIOS, scenario_terrain
 from .terrain import UNBOUNDED, Terrain, bspline_terrain, fit_bspline, from_function
 
@@ -70,7 +70,12 @@ def _read_npz(path: Path) -> Grid:
             if missing:
                 raise TerrainError(f"{path.name}: missing arrays {sorted(missing)} "
                                    f"(needs x, y, z, optional mobility)")
-            arrays = {k: np.asarray(data[k], dtype=float) for k in ("x", "y", "z")}
+            raw = {k: np.asarray(data[k]) for k in ("x", "y", "z")}
+            complex_ = [k for k, v in raw.items() if np.iscomplexobj(v)]
+            if complex_:
+                raise TerrainError(f"{path.name}: arrays {complex_} are complex; "
+                                   f"elevations and coordinates must be real")
+            arrays = {k: v.astype(float) for k, v in raw.items()}
             mobility = np.asarray(data["mobility"], float) if "mobility" in data.files else None
     except TerrainError:
         raise
@@ -87,13 +92,16 @@ def _read_asc(path: Path) -> Grid:
     """ESRI ASCII grid: a header of ncols, nrows, xll{corner|center}, yll{corner|center},
     cellsize and optional NODATA_value, then nrows rows from north to south."""
     try:
-        lines = path.read_text().splitlines()
+        lines = path.read_text(encoding="utf-8-sig").splitlines()
     except (OSError, UnicodeDecodeError) as exc:
         raise TerrainError(f"{path.name}: cannot read ({exc})") from None
     header: dict[str, float] = {}
     k = 0
     while k < len(lines):
         parts = lines[k].split()
+        if len(parts) == 2 and parts[0][:1].isalpha() and parts[0].lower() not in _ASC_KEYS:
+            raise TerrainError(f"{path.name}: unknown .asc header key {parts[0]!r} on line "
+                               f"{k + 1} (expected {', '.join(_ASC_KEYS)})")
         if len(parts) == 2 and parts[0].lower() in _ASC_KEYS:
             try:
                 header[parts[0].lower()] = float(parts[1])
@@ -179,18 +187,39 @@ def grid_terrain(grid: Grid, *, knot_spacing: int = 2, mobility_height: float = 
     return bspline_terrain(fit_bspline(grid.x, grid.y, z, knot_spacing=knot_spacing), name=name)
 
 
-def load_terrain(spec: str, *, knot_spacing: int = 2, mobility_height: float = 100.0) -> Terrain:
+#: Grid files: one interior B-spline knot every this many samples, unless told otherwise.
+KNOT_SPACING = 2
+#: Grid files: the elevation added where the mobility map is 1, unless told otherwise.
+MOBILITY_HEIGHT = 100.0
+
+
+def load_terrain(spec: str, *, knot_spacing: int | None = None,
+                 mobility_height: float | None = None) -> Terrain:
     """A terrain from a specification: a scenario name (``paraboloid``, ``horseshoe``, ...,
     or ``NAME:bspline`` for its B-spline fit), a grid file (``FILE.npz``, ``FILE.asc``) or
     ``FILE.py:FUNC``, a Python function f(x, y) written with casadi operations (its module
-    may define ``DOMAIN = (xmin, xmax, ymin, ymax)``)."""
+    may define ``DOMAIN = (xmin, xmax, ymin, ymax)``).
+
+    ``knot_spacing`` (default KNOT_SPACING) and ``mobility_height`` (default
+    MOBILITY_HEIGHT) apply to grid files only; given for anything else, they are an
+    OptionError rather than silently ignored."""
+    grid_file = spec.lower().endswith((".npz", ".asc", ".tif", ".tiff"))
+    if not grid_file:
+        given = [name for name, v in (("knot_spacing", knot_spacing),
+                                      ("mobility_height", mobility_height)) if v is not None]
+        if given:
+            raise OptionError(f"{' and '.join(given)} appl{'y' if len(given) > 1 else 'ies'} "
+                              f"to grid files only; the terrain {spec!r} does not use "
+                              f"{'them' if len(given) > 1 else 'it'}")
     if spec.partition(":")[0] in SCENARIOS:
         return scenario_terrain(spec)
     if ".py:" in spec:
         return _python_terrain(*spec.rsplit(":", 1))
-    if spec.lower().endswith((".npz", ".asc", ".tif", ".tiff")):
-        return grid_terrain(read_grid(spec), knot_spacing=knot_spacing,
-                            mobility_height=mobility_height, name=Path(spec).stem)
+    if grid_file:
+        return grid_terrain(read_grid(spec), knot_spacing=KNOT_SPACING if knot_spacing is None
+                            else knot_spacing, mobility_height=MOBILITY_HEIGHT
+                            if mobility_height is None else mobility_height,
+                            name=Path(spec).stem)
     raise TerrainError(f"unknown terrain {spec!r}: expected one of {sorted(SCENARIOS)} "
                        f"(or NAME:bspline), FILE.npz, FILE.asc or FILE.py:FUNC")
 

@@ -183,9 +183,12 @@ def _probe_points(domain: Domain) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _identifier(name: str) -> str:
-    """A CasADi-acceptable function name derived from a terrain name."""
-    ident = re.sub(r"\W", "_", name)
-    return ident if ident[:1].isalpha() else f"f_{ident}"
+    """A CasADi-acceptable function name derived from a terrain name: ASCII letters, digits
+    and single underscores, starting with a letter ("terrain_" is put in front of any
+    other start, which also keeps it clear of CasADi's reserved names such as "null")."""
+    ident = re.sub(r"_+", "_", re.sub(r"[^A-Za-z0-9]", "_", name)).strip("_")
+    return ident if ident[:1].isalpha() and ident.lower() != "null" else f"terrain_{ident}" \
+        .rstrip("_")
 
 
 def _check_domain(domain: Domain) -> None:
@@ -227,6 +230,15 @@ def clamped_knots(axis: np.ndarray, spacing: int, degree: int = 3) -> np.ndarray
     return np.r_[[axis[0]] * (degree + 1), inner, [axis[-1]] * (degree + 1)]
 
 
+def _fewest_samples(spacing: int, degree: int) -> int:
+    """The fewest samples per axis for which the clamped knots leave no more coefficients
+    than samples (the least-squares fit's first condition)."""
+    n = degree + 1
+    while len(clamped_knots(np.arange(float(n)), spacing, degree)) - degree - 1 > n:
+        n += 1
+    return n
+
+
 def fit_bspline(x: np.ndarray, y: np.ndarray, z: np.ndarray, *, knot_spacing: int = 2,
                 tx: np.ndarray | None = None, ty: np.ndarray | None = None,
                 degree: int = 3) -> BSplineFit:
@@ -245,6 +257,7 @@ def fit_bspline(x: np.ndarray, y: np.ndarray, z: np.ndarray, *, knot_spacing: in
         raise TerrainError("knot_spacing must be a positive integer")
     if min(x.size, y.size) <= degree:
         raise TerrainError(f"a degree-{degree} fit needs more than {degree} samples per axis")
+    given = (tx is not None, ty is not None)
     if tx is None:
         tx = clamped_knots(x, knot_spacing, degree)
     if ty is None:
@@ -253,6 +266,11 @@ def fit_bspline(x: np.ndarray, y: np.ndarray, z: np.ndarray, *, knot_spacing: in
         along_x = make_lsq_spline(x, z.T, tx, k=degree).c           # (nbx, ny)
         c = make_lsq_spline(y, along_x.T, ty, k=degree).c.T          # (nbx, nby)
     except (ValueError, np.linalg.LinAlgError) as exc:
+        if not any(given) and (len(tx) - degree - 1 > x.size or len(ty) - degree - 1 > y.size):
+            least = _fewest_samples(knot_spacing, degree)
+            raise TerrainError(
+                f"the grid has {x.size} x {y.size} samples: a degree-{degree} B-spline with a "
+                f"knot every {knot_spacing} samples needs at least {least} x {least}") from None
         raise TerrainError(f"B-spline fit failed: {exc}") from None
     return BSplineFit(np.asarray(tx), np.asarray(ty), c, degree)
 

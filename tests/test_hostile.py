@@ -1,0 +1,79 @@
+"""Hostile input (issue 15): names CasADi would refuse, grids too small or complex,
+malformed headers, options that would be ignored. Each is one clear error, or it works."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from planner.errors import OptionError, TerrainError
+from planner.readers import load_terrain, read_grid
+
+
+def _plan(terrain: str, *extra: str, cwd) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "planner", "plan", "--terrain", terrain,
+                           *extra], capture_output=True, text=True, cwd=cwd, timeout=120)
+
+
+def _grid(path, n: int = 21, z=None) -> None:
+    axis = np.linspace(0, 10, n)
+    np.savez(path, x=axis, y=axis, z=np.outer(axis, axis) / 10 if z is None else z)
+
+
+@pytest.mark.parametrize("stem", ["my file", "hügel", "_lead", "null", "a__b", "9lives"])
+def test_any_file_stem_is_a_terrain_name(tmp_path, stem):
+    _grid(tmp_path / f"{stem}.npz")
+    terrain = load_terrain(str(tmp_path / f"{stem}.npz"))
+    assert float(terrain(5.0, 5.0)) == pytest.approx(2.5)
+
+
+@pytest.mark.parametrize("func", ["_f", "null", "f__g"])
+def test_any_function_name_is_a_terrain(tmp_path, func):
+    (tmp_path / "t.py").write_text(f"def {func}(x, y):\n    return 0.01 * (x**2 + y**2)\n")
+    terrain = load_terrain(f"{tmp_path / 't.py'}:{func}")
+    assert float(terrain(3.0, 4.0)) == pytest.approx(0.25)
+
+
+def test_a_grid_too_small_names_the_smallest_it_accepts(tmp_path):
+    _grid(tmp_path / "g.npz", n=4)
+    with pytest.raises(TerrainError, match=r"4 x 4 samples.*at least 5 x 5"):
+        load_terrain(str(tmp_path / "g.npz"))
+    _grid(tmp_path / "g5.npz", n=5)
+    load_terrain(str(tmp_path / "g5.npz"))                      # and that one is accepted
+
+
+def test_complex_elevations_are_refused(tmp_path):
+    axis = np.linspace(0, 10, 21)
+    _grid(tmp_path / "c.npz", z=np.outer(axis, axis) + 1j)
+    with pytest.raises(TerrainError, match="complex"):
+        read_grid(tmp_path / "c.npz")
+
+
+ASC = "ncols 6\nnrows 6\nxllcorner 0\nyllcorner 0\ncellsize 1\n" + "\n".join(
+    " ".join(f"{0.1 * (i * i + j * j):g}" for i in range(6)) for j in range(6))
+
+
+def test_asc_with_a_bom_is_read_and_an_unknown_key_is_named(tmp_path):
+    (tmp_path / "b.asc").write_bytes(b"\xef\xbb\xbf" + ASC.encode())
+    grid = read_grid(tmp_path / "b.asc")
+    assert grid.z.shape == (6, 6) and grid.z[-1, 5] == pytest.approx(2.5)   # north row first
+    (tmp_path / "k.asc").write_text(ASC.replace("cellsize 1\n", "cellsize 1\nfoo 3\n"))
+    with pytest.raises(TerrainError, match=r"unknown \.asc header key 'foo' on line 6"):
+        read_grid(tmp_path / "k.asc")
+
+
+def test_grid_options_given_with_a_scenario_are_refused(tmp_path):
+    with pytest.raises(OptionError, match="knot_spacing applies to grid files only"):
+        load_terrain("horseshoe", knot_spacing=4)
+    run = _plan("horseshoe", "--mobility-height", "5", "--start", "1,0", "--goal", "21.5,45",
+                cwd=tmp_path)
+    assert run.returncode == 2 and run.stdout == ""
+    assert run.stderr.count("\n") == 1 and "mobility_height applies" in run.stderr
+
+
+def test_hostile_names_plan_from_the_command_line(tmp_path):
+    _grid(tmp_path / "my file é.npz")
+    run = _plan(str(tmp_path / "my file é.npz"), "--start-xy", "1,1", "--goal-xy", "8,9",
+                cwd=tmp_path)
+    assert run.returncode == 0 and run.stdout.startswith("converged"), run.stderr
