@@ -2,6 +2,7 @@
 
     python benchmarks/render.py [--quick] > benchmarks/results/README.md
     python benchmarks/render.py --before-after     # the README's table of issue 12
+    python benchmarks/render.py --peers            # the README's peer table
 """
 
 import json
@@ -63,6 +64,29 @@ def before_after() -> str:
     return "\n".join(out)
 
 
+def peers() -> str:
+    """The default against solve_bvp and Opti at 1e-9 (results/peers.json): seconds, and
+    each peer's time over the default's."""
+    data = json.loads((RESULTS / "peers.json").read_text())
+
+    def cell(run: dict | None, ours: float) -> str:
+        if run is None or run["time_s"] is None:
+            return "-" if run is None else "not reached"
+        return f"{run['time_s']:.3f} ({run['time_s'] / ours:.2f}x)"
+
+    out = ["| case | default (s) | one winding (s) | solve_bvp | Opti Hermite-Simpson "
+           "| Opti trapezoid |", "|---|---|---|---|---|---|"]
+    for r in data["rows"]:
+        ours = r["planner_s"]
+        bare = "-" if r["planner_one_winding_s"] is None else \
+            f"{r['planner_one_winding_s']:.3f}"
+        out.append(f"| {r['scenario']} {r['figure']} | {ours:.3f} | {bare} | "
+                   + " | ".join(cell(r.get(f"{peer}@1e-09"), ours) for peer in
+                                ("solve_bvp", "opti_hermite-simpson", "opti_trapezoid"))
+                   + " |")
+    return "\n".join(out)
+
+
 def _fmt(v) -> str:
     if isinstance(v, float):
         return f"{v:.3g}"
@@ -74,4 +98,9 @@ def _fmt(v) -> str:
 
 
 if __name__ == "__main__":
-    print(before_after() if "--before-after" in sys.argv else main("--quick" in sys.argv))
+    if "--before-after" in sys.argv:
+        print(before_after())
+    elif "--peers" in sys.argv:
+        print(peers())
+    else:
+        print(main("--quick" in sys.argv))

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+import time
+
 from .charts import make_chart
 from .collocation import CollocationOptions, collocate
 from .errors import OptionError
@@ -47,7 +50,8 @@ def plan(terrain: Terrain, start: tuple[float, float], goal: tuple[float, float]
         raise OptionError(f"method must be 'shooting' or 'collocation', got {method!r}")
     problem = Problem(Formulation(terrain, make_chart(formulation, pole)), start, goal)
     if method == "collocation":
+        deadline = math.inf if time_limit is None else time.perf_counter() + time_limit
         return with_value_gradient(problem, collocate(problem, collocation,
-                                                      time_limit=time_limit))
+                                                      time_limit=time_limit), deadline)
     return shoot(problem, mode=mode, integrator=integrator, fast=fast, paper=paper,
                  time_limit=time_limit)

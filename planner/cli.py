@@ -12,6 +12,7 @@ import os
 import re
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -195,8 +196,9 @@ def run_plan(args) -> PlanResult:
         result.converged = result.converged and direct.converged
     else:
         if args.method == "collocation":
+            deadline = time.perf_counter() + limit
             result = with_value_gradient(problem, collocate(problem, colloc,
-                                                            time_limit=limit))
+                                                            time_limit=limit), deadline)
         elif args.search == "global":
             result = plan_global(problem, collocation=colloc, integrator=integrator,
                                  time_limit=limit)

@@ -126,7 +126,7 @@ class CollocationOptions:
 
 
 @dataclass(frozen=True)
-class _Basis:
+class LagrangeBasis:
     """Lagrange basis on [0, 1] through 0 and the collocation points."""
 
     tau: np.ndarray        # 0 and the d collocation points
@@ -135,7 +135,7 @@ class _Basis:
     B: np.ndarray          # B[j]: quadrature weight of point j
 
     @classmethod
-    def build(cls, degree: int, scheme: str) -> _Basis:
+    def build(cls, degree: int, scheme: str) -> LagrangeBasis:
         tau = np.r_[0.0, ca.collocation_points(degree, scheme)]
         n = degree + 1
         C, D, B = np.zeros((n, n)), np.zeros(n), np.zeros(n)
@@ -194,7 +194,7 @@ class Transcription:
     def __init__(self, problem: Problem, intervals: int, options: CollocationOptions) -> None:
         self.formulation = problem.formulation
         self.N, self.d = intervals, options.degree
-        self.basis = _Basis.build(options.degree, options.scheme)
+        self.basis = LagrangeBasis.build(options.degree, options.scheme)
         self.options = options
         self.solver, self.stop = self._build()
 
@@ -325,7 +325,7 @@ class _Collocator:
                          str(stats.get("return_status", "unknown")),
                          bool(stats.get("success", False)), int(stats.get("iter_count", 0)))
 
-    def _lengths(self, edges, Qm, Qc, P, b: _Basis) -> tuple[np.ndarray, np.ndarray]:
+    def _lengths(self, edges, Qm, Qc, P, b: LagrangeBasis) -> tuple[np.ndarray, np.ndarray]:
         """Per interval: the NLP's quadrature of L, and L integrated along the interpolating
         polynomial with a 24-point Gauss rule (its own slope, not the NLP's p)."""
         form, cp = self.problem.formulation, self.problem.chart.params
@@ -373,7 +373,7 @@ class _Collocator:
         return Qm, q[:, 1:], p[:, 1:]
 
 
-def _evaluate(sol: _Solution, b: _Basis, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _evaluate(sol: _Solution, b: LagrangeBasis, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """q(s) and dq/ds(s) of the piecewise polynomial of a solution."""
     return b.evaluate(sol.edges, np.column_stack([sol.Qm[:-1], sol.Qc]), s)
 
@@ -392,7 +392,7 @@ def split_intervals(edges: np.ndarray, error: np.ndarray, threshold: float,
          zip(edges[:-1], edges[1:], pieces, strict=True)] + [edges[-1:]]))
 
 
-def _straight_guess(problem: Problem, edges: np.ndarray, b: _Basis, turn: float) -> tuple:
+def _straight_guess(problem: Problem, edges: np.ndarray, b: LagrangeBasis, turn: float) -> tuple:
     (s0, q0), (s1, _) = problem.forward
     slope = turn / (s1 - s0)
     h = np.diff(edges)
@@ -401,7 +401,7 @@ def _straight_guess(problem: Problem, edges: np.ndarray, b: _Basis, turn: float)
     return Qm, q0 + slope * (s_c - s0), np.full_like(s_c, slope)
 
 
-def _candidate(problem: Problem, sol: _Solution, b: _Basis, turn: float,
+def _candidate(problem: Problem, sol: _Solution, b: LagrangeBasis, turn: float,
                source: str) -> ChartCandidate:
     """Mesh and collocation points in increasing s; costates at mesh points from the degree
     d - 1 polynomial through each interval's collocation costates; the control (and so
@@ -538,7 +538,7 @@ def _stopped(problem: Problem, options: CollocationOptions, informed: InformedSt
                       info={"restriction_binding": True, "grid_length": informed.length})
 
 
-def _guess_from_samples(s: np.ndarray, q: np.ndarray, edges: np.ndarray, b: _Basis) -> tuple:
+def _guess_from_samples(s: np.ndarray, q: np.ndarray, edges: np.ndarray, b: LagrangeBasis) -> tuple:
     """The initial guess on a mesh from samples q(s) in increasing s."""
     h = np.diff(edges)
     s_c = edges[:-1, None] + h[:, None] * b.tau[None, 1:]

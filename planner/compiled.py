@@ -4,7 +4,9 @@ The library of a function is named by a hash of its generated C source, the comp
 flags and the CasADi version, so a terrain and chart planned again (in this process or
 another) loads the library instead of compiling it. The cache is ``$PLANNER_CACHE_DIR``,
 else ``$XDG_CACHE_HOME/planner/jit``, else ``~/.cache/planner/jit``; a library is written
-under a temporary name and renamed, so concurrent processes never load a half-written one.
+under a temporary name and renamed, so concurrent processes never load a half-written one,
+and beside it the SHA-256 of its bytes: a library that does not match (truncated or
+damaged on disk, which would crash the process with SIGBUS when loaded) is built again.
 """
 
 from __future__ import annotations
@@ -49,18 +51,30 @@ def compiled(function: ca.Function, compiler: str = "gcc") -> tuple[ca.Function,
             source.read_bytes(), compiler.encode(), " ".join(FLAGS).encode(),
             ca.__version__.encode()])).hexdigest()[:24]
         library = cache_dir() / f"{name}_{key}.so"
-        hit = library.exists()
-        if hit:
+        if _intact(library):
             try:
                 return ca.external(name, str(library)), True
             except RuntimeError:        # a damaged library in the cache: build it again
-                hit = False
+                pass
         _build(source, library, compiler)
         try:
             return ca.external(name, str(library)), False
         except RuntimeError as exc:
             raise CompileError(f"cannot load {library}: {str(exc).splitlines()[-1]}") \
                 from None
+
+
+def _checksum_file(library: Path) -> Path:
+    return library.with_name(f"{library.name}.sha256")
+
+
+def _intact(library: Path) -> bool:
+    """True when the library exists and its bytes match the checksum written with it."""
+    try:
+        recorded = _checksum_file(library).read_text().strip()
+        return hashlib.sha256(library.read_bytes()).hexdigest() == recorded
+    except OSError:
+        return False
 
 
 def _build(source: Path, library: Path, compiler: str) -> None:
@@ -75,4 +89,9 @@ def _build(source: Path, library: Path, compiler: str) -> None:
         partial.unlink(missing_ok=True)
         first = (run.stderr.strip().splitlines() or ["(no message)"])[0]
         raise CompileError(f"{compiler} failed: {first}")
+    digest = hashlib.sha256(partial.read_bytes()).hexdigest()
     os.replace(partial, library)
+    checksum = _checksum_file(library)
+    written = checksum.with_name(f"{checksum.name}.{os.getpid()}.partial")
+    written.write_text(digest + "\n")
+    os.replace(written, checksum)

@@ -24,7 +24,7 @@ import casadi as ca
 import numpy as np
 
 from .certify import WorldCurve, certify
-from .collocation import CollocationOptions, _Basis, split_intervals
+from .collocation import CollocationOptions, LagrangeBasis, split_intervals
 from .errors import DomainError
 from .lattice import INFORMED_RESOLUTION, shortest_path
 from .result import Path, PlanResult
@@ -79,7 +79,7 @@ def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max
     guesses (grid paths on steep bowls) where the length NLP fails."""
     def build():
         sym, xs, ys, _, grad, _ = _surface(terrain)
-        b = _Basis.build(d, scheme)
+        b = LagrangeBasis.build(d, scheme)
         u = sym.sym("u", 2)
         speed2 = ca.Function("speed2", [xs, ys, u], [ca.dot(u, u) + ca.dot(grad, u) ** 2])
         Xm, Xc, U = sym.sym("Xm", 2, N + 1), sym.sym("Xc", 2, N * d), sym.sym("U", 2, N * d)
@@ -192,7 +192,7 @@ def _polyline_guess(terrain: Terrain, guess, start: Point, goal: Point, edges: n
     """(mesh points, collocation points, slopes, L) in world units from a polyline
     parameterised by its 3D arc length, so that it has (nearly) the constant speed the
     constraints ask for."""
-    b = _Basis.build(o.degree, o.scheme)
+    b = LagrangeBasis.build(o.degree, o.scheme)
     gx, gy = guess if guess is not None else (np.array([start[0], goal[0]]),
                                               np.array([start[1], goal[1]]))
     planar = np.r_[0, np.cumsum(np.hypot(np.diff(gx), np.diff(gy)))]
@@ -229,7 +229,7 @@ class _GeodesicSolution:
     status: str
     success: bool
     iterations: int
-    basis: _Basis
+    basis: LagrangeBasis
 
     @property
     def quad_err(self) -> float:
@@ -385,7 +385,7 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     ``iterations`` and ``solve_time_s`` are those of both (each is in ``info`` too).
 
     ``guess`` is the collocation's initial polyline (x, y); by default the 16-connected
-    grid-graph shortest path at 1/INFORMED_RESOLUTION (1/200) of the start-goal distance
+    grid-graph shortest path at 1/INFORMED_RESOLUTION (1/100) of the start-goal distance
     (the straight segment where the grid graph finds none), whose surface length is also
     the results' ``grid_length``."""
     _require_points(terrain, start, goal)

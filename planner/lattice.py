@@ -27,7 +27,7 @@ from .terrain import Terrain
 Point = tuple[float, float]
 
 #: Lattice spacing of the informed start: the start-goal distance over this.
-INFORMED_RESOLUTION = 200
+INFORMED_RESOLUTION = 100
 #: Lattice nodes per interval of the least-squares spline that smooths the lattice path.
 SMOOTHING_NODES = 4
 #: Significant digits (decimals for the path) kept of the informed start.

@@ -7,45 +7,13 @@ from __future__ import annotations
 
 import importlib.util
 import zipfile
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .errors import OptionError, TerrainError
 from .scenarios import SCENARIOS, scenario_terrain
-from .terrain import UNBOUNDED, Terrain, bspline_terrain, fit_bspline, from_function
-
-
-@dataclass(frozen=True)
-class Grid:
-    """Samples ``z[j, i]`` = elevation at (x[i], y[j]); x and y strictly increasing;
-    optional ``mobility`` of the same shape with values in [0, 1]."""
-
-    x: np.ndarray
-    y: np.ndarray
-    z: np.ndarray
-    mobility: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        for name in ("x", "y"):
-            a = getattr(self, name)
-            if a.ndim != 1 or a.size < 4:
-                raise TerrainError(f"axis {name} must be 1-D with at least 4 samples")
-            if not np.all(np.isfinite(a)) or not np.all(np.diff(a) > 0):
-                raise TerrainError(f"axis {name} must be finite and strictly increasing")
-        if self.z.shape != (self.y.size, self.x.size):
-            raise TerrainError(f"z has shape {self.z.shape}, expected (ny, nx) = "
-                               f"({self.y.size}, {self.x.size})")
-        if not np.all(np.isfinite(self.z)):
-            raise TerrainError("elevations contain NaN or infinite values")
-        if self.mobility is not None:
-            if self.mobility.shape != self.z.shape:
-                raise TerrainError(f"mobility has shape {self.mobility.shape}, "
-                                   f"expected {self.z.shape}")
-            if not np.all(np.isfinite(self.mobility)) or self.mobility.min() < 0 \
-                    or self.mobility.max() > 1:
-                raise TerrainError("mobility values must lie in [0, 1]")
+from .terrain import UNBOUNDED, Grid, Terrain, bspline_terrain, fit_bspline, from_function
 
 
 def read_grid(path: str | Path) -> Grid:

@@ -68,6 +68,11 @@ class Extremal:
         return {"turn": _float(self.turn), **out}
 
 
+#: PlanResult.status: its meanings.
+STATUS = {0: "converged: a certified path", 1: "no certified path (the message says why)",
+          2: "the chart's monotonicity restriction binds", 3: "the time limit was reached"}
+
+
 @dataclass
 class PlanResult:
     """The outcome of a planner run.
@@ -83,6 +88,11 @@ class PlanResult:
         Costate at the start point.
     path : Path or None
         The path from start to goal, or None when no extremal was found.
+
+    The names of ``scipy.optimize.OptimizeResult`` are there too: ``success``, ``status``
+    (see STATUS), ``fun`` (the length; None unless converged), ``x`` (lambda0, as an
+    array), ``nit`` (iterations) and ``nfev`` (integrations); ``result["key"]`` reads an
+    attribute or an ``info`` entry.
     """
 
     method: str
@@ -102,12 +112,57 @@ class PlanResult:
     history: list[tuple[float, float]] = field(default_factory=list)
     info: dict[str, Any] = field(default_factory=dict)
 
+    @property
+    def success(self) -> bool:
+        return bool(self.converged)
+
+    @property
+    def status(self) -> int:
+        """0 converged, 1 no certified path, 2 the chart's monotonicity restriction binds,
+        3 the time limit was reached first (STATUS)."""
+        if self.converged:
+            return 0
+        if self.info.get("restriction_binding"):
+            return 2
+        if self.info.get("time_limit_reached"):
+            return 3
+        return 1
+
+    @property
+    def fun(self) -> float | None:
+        return float(self.length) if self.converged else None
+
+    @property
+    def x(self) -> np.ndarray:
+        return np.array([self.lambda0])
+
+    @property
+    def nit(self) -> int:
+        return self.iterations
+
+    @property
+    def nfev(self) -> int:
+        return self.integrations
+
+    def __getitem__(self, key: str) -> Any:
+        if key in self.info:
+            return self.info[key]
+        if key.startswith("_") or not hasattr(self, key):
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def keys(self) -> list[str]:
+        """The names ``result[...]`` reads: the fields, the OptimizeResult names, the info
+        keys."""
+        return [*self.__dataclass_fields__, "success", "status", "fun", "x", "nit", "nfev",
+                *self.info]
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON contract (angles in radians; ``turn_deg`` in degrees)."""
         angular = self.formulation == "polar"
         out = {
             "method": self.method, "formulation": self.formulation, "mode": self.mode,
-            "converged": bool(self.converged), "message": self.message,
+            "converged": bool(self.converged), "status": self.status, "message": self.message,
             "length": _float(self.length), "lambda0": _float(self.lambda0),
             "max_abs_dH_du": _float(self.max_abs_dH_du),
             "terminal_miss": _float(self.terminal_miss),
@@ -124,11 +179,17 @@ class PlanResult:
         return json_text(self.to_dict(), indent)
 
     def __repr__(self) -> str:
-        return (f"PlanResult(method={self.method!r}, formulation={self.formulation!r}, "
-                f"mode={self.mode!r}, converged={self.converged}, length={self.length:.12g}, "
-                f"lambda0={self.lambda0:.6g}, max_abs_dH_du={self.max_abs_dH_du:.2e}, "
-                f"iterations={self.iterations}, integrations={self.integrations}, "
-                f"message={self.message!r})")
+        figures = [f"method={self.method!r}", f"formulation={self.formulation!r}",
+                   f"mode={self.mode!r}", f"success={self.success}", f"status={self.status}"]
+        if self.converged:
+            figures.append(f"fun={self.length:.12g}")
+        if math.isfinite(self.lambda0):
+            figures.append(f"lambda0={self.lambda0:.12g}")
+        if math.isfinite(self.max_abs_dH_du):
+            figures.append(f"max_abs_dH_du={self.max_abs_dH_du:.2e}")
+        figures += [f"nit={self.iterations}", f"nfev={self.integrations}",
+                    f"message={self.message!r}"]
+        return "PlanResult(" + ", ".join(figures) + ")"
 
 
 def _float(v) -> float | None:

@@ -16,7 +16,15 @@ import casadi as ca
 import numpy as np
 
 from .errors import TerrainError
-from .terrain import Terrain, from_function, paraboloid, sample, sampled_terrain, with_mobility
+from .terrain import (
+    Grid,
+    Terrain,
+    from_function,
+    paraboloid,
+    sample,
+    sampled_terrain,
+    with_mobility,
+)
 
 #: Horseshoe parameters (figures 9 and 17 to 20).
 HORSESHOE = dict(H=20.0, R=5.5, w=1.0, sigma=0.5)
@@ -98,7 +106,6 @@ def jacksboro_grid():
     """
     from matplotlib import cbook
 
-    from .readers import Grid
 
     with cbook.get_sample_data("jacksboro_fault_dem.npz") as data:
         z = np.asarray(data["elevation"], float)

@@ -14,7 +14,9 @@ point), returning the shortest and reporting every extremal found:
    classes. Each collocation only has to find a basin: GLOBAL_INTERVALS intervals, no
    refinement (the shooting then solves the extremal to full accuracy), at most
    GLOBAL_IPOPT_ITERATIONS (a bent guess that needs more is crawling along the band edge;
-   forbidden: 19 s of 20 went to two such guesses; the solved ones take 10-25).
+   forbidden: 19 s of 20 went to two such guesses; the solved ones take 10-25). It is shot
+   from only when IPOPT solved it, its quadrature is sound (COARSE_QUADRATURE) and it is
+   not an extremal already certified (PATH_MATCH).
 
 Only the winner gets the value-function check (about 10 integrations' worth).
 """
@@ -34,10 +36,17 @@ from .shooting import FastOptions, IntegratorOptions, shoot
 from .verification import with_value_gradient
 
 #: IPOPT iterations allowed to each bent-guess collocation of the global search.
-GLOBAL_IPOPT_ITERATIONS = 100
+GLOBAL_IPOPT_ITERATIONS = 50
 #: Intervals of a bent-guess collocation: it only has to find the basin (unrefined), the
 #: shooting from its costate then solves the extremal to full accuracy.
 GLOBAL_INTERVALS = 30
+#: A bent guess's collocation this close to a certified extremal (radians; relative to the
+#: end points in cartesian) is that extremal: its 30 unrefined intervals are accurate to
+#: about 1e-5 there, and distinct extremals around an obstacle differ by 1e-2 and more.
+PATH_MATCH = 1e-3
+#: The largest relative disagreement between a bent guess's coarse quadrature and its
+#: recomputed length for it to count as a basin worth shooting from.
+COARSE_QUADRATURE = 1e-2
 #: IPOPT's return statuses of a solved NLP.
 IPOPT_SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
@@ -95,10 +104,15 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
         iterations += direct.iterations
         if direct.info.get("restriction_binding"):
             binding.append(f"{label} -> collocation: {direct.message}")
-        # Shot from only when IPOPT solved it: from a stopped iterate (horseshoe (3, 0) ->
-        # (22.5, 315)) Newton spent 38 integrations leaving the band.
+        # Shot from only when IPOPT solved it (from a stopped iterate, horseshoe (3, 0) ->
+        # (22.5, 315), Newton spent 38 integrations leaving the band) and its quadrature
+        # agrees with the recomputed length to COARSE_QUADRATURE (forbidden: coarse paths
+        # tunnelling through the walls, 10-85 % off, each shot to the same extremal).
         if direct.path is None or not np.isfinite(direct.lambda0) or \
-                direct.info.get("ipopt_status") not in IPOPT_SOLVED:
+                direct.info.get("ipopt_status") not in IPOPT_SOLVED or \
+                not direct.info.get("quadrature_rel_error", np.inf) <= COARSE_QUADRATURE:
+            continue
+        if any(_same_path(problem, direct.path, r.path) for _, r in found if r.converged):
             continue
         warm = shoot(problem, integrator=integrator, warm_start=False, informed=informed,
                      fast=FastOptions(windings=(problem.winding_of(direct.info["turn"]),),
@@ -110,6 +124,15 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
         found.append((f"{label} -> collocation -> shooting", warm))
     return _best(problem, found, informed.length, iterations, integrations,
                  time.perf_counter() - t0, binding, time.perf_counter() > deadline)
+
+
+def _same_path(problem: Problem, coarse: Path, certified: Path) -> bool:
+    """True when a bent guess's coarse collocation lies within PATH_MATCH of a certified
+    extremal everywhere: the same extremal (an extremal is fixed by its initial costate,
+    and a path that close has it to the collocation's accuracy), not worth shooting again."""
+    order = np.argsort(certified.s)
+    along = np.interp(coarse.s, certified.s[order], certified.state[order])
+    return bool(np.max(np.abs(coarse.state - along)) < PATH_MATCH * problem.q_unit)
 
 
 def _best(problem: Problem, found, grid_length: float | None, iterations: int,

@@ -36,6 +36,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .certify import CertifiedPath, ChartCandidate, best, certify_chart, pruned
+from .collocation import collocate
 from .compiled import CompileError, compiled
 from .errors import OptionError, SolverFailure
 from .lattice import InformedStart, informed_start
@@ -915,8 +916,6 @@ def _second_order_search(job: _Solve, opts: FastOptions) -> None:
 def _collocation_warm_start(job: _Solve, opts: FastOptions) -> None:
     """Newton from the costate of the collocation solution of every winding that has no
     certified extremal, from its straight line."""
-    from .collocation import collocate  # collocation imports this module
-
     problem = job.problem
     (_, q0), _ = problem.forward
     for found in [f for f in job.found if f.certified is None and f.start_source != "bound"
@@ -1241,8 +1240,6 @@ def _grid_start(job: _Solve, informed: InformedStart, opts: FastOptions,
     turn = problem.turns((problem.winding_of(informed.turn),))[0]
     target = problem.forward[0][1] + turn
     if warm_start:
-        from .collocation import collocate  # collocation imports this module
-
         before = job.integrator.integrations
         direct = collocate(problem, turns=[turn], informed=informed, grid_guess=True,
                            time_limit=job.remaining())
@@ -1314,9 +1311,10 @@ def _assemble(job: _Solve, integrations: float, elapsed: float) -> PlanResult:
         if cand.branch != CLOSED_FORM:
             result.info["max_abs_quadratic_residual"] = float(np.max(np.abs(
                 chosen.path.extra["quadratic_residual"])))
+        # The check (about 10 integrations) is made only before the deadline.
         if cert.ok and job.value_gradient:
-            result.info["value_gradient_check"] = _checked_value_gradient(
-                job, chosen.path, cand.turn, cand.branch)
+            result.info["value_gradient_check"] = None if time.perf_counter() > job.deadline \
+                else _checked_value_gradient(job, chosen.path, cand.turn, cand.branch)
     return result
 
 

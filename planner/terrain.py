@@ -7,9 +7,10 @@ symbolic expression; nothing here differentiates numerically.
 from __future__ import annotations
 
 import re
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import cached_property, lru_cache
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
@@ -23,10 +24,52 @@ UNBOUNDED: Domain = (-np.inf, np.inf, -np.inf, np.inf)
 FEATURE_FRACTION = 1 / 200
 
 
-@lru_cache(maxsize=512)
+#: Mapped sizes kept per function (the oldest goes first).
+MAPPED_SIZES = 64
+_MAPPED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def mapped(function: ca.Function, n: int) -> ca.Function:
-    """``function.map(n)``, built once per function and size."""
-    return function.map(n)
+    """``function.map(n)``, built once per function and size, and dropped with the function
+    (a global cache of 512 had held every terrain's functions alive: 0.6 MB per terrain
+    planned on and let go)."""
+    sizes = _MAPPED.setdefault(function, {})
+    if n not in sizes:
+        if len(sizes) >= MAPPED_SIZES:
+            sizes.pop(next(iter(sizes)))
+        sizes[n] = function.map(n)
+    return sizes[n]
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Samples ``z[j, i]`` = elevation at (x[i], y[j]); x and y strictly increasing;
+    optional ``mobility`` of the same shape with values in [0, 1]."""
+
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    mobility: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("x", "y"):
+            a = getattr(self, name)
+            if a.ndim != 1 or a.size < 4:
+                raise TerrainError(f"axis {name} must be 1-D with at least 4 samples")
+            if not np.all(np.isfinite(a)) or not np.all(np.diff(a) > 0):
+                raise TerrainError(f"axis {name} must be finite and strictly increasing")
+        if self.z.shape != (self.y.size, self.x.size):
+            raise TerrainError(f"z has shape {self.z.shape}, expected (ny, nx) = "
+                               f"({self.y.size}, {self.x.size})")
+        if not np.all(np.isfinite(self.z)):
+            raise TerrainError("elevations contain NaN or infinite values")
+        if self.mobility is not None:
+            if self.mobility.shape != self.z.shape:
+                raise TerrainError(f"mobility has shape {self.mobility.shape}, "
+                                   f"expected {self.z.shape}")
+            if not np.all(np.isfinite(self.mobility)) or self.mobility.min() < 0 \
+                    or self.mobility.max() > 1:
+                raise TerrainError("mobility values must lie in [0, 1]")
 
 
 @dataclass(frozen=True)

@@ -41,15 +41,17 @@ def compare(problem: Problem, shooting: PlanResult, collocation: PlanResult) -> 
     return out
 
 
-def with_value_gradient(problem: Problem, result: PlanResult) -> PlanResult:
+def with_value_gradient(problem: Problem, result: PlanResult,
+                        deadline: float = math.inf) -> PlanResult:
     """``result`` (a converged collocation, say) with ``info["value_gradient_check"]``:
     the derivatives of the optimal length with respect to the start and the goal, by the
     implicit function theorem through the shooting's rootfinder started from the result's
     own first costate, against the result's costate and Hamiltonian at its two ends
-    (docs/method.md). None when it did not converge or the rootfinder's integrations
-    fail."""
+    (docs/method.md). None when it did not converge, the rootfinder's integrations fail,
+    or ``time.perf_counter()`` is past ``deadline`` (the check costs about 10
+    integrations)."""
     check = None
-    if result.converged and result.path is not None:
+    if result.converged and result.path is not None and time.perf_counter() <= deadline:
         try:
             check = value_gradient_check(problem, integrator_for(problem.formulation),
                                          result.path, result.info["turn"], 1e-10)
@@ -67,8 +69,9 @@ def cross_check(problem: Problem, *, collocation: CollocationOptions | None = No
     (von Stryk and Bulirsch 1992); returns (shooting, collocation, comparison).
     ``time_limit`` (seconds) bounds both: the shooting gets what the collocation left."""
     t_start = time.perf_counter()
+    deadline = math.inf if time_limit is None else t_start + time_limit
     direct = with_value_gradient(problem, collocate(problem, collocation,
-                                                    time_limit=time_limit))
+                                                    time_limit=time_limit), deadline)
     fast = fast or FastOptions()
     if direct.path is not None and math.isfinite(direct.lambda0):
         fast = FastOptions(tol=fast.tol, max_iter=fast.max_iter, scan_points=fast.scan_points,

@@ -77,3 +77,23 @@ def test_hostile_names_plan_from_the_command_line(tmp_path):
     run = _plan(str(tmp_path / "my file é.npz"), "--start-xy", "1,1", "--goal-xy", "8,9",
                 cwd=tmp_path)
     assert run.returncode == 0 and run.stdout.startswith("converged"), run.stderr
+
+
+def test_a_terrain_planned_on_is_freed_with_its_solvers():
+    # Every solver built for a terrain is held by the terrain (Terrain.cached) and by
+    # nothing global: once the terrain goes, so do they (issue 15.8).
+    import gc
+    import weakref
+
+    import planner
+    from planner.terrain import paraboloid
+    terrain = paraboloid()
+    planner.plan(terrain, (1.0, 0.0), (21.5, 0.785))
+    planner.plan(terrain, (1.0, 0.0), (21.5, 0.785), method="collocation")
+    solvers = list(terrain.built.values())
+    assert solvers
+    alive = weakref.ref(terrain)
+    probes = [weakref.ref(s) for s in solvers if type(s).__weakrefoffset__]
+    del terrain, solvers
+    gc.collect()
+    assert alive() is None and all(p() is None for p in probes)

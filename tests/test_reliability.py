@@ -149,14 +149,21 @@ def test_jit_gives_the_same_extremal_caches_it_and_falls_back_without_a_compiler
         assert integ.jit_active and integ.jit_cached == (build == "cached")
         lengths.append(compiled.length)
         if build == "compiled":
-            libraries = sorted(p.name for p in (tmp_path / "jit").iterdir())
-    assert sorted(p.name for p in (tmp_path / "jit").iterdir()) == libraries
-    assert len(libraries) == 2 and all(n.endswith(".so") for n in libraries)
+            libraries = sorted(p.name for p in (tmp_path / "jit").glob("*.so"))
+    assert sorted(p.name for p in (tmp_path / "jit").glob("*.so")) == libraries
+    assert len(libraries) == 2 and all((tmp_path / "jit" / f"{n}.sha256").is_file()
+                                       for n in libraries)
     plain = shoot(problem)
     assert compiled.converged and lengths == pytest.approx([plain.length] * 2, rel=1e-12)
-    for name in libraries:     # a damaged cache is rebuilt (new files: these are loaded)
-        (tmp_path / "jit" / name).unlink()
-        (tmp_path / "jit" / name).write_bytes(b"not a library")
+    # A damaged cache is rebuilt: one library truncated to half (a later process that
+    # loaded it died of SIGBUS), the other replaced by garbage. New files, not the ones
+    # this process has mapped.
+    first, second = (tmp_path / "jit" / name for name in libraries)
+    data = first.read_bytes()
+    first.unlink()
+    first.write_bytes(data[: len(data) // 2])
+    second.unlink()
+    second.write_bytes(b"not a library")
     script = ("import math; from planner.charts import PolarChart; "
               "from planner.problem import Formulation, Problem; "
               "from planner.shooting import IntegratorOptions, integrator_for, shoot; "
@@ -264,3 +271,23 @@ def test_sys_exit_in_a_terrain_module_is_an_error(tmp_path):
     module.write_text("import sys\nsys.exit(3)\n\ndef f(x, y):\n    return x\n")
     with pytest.raises(TerrainError, match=r"calls sys\.exit\(3\)"):
         load_terrain(f"{module}:f")
+
+
+def test_results_read_as_scipy_optimize_results():
+    from planner.api import plan
+    from planner.result import STATUS
+    terrain = paraboloid()
+    ok = plan(terrain, (1.0, 0.0), (21.5, math.pi / 4))
+    assert (ok.success, ok.status, ok.nit, ok.nfev) == (True, 0, ok.iterations, ok.integrations)
+    assert ok.fun == ok.length == ok["length"] and ok.x[0] == ok.lambda0
+    assert ok["grid_length"] == ok.info["grid_length"] and "fun" in ok.keys()
+    with pytest.raises(KeyError):
+        ok["no such key"]
+    assert f"fun={ok.length:.12g}" in repr(ok) and "status=0" in repr(ok)
+    sc = SCENARIOS["forbidden"]
+    binding = plan(sc.build(), sc.cases[1].start_rad, sc.cases[1].goal_rad)
+    assert (binding.success, binding.status, binding.fun) == (False, 2, None)
+    assert "nan" not in repr(binding) and "fun=" not in repr(binding)
+    late = shoot(Problem(Formulation(sc.build(), PolarChart()), sc.cases[0].start_rad,
+                         sc.cases[0].goal_rad), time_limit=1e-3)
+    assert late.status == 3 and set(STATUS) == {0, 1, 2, 3}

@@ -6,8 +6,9 @@ import pytest
 from scipy.interpolate import NdBSpline
 
 from planner.errors import TerrainError
-from planner.readers import Grid, grid_terrain, load_terrain, read_grid, write_asc
+from planner.readers import grid_terrain, load_terrain, read_grid, write_asc
 from planner.terrain import (
+    Grid,
     bspline_terrain,
     fit_bspline,
     from_function,

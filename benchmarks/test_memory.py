@@ -1,0 +1,56 @@
+"""Memory over many plans (issue 15.8): resident memory after N calls of ``planner.plan``
+on one terrain, and on a fresh terrain each call (whose solvers go with it), measured after
+garbage collection; with glibc, also after ``malloc_trim`` hands freed memory back (glibc
+keeps freed blocks in its arenas, which resident memory counts). 1000 calls in the full
+run, 10 in the quick one."""
+
+import ctypes
+import gc
+
+from conftest import QUICK
+
+import planner
+from planner.terrain import paraboloid
+
+CALLS = 10 if QUICK else 1000
+#: The growth allowed over CALLS plans, in MiB.
+GROWTH_MB = 20.0
+START, GOAL = (1.0, 0.0), (21.5, 0.785)
+
+
+def _resident_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096 / 2**20
+
+
+def _trim() -> bool:
+    """glibc's malloc_trim(0); False where there is no glibc."""
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        return False
+    return True
+
+
+def _growth(make_terrain) -> dict:
+    planner.plan(make_terrain(), START, GOAL)
+    gc.collect()
+    _trim()
+    before = _resident_mb()
+    for _ in range(CALLS):
+        planner.plan(make_terrain(), START, GOAL)
+    gc.collect()
+    after = _resident_mb()
+    trimmed = _trim()
+    return {"calls": CALLS, "growth_mb": after - before,
+            "growth_after_trim_mb": _resident_mb() - before if trimmed else None}
+
+
+def test_memory_stays_flat_over_many_plans(record):
+    one = paraboloid()
+    same = _growth(lambda: one)
+    fresh = _growth(paraboloid)
+    record("memory", {"same_terrain": same, "fresh_terrain_each_call": fresh})
+    assert same["growth_mb"] < GROWTH_MB, same
+    settled = fresh["growth_after_trim_mb"]
+    assert (fresh["growth_mb"] if settled is None else settled) < GROWTH_MB, fresh
