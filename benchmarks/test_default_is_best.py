@@ -29,10 +29,10 @@ BEFORE = Path(__file__).parent / "default_is_best_before.json"
 
 
 def _timed(fn):
-    """The result and the least of two warm timings."""
+    """The result and the least of two warm timings (one in the quick run)."""
     fn()
     times = []
-    for _ in range(2):
+    for _ in range(1 if QUICK else 2):
         t = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t)

@@ -10,8 +10,10 @@ import argparse
 import math
 import os
 import re
+import signal
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -20,7 +22,7 @@ import numpy as np
 from . import __version__
 from .charts import auto_pole, make_chart
 from .collocation import SCHEMES, CollocationOptions, collocate
-from .errors import PlannerError
+from .errors import INTERRUPTED, Interrupted, PlannerError, raise_if_interrupted
 from .geodesic import plan_geodesic
 from .problem import Formulation, Problem
 from .readers import KNOT_SPACING, MOBILITY_HEIGHT, load_terrain
@@ -213,6 +215,7 @@ def run_plan(args) -> PlanResult:
 
 
 def _emit(args, result: PlanResult, text: str, terrain) -> None:
+    raise_if_interrupted()               # nothing is written after Ctrl-C
     if args.json == "-":
         _write_stdout(text + "\n")
     elif args.json:
@@ -382,8 +385,17 @@ def _make_parent(path: Path) -> None:
         raise UsageError(f"cannot create the folder of {str(path)!r}: {exc.strerror}") from None
 
 
+def _interrupt(signum, frame) -> None:
+    """SIGINT: flag the run for the solvers (IPOPT and the integrations poll it) and raise
+    KeyboardInterrupt where Python code is running."""
+    INTERRUPTED.set()
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, _interrupt)
     if not argv:
         sys.stderr.write(build_parser().format_usage() + "run 'planner -h' for the "
                          "commands and examples\n")
@@ -403,10 +415,22 @@ def main(argv: list[str] | None = None) -> int:
             if output and output != "-":
                 _check_output(Path(output))
         result = run_plan(args)
+    except (KeyboardInterrupt, Interrupted):
+        print("planner: interrupted", file=sys.stderr)
+        return 130
     except PlannerError as exc:
+        if INTERRUPTED.is_set():        # a solver error caused by the interruption
+            print("planner: interrupted", file=sys.stderr)
+            return 130
         print(f"planner: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except Exception:
+        # KeyboardInterrupt raised inside a CasADi call comes back as another exception.
+        if INTERRUPTED.is_set():
+            print("planner: interrupted", file=sys.stderr)
+            return 130
+        raise
+    if INTERRUPTED.is_set():
         print("planner: interrupted", file=sys.stderr)
         return 130
     return 0 if result.converged else 1

@@ -28,7 +28,7 @@ import casadi as ca
 import numpy as np
 
 from .certify import CertifiedPath, ChartCandidate, best, certify_chart, pruned
-from .errors import OptionError
+from .errors import INTERRUPTED, OptionError, raise_if_interrupted
 from .lattice import InformedStart, informed_start
 from .problem import BINDING_MARGIN, Problem, batch
 from .result import Extremal, Path, PlanResult
@@ -75,7 +75,7 @@ class DeadlineStop(ca.Callback):
         return ca.Sparsity.dense(self.sizes.get(ca.nlpsol_out(i), 0), 1)
 
     def eval(self, arg):
-        return [1.0 if time.perf_counter() > self.deadline else 0.0]
+        return [1.0 if time.perf_counter() > self.deadline or INTERRUPTED.is_set() else 0.0]
 
 
 def ipopt_solver(name: str, nlp: dict, options: dict) -> tuple[ca.Function, DeadlineStop]:
@@ -313,6 +313,7 @@ class _Collocator:
                      "success": False, "iter_count": 0}
         else:
             stats = nlp.solver.stats()
+        raise_if_interrupted()
         self.iterations += int(stats.get("iter_count", 0))
         x = np.asarray(out["x"]).ravel()
         lam_g = np.asarray(out["lam_g"]).ravel()

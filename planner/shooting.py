@@ -38,7 +38,7 @@ from scipy.optimize import brentq
 from .certify import CertifiedPath, ChartCandidate, best, certify_chart, pruned
 from .collocation import collocate
 from .compiled import CompileError, compiled
-from .errors import OptionError, SolverFailure
+from .errors import OptionError, SolverFailure, raise_if_interrupted
 from .lattice import InformedStart, informed_start
 from .problem import (
     BAND_EDGE,
@@ -680,6 +680,7 @@ class _Solve:
         return left
 
     def run(self, lam0: float, sensitivity: bool = True, branch: float = CLOSED_FORM):
+        raise_if_interrupted()
         if time.perf_counter() > self.deadline:
             raise _TimeLimit
         return self.integrator.run(self.problem, lam0, branch=branch, sensitivity=sensitivity)
@@ -688,6 +689,7 @@ class _Solve:
              branch: float = CLOSED_FORM) -> tuple[Trajectory, bool]:
         """Newton by ``casadi.rootfinder`` (:meth:`ExtremalIntegrator.solve_root`) from
         ``lam0``, its iterations and last iterate recorded."""
+        raise_if_interrupted()
         if time.perf_counter() > self.deadline:
             raise _TimeLimit
         traj, iterates, ok = self.integrator.solve_root(

@@ -97,3 +97,26 @@ def test_a_terrain_planned_on_is_freed_with_its_solvers():
     del terrain, solvers
     gc.collect()
     assert alive() is None and all(p() is None for p in probes)
+
+
+def test_ctrl_c_during_ipopt_stops_at_once_and_writes_nothing(tmp_path):
+    # Jacksboro collocation runs 3-7 s; SIGINT 2.5 s in lands in IPOPT (or an
+    # integration). It used to be absorbed as a solver error: the run went on and wrote
+    # its JSON.
+    import signal
+    import time
+    out = tmp_path / "out.json"
+    run = subprocess.Popen([sys.executable, "-m", "planner", "plan", "--terrain", "jacksboro",
+                            "--start-xy", "3000,3000", "--goal-xy", "26000,28000",
+                            "--method", "collocation", "--json", str(out)],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           cwd=tmp_path)
+    time.sleep(2.5)
+    assert run.poll() is None, "finished before the signal: the test needs a longer run"
+    sent = time.perf_counter()
+    run.send_signal(signal.SIGINT)
+    stdout, stderr = run.communicate(timeout=60)
+    assert time.perf_counter() - sent < 1.5
+    assert run.returncode == 130, stderr[-2000:]
+    assert stderr.strip().splitlines()[-1] == "planner: interrupted"
+    assert not out.exists() and stdout == ""
