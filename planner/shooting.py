@@ -542,6 +542,13 @@ def _first_line(exc: Exception) -> str:
 
 # ----------------------------------------------------------------------------- options
 
+#: The tightest terminal tolerance fast mode accepts, in units of CVODES' relative
+#: tolerance: below it the terminal miss is integration noise, and Newton "converges" on
+#: whichever winding the noise happens to favour (tol 1e-16 returned the -270 deg extremal
+#: of the paraboloid, 463.74, when the answer is 462.21).
+TOLERANCE_OVER_RELTOL = 10.0
+
+
 @dataclass(frozen=True)
 class FastOptions:
     """Fast mode: terminal tolerance ``tol`` (radians in polar; relative to
@@ -1176,6 +1183,11 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
     integ = extremal_integrator or integrator_for(problem.formulation, integrator)
     counted_from = integ.integrations
     fast = fast or FastOptions()
+    reach = TOLERANCE_OVER_RELTOL * integ.options.reltol
+    if mode == "fast" and integ.options.method == "cvodes" and fast.tol < reach:
+        raise OptionError(f"tol {fast.tol:g} is below what the integration can reach "
+                          f"({TOLERANCE_OVER_RELTOL:g} x its reltol {integ.options.reltol:g}): "
+                          f"ask for at least {reach:g}, or tighten IntegratorOptions.reltol")
     fast = replace(fast, tol=fast.tol * problem.q_unit)
     paper = paper or PaperOptions()
     tol = fast.tol if mode == "fast" else paper.epsilon

@@ -120,3 +120,19 @@ def test_ctrl_c_during_ipopt_stops_at_once_and_writes_nothing(tmp_path):
     assert run.returncode == 130, stderr[-2000:]
     assert stderr.strip().splitlines()[-1] == "planner: interrupted"
     assert not out.exists() and stdout == ""
+
+
+def test_a_tolerance_below_the_integration_is_refused():
+    # tol 1e-16 returned the -270 deg extremal of the paraboloid (463.74, miss 0) as
+    # converged: below 10 reltol the terminal miss is noise (issue 15.3).
+    import math
+
+    from planner.api import plan
+    from planner.shooting import FastOptions, IntegratorOptions
+    from planner.terrain import paraboloid
+    terrain = paraboloid()
+    with pytest.raises(OptionError, match=r"tol 1e-16 is below what the integration"):
+        plan(terrain, (1.0, 0.0), (21.5, math.pi / 2), fast=FastOptions(tol=1e-16))
+    tight = plan(terrain, (1.0, 0.0), (21.5, math.pi / 2), fast=FastOptions(tol=1e-15),
+                 integrator=IntegratorOptions(abstol=1e-16, reltol=1e-16))
+    assert not tight.converged or abs(tight.info["turn"] - math.pi / 2) < 1e-12
