@@ -161,7 +161,9 @@ def _geodesic(args, terrain):
     start, goal = _pair(args.start_xy, "--start-xy"), _pair(args.goal_xy, "--goal-xy")
     colloc = CollocationOptions(intervals=args.intervals, degree=args.degree,
                                 scheme=args.scheme, verbose=args.verbose)
-    return plan_geodesic(terrain, start, goal, options=colloc)
+    result = plan_geodesic(terrain, start, goal, options=colloc, time_limit=args.time_limit)
+    result.info["time_limit_s"] = args.time_limit
+    return result
 
 
 def run_plan(args) -> PlanResult:

@@ -24,8 +24,8 @@ import casadi as ca
 import numpy as np
 
 from .certify import WorldCurve, certify
-from .collocation import CollocationOptions, LagrangeBasis, split_intervals
-from .errors import DomainError
+from .collocation import CollocationOptions, LagrangeBasis, ipopt_solver, split_intervals
+from .errors import DomainError, OptionError, raise_if_interrupted
 from .lattice import INFORMED_RESOLUTION, shortest_path
 from .result import Path, PlanResult
 from .shooting import MAX_OUTPUT_POINTS, SAMPLES_PER_FEATURE, IntegratorOptions
@@ -101,12 +101,12 @@ def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max
             g.append(Xm[:, k + 1] - pts @ ca.DM(b.D))
         g += [Xm[:, 0], Xm[:, N] - (goal - start) / D]
         w = ca.vertcat(ca.vec(Xm), ca.vec(Xc), ca.vec(U), *([] if energy else [L]))
-        solver = ca.nlpsol("geodesic", "ipopt",
-                           {"x": w, "f": E if energy else L, "g": ca.vertcat(*g), "p": par},
-                           {"ipopt.tol": tol, "ipopt.max_iter": max_iter,
-                            "ipopt.print_level": 5 if verbose else 0, "print_time": verbose,
-                            "ipopt.sb": "yes", "show_eval_warnings": False})
-        return solver, speed2, b
+        solver, stop = ipopt_solver(
+            "geodesic", {"x": w, "f": E if energy else L, "g": ca.vertcat(*g), "p": par},
+            {"ipopt.tol": tol, "ipopt.max_iter": max_iter,
+             "ipopt.print_level": 5 if verbose else 0, "print_time": verbose,
+             "ipopt.sb": "yes", "show_eval_warnings": False})
+        return solver, stop, speed2, b
     return terrain.cached(("geodesic nlp", N, d, scheme, tol, max_iter, verbose, energy), build)
 
 
@@ -152,12 +152,14 @@ def _geodesic_residual(terrain: Terrain, points: int, max_step: float) -> ca.Fun
 def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
                        options: CollocationOptions | None = None,
                        guess: tuple[np.ndarray, np.ndarray] | None = None,
-                       grid_length: float | None = None) -> PlanResult:
+                       grid_length: float | None = None,
+                       deadline: float = math.inf) -> PlanResult:
     """Shortest path between two world points by direct collocation with a free
     parameterisation. ``guess`` is an initial polyline (x, y); the straight segment if
     None. Intervals whose recomputed length disagrees with the NLP's are split, at most
     ``options.max_refinements`` times, until the total agrees to ``options.quadrature_tol``.
     ``grid_length`` is the grid-graph path's surface length, evidence for the certificate.
+    Past ``deadline`` (``time.perf_counter()``) IPOPT stops and no solve starts.
     """
     o = options or CollocationOptions()
     _require_points(terrain, start, goal)
@@ -165,21 +167,26 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     origin, D = np.asarray(start, float), math.dist(start, goal)
     edges = np.linspace(0, 1, o.intervals + 1)
     polyline = _polyline_guess(terrain, guess, start, goal, edges, o)
-    first = _GeodesicSolution.solve(terrain, o, edges, polyline, origin, D, goal, energy=True)
+    first = _GeodesicSolution.solve(terrain, o, edges, polyline, origin, D, goal, energy=True,
+                                    deadline=deadline)
     sol = _GeodesicSolution.solve(terrain, o, edges, first.on(edges) if first.success
-                                  else polyline, origin, D, goal)
+                                  else polyline, origin, D, goal, deadline=deadline)
     iterations, refinements = first.iterations + sol.iterations, 0
-    while sol.success and sol.quad_err > o.quadrature_tol and refinements < o.max_refinements:
+    while sol.success and sol.quad_err > o.quadrature_tol and refinements < o.max_refinements \
+            and time.perf_counter() <= deadline:
         threshold = o.quadrature_tol * sol.dense.sum() / math.sqrt(len(sol.dense))
         refined = split_intervals(sol.edges, np.abs(sol.dense - sol.nlp), threshold, o.degree)
         if refined is None:
             break
-        sol = _GeodesicSolution.solve(terrain, o, refined, sol.on(refined), origin, D, goal)
+        sol = _GeodesicSolution.solve(terrain, o, refined, sol.on(refined), origin, D, goal,
+                                      deadline=deadline)
         iterations += sol.iterations
         refinements += 1
     ok = bool(sol.success and sol.quad_err <= o.quadrature_tol)
     message = (f"IPOPT {sol.status}, length check {sol.quad_err:.1e} after "
                f"{refinements} refinements")
+    if not ok and time.perf_counter() > deadline:
+        message = f"time limit reached: {message}"
     return _result(terrain, "collocation", o.scheme, sol.curve(), "" if ok else message,
                    message, float(sol.dense.sum()), iterations, time.perf_counter() - t0,
                    {"intervals": len(sol.edges) - 1, "degree": o.degree,
@@ -237,11 +244,12 @@ class _GeodesicSolution:
 
     @classmethod
     def solve(cls, terrain: Terrain, o: CollocationOptions, edges: np.ndarray, guess,
-              origin: np.ndarray, D: float, goal: Point,
-              energy: bool = False) -> _GeodesicSolution:
+              origin: np.ndarray, D: float, goal: Point, energy: bool = False,
+              deadline: float = math.inf) -> _GeodesicSolution:
         N, d = len(edges) - 1, o.degree
-        solver, speed2, b = _geodesic_nlp(terrain, N, d, o.scheme, o.tol, o.max_iter,
-                                          o.verbose, energy)
+        solver, stop, speed2, b = _geodesic_nlp(terrain, N, d, o.scheme, o.tol, o.max_iter,
+                                                o.verbose, energy)
+        stop.deadline = deadline
         Xm, Xc, U, L = guess
         w0 = np.r_[((Xm - origin) / D).ravel(), ((Xc - origin) / D).ravel(),
                    (U / D).ravel(), [] if energy else L / D]
@@ -296,13 +304,15 @@ class _GeodesicSolution:
 
 def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: float,
                    length: float, tol: float = 1e-10, max_iter: int = 30,
-                   points: int = 401, grid_length: float | None = None) -> PlanResult:
+                   points: int = 401, grid_length: float | None = None,
+                   deadline: float = math.inf) -> PlanResult:
     """Geodesic shooting from ``start`` with unknowns (initial heading, length), Newton
     from the given guesses (for example a collocation result's). Converged when the
     terminal miss is below ``tol`` times the start-goal distance, or, where integration
     noise of the end point (about 1e-10 of 31 km on real terrain) keeps it above that,
     when it is below 100 times as much and the next Newton step would change the length
-    by less than ``tol`` relative (the length is then known to that accuracy)."""
+    by less than ``tol`` relative (the length is then known to that accuracy). No Newton
+    iteration starts past ``deadline`` (``time.perf_counter()``)."""
     t0 = time.perf_counter()
     max_step = _max_step(terrain, length)
     if max_step > 0:          # as many samples per feature length as the polar shooting's
@@ -315,6 +325,10 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
     best = (math.inf, unknown, None)
     ok, message, stalls = False, f"no convergence in {max_iter} Newton iterations", 0
     for _ in range(max_iter):
+        raise_if_interrupted()
+        if time.perf_counter() > deadline:
+            message = "time limit reached before the geodesic shooting converged"
+            break
         try:
             r, Jm, path = (np.asarray(v) for v in residual(*unknown, start, goal))
         except RuntimeError as exc:
@@ -379,7 +393,8 @@ def _require_points(terrain: Terrain, start: Point, goal: Point) -> None:
 
 def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
                   options: CollocationOptions | None = None,
-                  guess: tuple[np.ndarray, np.ndarray] | None = None) -> PlanResult:
+                  guess: tuple[np.ndarray, np.ndarray] | None = None,
+                  time_limit: float | None = None) -> PlanResult:
     """Collocation, then geodesic shooting from its heading and length; the shooting result
     (with the collocation's in ``info``) when it converges, else the collocation's. Its
     ``iterations`` and ``solve_time_s`` are those of both (each is in ``info`` too).
@@ -387,22 +402,26 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     ``guess`` is the collocation's initial polyline (x, y); by default the 16-connected
     grid-graph shortest path at 1/INFORMED_RESOLUTION (1/100) of the start-goal distance
     (the straight segment where the grid graph finds none), whose surface length is also
-    the results' ``grid_length``."""
+    the results' ``grid_length``. ``time_limit`` (seconds) bounds both solves.
+    """
     _require_points(terrain, start, goal)
+    if time_limit is not None and not time_limit > 0:
+        raise OptionError(f"time_limit must be positive, got {time_limit}")
+    deadline = math.inf if time_limit is None else time.perf_counter() + time_limit
     lattice = shortest_path(terrain, start, goal,
                             spacing=math.dist(start, goal) / INFORMED_RESOLUTION)
     grid_length = None if lattice is None else lattice.surface_length(terrain)
     if guess is None and lattice is not None:
         guess = (lattice.x, lattice.y)
     direct = collocate_geodesic(terrain, start, goal, options=options, guess=guess,
-                                grid_length=grid_length)
+                                grid_length=grid_length, deadline=deadline)
     guess_length = direct.info["candidate_length"]
     if direct.path is None or not math.isfinite(guess_length):
-        return direct
+        return _limited(direct, deadline)
     x, y = direct.path.x, direct.path.y
     heading = math.atan2(y[1] - y[0], x[1] - x[0])
     indirect = shoot_geodesic(terrain, start, goal, heading=heading, length=guess_length,
-                              grid_length=grid_length)
+                              grid_length=grid_length, deadline=deadline)
     # Timings sit under one key ("timings"), which with solve_time_s is all that differs
     # between two runs of the same input.
     split = {"collocation_iterations": direct.iterations,
@@ -420,4 +439,11 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     direct.info.update(split)
     direct.iterations, direct.solve_time_s = both
     direct.message += f"; geodesic shooting from it: {indirect.message}"
-    return direct
+    return _limited(direct, deadline)
+
+
+def _limited(result: PlanResult, deadline: float) -> PlanResult:
+    """``result``, marked ``time_limit_reached`` when it failed past the deadline."""
+    if not result.converged and time.perf_counter() > deadline:
+        result.info["time_limit_reached"] = True
+    return result

@@ -78,6 +78,21 @@ def test_time_limit_bounds_collocation_the_global_search_and_both():
         assert elapsed < limit + 1.0, (name, elapsed)
 
 
+def test_time_limit_bounds_the_geodesic():
+    # Its NLPs built by a first run (a build is not interrupted), the geodesic stops at
+    # the limit too: IPOPT at its next iteration, the shooting before its next Newton step.
+    from planner.geodesic import plan_geodesic
+    from planner.scenarios import horseshoe
+    terrain, start, goal = horseshoe(), (1.0, 0.0), (15.2, 15.2)
+    full = plan_geodesic(terrain, start, goal)
+    assert full.converged and full.solve_time_s > 0.1
+    t = time.perf_counter()
+    result = plan_geodesic(terrain, start, goal, time_limit=0.02)
+    assert time.perf_counter() - t < 0.02 + 0.3
+    assert not result.converged and result.info["time_limit_reached"]
+    assert "time limit reached" in result.message and result.status == 3
+
+
 def test_the_cli_has_a_default_time_limit_and_reports_it():
     from planner.cli import DEFAULT_TIME_LIMIT
     run = _plan_cli("--json", "-")
