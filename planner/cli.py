@@ -253,8 +253,9 @@ def run_sweep(args) -> int:
         finally:
             if os.path.exists(tmp):
                 os.unlink(tmp)
-        print(f"{sum(r['converged'] for r in rows)} of {len(rows)} converged; wrote {args.csv}")
-        return 0
+        converged = sum(r["converged"] for r in rows)
+        print(f"{converged} of {len(rows)} converged; wrote {args.csv}")
+        return 0 if converged == len(rows) else 1
     if args.curve:
         return _run_curve(args, sweeps)
     if not (args.start and args.goal and args.lambdas):

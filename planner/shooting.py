@@ -358,7 +358,9 @@ class ExtremalIntegrator:
         dae = {"t": tau, "x": X, "p": P, "ode": ode}
         if o.method == "rk":
             grid = np.linspace(0, 1, steps + 1)
-            opts = {"number_of_finite_elements": 1}
+            # NaN steps past the band edge are detected from the trajectory; CasADi's own
+            # warning for each (12,887 lines on the horseshoe) is not shown.
+            opts = {"number_of_finite_elements": 1, "show_eval_warnings": False}
         else:
             grid = np.linspace(0, 1, max(o.points, min(
                 round(SAMPLES_PER_FEATURE / max_step) + 1 if max_step > 0 else 0,

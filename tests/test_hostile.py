@@ -136,3 +136,11 @@ def test_a_tolerance_below_the_integration_is_refused():
     tight = plan(terrain, (1.0, 0.0), (21.5, math.pi / 2), fast=FastOptions(tol=1e-15),
                  integrator=IntegratorOptions(abstol=1e-16, reltol=1e-16))
     assert not tight.converged or abs(tight.info["turn"] - math.pi / 2) < 1e-12
+
+
+def test_the_fixed_step_integrator_writes_no_casadi_warnings(tmp_path):
+    # NaN steps past the band edge are read from the trajectory; CasADi warned for each
+    # on stderr (12,887 lines on the horseshoe).
+    run = _plan("horseshoe", "--start", "1,0", "--goal", "21.5,45", "--integrator", "rk",
+                cwd=tmp_path)
+    assert run.returncode == 0 and run.stderr == "", run.stderr[:500]

@@ -124,3 +124,15 @@ def test_pairs_with_a_bom_and_more_workers_than_tasks(tmp_path, capsys):
     assert main(["sweep", "--terrain", "paraboloid", "--pairs", str(pairs), "--csv", str(out),
                  "--workers", "50"]) == 0
     assert out.read_text().splitlines()[1].startswith("1.0,0.0,21.5,45.0,462.05891906")
+
+
+def test_pairs_exit_1_when_a_row_fails_and_still_write_every_row(tmp_path, capsys):
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text("start_r,start_theta_deg,goal_r,goal_theta_deg\n1,0,21.5,45\n"
+                     "5,45,31,180\n")                     # the second binds: no path
+    out = tmp_path / "out.csv"
+    assert main(["sweep", "--terrain", "forbidden", "--pairs", str(pairs), "--csv",
+                 str(out)]) == 1
+    lines = out.read_text().splitlines()
+    assert len(lines) == 3 and ",True," in lines[1] and ",False," in lines[2]
+    assert "1 of 2 converged" in capsys.readouterr().out
