@@ -126,6 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--csv", help="output CSV for --pairs")
     w.add_argument("--method", choices=("shooting", "collocation"), default="shooting")
     w.add_argument("--workers", type=int, default=1, help="local processes [1]")
+    w.add_argument("--time-limit", type=float, default=DEFAULT_TIME_LIMIT,
+                   help=f"--pairs: bound each problem's solve to about SECONDS "
+                        f"[{DEFAULT_TIME_LIMIT:g}]")
     w.add_argument("--scheduler", help="address of a Dask distributed scheduler")
     w.add_argument("--json", help="sensitivity curve JSON to PATH or -")
     w.add_argument("--plot", help="sensitivity curve figure PATH.png")
@@ -241,7 +244,10 @@ def run_sweep(args) -> int:
     if args.pairs:
         if not args.csv:
             raise UsageError("--pairs needs --csv OUT.csv")
-        tasks = sweeps.read_pairs(args.pairs, args.terrain, args.method)
+        if not 0 < args.time_limit < float("inf"):
+            raise UsageError(f"--time-limit must be a positive number of seconds, got "
+                             f"{args.time_limit:g}")
+        tasks = sweeps.read_pairs(args.pairs, args.terrain, args.method, args.time_limit)
         load_terrain(args.terrain)                       # bad terrain: one error, now
         rows = sweeps.run_tasks(tasks, workers=args.workers, scheduler=args.scheduler)
         _make_parent(Path(args.csv))

@@ -140,7 +140,8 @@ def convergence_fit(errors: Iterable[float], *, floor: float = 1e-9,
 
 @dataclass(frozen=True)
 class Task:
-    """A picklable planning problem: a terrain specification and polar points in degrees."""
+    """A picklable planning problem: a terrain specification and polar points in degrees;
+    ``time_limit`` (seconds) bounds its solve."""
 
     terrain: str
     start_r: float
@@ -150,6 +151,7 @@ class Task:
     method: str = "shooting"
     mode: str = "fast"
     pole: tuple[float, float] = (0.0, 0.0)
+    time_limit: float | None = None
 
 
 @lru_cache(maxsize=16)
@@ -170,9 +172,9 @@ def solve_task(task: Task) -> dict:
                           (task.goal_r, math.radians(task.goal_theta_deg)))
         if task.method == "collocation":
             from .collocation import collocate
-            result: PlanResult = collocate(problem)
+            result: PlanResult = collocate(problem, time_limit=task.time_limit)
         else:
-            result = shoot(problem, mode=task.mode)
+            result = shoot(problem, mode=task.mode, time_limit=task.time_limit)
         row.update(length=result.length, lambda0=result.lambda0,
                    converged=result.converged, iterations=result.iterations,
                    integrations=result.integrations, solve_time_s=result.solve_time_s,
@@ -218,8 +220,10 @@ OUT_COLUMNS = (*PAIR_COLUMNS, "length", "lambda0", "converged", "iterations", "i
                "solve_time_s", "message")
 
 
-def read_pairs(path: str | FilePath, terrain: str, method: str = "shooting") -> list[Task]:
-    """Tasks from a CSV with columns start_r,start_theta_deg,goal_r,goal_theta_deg."""
+def read_pairs(path: str | FilePath, terrain: str, method: str = "shooting",
+               time_limit: float | None = None) -> list[Task]:
+    """Tasks from a CSV with columns start_r,start_theta_deg,goal_r,goal_theta_deg, each
+    with ``time_limit`` (seconds)."""
     try:
         with open(path, newline="", encoding="utf-8-sig") as f:      # a BOM is accepted
             reader = csv.DictReader(f)
@@ -232,7 +236,7 @@ def read_pairs(path: str | FilePath, terrain: str, method: str = "shooting") -> 
                     raise OptionError(f"{path}, line {line}: a row needs the four values "
                                       f"{', '.join(PAIR_COLUMNS)}")
                 tasks.append(Task(terrain, *(float(row[c]) for c in PAIR_COLUMNS),
-                                  method=method))
+                                  method=method, time_limit=time_limit))
             return tasks
     except (OSError, ValueError, csv.Error) as exc:
         raise OptionError(f"{path}: cannot read the pairs ({exc})") from None

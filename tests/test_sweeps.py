@@ -136,3 +136,15 @@ def test_pairs_exit_1_when_a_row_fails_and_still_write_every_row(tmp_path, capsy
     lines = out.read_text().splitlines()
     assert len(lines) == 3 and ",True," in lines[1] and ",False," in lines[2]
     assert "1 of 2 converged" in capsys.readouterr().out
+
+
+def test_each_pair_has_a_time_limit(tmp_path):
+    from planner.sweeps import read_pairs, run_tasks
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text("start_r,start_theta_deg,goal_r,goal_theta_deg\n5,45,31,100\n")
+    tasks = read_pairs(pairs, "forbidden", time_limit=1e-3)
+    assert tasks[0].time_limit == 1e-3
+    row = run_tasks(tasks)[0]
+    assert not row["converged"] and "time limit" in row["message"]
+    assert main(["sweep", "--terrain", "forbidden", "--pairs", str(pairs), "--csv",
+                 str(tmp_path / "o.csv"), "--time-limit", "0"]) == 2
