@@ -51,6 +51,9 @@ def test_memory_stays_flat_over_many_plans(record):
     same = _growth(lambda: one)
     fresh = _growth(paraboloid)
     record("memory", {"same_terrain": same, "fresh_terrain_each_call": fresh})
-    assert same["growth_mb"] < GROWTH_MB, same
-    settled = fresh["growth_after_trim_mb"]
-    assert (fresh["growth_mb"] if settled is None else settled) < GROWTH_MB, fresh
+    # Held memory, not what glibc keeps of freed blocks: after malloc_trim where there is
+    # one (untrimmed, 10 plans on one terrain once grew 20.2 MB after the other
+    # benchmarks in the same process, and 0 once trimmed).
+    for run in (same, fresh):
+        settled = run["growth_after_trim_mb"]
+        assert (run["growth_mb"] if settled is None else settled) < GROWTH_MB, run
