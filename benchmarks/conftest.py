@@ -25,3 +25,15 @@ def record():
         suffix = ".quick.json" if QUICK else ".json"
         (RESULTS / f"{name}{suffix}").write_text(json.dumps(payload, indent=1) + "\n")
     return write
+
+
+def warm_timing(fn, runs: int = 2):
+    """``fn()`` once to warm its caches, then the result and the least of ``runs`` timed
+    calls."""
+    fn()
+    best, out = float("inf"), None
+    for _ in range(runs):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return out, best

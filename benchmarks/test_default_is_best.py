@@ -9,10 +9,10 @@ default_is_best_before.json and shown beside the new ones in the README.
 Timings are warm (each method run once first), the least of two, ratios in one run."""
 
 import json
-import time
+from functools import partial
 from pathlib import Path
 
-from conftest import QUICK
+from conftest import QUICK, warm_timing
 
 from planner.api import plan
 from planner.charts import PolarChart
@@ -26,17 +26,8 @@ TOLERANCE = 1e-8
 #: The global search's cost bar, in units of the default's on the same case.
 GLOBAL_RATIO = 3.0
 BEFORE = Path(__file__).parent / "default_is_best_before.json"
-
-
-def _timed(fn):
-    """The result and the least of two warm timings (one in the quick run)."""
-    fn()
-    times = []
-    for _ in range(1 if QUICK else 2):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-    return out, min(times)
+#: Warm, the least of two timings (one in the quick run).
+_timed = partial(warm_timing, runs=1 if QUICK else 2)
 
 
 def _summary(result, elapsed: float) -> dict:

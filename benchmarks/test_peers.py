@@ -18,11 +18,10 @@ is recorded as such. Each time is the least of two warm runs. The quick run take
 case."""
 
 import math
-import time
 
 import casadi as ca
 import numpy as np
-from conftest import QUICK
+from conftest import QUICK, warm_timing
 from scipy.integrate import solve_bvp
 
 from planner.api import plan
@@ -39,16 +38,6 @@ TARGETS = (1e-6, 1e-9)
 BVP_TOLERANCES = (1e-4, 1e-6, 1e-8, 1e-10)
 OPTI_INTERVALS = {"hermite-simpson": (25, 50, 100, 200, 400, 800),
                   "trapezoid": (50, 200, 800, 3200)}
-
-
-def _least_of_two(fn):
-    fn()
-    best, out = math.inf, None
-    for _ in range(2):
-        t = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t)
-    return out, best
 
 
 def _bvp_length(terrain, start, goal, path_x, path_y, tol: float) -> float:
@@ -122,7 +111,7 @@ def _first_meeting(target: float, reference: float, ladder, solve, start_s: floa
     """The cheapest rung of ``ladder`` whose length is within ``target`` of the reference,
     and its time plus ``start_s`` (the grid path it starts from); None when none is."""
     for rung in ladder:
-        length, elapsed = _least_of_two(lambda rung=rung: solve(rung))
+        length, elapsed = warm_timing(lambda rung=rung: solve(rung))
         error = abs(length - reference) / reference if math.isfinite(length) else math.inf
         if error <= target:
             return {"setting": rung, "time_s": elapsed + start_s, "rel_error": error}
@@ -135,19 +124,19 @@ def _case_row(name: str, case) -> dict:
     problem = Problem(Formulation(terrain, PolarChart()), case.start_rad, case.goal_rad)
     start = tuple(float(v) for v in problem.chart.to_world(*problem.start))
     goal = tuple(float(v) for v in problem.chart.to_world(*problem.goal))
-    ours, ours_s = _least_of_two(lambda: plan(terrain, case.start_rad, case.goal_rad))
+    ours, ours_s = warm_timing(lambda: plan(terrain, case.start_rad, case.goal_rad))
     geo = plan_geodesic(terrain, start, goal)
     reference = geo.length
     if name == "paraboloid" and ours.converged:
         reference = clairaut_geodesic(lambda r: 2 * r, problem.start[0], problem.goal[0],
                                       ours.info["turn"]).length
-    lattice, lattice_s = _least_of_two(lambda: shortest_path(
+    lattice, lattice_s = warm_timing(lambda: shortest_path(
         terrain, start, goal, spacing=math.dist(start, goal) / INFORMED_RESOLUTION))
     bare_s = None
     if ours.converged:
         bare = FastOptions(windings=(problem.winding_of(ours.info["turn"]),),
                            value_gradient=False)
-        _, bare_s = _least_of_two(lambda: shoot(problem, fast=bare))
+        _, bare_s = warm_timing(lambda: shoot(problem, fast=bare))
     row = {"scenario": name, "figure": case.figure, "reference_m": reference,
            "planner_s": ours_s, "planner_one_winding_s": bare_s, "grid_path_s": lattice_s,
            "planner_converged": bool(ours.converged),

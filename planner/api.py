@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
-import math
-import time
-
 from .charts import make_chart
 from .collocation import CollocationOptions, collocate
-from .errors import OptionError
+from .errors import OptionError, deadline_of
 from .problem import Formulation, Problem
 from .result import PlanResult
 from .shooting import FastOptions, IntegratorOptions, PaperOptions, shoot
@@ -50,7 +47,7 @@ def plan(terrain: Terrain, start: tuple[float, float], goal: tuple[float, float]
         raise OptionError(f"method must be 'shooting' or 'collocation', got {method!r}")
     problem = Problem(Formulation(terrain, make_chart(formulation, pole)), start, goal)
     if method == "collocation":
-        deadline = math.inf if time_limit is None else time.perf_counter() + time_limit
+        deadline = deadline_of(time_limit)
         return with_value_gradient(problem, collocate(problem, collocation,
                                                       time_limit=time_limit), deadline)
     return shoot(problem, mode=mode, integrator=integrator, fast=fast, paper=paper,

@@ -14,7 +14,6 @@ import signal
 import sys
 import tempfile
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +21,12 @@ import numpy as np
 from . import __version__
 from .charts import auto_pole, make_chart
 from .collocation import SCHEMES, CollocationOptions, collocate
-from .errors import INTERRUPTED, Interrupted, PlannerError, raise_if_interrupted
+from .errors import (
+    INTERRUPTED,
+    PlannerError,
+    deadline_of,
+    raise_if_interrupted,
+)
 from .geodesic import plan_geodesic
 from .problem import Formulation, Problem
 from .readers import KNOT_SPACING, MOBILITY_HEIGHT, load_terrain
@@ -203,7 +207,7 @@ def run_plan(args) -> PlanResult:
         result.converged = result.converged and direct.converged
     else:
         if args.method == "collocation":
-            deadline = time.perf_counter() + limit
+            deadline = deadline_of(limit)
             result = with_value_gradient(problem, collocate(problem, colloc,
                                                             time_limit=limit), deadline)
         elif args.search == "global":
@@ -401,6 +405,11 @@ def _interrupt(signum, frame) -> None:
     raise KeyboardInterrupt
 
 
+def _interrupted() -> int:
+    print("planner: interrupted", file=sys.stderr)
+    return 130
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if threading.current_thread() is threading.main_thread():
@@ -424,24 +433,18 @@ def main(argv: list[str] | None = None) -> int:
             if output and output != "-":
                 _check_output(Path(output))
         result = run_plan(args)
-    except (KeyboardInterrupt, Interrupted):
-        print("planner: interrupted", file=sys.stderr)
-        return 130
-    except PlannerError as exc:
-        if INTERRUPTED.is_set():        # a solver error caused by the interruption
-            print("planner: interrupted", file=sys.stderr)
-            return 130
-        print(f"planner: error: {exc}", file=sys.stderr)
-        return 2
-    except Exception:
-        # KeyboardInterrupt raised inside a CasADi call comes back as another exception.
+    except KeyboardInterrupt:
+        return _interrupted()
+    except Exception as exc:
+        # Interrupted, or what a KeyboardInterrupt raised inside a CasADi call came back as.
         if INTERRUPTED.is_set():
-            print("planner: interrupted", file=sys.stderr)
-            return 130
+            return _interrupted()
+        if isinstance(exc, PlannerError):
+            print(f"planner: error: {exc}", file=sys.stderr)
+            return 2
         raise
     if INTERRUPTED.is_set():
-        print("planner: interrupted", file=sys.stderr)
-        return 130
+        return _interrupted()
     return 0 if result.converged else 1
 
 

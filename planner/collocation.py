@@ -20,7 +20,6 @@ recomputed one.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 
@@ -28,7 +27,7 @@ import casadi as ca
 import numpy as np
 
 from .certify import CertifiedPath, ChartCandidate, best, certify_chart, pruned
-from .errors import INTERRUPTED, OptionError, raise_if_interrupted
+from .errors import INTERRUPTED, OptionError, deadline_of, raise_if_interrupted
 from .lattice import InformedStart, informed_start
 from .problem import BINDING_MARGIN, Problem, batch
 from .result import Extremal, Path, PlanResult
@@ -41,10 +40,6 @@ SCHEMES = ("legendre", "radau")
 #: multipliers by B_j h and multiplying by dp/du (large where the path climbs a wall
 #: steeply) magnifies that residual.
 COLLOCATION_DH_DU_TOL = 1e-6
-
-
-#: IPOPT's return status when DeadlineStop asked it to stop.
-STOPPED_AT_DEADLINE = "User_Requested_Stop"
 
 
 class DeadlineStop(ca.Callback):
@@ -479,10 +474,8 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
         is returned.
     """
     options = options or CollocationOptions()
-    if time_limit is not None and not time_limit > 0:
-        raise OptionError(f"time_limit must be positive, got {time_limit}")
+    job = _Collocator(problem, options, deadline_of(time_limit))
     t_start = time.perf_counter()
-    job = _Collocator(problem, options, t_start + time_limit if time_limit else math.inf)
     starts: list[tuple[float, str, tuple[np.ndarray, np.ndarray] | None]] = []
     if guess is not None:
         s, q = (guess.s[::-1], guess.state[::-1]) if problem.reversed else \

@@ -1,9 +1,12 @@
 """Exceptions raised by the planner API; the CLI turns each into one line on stderr. And
-the interruption flag: set by the CLI's SIGINT handler, read where control comes back from
-C (IPOPT's iteration callback, each integration), since an exception raised inside a
-CasADi callback reaches the caller only as a RuntimeError that a solver would absorb."""
+run control: deadlines from time limits, and the interruption flag, set by the CLI's
+SIGINT handler and read where control comes back from C (IPOPT's iteration callback, each
+integration), since an exception raised inside a CasADi callback reaches the caller only
+as a RuntimeError that a solver would absorb."""
 
+import math
 import threading
+import time
 
 #: Set when the user asked the run to stop (Ctrl-C).
 INTERRUPTED = threading.Event()
@@ -41,3 +44,19 @@ def raise_if_interrupted() -> None:
     """Raise Interrupted when INTERRUPTED is set."""
     if INTERRUPTED.is_set():
         raise Interrupted("interrupted")
+
+
+def deadline_of(time_limit: float | None) -> float:
+    """The ``time.perf_counter()`` at which a run of ``time_limit`` seconds from now ends
+    (inf without a limit); OptionError unless the limit is positive."""
+    if time_limit is None:
+        return math.inf
+    if not time_limit > 0:
+        raise OptionError(f"time_limit must be positive, got {time_limit}")
+    return time.perf_counter() + time_limit
+
+
+def seconds_left(deadline: float) -> float | None:
+    """What is left of ``deadline`` as the time limit of a solver started now: None without
+    a deadline, and at least 1e-9 (the solver then stops at once) once it has passed."""
+    return None if math.isinf(deadline) else max(deadline - time.perf_counter(), 1e-9)

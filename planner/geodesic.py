@@ -25,7 +25,7 @@ import numpy as np
 
 from .certify import WorldCurve, certify
 from .collocation import CollocationOptions, LagrangeBasis, ipopt_solver, split_intervals
-from .errors import DomainError, OptionError, raise_if_interrupted
+from .errors import DomainError, deadline_of, raise_if_interrupted
 from .lattice import INFORMED_RESOLUTION, shortest_path
 from .result import Path, PlanResult
 from .shooting import MAX_OUTPUT_POINTS, SAMPLES_PER_FEATURE, IntegratorOptions
@@ -405,9 +405,7 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     the results' ``grid_length``. ``time_limit`` (seconds) bounds both solves.
     """
     _require_points(terrain, start, goal)
-    if time_limit is not None and not time_limit > 0:
-        raise OptionError(f"time_limit must be positive, got {time_limit}")
-    deadline = math.inf if time_limit is None else time.perf_counter() + time_limit
+    deadline = deadline_of(time_limit)
     lattice = shortest_path(terrain, start, goal,
                             spacing=math.dist(start, goal) / INFORMED_RESOLUTION)
     grid_length = None if lattice is None else lattice.surface_length(terrain)

@@ -23,12 +23,12 @@ Only the winner gets the value-function check (about 10 integrations' worth).
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
 
 from .collocation import CollocationOptions, collocate
+from .errors import deadline_of, seconds_left
 from .lattice import informed_start
 from .problem import Problem, wrap_angle
 from .result import Extremal, Path, PlanResult
@@ -76,10 +76,7 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
     solver gets what is left of it, and no bent guess starts after it.
     """
     t0 = time.perf_counter()
-    deadline = t0 + time_limit if time_limit is not None else math.inf
-
-    def left() -> float | None:
-        return None if math.isinf(deadline) else max(deadline - time.perf_counter(), 1e-9)
+    deadline = deadline_of(time_limit)
 
     collocation = collocation or CollocationOptions(
         intervals=GLOBAL_INTERVALS, mesh="steep", max_iter=GLOBAL_IPOPT_ITERATIONS,
@@ -87,7 +84,7 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
     informed = informed_start(problem)
     # The value-function check costs about 10 integrations: made once, on the winner.
     first = shoot(problem, integrator=integrator, informed=informed,
-                  fast=FastOptions(value_gradient=False), time_limit=time_limit)
+                  fast=FastOptions(value_gradient=False), time_limit=seconds_left(deadline))
     found: list[tuple[str, PlanResult]] = [("shooting", first)]
     guesses = [(f"bent guess {a:+g}", g) for a, g in
                zip(amplitudes, _bent_guesses(problem, amplitudes), strict=True)]
@@ -100,7 +97,7 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
                                             info={"time_limit_reached": True})))
             continue
         direct = collocate(problem, collocation, guess=guess, informed=informed,
-                           time_limit=left())
+                           time_limit=seconds_left(deadline))
         iterations += direct.iterations
         if direct.info.get("restriction_binding"):
             binding.append(f"{label} -> collocation: {direct.message}")
@@ -118,7 +115,8 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
                      fast=FastOptions(windings=(problem.winding_of(direct.info["turn"]),),
                                       initial_costate=problem.first_costate(direct.path),
                                       initial_source="bent", informed=False, scan=False,
-                                      value_gradient=False), time_limit=left())
+                                      value_gradient=False),
+                     time_limit=seconds_left(deadline))
         iterations += warm.iterations
         integrations += warm.integrations
         found.append((f"{label} -> collocation -> shooting", warm))

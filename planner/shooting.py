@@ -38,7 +38,13 @@ from scipy.optimize import brentq
 from .certify import CertifiedPath, ChartCandidate, best, certify_chart, pruned
 from .collocation import collocate
 from .compiled import CompileError, compiled
-from .errors import OptionError, SolverFailure, raise_if_interrupted
+from .errors import (
+    OptionError,
+    SolverFailure,
+    deadline_of,
+    raise_if_interrupted,
+    seconds_left,
+)
 from .lattice import InformedStart, informed_start
 from .problem import (
     BAND_EDGE,
@@ -681,12 +687,9 @@ class _Solve:
     def remaining(self) -> float | None:
         """Seconds left before the deadline (None without one) for a collocation started
         from here; raises _TimeLimit when none are."""
-        if math.isinf(self.deadline):
-            return None
-        left = self.deadline - time.perf_counter()
-        if left <= 0:
+        if time.perf_counter() > self.deadline:
             raise _TimeLimit
-        return left
+        return seconds_left(self.deadline)
 
     def run(self, lam0: float, sensitivity: bool = True, branch: float = CLOSED_FORM):
         raise_if_interrupted()
@@ -1180,8 +1183,7 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
         raise OptionError(f"mode must be 'fast' or 'paper', got {mode!r}")
     if not dH_du_tol > 0:
         raise OptionError(f"dH_du_tol must be positive, got {dH_du_tol}")
-    if time_limit is not None and not time_limit > 0:
-        raise OptionError(f"time_limit must be positive, got {time_limit}")
+    deadline = deadline_of(time_limit)
     integ = extremal_integrator or integrator_for(problem.formulation, integrator)
     counted_from = integ.integrations
     fast = fast or FastOptions()
@@ -1200,9 +1202,8 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
     job = _Solve(problem, integ, scan_points=fast.scan_points, miss_tol=tol,
                  dH_du_tol=dH_du_tol, mode=mode, informed=informed,
                  value_gradient=fast.value_gradient or mode == "paper")
+    job.deadline = deadline
     t_start = time.perf_counter()
-    if time_limit is not None:
-        job.deadline = t_start + time_limit
     try:
         if mode == "fast":
             _run_fast(job, fast, warm_start)

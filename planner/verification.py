@@ -9,6 +9,7 @@ import time
 import numpy as np
 
 from .collocation import CollocationOptions, collocate
+from .errors import deadline_of, seconds_left
 from .problem import Problem
 from .result import PlanResult
 from .shooting import (
@@ -68,8 +69,7 @@ def cross_check(problem: Problem, *, collocation: CollocationOptions | None = No
     """Collocation first, then shooting warm-started from its costate on its winding
     (von Stryk and Bulirsch 1992); returns (shooting, collocation, comparison).
     ``time_limit`` (seconds) bounds both: the shooting gets what the collocation left."""
-    t_start = time.perf_counter()
-    deadline = math.inf if time_limit is None else t_start + time_limit
+    deadline = deadline_of(time_limit)
     direct = with_value_gradient(problem, collocate(problem, collocation,
                                                     time_limit=time_limit), deadline)
     fast = fast or FastOptions()
@@ -77,7 +77,6 @@ def cross_check(problem: Problem, *, collocation: CollocationOptions | None = No
         fast = FastOptions(tol=fast.tol, max_iter=fast.max_iter, scan_points=fast.scan_points,
                            windings=(problem.winding_of(direct.info["turn"]),),
                            initial_costate=problem.first_costate(direct.path))
-    left = None if time_limit is None else \
-        max(time_limit - (time.perf_counter() - t_start), 1e-9)
-    indirect = shoot(problem, integrator=integrator, fast=fast, time_limit=left)
+    indirect = shoot(problem, integrator=integrator, fast=fast,
+                     time_limit=seconds_left(deadline))
     return indirect, direct, compare(problem, indirect, direct)
