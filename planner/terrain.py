@@ -11,10 +11,11 @@ import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
+from math import factorial
 
 import casadi as ca
 import numpy as np
-from scipy.interpolate import make_lsq_spline
+from scipy.interpolate import NdBSpline, make_lsq_spline
 
 from .errors import DomainError, TerrainError
 
@@ -318,27 +319,77 @@ def fit_bspline(x: np.ndarray, y: np.ndarray, z: np.ndarray, *, knot_spacing: in
     return BSplineFit(np.asarray(tx), np.asarray(ty), c, degree)
 
 
-def bspline_terrain(fit: BSplineFit, *, name: str = "bspline") -> Terrain:
-    """The CasADi surface of a B-spline fit (casadi.bspline, coefficients column-major).
+def integer_ratio(values: np.ndarray, axis: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Integer-valued numerators and power-of-two denominators with values = num / den:
+    exactly for each value (``axis`` None), or with one denominator along ``axis``, within
+    2^-54 of the group's largest magnitude. Integers survive ``floor`` unchanged, which
+    is how :func:`bspline_terrain` passes table values through a zero derivative."""
+    v = np.asarray(values, float)
+    big = np.abs(v) if axis is None else np.max(np.abs(v), axis=axis, keepdims=True)
+    _, exponent = np.frexp(np.where(big > 0, big, 1.0))
+    den = np.ldexp(1.0, np.clip(53 - exponent, 0, 1000))
+    return np.round(v * den), np.broadcast_to(den, v.shape) if axis is None else den
 
-    The domain is the knot box: outside it casadi.bspline returns zero, so every point a
-    planner uses must be checked against the domain.
+
+def _table(name: str, rows: np.ndarray) -> ca.Function:
+    """A lookup of ``rows[i]`` at the integer index i: a linear interpolant on the grid
+    0, 1, ..., evaluated only at its nodes, where it returns the row exactly."""
+    return ca.interpolant(name, "linear", [np.arange(len(rows), dtype=float)], rows.ravel())
+
+
+def bspline_terrain(fit: BSplineFit, *, name: str = "bspline") -> Terrain:
+    """The CasADi surface of a B-spline fit, as the piecewise polynomial it is.
+
+    Each knot cell holds its polynomial's Taylor coefficients at the cell's centre in
+    u = (x - centre) / width and v = (y - centre) / height (both in [-1/2, 1/2]), from
+    scipy's own evaluation of the spline's derivatives there. One call node, ``locate``
+    (casadi.low on the knots, table lookups by casadi.interpolant at integer indices),
+    returns the centre, inverse width and coefficients of the cell under (x, y) as
+    integer ratios (:func:`integer_ratio`); the SX surface floors them, which leaves their
+    values unchanged and their derivatives exactly zero. CasADi's automatic
+    differentiation then differentiates only the polynomial, in SX: the cell is looked
+    up once per point for the value and every derivative, and no derivative of the lookup
+    is ever evaluated. (As a casadi.bspline call, every derivative of every order was its
+    own spline of differentiated coefficients, each with its own knot search: 2.5 to 4x
+    the cost of an extremal's right-hand side.)
+
+    The domain is the knot box; outside it the edge cells' polynomials extend.
     """
-    xy = ca.MX.sym("xy", 2)
-    expr = ca.bspline(xy, ca.DM(fit.c.ravel(order="F")), [list(fit.tx), list(fit.ty)],
-                      [fit.degree, fit.degree], 1, {})
-    inner = ca.Function("bspline_xy", [xy], [expr])
-    # The surface is an SX function around one call of the spline (a call node, never
-    # inlined): every formula built on it is then SX, evaluated without the MX virtual
-    # machine, and the spline and its derivatives (splines of the differentiated
-    # coefficients) are evaluated by CasADi's compiled de Boor routine. Half the time of
-    # an MX extremal integration on the 161^2 horseshoe.
+    k = fit.degree
+    breaks = [np.unique(fit.tx), np.unique(fit.ty)]
+    centres = [0.5 * (b[1:] + b[:-1]) for b in breaks]
+    widths = [np.diff(b) for b in breaks]
+    spline = NdBSpline((fit.tx, fit.ty), fit.c, k)
+    points = np.stack(np.meshgrid(*centres, indexing="ij"), -1).reshape(-1, 2)
+    taylor = np.stack([spline(points, nu=(i, j)) * (widths[0] ** i / factorial(i)).repeat(
+        len(centres[1])) * np.tile(widths[1] ** j / factorial(j), len(centres[0]))
+        for i in range(k + 1) for j in range(k + 1)], axis=1)       # (cells, (k+1)^2)
+    numerators, denominator = integer_ratio(taylor, axis=1)
+    xy = [ca.MX.sym("x"), ca.MX.sym("y")]
+    lookups = []
+    for a, (b, c, w) in enumerate(zip(breaks, centres, widths, strict=True)):
+        index = ca.fmin(ca.fmax(ca.low(ca.DM(b), xy[a]), 0), len(c) - 1)
+        table = np.column_stack([*integer_ratio(c), *integer_ratio(1 / w)])
+        lookups.append((index, _table(f"axis_{a}", table)))
+    cells = _table("cells", np.column_stack([numerators, denominator]))
+    (ix, axis_x), (iy, axis_y) = lookups
+    locate = ca.Function("locate", xy, [ca.vertcat(axis_x(ix), axis_y(iy),
+                                                   cells(ix * len(centres[1]) + iy))])
     x, y = ca.SX.sym("x"), ca.SX.sym("y")
-    z = inner.call([ca.vertcat(x, y)], False, True)[0]
+    found = ca.floor(locate.call([x, y], False, True)[0])
+    u = (x - found[0] / found[1]) * (found[2] / found[3])
+    v = (y - found[4] / found[5]) * (found[6] / found[7])
+    coefficient = found[8:]
+    z = 0
+    for i in range(k, -1, -1):          # Horner in u of Horner in v
+        row = 0
+        for j in range(k, -1, -1):
+            row = row * v + coefficient[i * (k + 1) + j]
+        z = z * u + row
     domain = (fit.tx[0], fit.tx[-1], fit.ty[0], fit.ty[-1])
-    knot_gaps = np.r_[np.diff(np.unique(fit.tx)), np.diff(np.unique(fit.ty))]
-    return Terrain(ca.Function(_identifier(name), [x, y], [z]),
-                   tuple(float(v) for v in domain), name, float(np.min(knot_gaps)))
+    return Terrain(ca.Function(_identifier(name), [x, y], [z / coefficient[-1]]),
+                   tuple(float(v) for v in domain), name,
+                   float(min(widths[0].min(), widths[1].min())))
 
 
 def sampled_terrain(x: np.ndarray, y: np.ndarray, z: np.ndarray, *, knot_spacing: int = 2,

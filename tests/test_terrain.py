@@ -28,18 +28,43 @@ def _bumpy_samples():
 
 @pytest.mark.parametrize("knot_spacing", [1, 2, 3])
 def test_casadi_bspline_equals_scipy_evaluation(knot_spacing):
+    """Value and every derivative the solvers use (up to the third, which the shooting's
+    sensitivities need), at random points and at knots and domain corners."""
     x, y, z = _bumpy_samples()
     fit = fit_bspline(x, y, z, knot_spacing=knot_spacing)
     terrain = bspline_terrain(fit)
     reference = NdBSpline((fit.tx, fit.ty), fit.c, fit.degree)
     rng = np.random.default_rng(1)
     pts = np.column_stack([rng.uniform(x[0], x[-1], 200), rng.uniform(y[0], y[-1], 200)])
-    ours = terrain(pts[:, 0], pts[:, 1])
-    theirs = reference(pts)
-    assert np.max(np.abs(ours - theirs) / np.maximum(np.abs(theirs), 1.0)) <= 1e-9
+    pts = np.vstack([pts, [[x[0], y[0]], [x[-1], y[-1]], [fit.tx[5], fit.ty[6]]]])
+    X, Y = ca.SX.sym("x"), ca.SX.sym("y")
+    f = terrain.function(X, Y)
+    orders = [(i, j) for i in range(4) for j in range(4 - i)]
+    derivative = {(0, 0): f}
+    for i, j in orders[1:]:
+        derivative[i, j] = ca.jacobian(derivative[i - 1, j], X) if i else \
+            ca.jacobian(derivative[i, j - 1], Y)
+    jet = ca.Function("jet", [X, Y], [derivative[o] for o in orders]).map(len(pts))
+    ours = jet(pts[:, 0][None, :], pts[:, 1][None, :])
+    scale = np.max(np.abs(z))
+    for (i, j), value in zip(orders, ours, strict=True):
+        theirs = reference(pts, nu=(i, j))
+        assert np.max(np.abs(value.full().ravel() - theirs)) <= 1e-12 * scale * 10 ** (i + j)
     grad = terrain.gradient(pts[:, 0], pts[:, 1])
-    assert np.allclose(grad[:, 0], reference(pts, nu=(1, 0)), rtol=1e-9, atol=1e-9)
-    assert np.allclose(grad[:, 1], reference(pts, nu=(0, 1)), rtol=1e-9, atol=1e-9)
+    assert np.allclose(grad[:, 0], reference(pts, nu=(1, 0)), rtol=1e-12, atol=1e-12)
+
+
+def test_bspline_derivatives_never_differentiate_the_cell_lookup():
+    """The surface's third derivatives contain one call (the cell lookup) and no
+    derivative of it: the polynomial alone is differentiated."""
+    x, y, z = _bumpy_samples()
+    terrain = sampled_terrain(x, y, z)
+    X, Y = ca.SX.sym("x"), ca.SX.sym("y")
+    third = ca.jacobian(ca.hessian(terrain.function(X, Y), ca.vertcat(X, Y))[0], X)
+    f = ca.Function("third", [X, Y], [third])
+    calls = [f.instruction_id(k) for k in range(f.n_instructions())].count(ca.OP_CALL)
+    assert calls == 1
+    assert "fwd" not in str(third) and "adj" not in str(third)
 
 
 def test_least_squares_fit_is_a_fit_not_an_interpolant():
