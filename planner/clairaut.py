@@ -48,6 +48,14 @@ def _integrals(dg: Callable[[float], float], r0: float, r1: float, c: float) -> 
     return turn, length
 
 
+def geodesic_of_constant(dg: Callable[[float], float], r0: float, r1: float,
+                         c: float) -> ClairautGeodesic:
+    """The r-monotone geodesic from radius r0 to r1 with Clairaut constant ``c``
+    (|c| < min(r0, r1)): its turn (the sign of c) and length."""
+    t, length = _integrals(dg, r0, r1, abs(c))
+    return ClairautGeodesic(c, math.copysign(t, c) if c else 0.0, length)
+
+
 def geodesic(dg: Callable[[float], float], r0: float, r1: float, turn: float) -> ClairautGeodesic:
     """The r-monotone geodesic realising ``turn`` (radians, signed, anticlockwise positive)
     from radius r0 to r1 on the surface with profile slope g'(r) = ``dg(r)``.
@@ -59,10 +67,7 @@ def geodesic(dg: Callable[[float], float], r0: float, r1: float, turn: float) ->
     if abs(turn) >= reach:
         raise ValueError(f"turn {turn:.6g} exceeds the largest r-monotone turn {reach:.6g}")
     if turn == 0:
-        c = 0.0
-    else:
-        c = brentq(lambda c: _integrals(dg, r0, r1, c)[0] - abs(turn), 0.0, edge,
-                   xtol=1e-16, rtol=1e-15, maxiter=200)
-        c = math.copysign(c, turn)
-    t, length = _integrals(dg, r0, r1, c)
-    return ClairautGeodesic(c, math.copysign(t, turn) if turn else 0.0, length)
+        return geodesic_of_constant(dg, r0, r1, 0.0)
+    c = brentq(lambda c: _integrals(dg, r0, r1, c)[0] - abs(turn), 0.0, edge,
+               xtol=1e-16, rtol=1e-15, maxiter=200)
+    return geodesic_of_constant(dg, r0, r1, math.copysign(c, turn))

@@ -491,7 +491,7 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
         if informed is not None and informed.lattice is not None and informed.reversal:
             return _stopped(problem, options, informed, time.perf_counter() - t_start)
         if informed is not None and informed.usable:
-            turn = problem.turns((problem.winding_of(informed.turn),))[0]
+            turn = problem.snapped_turn(informed.turn)
             starts.append((turn, "grid", (informed.s, informed.q)))
         starts += [(turn, "straight", None) for turn in problem.turns(options.windings)]
     grid = None if informed is None else informed.length

@@ -256,6 +256,11 @@ class Problem:
         (_, q0), (_, q1) = self.forward
         return round((turn - float(wrap_angle(q1 - q0))) / self.chart.period)
 
+    def snapped_turn(self, turn: float) -> float:
+        """The exact turn of the winding of ``turn`` (an approximate one, as a grid-graph
+        path's), as :meth:`turns` gives it."""
+        return self.turns((self.winding_of(turn),))[0]
+
     def length_bound(self, turn: float) -> float:
         """A lower bound of the length of every path from start to goal that is monotone in
         s and realises ``turn``: the shortest such plane curve, lifted by the climb.

@@ -84,6 +84,7 @@ class IntegratorOptions:
     ``sensitivity_tol``: they feed only Newton's derivative and the Jacobi check, and held
     to the path's own tolerance they would set the step size wherever the terrain's third
     derivatives jump (every knot of a bicubic B-spline: 5x the steps at 1024^2 samples).
+    The integrations that only search (the band scan, the band edges) are held to it too.
     """
 
     method: str = "cvodes"
@@ -317,12 +318,16 @@ class ExtremalIntegrator:
             X += [dq_dl0, dlam_dl0]
         return tau, ca.vertcat(*X), P, ca.vertcat(*ode)
 
-    def function(self, sensitivity: bool, steps: int, max_step: float = 0.0) -> ca.Function:
+    def function(self, sensitivity: bool, steps: int, max_step: float = 0.0,
+                 search: bool = False) -> ca.Function:
         """F(x0, p) -> xf with the states at every output point (columns); adaptive steps
-        at most ``max_step`` in tau (0: unbounded)."""
+        at most ``max_step`` in tau (0: unbounded); ``search``: the plain pass at the
+        sensitivity tolerance (see :meth:`run`)."""
         cvodes = self.options.method == "cvodes"
-        key = (sensitivity, 0 if cvodes else steps, max_step if cvodes else 0.0)
-        return self.cached(key, lambda: self._build(sensitivity, steps, max_step))
+        key = (sensitivity, 0 if cvodes else steps, max_step if cvodes else 0.0,
+               search and cvodes)
+        return self.cached(key, lambda: self._build(sensitivity, steps, max_step,
+                                                    search=search))
 
     def max_step(self, problem: Problem) -> float:
         """The largest adaptive step in tau: the terrain's feature length over the larger of
@@ -345,7 +350,7 @@ class ExtremalIntegrator:
         return 0.0 if ratio >= 1 else 2.0 ** math.floor(math.log2(ratio))
 
     def _build(self, sensitivity: bool, steps: int, max_step: float,
-               differentiable: bool = False) -> ca.Function:
+               differentiable: bool = False, search: bool = False) -> ca.Function:
         """The integrator; ``differentiable``: for CasADi's own sensitivities (the
         rootfinder's), built from the symbolic DAE (never the compiled right-hand side,
         which has no derivatives) and with the sensitivities outside CVODES' error test."""
@@ -371,7 +376,7 @@ class ExtremalIntegrator:
             grid = np.linspace(0, 1, max(o.points, min(
                 round(SAMPLES_PER_FEATURE / max_step) + 1 if max_step > 0 else 0,
                 MAX_OUTPUT_POINTS)))
-            opts = o.cvodes_options(sensitivity)
+            opts = o.cvodes_options(sensitivity or search)
             opts["fsens_err_con"] = not differentiable
             if max_step > 0:
                 opts["max_step_size"] = max_step
@@ -390,10 +395,13 @@ class ExtremalIntegrator:
         return ca.integrator("extremal", o.method, dae, 0.0, grid[1:], opts)
 
     def run(self, problem: Problem, lam0: float, *, branch: float = CLOSED_FORM,
-            sensitivity: bool = False) -> Trajectory:
+            sensitivity: bool = False, search: bool = False) -> Trajectory:
         """Integrate from the first point of ``problem`` (in increasing s) with
         lambda(s_first) = lam0. Never raises for an infeasible costate: the trajectory
-        says ``feasible = False`` and why."""
+        says ``feasible = False`` and why. ``search``: held only to the sensitivity
+        tolerance, for integrations that locate brackets and bound the reach (the band
+        scan, the band edges): never a path that is returned or certified, and 9x faster
+        on the horseshoe's band scan, whose near-tangent extremals are the costliest."""
         (s0, q0), (s1, _) = problem.forward
         span = s1 - s0
         max_step, steps = self._grid(problem)
@@ -407,7 +415,8 @@ class ExtremalIntegrator:
         self.integrations += 2 if sensitivity else 1
         two_pass = sensitivity and self.options.method == "cvodes"
         try:
-            xs = self.function(sensitivity, steps, max_step)(x0=x0, p=p)["xf"].full()
+            xs = self.function(sensitivity, steps, max_step, search and not sensitivity)(
+                x0=x0, p=p)["xf"].full()
             if two_pass:          # the path at the path's tolerance, see IntegratorOptions
                 xs[:4] = self.function(False, steps, max_step)(x0=x0[:4],
                                                                p=p)["xf"].full()
@@ -691,11 +700,13 @@ class _Solve:
             raise _TimeLimit
         return seconds_left(self.deadline)
 
-    def run(self, lam0: float, sensitivity: bool = True, branch: float = CLOSED_FORM):
+    def run(self, lam0: float, sensitivity: bool = True, branch: float = CLOSED_FORM,
+            search: bool = False):
         raise_if_interrupted()
         if time.perf_counter() > self.deadline:
             raise _TimeLimit
-        return self.integrator.run(self.problem, lam0, branch=branch, sensitivity=sensitivity)
+        return self.integrator.run(self.problem, lam0, branch=branch, sensitivity=sensitivity,
+                                   search=search)
 
     def root(self, lam0: float, target: float, tol: float, max_iter: int,
              branch: float = CLOSED_FORM) -> tuple[Trajectory, bool]:
@@ -722,11 +733,21 @@ class _Solve:
         return math.sqrt(A0) * (1 - 1e-9)
 
     @cached_property
+    def band_edges(self) -> list[Trajectory]:
+        """The extremals leaving at the two edges of the band, tangent to the level line of
+        s (plain integrations): the largest and the smallest turn an extremal from the
+        start reaches, while the extremals from the start do not fold over (as on a surface
+        of revolution, where the turn is monotone in the costate)."""
+        return [self.run(side * self.band, sensitivity=False, search=True)
+                for side in (-1.0, 1.0)]
+
+    @cached_property
     def scan(self) -> list[Trajectory]:
-        """Plain integrations over the band, denser near its edges (shared by windings)."""
+        """Plain integrations over the band, denser near its edges (shared by windings),
+        at the search tolerance: they only locate brackets, from which Newton starts anew."""
         t = np.linspace(-1, 1, self.scan_points + 2)[1:-1]
-        return [self.run(float(self.band * math.sin(math.pi / 2 * v)), sensitivity=False)
-                for v in t]
+        return [self.run(float(self.band * math.sin(math.pi / 2 * v)), sensitivity=False,
+                         search=True) for v in t]
 
 
 _GAUSS_64 = np.polynomial.legendre.leggauss(64)
@@ -737,6 +758,27 @@ def slope_costate(problem: Problem, slope: float) -> float:
     (s0, q0), _ = problem.forward
     A0, B0, C0 = (float(v) for v in problem.formulation.metric(s0, q0, problem.chart.params))
     return -(A0 * slope + B0) / math.sqrt(C0 + 2 * B0 * slope + A0 * slope**2)
+
+
+#: How far (radians) beyond a band-edge extremal's end a target must lie for that edge to
+#: count as falling short of it: the edges are integrated at the search tolerance (errors
+#: up to 3e-7 rad measured on the horseshoe's band scan at 1e-8).
+REACH_MARGIN = 1e-4
+
+
+def edge_short_of(job: _Solve, side: float, target: float) -> Trajectory | None:
+    """The band-edge extremal on ``side`` (the sign of lambda0) when it ends short of
+    ``target`` (on the same side of it as every extremal from that side of the band would,
+    were the end monotone in lambda0), else None."""
+    edge = job.band_edges[0 if side < 0 else 1]
+    (_, q0), _ = job.problem.forward
+    job.info["band_edge_turns"] = [t.q_end - q0 if t.feasible else None
+                                   for t in job.band_edges]
+    if not edge.feasible:
+        return None
+    # lambda0 -> -band turns most anticlockwise, +band most clockwise.
+    shortfall = (target - edge.q_end) * -side
+    return edge if shortfall > REACH_MARGIN else None
 
 
 def _predictors(problem: Problem, turn: float) -> list[tuple[float, str]]:
@@ -807,6 +849,15 @@ def _newton(job: _Solve, start: Trajectory, target: float, opts: FastOptions,
             cand = 0.5 * (lo.lam0 + hi.lam0)
         if not math.isfinite(cand):
             return traj, "Newton step undefined (zero or non-finite sensitivity)"
+        if bracket is None and abs(cand) > 0.5 * job.band and \
+                abs(cand) > abs(traj.lam0) and job.problem.chart.period:
+            # Heading for the band edge: if the edge's own extremal falls short of the
+            # target, Newton would crawl toward it (23 iterations on the paraboloid's
+            # unreachable +450 deg winding); the band scan looks between instead.
+            edge = edge_short_of(job, math.copysign(1.0, cand), target)
+            if edge is not None:
+                return traj, (f"Newton heads for the band edge, whose extremal ends at "
+                              f"q = {edge.q_end:.6g}, short of the target {target:.6g}")
         if abs(cand) >= job.band:
             cand = 0.5 * (traj.lam0 + math.copysign(job.band, cand))
         elif quadratic:
@@ -840,18 +891,17 @@ def _rebracket(lo: Trajectory, hi: Trajectory, t: Trajectory, target: float):
     return lo, t
 
 
-def _solve_winding(job: _Solve, turn: float, opts: FastOptions,
-                   guesses: list[tuple[float, str]] | None = None, scan: bool = True
+def _solve_winding(job: _Solve, turn: float, opts: FastOptions
                    ) -> tuple[Trajectory | None, str, str]:
     """The extremal realising ``turn``, or None and why not, and which start found it.
-    With ``scan`` False (the winding already has a certified extremal, and only another
-    one from these predictors is sought) the band scan is not the fallback, and a Newton
-    step that leaves the band is halved only three times."""
+    With ``opts.scan`` False (a start found elsewhere, as the global search's bent
+    guesses) the band scan is not the fallback, and a Newton step that leaves the band is
+    halved only three times."""
     (_, q0), _ = job.problem.forward
     target = q0 + turn
-    if guesses is None:
-        guesses = [(opts.initial_costate, opts.initial_source)] \
-            if opts.initial_costate is not None else _unique(_predictors(job.problem, turn))
+    scan = opts.scan
+    guesses = [(opts.initial_costate, opts.initial_source)] \
+        if opts.initial_costate is not None else _unique(_predictors(job.problem, turn))
     starts = [(t, source) for t, source in ((job.run(lam), source) for lam, source in guesses)
               if t.feasible]
     reasons = []
@@ -870,7 +920,8 @@ def _solve_winding(job: _Solve, turn: float, opts: FastOptions,
     if not brackets and feasible:
         brackets = _edge_brackets(job, feasible, target)
     if not brackets:
-        reasons.append("no initial costate in the feasible band reaches this turn")
+        reasons.append("no initial costate of the band scan or at its edges reaches this "
+                       "turn")
     for a, b in sorted(brackets, key=lambda ab: min(abs(ab[0].q_end - target),
                                                     abs(ab[1].q_end - target))):
         seed = min((a, b), key=lambda t: abs(t.q_end - target))
@@ -903,10 +954,13 @@ def _edge_brackets(job: _Solve, feasible: list[Trajectory], target: float,
     target at, geometrically, until the miss changes sign."""
     end = min((feasible[0], feasible[-1]), key=lambda t: abs(t.q_end - target))
     side = math.copysign(1.0, end.lam0)
+    if job.problem.chart.period and edge_short_of(job, side, target) is not None:
+        return []                   # the edge itself falls short: nothing between
     gap = job.band - abs(end.lam0)
     prev = end
     for k in range(1, refinements + 1):
-        t = job.run(side * (job.band - gap * 10.0 ** (-k / 2)), sensitivity=False)
+        t = job.run(side * (job.band - gap * 10.0 ** (-k / 2)), sensitivity=False,
+                    search=True)
         if not t.feasible:
             break
         if (prev.q_end - target) * (t.q_end - target) < 0:
@@ -1216,9 +1270,10 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
 
 
 def _run_fast(job: _Solve, opts: FastOptions, warm_start: bool) -> None:
-    """The grid-graph start first, then every winding from the straight-line predictors
-    (unless a bound shows it cannot beat the certified length already found), then the
-    second-order search and the collocation warm start where they are needed."""
+    """The grid-graph start first, then every other winding from the straight-line
+    predictors, unless a bound shows it cannot beat the certified length already found
+    (:func:`planner.certify.pruned`), then the second-order search and the collocation
+    warm start where they are needed."""
     problem, integ, informed = job.problem, job.integrator, job.informed
     if informed is not None and informed.lattice is not None and informed.reversal:
         job.info["restriction_binding"] = True
@@ -1232,10 +1287,15 @@ def _run_fast(job: _Solve, opts: FastOptions, warm_start: bool) -> None:
         if why:
             job.add(_Found(turn, None, why, 0, "bound"))
             continue
+        # A winding the grid start certified is not solved again: its extremal is the one
+        # near the grid graph's shortest path, and the straight-line predictors' would be
+        # another extremal of it (the global search looks for those). The same answer on
+        # the 13 comparison cases; 0.07 s of the horseshoe's 0.26.
+        if any(f.turn == turn and f.certified is not None and f.certified.ok
+               for f in job.found):
+            continue
         before = integ.integrations
-        known = any(f.turn == turn and f.certified is not None and f.certified.ok
-                    for f in job.found)
-        traj, why, source = _solve_winding(job, turn, opts, scan=opts.scan and not known)
+        traj, why, source = _solve_winding(job, turn, opts)
         job.add(_Found(turn, traj, why, integ.integrations - before, source))
     if _needs_second_order_search(job):
         _second_order_search(job, opts)
@@ -1254,7 +1314,7 @@ def _grid_start(job: _Solve, informed: InformedStart, opts: FastOptions,
     Newton (the wrong sign on the horseshoe), whose failing steps near the band edge are
     the most expensive integrations of all."""
     problem = job.problem
-    turn = problem.turns((problem.winding_of(informed.turn),))[0]
+    turn = problem.snapped_turn(informed.turn)
     target = problem.forward[0][1] + turn
     if warm_start:
         before = job.integrator.integrations

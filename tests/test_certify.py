@@ -106,7 +106,8 @@ def test_jacobi_equation_agrees_with_the_family_of_extremals():
     case = SCENARIOS["haro-1"].cases[0]
     problem = Problem(Formulation(SCENARIOS["haro-1"].build(), PolarChart()), case.start_rad,
                       case.goal_rad)
-    result = shoot(problem)
+    # Without the grid start the straight-line predictor finds the saddle over the obstacle.
+    result = shoot(problem, fast=FastOptions(informed=False))
     saddle = next(e for e in result.extremals if e.conjugate_point is not None)
     traj = integrator_for(problem.formulation).run(problem, saddle.lambda0, sensitivity=True)
     S = traj.dq_dlam0

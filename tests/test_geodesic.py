@@ -13,7 +13,7 @@ from planner.cli import main
 from planner.geodesic import collocate_geodesic, plan_geodesic, shoot_geodesic
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS, scenario_terrain
-from planner.shooting import shoot
+from planner.shooting import FastOptions, shoot
 from planner.terrain import paraboloid
 
 
@@ -100,7 +100,9 @@ def test_conjugate_point_is_flagged_on_the_saddle_over_a_hill():
     sc = SCENARIOS["haro-1"]
     problem = Problem(Formulation(sc.build(), PolarChart()), sc.cases[0].start_rad,
                       sc.cases[0].goal_rad)
-    result = shoot(problem)
+    # Without the grid start the straight-line predictor finds the saddle over the hill;
+    # the second-order search then finds the minima beside it.
+    result = shoot(problem, fast=FastOptions(informed=False))
     over = [e for e in result.extremals if e.conjugate_point is not None]
     assert over and 20 < over[0].conjugate_point < 45       # past the hill's centre r = 25
     assert "conjugate point" in over[0].message

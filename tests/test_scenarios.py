@@ -11,7 +11,7 @@ from planner.collocation import collocate
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS, forbidden_mobility, scenario_terrain
 from planner.search import plan_global
-from planner.shooting import shoot
+from planner.shooting import FastOptions, shoot
 from planner.verification import cross_check
 
 
@@ -66,8 +66,11 @@ def test_haro_paths_go_around_not_over(name):
     assert result.converged and result.info["conjugate_point"] is None
     assert result.length < 0.5 * straight_length(problem)
     assert np.max(result.path.z) < 5.0
-    saddles = [e for e in result.extremals if e.conjugate_point is not None]
+    # The straight-line predictor (without the grid start) finds the saddle over the hill.
+    alone = shoot(problem, fast=FastOptions(informed=False))
+    saddles = [e for e in alone.extremals if e.conjugate_point is not None]
     assert saddles and all(e.length > result.length for e in saddles)
+    assert alone.length == pytest.approx(result.length, rel=1e-9)
 
 
 def test_potential_field_reports_its_local_minimum_on_haro3():

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import PAPER_CASES, polar_point
 
-from planner.clairaut import geodesic
+from planner.clairaut import geodesic, geodesic_of_constant
 from planner.problem import Problem
 from planner.shooting import ExtremalIntegrator, IntegratorOptions, PaperOptions, shoot
 
@@ -55,15 +55,28 @@ def test_figure16_returns_the_clockwise_extremal(paraboloid_polar):
     assert anticlockwise and anticlockwise[0].length > result.length
 
 
-def test_unreachable_winding_is_reported_not_returned(paraboloid_polar):
-    # From r = 1 no r-monotone geodesic turns 450 degrees by r = 21.5 (|c| < 1 bounds it).
+def test_unreachable_winding_costs_no_crawl_to_the_band_edge(paraboloid_polar):
+    """From r = 1 no r-monotone geodesic turns 450 degrees by r = 21.5 (|c| < 1 bounds it).
+    The band-edge extremals' turns are Clairaut's for c at the band's edge; Newton stops
+    as soon as it heads for the edge that falls short, and the band scan finds no
+    bracket: the winding costs at most 40 integrations (88 when Newton crawled toward the
+    edge and the edge march followed the scan), the whole solve at most 50 (100)."""
     start, goal = polar_point((1, 0)), polar_point((21.5, 90))
     result = shoot(Problem(paraboloid_polar, start, goal))
     turns = {round(math.degrees(e.turn)): e for e in result.extremals}
     assert not turns[450].converged and math.isnan(turns[450].length)
-    assert turns[450].message
+    assert "Newton heads for the band edge" in turns[450].message
+    assert "no initial costate of the band scan or at its edges" in turns[450].message
+    assert turns[450].integrations <= 40 and result.integrations <= 50
+    assert turns[-270].converged and turns[90].converged
     with pytest.raises(ValueError):
         geodesic(paraboloid_slope, 1, 21.5, math.radians(450))
+    # The band edge: |lambda0| = sqrt(A) (1 - 1e-9) = c with A = r^2 at r = 1.
+    largest, smallest = result.info["band_edge_turns"]
+    clairaut = geodesic_of_constant(paraboloid_slope, 1, 21.5, 1 - 1e-9).turn
+    assert largest == pytest.approx(clairaut, abs=1e-6)
+    assert smallest == pytest.approx(-clairaut, abs=1e-6)
+    assert largest < math.radians(450)
 
 
 def test_reversed_problem_has_the_same_length(paraboloid_polar):
