@@ -821,8 +821,9 @@ def _newton(job: _Solve, start: Trajectory, target: float, opts: FastOptions,
     """Safeguarded Newton on miss(lambda0) = q(s_end) - target, a step that leaves the
     feasible band halved up to ``halvings`` times; inside the quadratic region
     (QUADRATIC_REGION) ``casadi.rootfinder`` takes over from the next iterate, and the
-    safeguarded loop resumes if it fails. Returns the last trajectory and '' on success or
-    the reason of failure."""
+    safeguarded loop resumes if it fails outside that region (without it: its iterations
+    count against ``opts.max_iter``). Returns the last trajectory and '' on success or the reason of
+    failure."""
     traj = start
     lo = hi = None
     if bracket is not None:
@@ -830,7 +831,10 @@ def _newton(job: _Solve, start: Trajectory, target: float, opts: FastOptions,
     best = math.inf
     stalls = 0
     quadratic = False
-    for k in range(opts.max_iter):
+    polish = True
+    k = 0                       # iterations spent, the rootfinder's included
+    while k < opts.max_iter:
+        k += 1
         miss = traj.q_end - target
         job.iterations += 1
         job.history.append((traj.lam0, miss))
@@ -860,12 +864,22 @@ def _newton(job: _Solve, start: Trajectory, target: float, opts: FastOptions,
                               f"q = {edge.q_end:.6g}, short of the target {target:.6g}")
         if abs(cand) >= job.band:
             cand = 0.5 * (traj.lam0 + math.copysign(job.band, cand))
-        elif quadratic:
+        elif quadratic and polish:
             # Inside the region of quadratic convergence: CasADi's rootfinder finishes.
-            polished, ok = job.root(cand, target, opts.tol, opts.max_iter - k)
+            before = job.iterations
+            polished, ok = job.root(cand, target, opts.tol, max(1, opts.max_iter - k))
             if ok:
                 return polished, ""
-            quadratic = False
+            left = abs(polished.q_end - target)
+            if polished.feasible and left < QUADRATIC_REGION:
+                # Newton from inside the quadratic region stops short of tol: the
+                # integration's own accuracy (B-spline DEMs, long paths). The safeguarded
+                # steps cannot do better; polishing again from each of them had cost 120
+                # iterations on one horseshoe DEM winding.
+                return polished, (f"Newton stalled at |miss| = {left:.3g} > tol "
+                                  f"{opts.tol:.3g}, the integration's accuracy")
+            k += job.iterations - before
+            polish = quadratic = False
         for _halving in range(halvings):
             trial = job.run(cand)
             if trial.feasible:
