@@ -14,8 +14,9 @@ from planner import baselines
 from planner.charts import PolarChart
 from planner.clairaut import geodesic
 from planner.collocation import CollocationOptions, collocate
+from planner.integrator import ExtremalIntegrator, IntegratorOptions
 from planner.problem import Formulation, Problem
-from planner.shooting import ExtremalIntegrator, FastOptions, IntegratorOptions, shoot
+from planner.shooting import FastOptions, shoot
 from planner.terrain import paraboloid, sample, sampled_terrain
 
 CASES = [((1, 0), (21.5, 45)), ((1, 0), (21.5, 90)), ((1, 180), (21, 180)),
@@ -255,4 +256,7 @@ def test_bspline_dem_against_the_analytic_terrain(record):
     assert rows["horseshoe:bspline"]["length"] == pytest.approx(rows["horseshoe"]["length"],
                                                                 rel=1e-4)
     assert rows["horseshoe:bspline"]["integrations"] <= rows["horseshoe"]["integrations"] + 4
-    assert ratio <= 10        # 105x before the spline became an SX call (measured ~5.6x)
+    # 105x before the spline became an SX call, 5.6-7.3x as one casadi.bspline call per
+    # derivative; as its piecewise polynomial 2.6-3.4x (the knots' kinks still cost CVODES
+    # 2.5x the steps, and the value-function check its sensitivities).
+    assert ratio <= 5

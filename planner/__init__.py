@@ -13,9 +13,10 @@ from .api import plan
 from .charts import CartesianChart, PolarChart
 from .collocation import CollocationOptions, collocate
 from .errors import DomainError, InfeasibleProblem, OptionError, PlannerError, TerrainError
+from .integrator import IntegratorOptions
 from .problem import Formulation, Problem
 from .result import Extremal, Path, PlanResult
-from .shooting import FastOptions, IntegratorOptions, PaperOptions, shoot
+from .shooting import FastOptions, PaperOptions, shoot
 from .terrain import Terrain, from_function, paraboloid, sampled_terrain, with_mobility
 from .verification import cross_check
 
@@ -25,7 +26,7 @@ except PackageNotFoundError:          # run from a source tree that was never in
     __version__ = "0+unknown"
 
 #: The package's modules, by layer (see the README): each an attribute of ``planner``.
-SUBMODULES = ("terrain", "charts", "problem", "lattice", "shooting", "collocation",
+SUBMODULES = ("terrain", "charts", "problem", "lattice", "integrator", "shooting", "collocation",
               "geodesic", "certify", "search", "api", "verification", "clairaut",
               "scenarios", "baselines", "sweeps", "compare", "readers", "plotting", "cli",
               "compiled", "errors", "result")

@@ -5,9 +5,10 @@ from __future__ import annotations
 from .charts import make_chart
 from .collocation import CollocationOptions, collocate
 from .errors import OptionError, deadline_of
+from .integrator import IntegratorOptions
 from .problem import Formulation, Problem
 from .result import PlanResult
-from .shooting import FastOptions, IntegratorOptions, PaperOptions, shoot
+from .shooting import FastOptions, PaperOptions, shoot
 from .terrain import Terrain
 from .verification import with_value_gradient
 

@@ -28,11 +28,12 @@ from .errors import (
     raise_if_interrupted,
 )
 from .geodesic import plan_geodesic
+from .integrator import INTEGRATORS, IntegratorOptions
 from .problem import Formulation, Problem
 from .readers import KNOT_SPACING, MOBILITY_HEIGHT, load_terrain
 from .result import PlanResult, json_text
 from .search import plan_global
-from .shooting import INTEGRATORS, IntegratorOptions, PaperOptions, shoot
+from .shooting import PaperOptions, shoot
 from .verification import cross_check, with_value_gradient
 
 #: Seconds a `planner plan` solve may take unless --time-limit says otherwise.

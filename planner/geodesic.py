@@ -26,9 +26,9 @@ import numpy as np
 from .certify import WorldCurve, certify
 from .collocation import CollocationOptions, LagrangeBasis, ipopt_solver, split_intervals
 from .errors import DomainError, deadline_of, raise_if_interrupted
+from .integrator import MAX_OUTPUT_POINTS, SAMPLES_PER_FEATURE, IntegratorOptions
 from .lattice import INFORMED_RESOLUTION, shortest_path
 from .result import Path, PlanResult
-from .shooting import MAX_OUTPUT_POINTS, SAMPLES_PER_FEATURE, IntegratorOptions
 from .terrain import Terrain, mapped
 
 Point = tuple[float, float]

@@ -29,10 +29,11 @@ import numpy as np
 
 from .collocation import CollocationOptions, collocate
 from .errors import deadline_of, seconds_left
+from .integrator import IntegratorOptions
 from .lattice import informed_start
 from .problem import Problem, wrap_angle
 from .result import Extremal, Path, PlanResult
-from .shooting import FastOptions, IntegratorOptions, shoot
+from .shooting import FastOptions, shoot
 from .verification import with_value_gradient
 
 #: IPOPT iterations allowed to each bent-guess collocation of the global search.

@@ -17,20 +17,16 @@ import numpy as np
 
 from .charts import make_chart
 from .errors import OptionError, PlannerError
-from .problem import Formulation, Problem
-from .result import PlanResult
-from .shooting import (
-    FastOptions,
+from .integrator import (
     IntegratorOptions,
-    _newton,
-    _Solve,
     integrator_for,
     parametric_solution,
-    shoot,
     stderr_silenced,
     winding_offset,
 )
-from .terrain import mapped
+from .problem import Formulation, Problem
+from .result import PlanResult
+from .shooting import FastOptions, newton_in_bracket, shoot
 
 
 @dataclass
@@ -65,49 +61,21 @@ def sensitivity_curve(problem: Problem, lambdas: Iterable[float], *,
     tolerance with the safeguarded Newton."""
     lambdas = np.asarray(list(lambdas), float)
     integ = integrator_for(problem.formulation, integrator)
-    (s0, q0), (s1, q1) = problem.forward
+    (_, q0), _ = problem.forward
     base = q0 + problem.turns((0,))[0]
-    A0 = float(problem.formulation.metric(s0, q0, problem.chart.params)[0])
-    inside = lambdas**2 < A0 * (1 - 1e-10)
     n = lambdas.size
-    q_end, length, band = (np.full(n, np.nan) for _ in range(3))
-    left = np.full(n, np.nan)
-    F = integ.function(False, integ.options.fixed_steps(s1 - s0), integ.max_step(problem))
-    idx = np.nonzero(inside)[0]
-    if idx.size:
-        x0 = np.vstack([np.full(idx.size, q0), lambdas[idx], np.zeros((2, idx.size))])
-        p = np.tile(np.r_[s0, s1 - s0, problem.chart.params, 0.0][:, None], (1, idx.size))
-        try:
-            xs = mapped(F, idx.size)(x0, p).full()     # all at once
-            xs = xs.reshape(4, idx.size, -1)
-            integ.integrations += idx.size
-            m = xs.shape[2]
-            tau = np.linspace(0, 1, m) if integ.options.method == "euler" else \
-                np.linspace(0, 1, m + 1)[1:]
-            for c, k in enumerate(idx):
-                q_end[k], length[k], band[k] = xs[0, c, -1], xs[2, c, -1], xs[3, c, -1]
-                if xs[3, c, -1] > 0:
-                    left[k] = s0 + (s1 - s0) * tau[int(np.argmax(xs[3, c] > 0))]
-        except RuntimeError:                             # one failure fails the batch
-            for k in idx:
-                t = integ.run(problem, float(lambdas[k]))
-                q_end[k], length[k] = (t.q_end, t.length[-1]) if t.feasible else (np.nan,
-                                                                                    np.nan)
-                band[k] = 0.0 if t.feasible else 1.0
-    feasible = inside & np.isfinite(q_end) & ~(band > 0)
-    miss = np.where(feasible, q_end - base, np.nan)
-    length = np.where(feasible, length, np.nan)
-    curve = SensitivityCurve(lambdas, miss, length, feasible, left)
-    job = _Solve(problem, integ)
+    ends = integ.run_many(problem, lambdas)
+    feasible = np.isfinite(ends.q_end) & ~(ends.band > 0)
+    miss = np.where(feasible, ends.q_end - base, np.nan)
+    length = np.where(feasible, ends.length, np.nan)
+    curve = SensitivityCurve(lambdas, miss, length, feasible, ends.left_band_at)
     period = problem.chart.period or 0.0
     for k in windings if period else (0,):
         target = base + period * k
         for a, b in zip(range(n - 1), range(1, n), strict=True):
             if feasible[a] and feasible[b] and (miss[a] - period * k) * (miss[b] - period * k) < 0:
-                ta, tb = (integ.run(problem, float(lambdas[i])) for i in (a, b))
-                seed = min((ta, tb), key=lambda t: abs(t.q_end - target))
-                traj, why = _newton(job, integ.run(problem, seed.lam0, sensitivity=True),
-                                    target, FastOptions(tol=tol), bracket=(ta, tb))
+                traj, why = newton_in_bracket(problem, integ, float(lambdas[a]),
+                                              float(lambdas[b]), target, tol)
                 if not why:
                     turn = {"turn_deg": math.degrees(target - q0)} if period else \
                         {"turn": target - q0}
@@ -289,7 +257,7 @@ def costate_curve(terrain, starts: Iterable[tuple[float, float]], goal: tuple[fl
 
     The first start is solved by :func:`planner.shooting.shoot`, which fixes the winding.
     Then each step predicts lambda* from d lambda*/d r_s (the implicit function theorem
-    through the shooting's rootfinder, :func:`planner.shooting.parametric_solution`) and
+    through the shooting's rootfinder, :func:`planner.integrator.parametric_solution`) and
     corrects with the same rootfinder; a step whose corrector fails is halved, and a step
     that succeeds lets the next one double, up to the next output point. Below
     ``smallest_step`` (relative to the ray's length) the curve ends, and the end is

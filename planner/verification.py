@@ -10,15 +10,10 @@ import numpy as np
 
 from .collocation import CollocationOptions, collocate
 from .errors import deadline_of, seconds_left
+from .integrator import IntegratorOptions, integrator_for, value_gradient_check
 from .problem import Problem
 from .result import PlanResult
-from .shooting import (
-    FastOptions,
-    IntegratorOptions,
-    integrator_for,
-    shoot,
-    value_gradient_check,
-)
+from .shooting import FastOptions, shoot
 
 
 def compare(problem: Problem, shooting: PlanResult, collocation: PlanResult) -> dict[str, float]:

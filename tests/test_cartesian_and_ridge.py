@@ -8,8 +8,9 @@ import pytest
 from scipy.integrate import quad
 
 from planner.charts import CartesianChart, PolarChart
+from planner.integrator import IntegratorOptions
 from planner.problem import Formulation, Problem
-from planner.shooting import FastOptions, IntegratorOptions, shoot
+from planner.shooting import FastOptions, shoot
 from planner.terrain import from_function, paraboloid
 
 

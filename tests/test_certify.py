@@ -13,9 +13,10 @@ from planner.certify import WorldCurve, certify
 from planner.charts import CartesianChart, PolarChart, auto_pole, make_chart
 from planner.collocation import CollocationOptions, collocate
 from planner.geodesic import plan_geodesic
+from planner.integrator import integrator_for
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS, scenario_terrain
-from planner.shooting import FastOptions, integrator_for, shoot
+from planner.shooting import FastOptions, shoot
 from planner.terrain import from_function
 
 HORSESHOE_ACROSS = ((10.6, -7.98), (-13.25, -6.56))

@@ -128,7 +128,8 @@ def test_a_tolerance_below_the_integration_is_refused():
     import math
 
     from planner.api import plan
-    from planner.shooting import FastOptions, IntegratorOptions
+    from planner.integrator import IntegratorOptions
+    from planner.shooting import FastOptions
     from planner.terrain import paraboloid
     terrain = paraboloid()
     with pytest.raises(OptionError, match=r"tol 1e-16 is below what the integration"):

@@ -12,9 +12,10 @@ import pytest
 from planner.charts import PolarChart
 from planner.collocation import CollocationOptions
 from planner.errors import DomainError, InfeasibleProblem, OptionError, TerrainError
+from planner.integrator import IntegratorOptions
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS
-from planner.shooting import FastOptions, IntegratorOptions, PaperOptions, shoot
+from planner.shooting import FastOptions, PaperOptions, shoot
 from planner.terrain import paraboloid
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -152,7 +153,7 @@ def test_a_path_that_leaves_the_domain_says_where():
 
 def test_jit_gives_the_same_extremal_caches_it_and_falls_back_without_a_compiler(
         tmp_path, monkeypatch):
-    from planner.shooting import integrator_for
+    from planner.integrator import integrator_for
     monkeypatch.setenv("PLANNER_CACHE_DIR", str(tmp_path / "jit"))
     jit = IntegratorOptions(jit=True)
     lengths = []
@@ -181,7 +182,8 @@ def test_jit_gives_the_same_extremal_caches_it_and_falls_back_without_a_compiler
     second.write_bytes(b"not a library")
     script = ("import math; from planner.charts import PolarChart; "
               "from planner.problem import Formulation, Problem; "
-              "from planner.shooting import IntegratorOptions, integrator_for, shoot; "
+              "from planner.integrator import IntegratorOptions, integrator_for; "
+              "from planner.shooting import shoot; "
               "from planner.terrain import paraboloid; "
               "f = Formulation(paraboloid(), PolarChart()); o = IntegratorOptions(jit=True); "
               "r = shoot(Problem(f, (1.0, 0.0), (21.5, math.radians(45))), integrator=o); "

@@ -7,8 +7,9 @@ import pytest
 from conftest import PAPER_CASES, polar_point
 
 from planner.clairaut import geodesic, geodesic_of_constant
+from planner.integrator import ExtremalIntegrator, IntegratorOptions
 from planner.problem import Problem
-from planner.shooting import ExtremalIntegrator, IntegratorOptions, PaperOptions, shoot
+from planner.shooting import PaperOptions, shoot
 
 
 def paraboloid_slope(r):

@@ -1,0 +1,639 @@
+"""Integrating extremals: the extremal ODE with its variational equations as CasADi
+integrators (CVODES, fixed-step RK4 or Euler), built once per formulation and options, and
+the shooting problem they define as CasADi Functions: the terminal miss, its Newton by
+``casadi.rootfinder``, and the optimal solution differentiated by the implicit function
+theorem (the value-function check). The searches that use them are in
+:mod:`planner.shooting`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import sys
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .compiled import CompileError, compiled
+from .errors import OptionError
+from .problem import BAND_EDGE, CLOSED_FORM, Formulation, Problem, batch
+from .terrain import mapped
+
+INTEGRATORS = ("cvodes", "rk", "euler")
+#: Output samples of an adaptive integration per feature length of the terrain, and at most.
+SAMPLES_PER_FEATURE = 4
+MAX_OUTPUT_POINTS = 4097
+#: The most fixed steps (rk, euler) one integration may take.
+MAX_FIXED_STEPS = 1_000_000
+
+
+@dataclass(frozen=True)
+class IntegratorOptions:
+    """How extremals are integrated.
+
+    ``method`` "cvodes" (adaptive, ``abstol``/``reltol``), "rk" (CasADi's fixed-step RK4)
+    or "euler" (explicit Euler, the scheme behind the paper's figure 6), with ``steps``
+    fixed steps or a fixed ``step`` size in s. ``points`` is the number of output samples
+    of an adaptive integration. CVODES runs Adams with functional iteration (the extremal
+    ODE is not stiff: 3 to 4 times faster than BDF here, and more accurate at the same
+    tolerances); ``stiff=True`` selects BDF with Newton iteration. ``jit=True`` compiles the
+    right-hand side with the machine's C compiler (``compiler``) for CVODES, cached on disk
+    (:mod:`planner.compiled`); where that fails (no compiler) the integrator is built
+    without it and ``jit_active`` and ``jit_error`` say so.
+
+    With CVODES the variational (sensitivity) equations are integrated in a second pass at
+    ``sensitivity_tol``: they feed only Newton's derivative and the Jacobi check, and held
+    to the path's own tolerance they would set the step size wherever the terrain's third
+    derivatives jump (every knot of a bicubic B-spline: 5x the steps at 1024^2 samples).
+    The integrations that only search (the band scan, the band edges) are held to it too.
+    """
+
+    method: str = "cvodes"
+    abstol: float = 1e-13
+    reltol: float = 1e-13
+    max_num_steps: int = 5000
+    steps: int = 400
+    step: float | None = None
+    points: int = 201
+    stiff: bool = False
+    jit: bool = False
+    compiler: str = "gcc"
+    sensitivity_tol: float = 1e-8
+
+    def __post_init__(self) -> None:
+        if self.method not in INTEGRATORS:
+            raise OptionError(f"integrator must be one of {INTEGRATORS}, got {self.method!r}")
+        if not (self.abstol > 0 and self.reltol > 0 and self.sensitivity_tol > 0):
+            raise OptionError("integrator tolerances must be positive")
+        if self.steps < 1 or self.points < 2 or self.max_num_steps < 1:
+            raise OptionError("steps >= 1, points >= 2 and max_num_steps >= 1 are required")
+        if self.steps > MAX_FIXED_STEPS:
+            raise OptionError(f"steps must be at most {MAX_FIXED_STEPS}, got {self.steps}")
+        if self.step is not None and not self.step > 0:
+            raise OptionError(f"step must be positive, got {self.step}")
+
+    def cvodes_options(self, sensitivity: bool = False) -> dict:
+        tol = (self.sensitivity_tol,) * 2 if sensitivity else (self.abstol, self.reltol)
+        opts = {"abstol": tol[0], "reltol": tol[1],
+                "max_num_steps": self.max_num_steps, "disable_internal_warnings": True,
+                "show_eval_warnings": False}
+        if not self.stiff:
+            opts.update(linear_multistep_method="adams", nonlinear_solver_iteration="functional")
+        return opts
+
+    def fixed_steps(self, span: float) -> int:
+        """The fixed steps over ``span``; OptionError beyond MAX_FIXED_STEPS (a step of
+        1e-9 over the paraboloid's 20.5 asked for 153 GiB)."""
+        steps = max(1, math.ceil(span / self.step - 1e-9)) if self.step else self.steps
+        if steps > MAX_FIXED_STEPS:
+            raise OptionError(f"step {self.step:g} needs {steps} fixed steps over a span of "
+                              f"{span:g}; at most {MAX_FIXED_STEPS} are allowed")
+        return steps
+
+
+@dataclass
+class Trajectory:
+    """One integrated extremal in the direction of increasing s."""
+
+    lam0: float
+    s: np.ndarray
+    q: np.ndarray
+    lam: np.ndarray
+    length: np.ndarray
+    feasible: bool
+    reason: str = ""
+    dq_dlam0: np.ndarray | None = None
+
+    @property
+    def q_end(self) -> float:
+        return float(self.q[-1])
+
+
+@contextlib.contextmanager
+def stderr_silenced():
+    """File descriptor 2 sent to the null device: an integration that fails inside the
+    rootfinder (a trial iterate whose path leaves the band) makes CasADi write the inputs
+    of every enclosing Function to stderr, dozens of lines for one recoverable step; the
+    failure itself still reaches Python as an exception or a NaN residual. Process-wide
+    while it lasts (the planner evaluates in one thread)."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
+
+
+class _NewtonResidual(ca.Callback):
+    """G(lambda0, par) -> (miss, states) for ``casadi.rootfinder``, evaluated by the
+    integrator's own functions: the miss q(s_last) - target at the path's tolerance, and
+    (its Jacobian, :class:`_NewtonJacobian`) d miss / d lambda0 from the variational
+    equations at ``sensitivity_tol``, exactly as the safeguarded Newton gets them. par =
+    (s_first, q_first, s_last, target, chart parameters (2), branch); only lambda0 and the
+    miss are differentiable. Every evaluation is recorded (the Newton history) and counted
+    as one integration; an initial costate outside the band is NaN without integrating."""
+
+    def __init__(self, integ: ExtremalIntegrator, steps: int, max_step: float) -> None:
+        ca.Callback.__init__(self)
+        self.integ, self.steps, self.max_step = integ, steps, max_step
+        self.columns = integ.function(False, steps, max_step).size2_out(0)
+        self.records: list[tuple[float, float]] = []
+        self.construct("newton_residual", {"is_diff_in": [True, False],
+                                           "is_diff_out": [True, False]})
+
+    def get_n_in(self) -> int:
+        return 2
+
+    def get_n_out(self) -> int:
+        return 2
+
+    def get_name_in(self, i: int) -> str:
+        return ("lam0", "par")[i]
+
+    def get_name_out(self, i: int) -> str:
+        return ("miss", "states")[i]
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity.dense(7, 1)
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity.dense(4, self.columns)
+
+    def start(self, arg, sensitivity: bool) -> tuple[list[float], list[float]] | None:
+        """(x0, p) of the integrator, or None outside the band."""
+        lam0 = float(arg[0])
+        s0, q0, s1, _, c0, c1, branch = (float(v) for v in np.asarray(arg[1]).ravel())
+        A0 = float(self.integ.formulation.metric(s0, q0, [c0, c1])[0])
+        if not lam0**2 < A0 * (1 - BAND_EDGE):
+            return None
+        return [q0, lam0, 0.0, 0.0] + ([0.0, 1.0] if sensitivity else []), \
+            [s0, s1 - s0, c0, c1, branch]
+
+    def eval(self, arg):
+        target = float(np.asarray(arg[1]).ravel()[3])
+        states = ca.DM.nan(4, self.columns)
+        begin = self.start(arg, False)
+        if begin is not None:
+            self.integ.integrations += 1
+            try:
+                with stderr_silenced():
+                    states = self.integ.function(False, self.steps, self.max_step)(
+                        x0=begin[0], p=begin[1])["xf"]
+            except RuntimeError:
+                pass
+        end = np.asarray(states[:, -1]).ravel()
+        miss = end[0] - target if np.all(np.isfinite(end)) and end[3] <= 0 else math.nan
+        self.records.append((float(arg[0]), miss))
+        return [ca.DM(miss), states]
+
+    def has_jacobian(self) -> bool:
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts) -> ca.Function:
+        self.jacobian_callback = _NewtonJacobian(self, name, inames, onames)
+        return self.jacobian_callback
+
+
+class _NewtonJacobian(ca.Callback):
+    """d miss / d lambda0 of :class:`_NewtonResidual` by the variational pass (the other
+    blocks are structurally zero: par and the states are declared non-differentiable)."""
+
+    def __init__(self, residual: _NewtonResidual, name: str, inames, onames) -> None:
+        ca.Callback.__init__(self)
+        self.residual, self.inames, self.onames = residual, list(inames), list(onames)
+        self.construct(name, {})
+
+    def get_n_in(self) -> int:
+        return 4
+
+    def get_n_out(self) -> int:
+        return 4
+
+    def get_name_in(self, i: int) -> str:
+        return self.inames[i]
+
+    def get_name_out(self, i: int) -> str:
+        return self.onames[i]
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return self.residual.get_sparsity_in(i) if i < 2 else \
+            self.residual.get_sparsity_out(i - 2)
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        rows = (1, 1, 4 * self.residual.columns, 4 * self.residual.columns)[i]
+        return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity(rows, (1, 7, 1, 7)[i])
+
+    def eval(self, arg):
+        slope = math.nan
+        r = self.residual
+        begin = r.start(arg, True)
+        if begin is not None:
+            r.integ.integrations += 1
+            try:
+                with stderr_silenced():
+                    xs = r.integ.function(True, r.steps, r.max_step)(x0=begin[0],
+                                                                     p=begin[1])["xf"]
+                slope = float(xs[4, -1])
+            except RuntimeError:
+                pass
+        return [ca.DM(slope)] + [ca.DM(self.get_sparsity_out(i)) for i in (1, 2, 3)]
+
+
+@dataclass(frozen=True)
+class EndStates:
+    """The ends of many plain integrations (:meth:`ExtremalIntegrator.run_many`): q and the
+    length at the last point, the band monitor there (> 0: the extremal left the band),
+    and the s where it first left it (NaN where it never did)."""
+
+    q_end: np.ndarray
+    length: np.ndarray
+    band: np.ndarray
+    left_band_at: np.ndarray
+
+
+class ExtremalIntegrator:
+    """Integrators of the extremal ODE for one formulation, built once and reused for every
+    problem, initial costate, winding and Newton iteration.
+
+    The ODE is written in tau in [0, 1], s = s0 + tau ds, with the interval, the chart
+    parameters and the control law as parameters. States: q, lambda, accumulated length,
+    and a band monitor that grows only where 1 - lambda^2 / A < BAND_EDGE; with
+    ``sensitivity`` also d q / d lambda0 and d lambda / d lambda0.
+    """
+
+    def __init__(self, formulation: Formulation, options: IntegratorOptions) -> None:
+        self.formulation = formulation
+        self.options = options
+        self._cache: dict[tuple[bool, int], ca.Function] = {}
+        self.integrations = 0.0
+        self.jit_active = False
+        self.jit_cached = False
+        self.jit_error = ""
+
+    def _dae(self, sensitivity: bool) -> tuple:
+        S = self.formulation.sym
+        tau = S.sym("tau")
+        # Separate symbols, since MX graphs differentiate only with respect to symbols.
+        q, lam, length, band, dq_dl0, dlam_dl0 = (S.sym(n) for n in (
+            "q", "lam", "length", "band", "dq_dlam0", "dlam_dlam0"))
+        P = S.sym("P", 5)            # s0, ds, cp (2), branch
+        s, ds = P[0] + tau * P[1], P[1]
+        dq, dlam, L, margin = self.formulation.extremal_rhs(s, q, lam, P[2:4], P[4])
+        flow = ca.vertcat(ds * dq, ds * dlam)
+        ode = [flow, ds * L, ds * ca.fmax(0, BAND_EDGE - margin)]
+        X = [q, lam, length, band]
+        if sensitivity:
+            ode.append(ca.jtimes(flow, ca.vertcat(q, lam), ca.vertcat(dq_dl0, dlam_dl0)))
+            X += [dq_dl0, dlam_dl0]
+        return tau, ca.vertcat(*X), P, ca.vertcat(*ode)
+
+    def function(self, sensitivity: bool, steps: int, max_step: float = 0.0,
+                 search: bool = False) -> ca.Function:
+        """F(x0, p) -> xf with the states at every output point (columns); adaptive steps
+        at most ``max_step`` in tau (0: unbounded); ``search``: the plain pass at the
+        sensitivity tolerance (see :meth:`run`)."""
+        cvodes = self.options.method == "cvodes"
+        key = (sensitivity, 0 if cvodes else steps, max_step if cvodes else 0.0,
+               search and cvodes)
+        return self.cached(key, lambda: self._build(sensitivity, steps, max_step,
+                                                    search=search))
+
+    def max_step(self, problem: Problem) -> float:
+        """The largest adaptive step in tau: the terrain's feature length over the larger of
+        the start-goal distance and the span of s (about the world distance a step of 1 in
+        tau covers along a path that does not wind), rounded down to a power of two so that
+        few integrators are built. 0 (unbounded) for a terrain without a feature length.
+
+        On flat ground the extremal's right-hand side vanishes and CVODES' steps grow
+        without bound; this keeps them from stepping over a ridge narrower than a step.
+        The output grid has SAMPLES_PER_FEATURE points per such step (at least
+        ``IntegratorOptions.points``), so that the certificate's independent length check
+        resolves the terrain too."""
+        feature = self.formulation.terrain.feature_length
+        if feature is None:
+            return 0.0
+        first, last = (np.asarray(problem.chart.to_world(*p), float) for p in problem.forward)
+        (s0, _), (s1, _) = problem.forward
+        scale = max(float(np.linalg.norm(last - first)), s1 - s0)
+        ratio = feature / scale
+        return 0.0 if ratio >= 1 else 2.0 ** math.floor(math.log2(ratio))
+
+    def _build(self, sensitivity: bool, steps: int, max_step: float,
+               differentiable: bool = False, search: bool = False) -> ca.Function:
+        """The integrator; ``differentiable``: for CasADi's own sensitivities (the
+        rootfinder's), built from the symbolic DAE (never the compiled right-hand side,
+        which has no derivatives) and with the sensitivities outside CVODES' error test."""
+        o = self.options
+        tau, X, P, ode = self._dae(sensitivity)
+        if o.method == "euler":
+            h = 1.0 / steps
+            step = ca.Function("euler_step", [X, ca.vertcat(tau, P)],
+                               [X + h * ode])
+            grid = np.linspace(0, 1, steps + 1)[:-1]
+            acc = step.mapaccum("euler", steps)
+            x0, p = self.formulation.sym.sym("x0", X.shape[0]), self.formulation.sym.sym("p", 5)
+            params = ca.vertcat(ca.DM(grid).T, ca.repmat(p, 1, steps))
+            xs = ca.horzcat(x0, acc(x0, params))
+            return ca.Function("extremal_euler", [x0, p], [xs], ["x0", "p"], ["xf"])
+        dae = {"t": tau, "x": X, "p": P, "ode": ode}
+        if o.method == "rk":
+            grid = np.linspace(0, 1, steps + 1)
+            # NaN steps past the band edge are detected from the trajectory; CasADi's own
+            # warning for each (12,887 lines on the horseshoe) is not shown.
+            opts = {"number_of_finite_elements": 1, "show_eval_warnings": False}
+        else:
+            grid = np.linspace(0, 1, max(o.points, min(
+                round(SAMPLES_PER_FEATURE / max_step) + 1 if max_step > 0 else 0,
+                MAX_OUTPUT_POINTS)))
+            opts = o.cvodes_options(sensitivity or search)
+            opts["fsens_err_con"] = not differentiable
+            if max_step > 0:
+                opts["max_step_size"] = max_step
+            if o.jit and not differentiable:
+                S = self.formulation.sym
+                none = S.sym("none", 0)
+                rhs = ca.Function("extremal_ode_sens" if sensitivity else "extremal_ode",
+                                  [tau, X, none, P, none], [ode, none, none, none],
+                                  ca.dyn_in(), ca.dyn_out())
+                try:
+                    rhs, self.jit_cached = compiled(rhs, o.compiler)
+                    self.jit_active = True
+                    return ca.integrator("extremal", o.method, rhs, 0.0, grid[1:], opts)
+                except CompileError as exc:       # no working compiler: plain evaluation
+                    self.jit_active, self.jit_error = False, str(exc)
+        return ca.integrator("extremal", o.method, dae, 0.0, grid[1:], opts)
+
+    def run(self, problem: Problem, lam0: float, *, branch: float = CLOSED_FORM,
+            sensitivity: bool = False, search: bool = False) -> Trajectory:
+        """Integrate from the first point of ``problem`` (in increasing s) with
+        lambda(s_first) = lam0. Never raises for an infeasible costate: the trajectory
+        says ``feasible = False`` and why. ``search``: held only to the sensitivity
+        tolerance, for integrations that locate brackets and bound the reach (the band
+        scan, the band edges): never a path that is returned or certified, and 9x faster
+        on the horseshoe's band scan, whose near-tangent extremals are the costliest."""
+        (s0, q0), (s1, _) = problem.forward
+        span = s1 - s0
+        max_step, steps = self._grid(problem)
+        A0 = float(self.formulation.metric(s0, q0, problem.chart.params)[0])
+        if not (lam0**2 < A0 * (1 - BAND_EDGE)):
+            return self._infeasible(lam0, s0, q0,
+                                    f"lambda0 = {lam0:.6g} is outside the feasible band "
+                                    f"|lambda| < sqrt(A) = {math.sqrt(A0):.6g} at the start")
+        x0 = [q0, lam0, 0.0, 0.0] + ([0.0, 1.0] if sensitivity else [])
+        p = [s0, span, *problem.chart.params, branch]
+        self.integrations += 2 if sensitivity else 1
+        two_pass = sensitivity and self.options.method == "cvodes"
+        try:
+            xs = self.function(sensitivity, steps, max_step, search and not sensitivity)(
+                x0=x0, p=p)["xf"].full()
+            if two_pass:          # the path at the path's tolerance, see IntegratorOptions
+                xs[:4] = self.function(False, steps, max_step)(x0=x0[:4],
+                                                               p=p)["xf"].full()
+        except RuntimeError as exc:
+            return self._infeasible(lam0, s0, q0, f"integration failed: {_first_line(exc)}")
+        return self._trajectory(problem, lam0, xs, sensitivity)
+
+    def _trajectory(self, problem: Problem, lam0: float, xs: np.ndarray,
+                    sensitivity: bool = False) -> Trajectory:
+        """The Trajectory of the states ``xs`` at the output points (after the first)."""
+        (s0, q0), (s1, _) = problem.forward
+        span = s1 - s0
+        if self.options.method != "euler":
+            x0 = [q0, lam0, 0.0, 0.0] + ([0.0, 1.0] if sensitivity else [])
+            xs = np.hstack([np.array(x0)[:, None], xs])
+        tau = np.linspace(0, 1, xs.shape[1])
+        traj = Trajectory(lam0, s0 + tau * span, xs[0], xs[1], xs[2], True,
+                          dq_dlam0=xs[4] if sensitivity else None)
+        if not np.all(np.isfinite(xs)):
+            traj.feasible, traj.reason = False, "non-finite state along the extremal"
+        elif xs[3, -1] > 0:
+            k = int(np.argmax(xs[3] > 0))
+            traj.feasible = False
+            traj.reason = (f"the costate left its feasible band (|lambda| -> sqrt(A): the path "
+                           f"turns tangent to a level line of {problem.chart.s_label}) near "
+                           f"{problem.chart.s_label} = {traj.s[max(k - 1, 0)]:.6g}")
+        return traj
+
+    def cached(self, key: tuple, build):
+        """What ``build()`` makes from this integrator (a Function, a Callback), once per
+        ``key``."""
+        if key not in self._cache:
+            self._cache[key] = build()
+        return self._cache[key]
+
+    def shooting_residual(self, problem: Problem) -> ca.Function:
+        """G(lambda0, par) -> (miss, states): the terminal miss q(s_last) - target of the
+        extremal from lambda(s_first) = lambda0, and its states at run()'s output points,
+        with par = (s_first, q_first, s_last, target, chart parameters (2), branch), as a
+        symbolic integrator call, differentiable in every input through CasADi's
+        integrator sensitivities, so that the implicit function theorem differentiates the
+        rootfinder's root in start and goal (:func:`parametric_solution`)."""
+        max_step, steps = self._grid(problem)
+
+        def build() -> ca.Function:
+            integrate = self._build(False, steps, max_step, differentiable=True)
+            lam0, par = ca.MX.sym("lam0"), ca.MX.sym("par", 7)
+            s0, q0, s1, target = par[0], par[1], par[2], par[3]
+            xs = integrate(x0=ca.vertcat(q0, lam0, 0, 0),
+                           p=ca.vertcat(s0, s1 - s0, par[4:7]))["xf"]
+            return ca.Function("shooting_residual", [lam0, par], [xs[0, -1] - target, xs],
+                               ["lam0", "par"], ["miss", "states"])
+
+        return self.cached(("residual", steps, max_step), build)
+
+    def _grid(self, problem: Problem) -> tuple[float, int]:
+        """The largest adaptive step and the fixed step count of ``problem``'s integrator."""
+        steps = self.options.fixed_steps(problem.forward[1][0] - problem.forward[0][0])
+        return self.max_step(problem), steps if self.options.method != "cvodes" else 0
+
+    def newton(self, problem: Problem, tol: float, max_iter: int,
+               differentiable: bool = False) -> ca.Function:
+        """``casadi.rootfinder`` (its "newton" plugin, plain Newton steps without line
+        search as the paper's Newton-Raphson, to |miss| <= ``tol`` in at most ``max_iter``
+        iterations): R(lambda0 guess, par) -> (lambda0*, states at lambda0*). On the
+        :class:`_NewtonResidual` (the integrator's own functions, the recorded history);
+        ``differentiable``: on :meth:`shooting_residual`, for derivatives of the root."""
+        max_step, steps = self._grid(problem)
+        residual = self.shooting_residual(problem) if differentiable else \
+            self.newton_residual(problem)
+        return self.cached(("newton", steps, max_step, tol, max_iter, differentiable),
+                           lambda: ca.rootfinder("shooting_newton", "newton", residual, {
+                               "abstol": tol, "max_iter": max_iter, "error_on_fail": False,
+                               "line_search": False, "show_eval_warnings": False}))
+
+    def newton_residual(self, problem: Problem) -> _NewtonResidual:
+        """The :class:`_NewtonResidual` of ``problem``'s integrator, built once."""
+        max_step, steps = self._grid(problem)
+        return self.cached(("newton residual", steps, max_step),
+                           lambda: _NewtonResidual(self, steps, max_step))
+
+    def solve_root(self, problem: Problem, lam0: float, target: float, *, tol: float,
+                   max_iter: int, branch: float = CLOSED_FORM
+                   ) -> tuple[Trajectory, list[tuple[float, float]], bool]:
+        """Newton by ``casadi.rootfinder`` from ``lam0`` toward q(s_last) = ``target``: the
+        trajectory at its last iterate, every evaluation's (lambda0, miss), and whether it
+        met ``tol``. An iteration costs a plain integration and a sensitivity pass, as one
+        of :meth:`run` with sensitivities; the path at the root is its auxiliary output."""
+        (s0, q0), (s1, _) = problem.forward
+        solver = self.newton(problem, tol, max_iter)
+        residual = self.newton_residual(problem)
+        residual.records.clear()
+        par = [s0, q0, s1, target, *problem.chart.params, branch]
+        try:
+            root, states = solver(lam0, par)
+        except RuntimeError as exc:
+            return self._infeasible(lam0, s0, q0, f"rootfinder failed: {_first_line(exc)}"), \
+                list(residual.records), False
+        iterates = list(residual.records)
+        traj = self._trajectory(problem, float(root), states.full())
+        ok = bool(solver.stats().get("success")) and traj.feasible and \
+            abs(traj.q_end - target) <= tol
+        return traj, iterates, ok
+
+    def run_many(self, problem: Problem, lambdas: np.ndarray) -> EndStates:
+        """Plain integrations of many initial costates in one mapped CasADi call (the
+        integrator's ``map``); when one fails (the batch fails with it) each is integrated
+        alone. Costates outside the band at the start are not integrated (NaN)."""
+        lambdas = np.asarray(lambdas, float)
+        (s0, q0), (s1, _) = problem.forward
+        A0 = float(self.formulation.metric(s0, q0, problem.chart.params)[0])
+        n = lambdas.size
+        q_end, length, band, left = (np.full(n, np.nan) for _ in range(4))
+        idx = np.nonzero(lambdas**2 < A0 * (1 - BAND_EDGE))[0]
+        if not idx.size:
+            return EndStates(q_end, length, band, left)
+        F = self.function(False, self.options.fixed_steps(s1 - s0), self.max_step(problem))
+        x0 = np.vstack([np.full(idx.size, q0), lambdas[idx], np.zeros((2, idx.size))])
+        p = np.tile(np.r_[s0, s1 - s0, problem.chart.params, CLOSED_FORM][:, None],
+                    (1, idx.size))
+        try:
+            xs = mapped(F, idx.size)(x0, p).full().reshape(4, idx.size, -1)
+        except RuntimeError:
+            for k in idx:
+                t = self.run(problem, float(lambdas[k]))
+                q_end[k], length[k] = (t.q_end, t.length[-1]) if t.feasible else \
+                    (np.nan, np.nan)
+                band[k] = 0.0 if t.feasible else 1.0
+            return EndStates(q_end, length, band, left)
+        self.integrations += idx.size
+        m = xs.shape[2]
+        tau = np.linspace(0, 1, m) if self.options.method == "euler" else \
+            np.linspace(0, 1, m + 1)[1:]
+        for c, k in enumerate(idx):
+            q_end[k], length[k], band[k] = xs[0, c, -1], xs[2, c, -1], xs[3, c, -1]
+            if xs[3, c, -1] > 0:
+                left[k] = s0 + (s1 - s0) * tau[int(np.argmax(xs[3, c] > 0))]
+        return EndStates(q_end, length, band, left)
+
+    def costate_at(self, problem: Problem, lam0: float, s: np.ndarray) -> np.ndarray:
+        """The costate of the extremal from lambda(s_first) = lam0 at the points ``s``
+        (any order), from one adaptive integration with those output points."""
+        (s0, q0), (s1, _) = problem.forward
+        tau = (np.asarray(s, float) - s0) / (s1 - s0)
+        grid = np.unique(tau[tau > 1e-15])
+        tau_, X, P, ode = self._dae(False)
+        o = self.options
+        integ = ca.integrator("costate_at", "cvodes", {"t": tau_, "x": X, "p": P, "ode": ode},
+                              0.0, grid, o.cvodes_options())
+        lam = np.asarray(integ(x0=[q0, lam0, 0, 0], p=[s0, s1 - s0, *problem.chart.params,
+                                                       CLOSED_FORM])["xf"])[1]
+        return np.interp(tau, np.r_[0.0, grid], np.r_[lam0, lam])
+
+    @staticmethod
+    def _infeasible(lam0: float, s0: float, q0: float, reason: str) -> Trajectory:
+        one = np.array([np.nan])
+        return Trajectory(lam0, np.array([s0]), np.array([q0]), one, one, False, reason)
+
+
+def integrator_for(formulation: Formulation,
+                   options: IntegratorOptions | None = None) -> ExtremalIntegrator:
+    """The ExtremalIntegrator of a formulation's terrain and chart with these options, built
+    once and then reused by every solve, sweep and check on that terrain and chart, whatever
+    the pole (a parameter of its integrators)."""
+    options = options or IntegratorOptions()
+    return formulation.terrain.cached(
+        ("extremal integrator", formulation.chart.name, options),
+        lambda: ExtremalIntegrator(formulation, options))
+
+
+def _first_line(exc: Exception) -> str:
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return lines[-1] if lines else type(exc).__name__
+
+
+# --------------------------------------------------- the solution, by the implicit function theorem
+
+#: Options of the solution Functions: their Jacobians by forward sensitivities. CasADi's
+#: default here is reverse mode, an adjoint CVODES pass whose error on forbidden reached
+#: 1e-6 in dL*/dr_s (a value-gradient check of 1.2e-7, against 3e-10 forward).
+FORWARD_DERIVATIVES = {"ad_weight": 0, "jac_penalty": -1}
+
+
+def parametric_solution(problem: Problem, integ: ExtremalIntegrator, tol: float,
+                        branch: float = CLOSED_FORM) -> ca.Function:
+    """S(start, goal, guess, offset) -> (lam0, length): the rootfinder's solution from the
+    initial costate ``guess``, lambda and the length at the start, for start and goal in
+    chart coordinates (in the problem's order, on the same side in s as the problem's),
+    the goal reached at its angle plus ``offset`` (the winding's multiple of the period,
+    see :func:`winding_offset`). CasADi differentiates it in start and goal by the
+    implicit function theorem (its derivative in ``guess`` is zero). Built once per
+    integrator, orientation, tolerance and branch, with its Jacobian."""
+    residual = integ.shooting_residual(problem)
+
+    def build() -> ca.Function:
+        start, goal = ca.MX.sym("start", 2), ca.MX.sym("goal", 2)
+        guess, offset = ca.MX.sym("guess"), ca.MX.sym("offset")
+        first, last = (goal, start) if problem.reversed else (start, goal)
+        par = ca.vertcat(first[0], first[1], last[0], last[1] + offset, problem.chart.params,
+                         branch)
+        root, states = integ.newton(problem, tol, 50, differentiable=True)(guess, par)
+        lam_start = states[1, -1] if problem.reversed else root
+        return ca.Function("solution", [start, goal, guess, offset],
+                           [lam_start, states[2, -1]], ["start", "goal", "guess", "offset"],
+                           ["lam0", "length"], FORWARD_DERIVATIVES)
+
+    return integ.cached(("solution", residual, problem.reversed, tol, branch), build)
+
+
+def winding_offset(problem: Problem, turn: float) -> float:
+    """What the end angle must exceed the goal's by for the extremal to realise ``turn``
+    (q_first + turn - q_last in increasing s)."""
+    (_, q_first), (_, q_last) = problem.forward
+    return q_first + turn - q_last
+
+
+def value_gradient_check(problem: Problem, integ: ExtremalIntegrator, path, turn: float,
+                         tol: float, branch: float = CLOSED_FORM) -> float:
+    """The largest difference between the derivatives of the optimal length with respect
+    to the start and the goal (by the implicit function theorem, :func:`solution_function`)
+    and what the costate and the Hamiltonian at the two ends of ``path`` say they are:
+    d L*/d(s, q) = (H, -lambda) at the last point in increasing s, (-H, lambda) at the
+    first. Relative to max(1, |H|, |lambda|) at the ends."""
+    first_last = [0, -1] if not problem.reversed else [-1, 0]
+    ends = np.array([[path.s[k], path.state[k]] for k in first_last])      # first, last
+    start, goal = (ends[1], ends[0]) if problem.reversed else (ends[0], ends[1])
+    lam_first = float(path.costate[first_last[0]])
+    solution = parametric_solution(problem, integ, tol, branch)
+    jacobian = integ.cached(("jacobian", solution), solution.jacobian)
+    with stderr_silenced():
+        out = jacobian(start=start, goal=goal, guess=lam_first,
+                       offset=winding_offset(problem, turn))
+    d_start = np.asarray(out["jac_length_start"]).ravel()
+    d_goal = np.asarray(out["jac_length_goal"]).ravel()
+    d_first, d_last = (d_goal, d_start) if problem.reversed else (d_start, d_goal)
+    form, cp = problem.formulation, problem.chart.params
+    lam = np.array([path.costate[k] for k in first_last])
+    p = batch(form.control, s=ends[:, 0], q=ends[:, 1], lam=lam, cp=cp, branch=branch)["p_law"]
+    H = batch(form.hamiltonian, s=ends[:, 0], q=ends[:, 1], p=p, lam=lam, cp=cp)["out0"]
+    expected_first = np.array([-H[0], lam[0]])
+    expected_last = np.array([H[1], -lam[1]])
+    scale = max(1.0, *np.abs(H), *np.abs(lam))
+    return float(max(np.max(np.abs(d_first - expected_first)),
+                     np.max(np.abs(d_last - expected_last))) / scale)

@@ -1,0 +1,56 @@
+"""The house rules the layout promises, read from the source: no import cycles, no private
+name imported across modules, the core imports nothing above it, and every module is an
+attribute of ``planner``."""
+
+import ast
+from pathlib import Path
+
+import planner
+
+PACKAGE = Path(planner.__file__).parent
+#: Modules every other one may build on, which import nothing outside this set.
+CORE = {"errors", "compiled", "result", "terrain", "charts", "problem", "clairaut"}
+
+
+def _imports() -> dict[str, list[tuple[str, str]]]:
+    """Module -> the (module, name) pairs it imports from the package."""
+    out = {}
+    for path in sorted(PACKAGE.glob("*.py")):
+        pairs = []
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
+                pairs += [(node.module.split(".")[0], a.name) for a in node.names]
+        out[path.stem] = pairs
+    return out
+
+
+def test_no_import_cycles():
+    graph = {m: {d for d, _ in pairs} for m, pairs in _imports().items()}
+
+    def reachable(m: str) -> set[str]:
+        seen, todo = set(), list(graph.get(m, ()))
+        while todo:
+            d = todo.pop()
+            if d not in seen:
+                seen.add(d)
+                todo += graph.get(d, ())
+        return seen
+    assert [m for m in graph if m in reachable(m)] == []
+
+
+def test_no_private_name_crosses_a_module():
+    private = [(m, d, name) for m, pairs in _imports().items() for d, name in pairs
+               if name.startswith("_") and not name.startswith("__")]
+    assert private == []
+
+
+def test_the_core_imports_only_the_core():
+    for m in CORE:
+        assert {d for d, _ in _imports()[m]} <= CORE, m
+
+
+def test_every_module_is_an_attribute_of_planner():
+    modules = {p.stem for p in PACKAGE.glob("*.py")} - {"__init__", "__main__"}
+    assert modules == set(planner.SUBMODULES)
+    for name in planner.SUBMODULES:
+        assert getattr(planner, name).__name__ == f"planner.{name}"
