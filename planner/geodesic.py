@@ -78,28 +78,31 @@ def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max
     Cauchy-Schwarz), and without the equality constraints IPOPT converges from rough
     guesses (grid paths on steep bowls) where the length NLP fails."""
     def build():
-        sym, xs, ys, _, grad, _ = _surface(terrain)
+        _, xs, ys, _, grad, _ = _surface(terrain)
         b = LagrangeBasis.build(d, scheme)
-        u = sym.sym("u", 2)
+        u = xs.sym("u", 2)
         speed2 = ca.Function("speed2", [xs, ys, u], [ca.dot(u, u) + ca.dot(grad, u) ** 2])
-        Xm, Xc, U = sym.sym("Xm", 2, N + 1), sym.sym("Xc", 2, N * d), sym.sym("U", 2, N * d)
-        L, par = sym.sym("L"), sym.sym("par", 4 + N)      # start, goal, mesh fractions
+        # In MX over whole-mesh matrices, the speed mapped over the N d collocation points
+        # (as the polar collocation's NLP): unrolled in SX, each build on the Jacksboro DEM
+        # took 3.3 s, four of them per first plan.
+        points = N * d
+        Xm, Xc, U = ca.MX.sym("Xm", 2, N + 1), ca.MX.sym("Xc", 2, points), \
+            ca.MX.sym("U", 2, points)
+        L, par = ca.MX.sym("L"), ca.MX.sym("par", 4 + N)      # start, goal, mesh fractions
         start, goal, frac = par[0:2], par[2:4], par[4:]
-        D = ca.norm_2(goal - start)
-        g, E = [], 0
-        for k in range(N):
-            pts = ca.horzcat(Xm[:, k], Xc[:, k * d:(k + 1) * d])
-            for j in range(1, d + 1):
-                c = k * d + j - 1
-                world = start + D * Xc[:, c]
-                g.append(frac[k] * U[:, c] - pts @ ca.DM(b.C[:, j]))
-                v2 = speed2(world[0], world[1], U[:, c])
-                if energy:
-                    E += frac[k] * b.B[j] * v2
-                else:
-                    g.append(v2 - L**2)
-            g.append(Xm[:, k + 1] - pts @ ca.DM(b.D))
-        g += [Xm[:, 0], Xm[:, N] - (goal - start) / D]
+        distance = ca.norm_2(goal - start)
+        world = ca.repmat(start, 1, points) + distance * Xc
+        v2 = mapped(speed2, points)(world[0, :], world[1, :], U)          # (1, N d)
+        g = []
+        for i in range(2):
+            nodes = ca.vertcat(Xm[i, :-1], ca.reshape(Xc[i, :], d, N))  # (d + 1, N)
+            g += [ca.vec(ca.repmat(frac.T, d, 1) * ca.reshape(U[i, :], d, N)
+                         - ca.DM(b.C[:, 1:]).T @ nodes),
+                  (Xm[i, 1:] - ca.DM(b.D).T @ nodes).T]
+        E = ca.dot(ca.vec(ca.DM(b.B[1:]) @ frac.T), v2.T)
+        if not energy:
+            g.append(v2.T - L**2)
+        g += [Xm[:, 0], Xm[:, N] - (goal - start) / distance]
         w = ca.vertcat(ca.vec(Xm), ca.vec(Xc), ca.vec(U), *([] if energy else [L]))
         solver, stop = ipopt_solver(
             "geodesic", {"x": w, "f": E if energy else L, "g": ca.vertcat(*g), "p": par},
