@@ -15,7 +15,7 @@ from .collocation import CollocationOptions, collocate
 from .errors import DomainError, InfeasibleProblem, OptionError, PlannerError, TerrainError
 from .integrator import IntegratorOptions
 from .problem import Formulation, Problem
-from .result import Extremal, Path, PlanResult
+from .result import Extremal, PlanPath, PlanResult
 from .shooting import FastOptions, PaperOptions, shoot
 from .terrain import Terrain, from_function, paraboloid, sampled_terrain, with_mobility
 from .verification import cross_check
@@ -41,7 +41,7 @@ def __getattr__(name: str):
 __all__ = [
     "CollocationOptions", "collocate", "cross_check",
     "CartesianChart", "DomainError", "Extremal", "FastOptions", "Formulation",
-    "InfeasibleProblem", "IntegratorOptions", "OptionError", "PaperOptions", "Path",
+    "InfeasibleProblem", "IntegratorOptions", "OptionError", "PaperOptions", "PlanPath",
     "PlanResult", "PlannerError", "PolarChart", "Problem", "Terrain", "TerrainError",
     "from_function", "paraboloid", "plan", "sampled_terrain", "shoot", "with_mobility",
     *SUBMODULES,

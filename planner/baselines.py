@@ -23,7 +23,7 @@ from scipy.ndimage import distance_transform_edt
 from . import lattice
 from .errors import OptionError
 from .lattice import STENCILS, Grid2D
-from .result import Path, PlanResult
+from .result import PlanPath, PlanResult
 from .terrain import Terrain
 
 Point = tuple[float, float]
@@ -35,7 +35,7 @@ def _result(method: str, x, y, z, ok: bool, message: str, elapsed: float,
     s = np.r_[0.0, np.cumsum(seg)]
     heading = np.r_[np.arctan2(np.diff(y), np.diff(x)), np.nan] if x.size > 1 else np.array([])
     nan = np.full(x.shape, np.nan)
-    path = Path(s, nan, x, y, z, nan, heading, nan)
+    path = PlanPath(s, nan, x, y, z, nan, heading, nan)
     return PlanResult(method, "world", "baseline", ok, message,
                       length=float(s[-1]) if ok else math.nan, iterations=iterations,
                       solve_time_s=elapsed, path=path, info=info or {})

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .problem import BINDING_MARGIN, CLOSED_FORM, Problem, batch, wrap_angle
-from .result import Extremal, Path
+from .result import Extremal, PlanPath
 from .terrain import Terrain
 
 #: Largest relative difference between a solver's length and its recomputation, unless the
@@ -411,7 +411,7 @@ class CertifiedPath:
     """A candidate with its path (start to goal) and its certificate."""
 
     candidate: ChartCandidate
-    path: Path
+    path: PlanPath
     certificate: Certificate
     max_abs_dH_du: float
 
@@ -475,12 +475,12 @@ def certify_chart(problem: Problem, cand: ChartCandidate, *, miss_tol: float,
     return CertifiedPath(cand, path, cert, max_dH)
 
 
-def chart_path(problem: Problem, cand: ChartCandidate, world: dict, dH: np.ndarray) -> Path:
+def chart_path(problem: Problem, cand: ChartCandidate, world: dict, dH: np.ndarray) -> PlanPath:
     """The reported path, from start to goal (reversed when the goal has the smaller s)."""
     order = slice(None, None, -1) if problem.reversed else slice(None)
     heading = world["u"] + (np.pi if problem.reversed else 0.0)
     extra = {k: v[order] for k, v in cand.extra.items()}
-    return Path(cand.s[order], cand.q[order], world["x"][order], world["y"][order],
+    return PlanPath(cand.s[order], cand.q[order], world["x"][order], world["y"][order],
                 world["z"][order], cand.lam[order], wrap_angle(heading)[order], dH[order],
                 extra)
 

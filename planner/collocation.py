@@ -30,7 +30,7 @@ from .certify import CertifiedPath, ChartCandidate, best, certify_chart, pruned
 from .errors import INTERRUPTED, OptionError, deadline_of, raise_if_interrupted
 from .lattice import InformedStart, informed_start
 from .problem import BINDING_MARGIN, Problem, batch
-from .result import Extremal, Path, PlanResult
+from .result import Extremal, PlanPath, PlanResult
 from .terrain import mapped
 
 SCHEMES = ("legendre", "radau")
@@ -203,23 +203,24 @@ class Transcription:
         1e-5 rad/m) the Hessian in dq/ds reached 1e12 and IPOPT stopped on
         Search_Direction_Becomes_Too_Small within ten iterations."""
         N, d, b = self.N, self.d, self.basis
-        Qm, Qc, P = ca.MX.sym("Qm", N + 1), ca.MX.sym("Qc", d, N), ca.MX.sym("P", d, N)  # dq/dt
+        Qm, Qc = ca.MX.sym("Qm", N + 1), ca.MX.sym("Qc", d, N)
+        slopes = ca.MX.sym("slopes", d, N)                      # dq/dt
         par = ca.MX.sym("par", 6 + N)       # s0, s1, cp (2), q_start, q_goal, mesh fractions
         s0, s1, cp, q_start, q_goal, frac = par[0], par[1], par[2:4], par[4], par[5], par[6:]
         span = s1 - s0
         h = span * frac.T                                       # (1, N)
         left = s0 + span * ca.cumsum(ca.vertcat(0, frac[:-1])).T
         tau = ca.DM(b.tau[1:])                                  # (d, 1)
-        s_c = ca.repmat(left, d, 1) + tau @ h                   # (d, N), like Qc and P
+        s_c = ca.repmat(left, d, 1) + tau @ h                   # (d, N), like Qc and slopes
         points = N * d
         L = mapped(self.formulation.running_cost, points)(
-            ca.vec(s_c).T, ca.vec(Qc).T, ca.vec(P).T / span, ca.repmat(cp, 1, points))
+            ca.vec(s_c).T, ca.vec(Qc).T, ca.vec(slopes).T / span, ca.repmat(cp, 1, points))
         J = ca.dot(ca.vec(ca.DM(b.B[1:]) @ frac.T), L.T)
         nodes = ca.vertcat(Qm[:-1].T, Qc)                       # (d + 1, N): q_k0 .. q_kd
-        defects = ca.repmat(frac.T, d, 1) * P - ca.DM(b.C[:, 1:]).T @ nodes
+        defects = ca.repmat(frac.T, d, 1) * slopes - ca.DM(b.C[:, 1:]).T @ nodes
         continuity = Qm[1:] - (ca.DM(b.D).T @ nodes).T
         g = ca.vertcat(ca.vec(defects), continuity, Qm[0] - q_start, Qm[N] - q_goal)
-        x = ca.vertcat(Qm, ca.vec(Qc), ca.vec(P))
+        x = ca.vertcat(Qm, ca.vec(Qc), ca.vec(slopes))
         o = self.options
         opts = {"ipopt.tol": o.tol, "ipopt.max_iter": o.max_iter,
                 "ipopt.print_level": 5 if o.verbose else 0, "print_time": o.verbose,
@@ -231,11 +232,11 @@ class Transcription:
         N, d = self.N, self.d
         Qm = x[: N + 1]
         Qc = x[N + 1: N + 1 + N * d].reshape(N, d)          # vec is column-major: (d, N)
-        P = x[N + 1 + N * d:].reshape(N, d) / span
-        return Qm, Qc, P
+        slopes = x[N + 1 + N * d:].reshape(N, d) / span
+        return Qm, Qc, slopes
 
-    def pack(self, Qm: np.ndarray, Qc: np.ndarray, P: np.ndarray, span: float) -> np.ndarray:
-        return np.r_[Qm, Qc.ravel(), P.ravel() * span]
+    def pack(self, Qm: np.ndarray, Qc: np.ndarray, slopes: np.ndarray, span: float) -> np.ndarray:
+        return np.r_[Qm, Qc.ravel(), slopes.ravel() * span]
 
 
 @dataclass
@@ -245,7 +246,7 @@ class _Solution:
     edges: np.ndarray      # mesh in s (N + 1)
     Qm: np.ndarray
     Qc: np.ndarray
-    P: np.ndarray
+    slopes: np.ndarray
     lam: np.ndarray        # (N, d) costates at collocation points
     objective: float
     dense_length: np.ndarray   # recomputed length per interval
@@ -312,22 +313,22 @@ class _Collocator:
         self.iterations += int(stats.get("iter_count", 0))
         x = np.asarray(out["x"]).ravel()
         lam_g = np.asarray(out["lam_g"]).ravel()
-        Qm, Qc, P = nlp.unpack(x, span)
+        Qm, Qc, slopes = nlp.unpack(x, span)
         N, d, b = nlp.N, nlp.d, nlp.basis
         # The scaled objective (length / span) scales the multipliers by 1 / span.
         lam = lam_g[: N * d].reshape(N, d) * span / b.B[1:]
-        nlp_length, dense = self._lengths(edges, Qm, Qc, P, b)
-        return _Solution(edges, Qm, Qc, P, lam, float(out["f"]) * span, dense, nlp_length,
+        nlp_length, dense = self._lengths(edges, Qm, Qc, slopes, b)
+        return _Solution(edges, Qm, Qc, slopes, lam, float(out["f"]) * span, dense, nlp_length,
                          str(stats.get("return_status", "unknown")),
                          bool(stats.get("success", False)), int(stats.get("iter_count", 0)))
 
-    def _lengths(self, edges, Qm, Qc, P, b: LagrangeBasis) -> tuple[np.ndarray, np.ndarray]:
+    def _lengths(self, edges, Qm, Qc, slopes, b: LagrangeBasis) -> tuple[np.ndarray, np.ndarray]:
         """Per interval: the NLP's quadrature of L, and L integrated along the interpolating
         polynomial with a 24-point Gauss rule (its own slope, not the NLP's p)."""
         form, cp = self.problem.formulation, self.problem.chart.params
         N, h = len(edges) - 1, np.diff(edges)
         s_c = edges[:-1, None] + h[:, None] * b.tau[None, 1:]
-        L_c = batch(form.running_cost, s=s_c.ravel(), q=Qc.ravel(), p=P.ravel(), cp=cp)["L"]
+        L_c = batch(form.running_cost, s=s_c.ravel(), q=Qc.ravel(), p=slopes.ravel(), cp=cp)["L"]
         nlp_length = (L_c.reshape(N, -1) * b.B[1:]).sum(axis=1) * h
         s, q, p, weights = b.gauss_points(edges, np.column_stack([Qm[:-1], Qc]))
         L = batch(form.running_cost, s=s.ravel(), q=q.ravel(), p=p.ravel(), cp=cp)["L"]
@@ -374,6 +375,10 @@ def _evaluate(sol: _Solution, b: LagrangeBasis, s: np.ndarray) -> tuple[np.ndarr
     return b.evaluate(sol.edges, np.column_stack([sol.Qm[:-1], sol.Qc]), s)
 
 
+#: The fewest and the most pieces a refinement splits an interval into.
+SPLIT_PIECES = (2, 8)
+
+
 def split_intervals(edges: np.ndarray, error: np.ndarray, threshold: float,
                     degree: int) -> np.ndarray | None:
     """The mesh with every interval whose error exceeds ``threshold`` split into enough
@@ -382,7 +387,7 @@ def split_intervals(edges: np.ndarray, error: np.ndarray, threshold: float,
     if not np.any(error > threshold):
         return None
     pieces = np.where(error > threshold, np.clip(np.ceil(
-        (error / threshold) ** (1 / (degree + 1))), 2, 8), 1).astype(int)
+        (error / threshold) ** (1 / (degree + 1))), *SPLIT_PIECES), 1).astype(int)
     return np.unique(np.concatenate(
         [np.linspace(a, b, n + 1)[:-1] for a, b, n in
          zip(edges[:-1], edges[1:], pieces, strict=True)] + [edges[-1:]]))
@@ -413,7 +418,7 @@ def _candidate(problem: Problem, sol: _Solution, b: LagrangeBasis, turn: float,
                      _extrapolate(b.tau[1:], sol.lam[-1], 1.0)]
     lam = np.concatenate([np.r_[lam_mesh[k], sol.lam[k]] for k in range(N)] + [lam_mesh[-1:]])
     _, slope = _evaluate(sol, b, s)
-    slope[is_colloc] = sol.P.ravel()
+    slope[is_colloc] = sol.slopes.ravel()
     # From the left, a mesh point has the slope of the previous interval's polynomial.
     coef = np.column_stack([sol.Qm[:-1], sol.Qc])
     ends = (b.derivatives(np.array([1.0])) @ coef.T).ravel() / h
@@ -440,7 +445,7 @@ def _extrapolate(nodes: np.ndarray, values: np.ndarray, at: float) -> float:
 
 
 def collocate(problem: Problem, options: CollocationOptions | None = None, *,
-              guess: Path | None = None, turns: list[float] | None = None,
+              guess: PlanPath | None = None, turns: list[float] | None = None,
               dH_du_tol: float = COLLOCATION_DH_DU_TOL,
               informed: InformedStart | None = None, grid_guess: bool = False,
               time_limit: float | None = None) -> PlanResult:
@@ -450,7 +455,7 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
     ----------
     problem : Problem
     options : CollocationOptions
-    guess : Path, optional
+    guess : PlanPath, optional
         An initial path (for example a shooting result); without it the straight chart
         line of each winding is the initial guess, and (with ``options.informed``) the
         grid-graph shortest path too.

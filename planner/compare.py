@@ -13,7 +13,7 @@ import math
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path as FilePath
+from pathlib import Path
 
 import numpy as np
 
@@ -118,10 +118,10 @@ def all_cases(quick: bool = False) -> list[tuple[str, Case]]:
     return cases
 
 
-def run_comparison(out_dir: str | FilePath = "results", *, quick: bool = False,
+def run_comparison(out_dir: str | Path = "results", *, quick: bool = False,
                    figures: bool = True, progress: bool | None = None) -> list[CaseReport]:
     """Run every case, write ``compare.csv``, ``compare.md`` and the figures."""
-    out = FilePath(out_dir)
+    out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cases = all_cases(quick)
     progress = sys.stderr.isatty() if progress is None else progress

@@ -26,9 +26,15 @@ import numpy as np
 from .certify import WorldCurve, certify
 from .collocation import CollocationOptions, LagrangeBasis, ipopt_solver, split_intervals
 from .errors import DomainError, deadline_of, raise_if_interrupted
-from .integrator import MAX_OUTPUT_POINTS, SAMPLES_PER_FEATURE, IntegratorOptions
+from .integrator import (
+    MAX_OUTPUT_POINTS,
+    SAMPLES_PER_FEATURE,
+    STALL_ITERATIONS,
+    STALL_RATIO,
+    IntegratorOptions,
+)
 from .lattice import INFORMED_RESOLUTION, shortest_path
-from .result import Path, PlanResult
+from .result import PlanPath, PlanResult
 from .terrain import Terrain, mapped
 
 Point = tuple[float, float]
@@ -54,7 +60,7 @@ def _result(terrain: Terrain, method: str, mode: str, curve: WorldCurve, failure
     s = np.r_[0.0, np.cumsum(seg)]
     nan = np.full(x.shape, np.nan)
     heading = np.arctan2(curve.dy, curve.dx)
-    path = Path(s, nan, x, y, z, nan, heading, nan)
+    path = PlanPath(s, nan, x, y, z, nan, heading, nan)
     cert = certify(terrain, curve, length if math.isfinite(length) else math.inf,
                    first_order=failure, grid_length=grid_length, s_label="arc length")
     if cert.ok:
@@ -71,8 +77,8 @@ def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max
                   verbose: bool, energy: bool = False):
     """The free-parameter collocation NLP on N intervals, built once per terrain and
     settings; start, goal and the mesh are its parameters. Positions are scaled by the
-    start-goal distance D (x = start + D X), so IPOPT sees numbers of order one whatever
-    the map units; the objective is L / D subject to the constant speed L. With ``energy``
+    start-goal distance (x = start + distance X), so IPOPT sees numbers of order one whatever
+    the map units; the objective is L / distance subject to the constant speed L. With ``energy``
     it is instead the energy, the integral of the squared speed, with no speed condition:
     its minimisers are the same geodesics at constant speed (E = L^2 there, by
     Cauchy-Schwarz), and without the equality constraints IPOPT converges from rough
@@ -167,13 +173,13 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     o = options or CollocationOptions()
     _require_points(terrain, start, goal)
     t0 = time.perf_counter()
-    origin, D = np.asarray(start, float), math.dist(start, goal)
+    origin, distance = np.asarray(start, float), math.dist(start, goal)
     edges = np.linspace(0, 1, o.intervals + 1)
     polyline = _polyline_guess(terrain, guess, start, goal, edges, o)
-    first = _GeodesicSolution.solve(terrain, o, edges, polyline, origin, D, goal, energy=True,
-                                    deadline=deadline)
+    first = _GeodesicSolution.solve(terrain, o, edges, polyline, origin, distance, goal,
+                                    energy=True, deadline=deadline)
     sol = _GeodesicSolution.solve(terrain, o, edges, first.on(edges) if first.success
-                                  else polyline, origin, D, goal, deadline=deadline)
+                                  else polyline, origin, distance, goal, deadline=deadline)
     iterations, refinements = first.iterations + sol.iterations, 0
     while sol.success and sol.quad_err > o.quadrature_tol and refinements < o.max_refinements \
             and time.perf_counter() <= deadline:
@@ -181,7 +187,7 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
         refined = split_intervals(sol.edges, np.abs(sol.dense - sol.nlp), threshold, o.degree)
         if refined is None:
             break
-        sol = _GeodesicSolution.solve(terrain, o, refined, sol.on(refined), origin, D, goal,
+        sol = _GeodesicSolution.solve(terrain, o, refined, sol.on(refined), origin, distance, goal,
                                       deadline=deadline)
         iterations += sol.iterations
         refinements += 1
@@ -193,7 +199,7 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     return _result(terrain, "collocation", o.scheme, sol.curve(), "" if ok else message,
                    message, float(sol.dense.sum()), iterations, time.perf_counter() - t0,
                    {"intervals": len(sol.edges) - 1, "degree": o.degree,
-                    "nlp_length": sol.L * D, "quadrature_rel_error": sol.quad_err,
+                    "nlp_length": sol.L * distance, "quadrature_rel_error": sol.quad_err,
                     "refinements": refinements}, grid_length)
 
 
@@ -233,7 +239,7 @@ class _GeodesicSolution:
     edges: np.ndarray
     Xm: np.ndarray         # (N + 1, 2)
     Xc: np.ndarray         # (N d, 2)
-    L: float               # scaled: length / D
+    L: float               # scaled: length / distance
     dense: np.ndarray      # length per interval, 24-point Gauss along the polynomials
     nlp: np.ndarray        # the NLP's length per interval (speed L times its width)
     status: str
@@ -247,15 +253,15 @@ class _GeodesicSolution:
 
     @classmethod
     def solve(cls, terrain: Terrain, o: CollocationOptions, edges: np.ndarray, guess,
-              origin: np.ndarray, D: float, goal: Point, energy: bool = False,
+              origin: np.ndarray, distance: float, goal: Point, energy: bool = False,
               deadline: float = math.inf) -> _GeodesicSolution:
         N, d = len(edges) - 1, o.degree
         solver, stop, speed2, b = _geodesic_nlp(terrain, N, d, o.scheme, o.tol, o.max_iter,
                                                 o.verbose, energy)
         stop.deadline = deadline
         Xm, Xc, U, L = guess
-        w0 = np.r_[((Xm - origin) / D).ravel(), ((Xc - origin) / D).ravel(),
-                   (U / D).ravel(), [] if energy else L / D]
+        w0 = np.r_[((Xm - origin) / distance).ravel(), ((Xc - origin) / distance).ravel(),
+                   (U / distance).ravel(), [] if energy else L / distance]
         lbx = np.full(w0.shape, -np.inf)
         if not energy:
             lbx[-1] = 0.0                               # L >= 0: the speed condition is L^2
@@ -266,8 +272,8 @@ class _GeodesicSolution:
             out = {"x": w0}
             stats = {"return_status": f"error: {str(exc).splitlines()[-1]}", "success": False}
         w = np.asarray(out["x"]).ravel()
-        Xm = origin + D * w[: 2 * (N + 1)].reshape(N + 1, 2)
-        Xc = origin + D * w[2 * (N + 1): 2 * (N + 1) + 2 * N * d].reshape(N * d, 2)
+        Xm = origin + distance * w[: 2 * (N + 1)].reshape(N + 1, 2)
+        Xc = origin + distance * w[2 * (N + 1): 2 * (N + 1) + 2 * N * d].reshape(N * d, 2)
         _, q, dq, weights = b.gauss_points(edges, _coefficients(Xm, Xc))
         q, dq = q.reshape(-1, 2), dq.reshape(-1, 2)
         speed = np.sqrt(mapped(speed2, len(q))(q[:, 0], q[:, 1], dq.T).full())
@@ -276,7 +282,7 @@ class _GeodesicSolution:
             L = math.sqrt(float(out["f"])) if "f" in out else math.nan
         else:
             L = float(w[-1])
-        return cls(edges, Xm, Xc, L, dense, L * D * np.diff(edges),
+        return cls(edges, Xm, Xc, L, dense, L * distance * np.diff(edges),
                    str(stats.get("return_status")), bool(stats.get("success")),
                    int(stats.get("iter_count", 0)), b)
 
@@ -339,7 +345,7 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
             break
         miss = float(np.linalg.norm(r))
         history.append((float(unknown[0]), miss))
-        stalls = stalls + 1 if miss > 0.9 * best[0] else 0
+        stalls = stalls + 1 if miss > STALL_RATIO * best[0] else 0
         if miss < best[0]:
             best = (miss, unknown, path)
         step = np.linalg.solve(Jm, -r.ravel())
@@ -348,7 +354,7 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
                                  f"{abs(step[1]) / unknown[1]:.1e} relative")
             best = (miss, unknown, path)
             break
-        if stalls >= 6:                 # integration noise above the bound
+        if stalls >= STALL_ITERATIONS:          # integration noise above the bound
             message = f"Newton stagnated at |miss| = {best[0]:.3g} (bound {bound:.3g})"
             break
         unknown = unknown + step

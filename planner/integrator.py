@@ -22,6 +22,12 @@ from .errors import OptionError
 from .problem import BAND_EDGE, CLOSED_FORM, Formulation, Problem, batch
 from .terrain import mapped
 
+#: Newton's stall rule, for the chart shooting and the geodesic's alike: an iteration
+#: whose miss is above STALL_RATIO of the best so far is a stall, and STALL_ITERATIONS in a
+#: row mean the integration's noise is above the tolerance.
+STALL_RATIO = 0.9
+STALL_ITERATIONS = 8
+
 INTEGRATORS = ("cvodes", "rk", "euler")
 #: Output samples of an adaptive integration per feature length of the terrain, and at most.
 SAMPLES_PER_FEATURE = 4

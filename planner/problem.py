@@ -24,6 +24,10 @@ from .terrain import Terrain, mapped
 #: An extremal whose band margin falls below this anywhere is reported infeasible.
 BAND_EDGE = 1e-10
 
+#: How far inside the band's edge, relative to sqrt(A), a costate is started or bounded:
+#: the band-edge extremals, the band scan, and the bracket of the Clairaut predictor.
+BAND_CUSHION = 1e-9
+
 #: Band margin 1 - lambda^2 / A below which the chart's restriction is reported binding.
 BINDING_MARGIN = 1e-6
 

@@ -12,7 +12,7 @@ import numpy as np
 
 
 @dataclass
-class Path:
+class PlanPath:
     """A path sampled at points s (the independent variable of the chart), from start to goal.
 
     ``state`` is q(s) (theta for polar, y for cartesian), ``costate`` lambda(s), ``heading``
@@ -86,7 +86,7 @@ class PlanResult:
         3D path length (NaN when there is no path).
     lambda0 : float
         Costate at the start point.
-    path : Path or None
+    path : PlanPath or None
         The path from start to goal, or None when no extremal was found.
 
     The names of ``scipy.optimize.OptimizeResult`` are there too: ``success``, ``status``
@@ -108,7 +108,7 @@ class PlanResult:
     integrations: int = 0
     solve_time_s: float = 0.0
     extremals: list[Extremal] = field(default_factory=list)
-    path: Path | None = None
+    path: PlanPath | None = None
     history: list[tuple[float, float]] = field(default_factory=list)
     info: dict[str, Any] = field(default_factory=dict)
 

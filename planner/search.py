@@ -32,7 +32,7 @@ from .errors import deadline_of, seconds_left
 from .integrator import IntegratorOptions
 from .lattice import informed_start
 from .problem import Problem, wrap_angle
-from .result import Extremal, Path, PlanResult
+from .result import Extremal, PlanPath, PlanResult
 from .shooting import FastOptions, shoot
 from .verification import with_value_gradient
 
@@ -52,7 +52,7 @@ COARSE_QUADRATURE = 1e-2
 IPOPT_SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
-def _bent_guesses(problem: Problem, amplitudes: tuple[float, ...]) -> list[Path]:
+def _bent_guesses(problem: Problem, amplitudes: tuple[float, ...]) -> list[PlanPath]:
     """The straight chart line of winding 0 plus a * sin(pi t), t in [0, 1]."""
     (s0, q0), (s1, q1) = problem.start, problem.goal
     turn = float(wrap_angle(q1 - q0)) if problem.chart.period else q1 - q0
@@ -62,7 +62,7 @@ def _bent_guesses(problem: Problem, amplitudes: tuple[float, ...]) -> list[Path]
     for a in amplitudes:
         q = q0 + turn * t + a * np.sin(np.pi * t)
         nan = np.full(s.shape, np.nan)
-        out.append(Path(s, q, nan, nan, nan, nan, nan, nan))
+        out.append(PlanPath(s, q, nan, nan, nan, nan, nan, nan))
     return out
 
 
@@ -125,7 +125,7 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
                  time.perf_counter() - t0, binding, time.perf_counter() > deadline)
 
 
-def _same_path(problem: Problem, coarse: Path, certified: Path) -> bool:
+def _same_path(problem: Problem, coarse: PlanPath, certified: PlanPath) -> bool:
     """True when a bent guess's coarse collocation lies within PATH_MATCH of a certified
     extremal everywhere: the same extremal (an extremal is fixed by its initial costate,
     and a path that close has it to the collocation's accuracy), not worth shooting again."""

@@ -43,6 +43,8 @@ from .errors import (
 )
 from .integrator import (
     FORWARD_DERIVATIVES,
+    STALL_ITERATIONS,
+    STALL_RATIO,
     ExtremalIntegrator,
     IntegratorOptions,
     Trajectory,
@@ -53,6 +55,7 @@ from .integrator import (
 )
 from .lattice import InformedStart, informed_start
 from .problem import (
+    BAND_CUSHION,
     CLOSED_FORM,
     LOWER_ROOT,
     UPPER_ROOT,
@@ -235,7 +238,7 @@ class _Solve:
         """sqrt(A) at the first point: |lambda0| must stay below it."""
         (s0, q0), _ = self.problem.forward
         A0 = float(self.problem.formulation.metric(s0, q0, self.problem.chart.params)[0])
-        return math.sqrt(A0) * (1 - 1e-9)
+        return math.sqrt(A0) * (1 - BAND_CUSHION)
 
     @cached_property
     def band_edges(self) -> list[Trajectory]:
@@ -302,7 +305,7 @@ def _predictors(problem: Problem, turn: float) -> list[tuple[float, str]]:
     slope = turn / (s1 - s0)
     out = []
     A_ends = [float(form.metric(s0, q0, cp)[0]), float(form.metric(s1, q0 + turn, cp)[0])]
-    bound = math.sqrt(min(A.min(), *A_ends)) * (1 - 1e-12)
+    bound = math.sqrt(min(A.min(), *A_ends)) * (1 - BAND_CUSHION)
 
     def excess(lam: float) -> float:
         p = (-B - lam * np.sqrt(D / (A - lam**2))) / A
@@ -315,6 +318,12 @@ def _predictors(problem: Problem, turn: float) -> list[tuple[float, str]]:
     return out
 
 
+#: Halvings of a Newton step that leaves the band before Newton gives up; from a start
+#: found elsewhere (the global search's bent guesses), with no band scan to fall back on,
+#: fewer: those starts are either good or far off.
+STEP_HALVINGS = 12
+STEP_HALVINGS_FROM_ELSEWHERE = 3
+
 #: |miss| below which, after a tenfold decrease, a Newton iterate counts as inside the
 #: region of quadratic convergence and CasADi's rootfinder polishes the root.
 QUADRATIC_REGION = 1e-3
@@ -322,7 +331,7 @@ QUADRATIC_REGION = 1e-3
 
 def _newton(job: _Solve, start: Trajectory, target: float, opts: FastOptions,
             bracket: tuple[Trajectory, Trajectory] | None = None,
-            halvings: int = 12) -> tuple[Trajectory, str]:
+            halvings: int = STEP_HALVINGS) -> tuple[Trajectory, str]:
     """Safeguarded Newton on miss(lambda0) = q(s_end) - target, a step that leaves the
     feasible band halved up to ``halvings`` times; inside the quadratic region
     (QUADRATIC_REGION) ``casadi.rootfinder`` takes over from the next iterate, and the
@@ -346,9 +355,9 @@ def _newton(job: _Solve, start: Trajectory, target: float, opts: FastOptions,
         if abs(miss) <= opts.tol:
             return traj, ""
         quadratic = quadratic or (abs(miss) <= 0.1 * best and abs(miss) < QUADRATIC_REGION)
-        stalls = stalls + 1 if abs(miss) > 0.9 * best else 0
+        stalls = stalls + 1 if abs(miss) > STALL_RATIO * best else 0
         best = min(best, abs(miss))
-        if stalls >= 8:
+        if stalls >= STALL_ITERATIONS:
             return traj, f"Newton stagnated at |miss| = {abs(miss):.3g}"
         if lo is not None:
             lo, hi = _rebracket(lo, hi, traj, target)
@@ -438,7 +447,8 @@ def _solve_winding(job: _Solve, turn: float, opts: FastOptions
     reasons = []
     if starts:
         first, source = min(starts, key=lambda ts: abs(ts[0].q_end - target))
-        traj, why = _newton(job, first, target, opts, halvings=12 if scan else 3)
+        traj, why = _newton(job, first, target, opts,
+                            halvings=STEP_HALVINGS if scan else STEP_HALVINGS_FROM_ELSEWHERE)
         if not why:
             return traj, "", source
         reasons.append(why)

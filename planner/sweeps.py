@@ -10,7 +10,7 @@ import sys
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache
-from pathlib import Path as FilePath
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -188,7 +188,7 @@ OUT_COLUMNS = (*PAIR_COLUMNS, "length", "lambda0", "converged", "iterations", "i
                "solve_time_s", "message")
 
 
-def read_pairs(path: str | FilePath, terrain: str, method: str = "shooting",
+def read_pairs(path: str | Path, terrain: str, method: str = "shooting",
                time_limit: float | None = None) -> list[Task]:
     """Tasks from a CSV with columns start_r,start_theta_deg,goal_r,goal_theta_deg, each
     with ``time_limit`` (seconds)."""
@@ -210,7 +210,7 @@ def read_pairs(path: str | FilePath, terrain: str, method: str = "shooting",
         raise OptionError(f"{path}: cannot read the pairs ({exc})") from None
 
 
-def write_rows(path: str | FilePath, rows: list[dict]) -> None:
+def write_rows(path: str | Path, rows: list[dict]) -> None:
     with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=OUT_COLUMNS, extrasaction="ignore")
         writer.writeheader()
