@@ -107,18 +107,31 @@ class FastOptions:
 
 @dataclass(frozen=True)
 class PaperOptions:
-    """The paper's algorithm parameters, defaults from its section 5.1."""
+    """The paper's algorithm (its figure 8) and its parameters, by the paper's symbols,
+    defaults from its section 5.1."""
 
+    #: gamma: the first initial costate of the bracketing (lambda(r_s) = gamma, increasing).
     gamma: float = 0.0
+    #: zeta: the terminal miss |theta* - theta(r_f)| below which a bracketing step hands
+    #: over to Newton-Raphson.
     zeta: float = 0.2
+    #: epsilon: Newton-Raphson's terminal tolerance on that miss (radians).
     epsilon: float = 1e-4
+    #: Delta: the bracketing step in the costate.
     Delta: float = 0.001
+    #: M: the most bracketing steps of one run.
     M: int = 10000
+    #: N: the most Newton-Raphson iterations from one bracket.
     N: int = 100
+    #: delta: a restart draws gamma ~ U(0, 1) delta.
     delta: float = 20.0
+    #: Runs after the first, each from a random gamma (the paper restarts until solved).
     max_restarts: int = 3
+    #: Seed of the restarts' generator (the same seed gives the same run).
     seed: int = 0
-    root: str = "table"        # "table" (table 5), "upper", "lower" or "both"
+    #: The root of the paper's quadratic in p: "table" (its table 5 and the acute/obtuse
+    #: rule), "upper", "lower" or "both".
+    root: str = "table"
 
     def __post_init__(self) -> None:
         if not (self.zeta > 0 and self.epsilon > 0 and self.Delta > 0 and self.delta > 0):
@@ -606,8 +619,8 @@ def _paper_search(job: _Solve, branch: float, opts: PaperOptions,
         for _j in range(opts.M):
             outer += 1
             traj = job.run(-branch * lam, sensitivity=False, branch=branch)
-            D = abs(_paper_miss(job.problem, traj)) if traj.feasible else math.inf
-            if D < opts.zeta:
+            miss = abs(_paper_miss(job.problem, traj)) if traj.feasible else math.inf
+            if miss < opts.zeta:
                 # The inner Newton-Raphson (to epsilon, at most N iterations) is CasADi's
                 # rootfinder, toward the goal angle nearest the bracketed end.
                 target = traj.q_end + _paper_miss(job.problem, traj)
