@@ -1,8 +1,8 @@
-"""Render benchmarks/results/*.json as the Markdown tables the README shows.
+"""Render benchmarks/results/*.json as the Markdown tables docs/benchmarks.md shows.
 
     python benchmarks/render.py [--quick] > benchmarks/results/README.md
-    python benchmarks/render.py --before-after     # the README's table of issue 12
-    python benchmarks/render.py --peers            # the README's peer table
+    python benchmarks/render.py --before-after     # docs/benchmarks.md's table of issue 12
+    python benchmarks/render.py --peers            # docs/benchmarks.md's peer table
 """
 
 import json

@@ -5,7 +5,7 @@ at most 3x the default. Where no method certifies a path (forbidden's (31, 180),
 shortest path is not r-monotone), each reports the binding restriction.
 
 The figures before this round (docs/compare.md at e1601b5) are kept in
-default_is_best_before.json and shown beside the new ones in the README.
+default_is_best_before.json and shown beside the new ones in docs/benchmarks.md.
 Timings are warm (each method run once first), the least of two, ratios in one run."""
 
 import json

@@ -6,7 +6,7 @@ With the pole on the axis, r^2 dtheta/ds = c along a geodesic; an r-monotone geo
     theta_f - theta_s = int c sqrt(1 + g'^2) / (r sqrt(r^2 - c^2)) dr,  |c| < min(r_s, r_f)
     length            = int r sqrt(1 + g'^2) / sqrt(r^2 - c^2) dr
 
-(shared/design/math.md). The substitution r = sqrt(c^2 + t^2) removes the endpoint
+(docs/method.md). The substitution r = sqrt(c^2 + t^2) removes the endpoint
 singularity, so scipy.integrate.quad gives both to near machine precision; one scalar root
 (brentq) per turn gives c. This is the independent reference the tests measure against.
 """

@@ -9,7 +9,7 @@ boundary conditions. Objective: the Gauss quadrature sum_kj B_j h L(s_kj, q_kj, 
 the same running cost the shooting integrates.
 
 Costates: with IPOPT's Lagrangian f + lam_g' g, stationarity in p_kj gives
-B_j h dL/dp + h lam_g = 0, so lambda_kj = lam_g[kj] / B_j (shared/design/math.md).
+B_j h dL/dp + h lam_g = 0, so lambda_kj = lam_g[kj] / B_j (docs/method.md).
 
 Quadrature tunnelling guard: after each solve the length of the continuous collocation
 path is recomputed with a much finer Gauss rule per interval; intervals whose recomputed

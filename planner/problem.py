@@ -5,7 +5,7 @@ With p = dq/ds the running cost is L = sqrt(C + 2 B p + A p^2) (A = g_qq, B = g_
 C = g_ss of the surface metric in the chart; paper eq. 22 in polar, eq. 10 in cartesian),
 the Hamiltonian H = L + lambda p, the costate equation dlambda/ds = -dL/dq at fixed p,
 and the stationary control is p* = (-B - lambda sqrt(D / (A - lambda^2))) / A with
-D = A C - B^2, valid while |lambda| < sqrt(A) (see shared/design/math.md).
+D = A C - B^2, valid while |lambda| < sqrt(A) (see docs/method.md).
 """
 
 from __future__ import annotations
