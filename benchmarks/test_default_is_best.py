@@ -41,9 +41,10 @@ def _summary(result, elapsed: float) -> dict:
 
 def _runs(terrain, case, problem) -> dict:
     runs = {
-        "default": _timed(lambda: plan(terrain, case.start_rad, case.goal_rad)),
-        "collocation": _timed(lambda: plan(terrain, case.start_rad, case.goal_rad,
-                                           method="collocation")),
+        "default": _timed(lambda: plan(terrain, chart_start=case.start_rad,
+                                       chart_goal=case.goal_rad)),
+        "collocation": _timed(lambda: plan(terrain, chart_start=case.start_rad,
+                                           chart_goal=case.goal_rad, method="collocation")),
         "global": _timed(lambda: plan_global(problem)),
     }
     if not QUICK:

@@ -33,12 +33,12 @@ def _trim() -> bool:
 
 
 def _growth(make_terrain) -> dict:
-    planner.plan(make_terrain(), START, GOAL)
+    planner.plan(make_terrain(), chart_start=START, chart_goal=GOAL)
     gc.collect()
     _trim()
     before = _resident_mb()
     for _ in range(CALLS):
-        planner.plan(make_terrain(), START, GOAL)
+        planner.plan(make_terrain(), chart_start=START, chart_goal=GOAL)
     gc.collect()
     after = _resident_mb()
     trimmed = _trim()

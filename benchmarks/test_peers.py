@@ -124,7 +124,8 @@ def _case_row(name: str, case) -> dict:
     problem = Problem(Formulation(terrain, PolarChart()), case.start_rad, case.goal_rad)
     start = tuple(float(v) for v in problem.chart.to_world(*problem.start))
     goal = tuple(float(v) for v in problem.chart.to_world(*problem.goal))
-    ours, ours_s = warm_timing(lambda: plan(terrain, case.start_rad, case.goal_rad))
+    ours, ours_s = warm_timing(lambda: plan(terrain, chart_start=case.start_rad,
+                                            chart_goal=case.goal_rad))
     geo = plan_geodesic(terrain, start, goal)
     reference = geo.length
     if name == "paraboloid" and ours.converged:

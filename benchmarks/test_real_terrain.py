@@ -119,8 +119,8 @@ def test_jacksboro_default_finds_the_geodesic(record):
         pole = auto_pole(a, b)
         chart = make_chart("polar", pole)
         geo, geo_s = _timed(lambda a=a, b=b: plan_geodesic(terrain, a, b))
-        polar, polar_s = _timed(lambda a=a, b=b, chart=chart, pole=pole: plan(
-            terrain, chart.to_chart(*a), chart.to_chart(*b), pole=pole))
+        # World points: plan() places the pole by auto_pole, as here.
+        polar, polar_s = _timed(lambda a=a, b=b: plan(terrain, a, b))
         assert geo.converged, geo.message
         r, _ = chart.to_chart(geo.path.x, geo.path.y)
         monotone = bool(np.all(np.diff(r) > 0))

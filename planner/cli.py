@@ -19,22 +19,20 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .api import plan
 from .charts import auto_pole, make_chart
-from .collocation import SCHEMES, CollocationOptions, collocate
+from .collocation import SCHEMES, CollocationOptions
 from .errors import (
     INTERRUPTED,
     PlannerError,
-    deadline_of,
     raise_if_interrupted,
 )
-from .geodesic import plan_geodesic
 from .integrator import INTEGRATORS, IntegratorOptions
 from .problem import Formulation, Problem
 from .readers import KNOT_SPACING, MOBILITY_HEIGHT, load_terrain
 from .result import PlanResult, json_text
-from .search import plan_global
-from .shooting import PaperOptions, shoot
-from .verification import cross_check, with_value_gradient
+from .shooting import PaperOptions
+from .verification import cross_check
 
 #: Seconds a `planner plan` solve may take unless --time-limit says otherwise.
 DEFAULT_TIME_LIMIT = 300.0
@@ -163,18 +161,8 @@ def _points(args, chart) -> tuple[tuple[float, float], tuple[float, float]]:
     return out[0], out[1]
 
 
-def _geodesic(args, terrain):
-    if not (args.start_xy and args.goal_xy) or args.start or args.goal:
-        raise UsageError("the geodesic formulation takes --start-xy X,Y and --goal-xy X,Y")
-    start, goal = _pair(args.start_xy, "--start-xy"), _pair(args.goal_xy, "--goal-xy")
-    colloc = CollocationOptions(intervals=args.intervals, degree=args.degree,
-                                scheme=args.scheme, verbose=args.verbose)
-    result = plan_geodesic(terrain, start, goal, options=colloc, time_limit=args.time_limit)
-    result.info["time_limit_s"] = args.time_limit
-    return result
-
-
 def run_plan(args) -> PlanResult:
+    """The plan command: everything but ``--method both`` through :func:`planner.plan`."""
     if args.mobility_height is not None and not args.mobility_height >= 0:
         raise UsageError(f"--mobility-height must be >= 0, got {args.mobility_height:g}")
     if not 0 < args.time_limit < float("inf"):
@@ -182,8 +170,18 @@ def run_plan(args) -> PlanResult:
                          f"{args.time_limit:g}")
     terrain = load_terrain(args.terrain, knot_spacing=args.knot_spacing,
                            mobility_height=args.mobility_height)
+    limit = args.time_limit
+    colloc = CollocationOptions(intervals=args.intervals, degree=args.degree,
+                                scheme=args.scheme, mesh=args.mesh, verbose=args.verbose)
     if args.formulation == "geodesic":
-        result = _geodesic(args, terrain)
+        if not (args.start_xy and args.goal_xy) or args.start or args.goal:
+            raise UsageError("the geodesic formulation takes --start-xy X,Y and --goal-xy X,Y")
+        result = plan(terrain, _pair(args.start_xy, "--start-xy"),
+                      _pair(args.goal_xy, "--goal-xy"), formulation="geodesic",
+                      collocation=CollocationOptions(intervals=args.intervals,
+                                                     degree=args.degree, scheme=args.scheme,
+                                                     verbose=args.verbose),
+                      time_limit=limit)
         _emit(args, result, result.to_json(), terrain)
         return result
     if args.pole is not None:
@@ -194,12 +192,9 @@ def run_plan(args) -> PlanResult:
         pole = (0.0, 0.0)
     chart = make_chart(args.formulation, pole)
     start, goal = _points(args, chart)
-    problem = Problem(Formulation(terrain, chart), start, goal)
     integrator = IntegratorOptions(method=args.integrator, step=args.step, jit=args.jit)
-    colloc = CollocationOptions(intervals=args.intervals, degree=args.degree,
-                                scheme=args.scheme, mesh=args.mesh, verbose=args.verbose)
-    limit = args.time_limit
     if args.method == "both":
+        problem = Problem(Formulation(terrain, chart), start, goal)
         result, direct, comparison = cross_check(problem, collocation=colloc,
                                                  integrator=integrator, time_limit=limit)
         result.info["time_limit_s"] = direct.info["time_limit_s"] = limit
@@ -207,18 +202,12 @@ def run_plan(args) -> PlanResult:
                           "comparison": comparison})
         result.converged = result.converged and direct.converged
     else:
-        if args.method == "collocation":
-            deadline = deadline_of(limit)
-            result = with_value_gradient(problem, collocate(problem, colloc,
-                                                            time_limit=limit), deadline)
-        elif args.search == "global":
-            result = plan_global(problem, collocation=colloc, integrator=integrator,
-                                 time_limit=limit)
-        else:
-            result = shoot(problem, mode=args.mode, integrator=integrator,
-                           paper=PaperOptions(seed=args.seed, root=args.root),
-                           time_limit=limit)
-        result.info["time_limit_s"] = limit
+        result = plan(terrain, chart_start=start, chart_goal=goal,
+                      formulation=args.formulation, pole=pole, method=args.method,
+                      mode=args.mode, search=args.search, integrator=integrator,
+                      paper=PaperOptions(seed=args.seed, root=args.root),
+                      collocation=colloc if args.method == "collocation" else None,
+                      time_limit=limit)
         text = result.to_json()
     _emit(args, result, text, terrain)
     return result

@@ -30,7 +30,8 @@ def test_every_json_key_is_documented():
     binding = SCENARIOS["forbidden"]
     results = [plan(terrain, start, goal), collocate(problem), plan_global(problem),
                plan_geodesic(terrain, (1.0, 0.0), (15.2, 15.2)),
-               plan(binding.build(), binding.cases[1].start_rad, binding.cases[1].goal_rad)]
+               plan(binding.build(), chart_start=binding.cases[1].start_rad,
+                    chart_goal=binding.cases[1].goal_rad)]
     missing = set()
     for r in results:
         missing |= _keys(r.to_dict()) - DOCUMENTED

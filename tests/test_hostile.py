@@ -88,8 +88,9 @@ def test_a_terrain_planned_on_is_freed_with_its_solvers():
     import planner
     from planner.terrain import paraboloid
     terrain = paraboloid()
-    planner.plan(terrain, (1.0, 0.0), (21.5, 0.785))
-    planner.plan(terrain, (1.0, 0.0), (21.5, 0.785), method="collocation")
+    planner.plan(terrain, chart_start=(1.0, 0.0), chart_goal=(21.5, 0.785))
+    planner.plan(terrain, chart_start=(1.0, 0.0), chart_goal=(21.5, 0.785),
+                 method="collocation")
     solvers = list(terrain.built.values())
     assert solvers
     alive = weakref.ref(terrain)
@@ -133,8 +134,10 @@ def test_a_tolerance_below_the_integration_is_refused():
     from planner.terrain import paraboloid
     terrain = paraboloid()
     with pytest.raises(OptionError, match=r"tol 1e-16 is below what the integration"):
-        plan(terrain, (1.0, 0.0), (21.5, math.pi / 2), fast=FastOptions(tol=1e-16))
-    tight = plan(terrain, (1.0, 0.0), (21.5, math.pi / 2), fast=FastOptions(tol=1e-15),
+        plan(terrain, chart_start=(1.0, 0.0), chart_goal=(21.5, math.pi / 2),
+             fast=FastOptions(tol=1e-16))
+    tight = plan(terrain, chart_start=(1.0, 0.0), chart_goal=(21.5, math.pi / 2),
+                 fast=FastOptions(tol=1e-15),
                  integrator=IntegratorOptions(abstol=1e-16, reltol=1e-16))
     assert not tight.converged or abs(tight.info["turn"] - math.pi / 2) < 1e-12
 

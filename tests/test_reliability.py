@@ -294,7 +294,7 @@ def test_results_read_as_scipy_optimize_results():
     from planner.api import plan
     from planner.result import STATUS
     terrain = paraboloid()
-    ok = plan(terrain, (1.0, 0.0), (21.5, math.pi / 4))
+    ok = plan(terrain, chart_start=(1.0, 0.0), chart_goal=(21.5, math.pi / 4))
     assert (ok.success, ok.status, ok.nit, ok.nfev) == (True, 0, ok.iterations, ok.integrations)
     assert ok.fun == ok.length == ok["length"] and ok.x[0] == ok.lambda0
     assert ok["grid_length"] == ok.info["grid_length"] and "fun" in ok.keys()
@@ -302,7 +302,8 @@ def test_results_read_as_scipy_optimize_results():
         ok["no such key"]
     assert f"fun={ok.length:.12g}" in repr(ok) and "status=0" in repr(ok)
     sc = SCENARIOS["forbidden"]
-    binding = plan(sc.build(), sc.cases[1].start_rad, sc.cases[1].goal_rad)
+    binding = plan(sc.build(), chart_start=sc.cases[1].start_rad,
+                   chart_goal=sc.cases[1].goal_rad)
     assert (binding.success, binding.status, binding.fun) == (False, 2, None)
     assert "nan" not in repr(binding) and "fun=" not in repr(binding)
     late = shoot(Problem(Formulation(sc.build(), PolarChart()), sc.cases[0].start_rad,

@@ -108,8 +108,8 @@ def test_a_winding_without_an_extremal_has_no_solution_function():
                                                ("haro-1", (5, 0), (45, 0))])
 def test_collocation_costates_pass_the_value_gradient_check(name, start, goal):
     from planner.api import plan
-    result = plan(scenario_terrain(name), (start[0], math.radians(start[1])),
-                  (goal[0], math.radians(goal[1])), method="collocation")
+    result = plan(scenario_terrain(name), chart_start=(start[0], math.radians(start[1])),
+                  chart_goal=(goal[0], math.radians(goal[1])), method="collocation")
     assert result.converged, result.message
     assert result.info["value_gradient_check"] <= 1e-6
 

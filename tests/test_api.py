@@ -1,0 +1,64 @@
+"""planner.plan: one entry point for every formulation, from world points or chart
+coordinates."""
+
+import math
+
+import pytest
+
+import planner
+from planner.charts import auto_pole, make_chart
+from planner.clairaut import geodesic as clairaut_geodesic
+from planner.errors import OptionError
+from planner.terrain import paraboloid
+
+START, GOAL = (1.0, 0.5), (15.0, 14.0)
+
+
+def test_world_points_equal_the_chart_coordinates_about_the_automatic_pole():
+    terrain = paraboloid()
+    world = planner.plan(terrain, START, GOAL, time_limit=60)
+    chart = make_chart("polar", auto_pole(START, GOAL))
+    by_chart = planner.plan(terrain, chart_start=tuple(map(float, chart.to_chart(*START))),
+                            chart_goal=tuple(map(float, chart.to_chart(*GOAL))),
+                            pole=auto_pole(START, GOAL))
+    assert world.converged and by_chart.converged
+    assert world.length == pytest.approx(by_chart.length, rel=1e-12)
+    assert (world.path.x[0], world.path.y[0]) == pytest.approx(START, abs=1e-9)
+    assert (world.path.x[-1], world.path.y[-1]) == pytest.approx(GOAL, abs=1e-9)
+    assert world.info["time_limit_s"] == 60 and "time_limit_s" not in by_chart.info
+
+
+def test_every_formulation_and_search_from_the_same_world_points():
+    terrain = paraboloid()
+    polar = planner.plan(terrain, START, GOAL)
+    results = {"cartesian": planner.plan(terrain, START, GOAL, formulation="cartesian"),
+               "geodesic": planner.plan(terrain, START, GOAL, formulation="geodesic"),
+               "collocation": planner.plan(terrain, START, GOAL, method="collocation"),
+               "global": planner.plan(terrain, START, GOAL, search="global")}
+    assert results["geodesic"].formulation == "geodesic"
+    assert results["global"].mode == "global"
+    for name, result in results.items():
+        assert result.converged, (name, result.message)
+        assert result.length == pytest.approx(polar.length, rel=1e-8), name
+
+
+@pytest.mark.parametrize("kwargs, says", [
+    (dict(start=START), "give start and goal"),
+    (dict(start=START, goal=GOAL, chart_start=(1.0, 0.0), chart_goal=(2.0, 0.0)), "not both"),
+    (dict(), "give start and goal"),
+    (dict(chart_start=(1.0, 0.0), chart_goal=(21.5, 0.5), formulation="geodesic"),
+     "world points"),
+    (dict(start=START, goal=GOAL, formulation="spherical"), "formulation must be"),
+    (dict(start=START, goal=GOAL, search="everywhere"), "search must be"),
+])
+def test_bad_calls_are_one_option_error(kwargs, says):
+    with pytest.raises(OptionError, match=says):
+        planner.plan(paraboloid(), **kwargs)
+
+
+def test_chart_coordinates_default_to_the_origin_pole():
+    """About the origin, the paraboloid's axis, Clairaut's relation gives the length."""
+    result = planner.plan(paraboloid(), chart_start=(1.0, 0.0),
+                          chart_goal=(21.5, math.radians(45)))
+    exact = clairaut_geodesic(lambda r: 2 * r, 1.0, 21.5, math.radians(45)).length
+    assert result.converged and result.length == pytest.approx(exact, rel=1e-10)
