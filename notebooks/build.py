@@ -21,7 +21,7 @@ import matplotlib.pyplot as plt
 from planner.charts import CartesianChart, PolarChart
 from planner.problem import Formulation, Problem
 from planner.scenarios import horseshoe
-from planner.sweeps import sensitivity_curve, start_sweep
+from planner.sensitivity import sensitivity_curve, start_sweep
 from planner.terrain import paraboloid
 from planner.plotting import plot_sensitivity"""),
     ("md", """## Figure 4: the cartesian paraboloid, (0, 0) to (20, 20)
@@ -79,7 +79,7 @@ import numpy as np
 import matplotlib.pyplot as plt
 from planner.scenarios import horseshoe
 from planner.shooting import PaperOptions
-from planner.sweeps import convergence_fit, start_sweep
+from planner.sensitivity import convergence_fit, start_sweep
 starts = [(float(r), 0.0) for r in range(1, 12)]
 goal = (33.0, math.pi)
 terrain = horseshoe()"""),

@@ -26,10 +26,11 @@ except PackageNotFoundError:          # run from a source tree that was never in
     __version__ = "0+unknown"
 
 #: The package's modules, by layer (see the README): each an attribute of ``planner``.
-SUBMODULES = ("terrain", "charts", "problem", "lattice", "integrator", "shooting", "collocation",
-              "geodesic", "certify", "search", "api", "verification", "clairaut",
-              "scenarios", "baselines", "sweeps", "compare", "readers", "plotting", "cli",
-              "compiled", "errors", "result")
+SUBMODULES = ("terrain", "charts", "problem", "errors", "result", "compiled", "clairaut",
+              "integrator", "lattice", "shooting", "collocation", "geodesic",
+              "certify", "search", "verification", "api",
+              "scenarios", "baselines", "sensitivity", "sweeps", "compare",
+              "readers", "plotting", "cli")
 
 
 def __getattr__(name: str):

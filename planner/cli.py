@@ -234,7 +234,7 @@ def _emit(args, result: PlanResult, text: str, terrain) -> None:
 
 
 def run_sweep(args) -> int:
-    from . import sweeps
+    from . import sensitivity, sweeps
     if args.pairs:
         if not args.csv:
             raise UsageError("--pairs needs --csv OUT.csv")
@@ -257,7 +257,7 @@ def run_sweep(args) -> int:
         print(f"{converged} of {len(rows)} converged; wrote {args.csv}")
         return 0 if converged == len(rows) else 1
     if args.curve:
-        return _run_curve(args, sweeps)
+        return _run_curve(args, sensitivity)
     if not (args.start and args.goal and args.lambdas):
         raise UsageError("a sensitivity curve needs --start, --goal and --lambda LO:HI:N "
                          "(or give --pairs FILE.csv --csv OUT.csv)")
@@ -270,7 +270,7 @@ def run_sweep(args) -> int:
     (r0, t0), (r1, t1) = _pair(args.start, "--start"), _pair(args.goal, "--goal")
     problem = Problem(Formulation(terrain, make_chart("polar")), (r0, math.radians(t0)),
                       (r1, math.radians(t1)))
-    curve = sweeps.sensitivity_curve(problem, lambdas)
+    curve = sensitivity.sensitivity_curve(problem, lambdas)
     _write_json(args.json, curve.to_dict())
     if args.plot:
         from .plotting import plot_sensitivity, save_figure
@@ -282,7 +282,7 @@ def run_sweep(args) -> int:
     return 0
 
 
-def _run_curve(args, sweeps) -> int:
+def _run_curve(args, sensitivity) -> int:
     """``sweep --curve``: the costate curve lambda*(r_s) as JSON."""
     if not (args.start_ray and args.goal):
         raise UsageError("--curve needs --start-ray R0:R1:N,THETA_DEG and --goal R,THETA_DEG")
@@ -296,7 +296,7 @@ def _run_curve(args, sweeps) -> int:
             from None
     terrain = load_terrain(args.terrain)
     r_f, t_f = _pair(args.goal, "--goal")
-    curve = sweeps.costate_curve(terrain, starts, (r_f, math.radians(t_f)))
+    curve = sensitivity.costate_curve(terrain, starts, (r_f, math.radians(t_f)))
     _write_json(args.json, curve.to_dict())
     if args.json != "-":
         solved = curve.status.count("solved")

@@ -131,8 +131,8 @@ def test_newton_steps_outside_the_band_leave_stdout_clean():
 
 def test_the_costate_curve_agrees_with_point_solves_and_says_where_it_ends():
     from planner.scenarios import horseshoe
+    from planner.sensitivity import costate_curve
     from planner.shooting import FastOptions
-    from planner.sweeps import costate_curve
     terrain, goal = horseshoe(), (33.0, math.pi)
     r_s = np.linspace(1.0, 6.5, 20)
     curve = costate_curve(terrain, [(r, 0.0) for r in r_s], goal)

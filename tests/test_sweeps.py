@@ -10,8 +10,9 @@ from planner.charts import PolarChart
 from planner.cli import main
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS
+from planner.sensitivity import convergence_fit, sensitivity_curve
 from planner.shooting import PaperOptions, shoot
-from planner.sweeps import Task, convergence_fit, run_tasks, sensitivity_curve
+from planner.sweeps import Task, run_tasks
 from planner.terrain import paraboloid
 
 
