@@ -6,7 +6,7 @@ from __future__ import annotations
 from .charts import auto_pole, make_chart
 from .collocation import CollocationOptions, collocate
 from .errors import OptionError, deadline_of
-from .geodesic import plan_geodesic
+from .geodesic import GeodesicOptions, plan_geodesic
 from .integrator import IntegratorOptions
 from .problem import Formulation, Problem
 from .result import PlanResult
@@ -28,6 +28,7 @@ def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None
          integrator: IntegratorOptions | None = None, fast: FastOptions | None = None,
          paper: PaperOptions | None = None,
          collocation: CollocationOptions | None = None,
+         geodesic: GeodesicOptions | None = None,
          time_limit: float | None = None) -> PlanResult:
     """Plan the shortest path on ``terrain`` from ``start`` to ``goal``.
 
@@ -57,7 +58,8 @@ def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None
     search : {"local", "global"}
         ``"global"``: also shoot from bent collocations of other homotopy classes
         (:func:`planner.search.plan_global`).
-    integrator, fast, paper, collocation : options dataclasses; defaults when None.
+    integrator, fast, paper, collocation, geodesic : options dataclasses; defaults when
+        None (``geodesic`` for the geodesic formulation's collocation).
     time_limit : float, optional
         Seconds the solve may take (about: the integration or IPOPT iteration under way
         when it passes finishes); the result says when it was reached, and carries it as
@@ -86,7 +88,7 @@ def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None
     if formulation == "geodesic":
         if not world:
             raise OptionError("the geodesic formulation takes world points start and goal")
-        result = plan_geodesic(terrain, start, goal, options=collocation,
+        result = plan_geodesic(terrain, start, goal, options=geodesic,
                                time_limit=time_limit)
         return _limited(result, time_limit)
     if pole is None:

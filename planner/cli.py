@@ -27,6 +27,7 @@ from .errors import (
     PlannerError,
     raise_if_interrupted,
 )
+from .geodesic import GeodesicOptions
 from .integrator import INTEGRATORS, IntegratorOptions
 from .problem import Formulation, Problem
 from .readers import KNOT_SPACING, MOBILITY_HEIGHT, load_terrain
@@ -178,9 +179,8 @@ def run_plan(args) -> PlanResult:
             raise UsageError("the geodesic formulation takes --start-xy X,Y and --goal-xy X,Y")
         result = plan(terrain, _pair(args.start_xy, "--start-xy"),
                       _pair(args.goal_xy, "--goal-xy"), formulation="geodesic",
-                      collocation=CollocationOptions(intervals=args.intervals,
-                                                     degree=args.degree, scheme=args.scheme,
-                                                     verbose=args.verbose),
+                      geodesic=GeodesicOptions(intervals=args.intervals, degree=args.degree,
+                                               scheme=args.scheme, verbose=args.verbose),
                       time_limit=limit)
         _emit(args, result, result.to_json(), terrain)
         return result

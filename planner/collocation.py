@@ -82,28 +82,28 @@ def ipopt_solver(name: str, nlp: dict, options: dict) -> tuple[ca.Function, Dead
 
 
 @dataclass(frozen=True)
-class CollocationOptions:
-    """Transcription and solver settings.
-
-    ``intervals`` N and ``degree`` d of the mesh; ``scheme`` "legendre" or "radau";
-    ``mesh`` "uniform" or "steep" (intervals denser where the terrain along the initial
-    guess is steep); IPOPT ``tol`` and ``max_iter``; ``quadrature_tol``, the relative
-    disagreement between the NLP's and the recomputed length allowed; at most
-    ``max_refinements`` rounds of splitting; ``windings`` as in the shooting; ``informed``:
-    also start from the grid-graph shortest path (:mod:`planner.lattice`).
+class TranscriptionOptions:
+    """The settings every collocation of the package shares (the chart's,
+    :class:`CollocationOptions`, and the geodesic's, ``planner.geodesic.GeodesicOptions``).
     """
 
+    #: N, the mesh's intervals (refinements split them).
     intervals: int = 100
+    #: d, the collocation points per interval.
     degree: int = 3
+    #: "legendre" (Gauss) or "radau" collocation points.
     scheme: str = "legendre"
-    mesh: str = "uniform"
+    #: IPOPT's tolerance.
     tol: float = 1e-12
+    #: IPOPT's iteration limit on each mesh.
     max_iter: int = 3000
+    #: The relative disagreement allowed between the NLP's quadrature of the length and
+    #: the length recomputed along the dense path; intervals that exceed it are split.
     quadrature_tol: float = 1e-10
+    #: The most rounds of splitting.
     max_refinements: int = 4
-    windings: tuple[int, ...] = (-1, 0, 1)
+    #: IPOPT prints its iterations.
     verbose: bool = False
-    informed: bool = True
 
     def __post_init__(self) -> None:
         if self.intervals < 1:
@@ -112,12 +112,28 @@ class CollocationOptions:
             raise OptionError(f"degree must be in 1..9, got {self.degree}")
         if self.scheme not in SCHEMES:
             raise OptionError(f"scheme must be one of {SCHEMES}, got {self.scheme!r}")
-        if self.mesh not in ("uniform", "steep"):
-            raise OptionError(f"mesh must be 'uniform' or 'steep', got {self.mesh!r}")
         if not (self.tol > 0 and self.quadrature_tol > 0) or self.max_iter < 1 \
                 or self.max_refinements < 0:
             raise OptionError("tol, quadrature_tol > 0, max_iter >= 1 and "
                               "max_refinements >= 0 are required")
+
+
+@dataclass(frozen=True)
+class CollocationOptions(TranscriptionOptions):
+    """The chart collocation's settings: the shared ones and its own three."""
+
+    #: "uniform", or "steep": intervals denser where the terrain along the initial guess
+    #: is steep.
+    mesh: str = "uniform"
+    #: The windings k solved (polar), as in the shooting.
+    windings: tuple[int, ...] = (-1, 0, 1)
+    #: Also start from the grid-graph shortest path (:mod:`planner.lattice`).
+    informed: bool = True
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.mesh not in ("uniform", "steep"):
+            raise OptionError(f"mesh must be 'uniform' or 'steep', got {self.mesh!r}")
 
 
 @dataclass(frozen=True)

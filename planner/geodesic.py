@@ -24,7 +24,7 @@ import casadi as ca
 import numpy as np
 
 from .certify import WorldCurve, certify
-from .collocation import CollocationOptions, LagrangeBasis, ipopt_solver, split_intervals
+from .collocation import LagrangeBasis, TranscriptionOptions, ipopt_solver, split_intervals
 from .errors import DomainError, deadline_of, raise_if_interrupted
 from .integrator import (
     MAX_OUTPUT_POINTS,
@@ -38,6 +38,14 @@ from .result import PlanPath, PlanResult
 from .terrain import Terrain, mapped
 
 Point = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class GeodesicOptions(TranscriptionOptions):
+    """The geodesic collocation's settings: the shared ones only (it has no chart, so no
+    windings, and starts from the grid-graph path always). Any
+    :class:`~planner.collocation.TranscriptionOptions` (a ``CollocationOptions`` too) is
+    read for those."""
 
 
 def _surface(terrain: Terrain):
@@ -159,7 +167,7 @@ def _geodesic_residual(terrain: Terrain, points: int, max_step: float) -> ca.Fun
 
 
 def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
-                       options: CollocationOptions | None = None,
+                       options: TranscriptionOptions | None = None,
                        guess: tuple[np.ndarray, np.ndarray] | None = None,
                        grid_length: float | None = None,
                        deadline: float = math.inf) -> PlanResult:
@@ -170,7 +178,7 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     ``grid_length`` is the grid-graph path's surface length, evidence for the certificate.
     Past ``deadline`` (``time.perf_counter()``) IPOPT stops and no solve starts.
     """
-    o = options or CollocationOptions()
+    o = options or GeodesicOptions()
     _require_points(terrain, start, goal)
     t0 = time.perf_counter()
     origin, distance = np.asarray(start, float), math.dist(start, goal)
@@ -204,7 +212,7 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
 
 
 def _polyline_guess(terrain: Terrain, guess, start: Point, goal: Point, edges: np.ndarray,
-                    o: CollocationOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+                    o: TranscriptionOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """(mesh points, collocation points, slopes, L) in world units from a polyline
     parameterised by its 3D arc length, so that it has (nearly) the constant speed the
     constraints ask for."""
@@ -252,7 +260,7 @@ class _GeodesicSolution:
         return float(abs(self.dense.sum() - self.nlp.sum()) / self.dense.sum())
 
     @classmethod
-    def solve(cls, terrain: Terrain, o: CollocationOptions, edges: np.ndarray, guess,
+    def solve(cls, terrain: Terrain, o: TranscriptionOptions, edges: np.ndarray, guess,
               origin: np.ndarray, distance: float, goal: Point, energy: bool = False,
               deadline: float = math.inf) -> _GeodesicSolution:
         N, d = len(edges) - 1, o.degree
@@ -401,7 +409,7 @@ def _require_points(terrain: Terrain, start: Point, goal: Point) -> None:
 
 
 def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
-                  options: CollocationOptions | None = None,
+                  options: TranscriptionOptions | None = None,
                   guess: tuple[np.ndarray, np.ndarray] | None = None,
                   time_limit: float | None = None) -> PlanResult:
     """Collocation, then geodesic shooting from its heading and length; the shooting result

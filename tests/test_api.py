@@ -62,3 +62,19 @@ def test_chart_coordinates_default_to_the_origin_pole():
                           chart_goal=(21.5, math.radians(45)))
     exact = clairaut_geodesic(lambda r: 2 * r, 1.0, 21.5, math.radians(45)).length
     assert result.converged and result.length == pytest.approx(exact, rel=1e-10)
+
+
+def test_the_geodesic_reads_its_own_options():
+    """GeodesicOptions reach the geodesic's collocation (20 unrefined intervals stop short
+    of the length check, which the default mesh passes) and are checked like the chart
+    collocation's shared settings."""
+    from planner.geodesic import GeodesicOptions, collocate_geodesic
+    coarse = collocate_geodesic(paraboloid(), START, GOAL,
+                                options=GeodesicOptions(intervals=20, max_refinements=0))
+    assert coarse.info["intervals"] == 20 and not coarse.converged
+    assert "length check" in coarse.message
+    with pytest.raises(OptionError, match="degree"):
+        GeodesicOptions(degree=12)
+    result = planner.plan(paraboloid(), START, GOAL, formulation="geodesic",
+                          geodesic=GeodesicOptions(intervals=40))
+    assert result.converged and result.info["collocation_converged"] is not None
