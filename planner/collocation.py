@@ -144,28 +144,32 @@ class LagrangeBasis:
     C: np.ndarray          # C[r, j]: derivative of basis r at point j
     D: np.ndarray          # D[r]: basis r at 1
     B: np.ndarray          # B[j]: quadrature weight of point j
+    power: np.ndarray      # power[r]: basis r's coefficients, highest power first
+    power_slope: np.ndarray  # power_slope[r]: its derivative's, padded to the same length
 
     @classmethod
     def build(cls, degree: int, scheme: str) -> LagrangeBasis:
         tau = np.r_[0.0, ca.collocation_points(degree, scheme)]
         n = degree + 1
-        C, D, B = np.zeros((n, n)), np.zeros(n), np.zeros(n)
+        power, power_slope = np.zeros((n, n)), np.zeros((n, n))
         for r in range(n):
             poly = np.poly1d([1.0])
             for m in range(n):
                 if m != r:
                     poly *= np.poly1d([1.0, -tau[m]]) / (tau[r] - tau[m])
-            D[r] = poly(1.0)
-            C[r] = np.polyder(poly)(tau)
-            B[r] = np.polyint(poly)(1.0)
-        return cls(tau, C, D, B)
+            power[r] = poly.coeffs
+            power_slope[r, 1:] = np.polyder(poly).coeffs
+        C = (np.vander(tau, n) @ power_slope.T).T
+        D = np.vander([1.0], n)[0] @ power.T
+        B = np.array([np.polyint(np.poly1d(power[r]))(1.0) for r in range(n)])
+        return cls(tau, C, D, B, power, power_slope)
 
     def values(self, t: np.ndarray) -> np.ndarray:
         """Basis values at t: shape (len(t), d + 1)."""
-        return np.column_stack([self._poly(r)(t) for r in range(len(self.tau))])
+        return np.vander(np.asarray(t, float).ravel(), len(self.tau)) @ self.power.T
 
     def derivatives(self, t: np.ndarray) -> np.ndarray:
-        return np.column_stack([np.polyder(self._poly(r))(t) for r in range(len(self.tau))])
+        return np.vander(np.asarray(t, float).ravel(), len(self.tau)) @ self.power_slope.T
 
     def evaluate(self, edges: np.ndarray, coef: np.ndarray,
                  s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -189,14 +193,6 @@ class LagrangeBasis:
         slope = np.einsum("tr,kr...->kt...", self.derivatives(t), coef) / scale
         return (edges[:-1, None] + h[:, None] * t[None, :], value, slope,
                 h[:, None] * weights[None, :] / 2)
-
-    def _poly(self, r: int) -> np.poly1d:
-        poly = np.poly1d([1.0])
-        for m in range(len(self.tau)):
-            if m != r:
-                poly *= np.poly1d([1.0, -self.tau[m]]) / (self.tau[r] - self.tau[m])
-        return poly
-
 
 class Transcription:
     """The collocation NLP of one formulation for N intervals, built once and solved for any
