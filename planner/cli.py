@@ -227,7 +227,8 @@ def _emit(args, result: PlanResult, text: str, terrain) -> None:
             save_figure(plot_result(result, terrain), args.plot)
     if args.json != "-":
         state = "converged" if result.converged else "NOT converged"
-        print(f"{state}: length {result.length:.12g}, lambda0 {result.lambda0:.12g}, "
+        lam = f", lambda0 {result.lambda0:.12g}" if math.isfinite(result.lambda0) else ""
+        print(f"{state}: length {result.length:.12g}{lam}, "
               f"max |dH/du| {result.max_abs_dH_du:.2e}, {result.iterations} iterations, "
               f"{result.integrations} integrations, {result.solve_time_s:.3f} s; "
               f"{result.message}")

@@ -23,8 +23,9 @@ def test_world_points_equal_the_chart_coordinates_about_the_automatic_pole():
                             pole=auto_pole(START, GOAL))
     assert world.converged and by_chart.converged
     assert world.length == pytest.approx(by_chart.length, rel=1e-12)
+    # The ends to the terminal tolerance, 1e-10 rad at r of about 40 about this pole.
     assert (world.path.x[0], world.path.y[0]) == pytest.approx(START, abs=1e-9)
-    assert (world.path.x[-1], world.path.y[-1]) == pytest.approx(GOAL, abs=1e-9)
+    assert (world.path.x[-1], world.path.y[-1]) == pytest.approx(GOAL, abs=1e-8)
     assert world.info["time_limit_s"] == 60 and "time_limit_s" not in by_chart.info
 
 
