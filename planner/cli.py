@@ -30,7 +30,7 @@ from .errors import (
 from .geodesic import GeodesicOptions
 from .integrator import INTEGRATORS, IntegratorOptions
 from .problem import Formulation, Problem
-from .readers import KNOT_SPACING, MOBILITY_HEIGHT, load_terrain
+from .readers import FILLS, KNOT_SPACING, MOBILITY_HEIGHT, load_terrain
 from .result import PlanResult, json_text
 from .shooting import PaperOptions
 from .verification import cross_check
@@ -112,6 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
                         f"[{KNOT_SPACING}]")
     p.add_argument("--mobility-height", type=float,
                    help=f"grid files: elevation added where mobility = 1 [{MOBILITY_HEIGHT:g}]")
+    p.add_argument("--fill", choices=FILLS,
+                   help="grid files: fill NODATA cells by scipy's nearest or linear "
+                        "interpolation of the valid ones [refuse them]")
     p.add_argument("--time-limit", type=float, default=DEFAULT_TIME_LIMIT,
                    help="bound the solve (shooting, collocation, both, global) to about "
                         f"SECONDS; the result says when it was reached [{DEFAULT_TIME_LIMIT:g}]")
@@ -170,7 +173,7 @@ def run_plan(args) -> PlanResult:
         raise UsageError(f"--time-limit must be a positive number of seconds, got "
                          f"{args.time_limit:g}")
     terrain = load_terrain(args.terrain, knot_spacing=args.knot_spacing,
-                           mobility_height=args.mobility_height)
+                           mobility_height=args.mobility_height, fill=args.fill)
     limit = args.time_limit
     colloc = CollocationOptions(intervals=args.intervals, degree=args.degree,
                                 scheme=args.scheme, mesh=args.mesh, verbose=args.verbose)

@@ -10,28 +10,71 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
+from scipy.interpolate import griddata
 
 from .errors import OptionError, TerrainError
 from .scenarios import SCENARIOS, scenario_terrain
 from .terrain import UNBOUNDED, Grid, Terrain, bspline_terrain, fit_bspline, from_function
 
+#: How NODATA cells may be filled: scipy.interpolate's nearest-neighbour or linear
+#: (Delaunay) interpolation of the valid cells, nearest beyond their convex hull.
+FILLS = ("nearest", "linear")
 
-def read_grid(path: str | Path) -> Grid:
-    """Read a ``.npz``, ``.asc`` or GeoTIFF (``.tif``, with rasterio) elevation grid."""
+
+def read_grid(path: str | Path, *, fill: str | None = None) -> Grid:
+    """Read a ``.npz``, ``.asc`` or GeoTIFF (``.tif``, with rasterio) elevation grid.
+
+    NODATA cells (the file's NODATA value, or NaN) are a TerrainError that counts them and
+    gives their bounding box, unless ``fill`` ("nearest" or "linear", :data:`FILLS`) fills
+    them from the valid cells."""
+    if fill is not None and fill not in FILLS:
+        raise OptionError(f"fill must be one of {FILLS}, got {fill!r}")
     path = Path(path)
     if not path.is_file():
         raise TerrainError(f"terrain file {str(path)!r} does not exist")
     suffix = path.suffix.lower()
     if suffix == ".npz":
-        return _read_npz(path)
-    if suffix == ".asc":
-        return _read_asc(path)
-    if suffix in (".tif", ".tiff"):
-        return _read_geotiff(path)
-    raise TerrainError(f"unknown terrain file type {suffix!r}: expected .npz, .asc or .tif")
+        x, y, z, mobility = _read_npz(path)
+    elif suffix == ".asc":
+        x, y, z = _read_asc(path)
+        mobility = None
+    elif suffix in (".tif", ".tiff"):
+        x, y, z = _read_geotiff(path)
+        mobility = None
+    else:
+        raise TerrainError(f"unknown terrain file type {suffix!r}: expected .npz, .asc or "
+                           f".tif")
+    return Grid(x, y, _filled(x, y, z, fill, path.name), mobility)
 
 
-def _read_npz(path: Path) -> Grid:
+def _filled(x: np.ndarray, y: np.ndarray, z: np.ndarray, fill: str | None,
+            name: str) -> np.ndarray:
+    """``z`` with its NaN (NODATA) cells filled by ``fill``; without one, a TerrainError
+    that says how many there are and where."""
+    missing = np.isnan(z)
+    if not missing.any() or z.shape != (y.size, x.size):
+        return z
+    rows, cols = np.nonzero(missing)
+    if fill is None:
+        raise TerrainError(
+            f"{name}: {int(missing.sum())} of {z.size} cells are NODATA, in x "
+            f"[{x[cols.min()]:g}, {x[cols.max()]:g}], y [{y[rows.min()]:g}, "
+            f"{y[rows.max()]:g}]: fill them (--fill nearest|linear) or clip the file")
+    if missing.all():
+        raise TerrainError(f"{name}: every cell is NODATA")
+    xx, yy = np.meshgrid(x, y)
+    known = np.column_stack([xx[~missing], yy[~missing]])
+    wanted = np.column_stack([xx[missing], yy[missing]])
+    values = griddata(known, z[~missing], wanted, method=fill)
+    outside = np.isnan(values)                   # linear: beyond the valid cells' hull
+    if outside.any():
+        values[outside] = griddata(known, z[~missing], wanted[outside], method="nearest")
+    out = z.copy()
+    out[missing] = values
+    return out
+
+
+def _read_npz(path: Path) -> tuple[np.ndarray, ...]:
     try:
         with np.load(path, allow_pickle=False) as data:
             missing = {"x", "y", "z"} - set(data.files)
@@ -49,7 +92,7 @@ def _read_npz(path: Path) -> Grid:
         raise
     except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError, TypeError) as exc:
         raise TerrainError(f"{path.name}: not a readable .npz grid ({exc})") from None
-    return Grid(arrays["x"].ravel(), arrays["y"].ravel(), arrays["z"], mobility)
+    return arrays["x"].ravel(), arrays["y"].ravel(), arrays["z"], mobility
 
 
 _ASC_KEYS = ("ncols", "nrows", "xllcorner", "xllcenter", "yllcorner", "yllcenter",
@@ -94,13 +137,13 @@ def _read_asc(path: Path) -> Grid:
     if values.size != ncols * nrows:
         raise TerrainError(f"{path.name}: expected {nrows} x {ncols} = {nrows * ncols} "
                            f"elevations, found {values.size}")
-    z = values.reshape(nrows, ncols)[::-1]          # rows run north to south in the file
-    if "nodata_value" in header and np.any(z == header["nodata_value"]):
-        raise TerrainError(f"{path.name}: the grid has NODATA cells; fill them first")
-    return Grid(x0 + cell * np.arange(ncols), y0 + cell * np.arange(nrows), z)
+    z = values.reshape(nrows, ncols)[::-1].copy()   # rows run north to south in the file
+    if "nodata_value" in header:
+        z[z == header["nodata_value"]] = np.nan
+    return x0 + cell * np.arange(ncols), y0 + cell * np.arange(nrows), z
 
 
-def _read_geotiff(path: Path) -> Grid:
+def _read_geotiff(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """GeoTIFF through rasterio (optional extra ``[geotiff]``): band 1, north-up rasters
     only; cell centres in the raster's own coordinates (no reprojection)."""
     try:
@@ -117,12 +160,12 @@ def _read_geotiff(path: Path) -> Grid:
         raise TerrainError(f"{path.name}: not a readable GeoTIFF ({exc})") from None
     if t.b != 0 or t.d != 0 or t.a <= 0 or t.e >= 0:
         raise TerrainError(f"{path.name}: only north-up rasters without rotation are read")
-    if nodata is not None and np.any(z == nodata):
-        raise TerrainError(f"{path.name}: the raster has NODATA cells; fill them first")
+    if nodata is not None:
+        z[z == nodata] = np.nan
     rows, cols = z.shape
     x = t.c + t.a * (np.arange(cols) + 0.5)
     y = t.f + t.e * (np.arange(rows) + 0.5)        # decreasing: row 0 is north
-    return Grid(x, y[::-1].copy(), z[::-1].copy())
+    return x, y[::-1].copy(), z[::-1].copy()
 
 
 def _first_centre(header: dict[str, float], axis: str, cell: float, name: str) -> float:
@@ -162,19 +205,20 @@ MOBILITY_HEIGHT = 100.0
 
 
 def load_terrain(spec: str, *, knot_spacing: int | None = None,
-                 mobility_height: float | None = None) -> Terrain:
+                 mobility_height: float | None = None, fill: str | None = None) -> Terrain:
     """A terrain from a specification: a scenario name (``paraboloid``, ``horseshoe``, ...,
     or ``NAME:bspline`` for its B-spline fit), a grid file (``FILE.npz``, ``FILE.asc``) or
     ``FILE.py:FUNC``, a Python function f(x, y) written with casadi operations (its module
     may define ``DOMAIN = (xmin, xmax, ymin, ymax)``).
 
-    ``knot_spacing`` (default KNOT_SPACING) and ``mobility_height`` (default
-    MOBILITY_HEIGHT) apply to grid files only; given for anything else, they are an
-    OptionError rather than silently ignored."""
+    ``knot_spacing`` (default KNOT_SPACING), ``mobility_height`` (default
+    MOBILITY_HEIGHT) and ``fill`` (of NODATA cells, :func:`read_grid`) apply to grid files
+    only; given for anything else, they are an OptionError rather than silently ignored."""
     grid_file = spec.lower().endswith((".npz", ".asc", ".tif", ".tiff"))
     if not grid_file:
         given = [name for name, v in (("knot_spacing", knot_spacing),
-                                      ("mobility_height", mobility_height)) if v is not None]
+                                      ("mobility_height", mobility_height), ("fill", fill))
+                 if v is not None]
         if given:
             raise OptionError(f"{' and '.join(given)} appl{'y' if len(given) > 1 else 'ies'} "
                               f"to grid files only; the terrain {spec!r} does not use "
@@ -184,10 +228,11 @@ def load_terrain(spec: str, *, knot_spacing: int | None = None,
     if ".py:" in spec:
         return _python_terrain(*spec.rsplit(":", 1))
     if grid_file:
-        return grid_terrain(read_grid(spec), knot_spacing=KNOT_SPACING if knot_spacing is None
-                            else knot_spacing, mobility_height=MOBILITY_HEIGHT
-                            if mobility_height is None else mobility_height,
-                            name=Path(spec).stem)
+        return grid_terrain(
+            read_grid(spec, fill=fill),
+            knot_spacing=KNOT_SPACING if knot_spacing is None else knot_spacing,
+            mobility_height=MOBILITY_HEIGHT if mobility_height is None else mobility_height,
+            name=Path(spec).stem)
     raise TerrainError(f"unknown terrain {spec!r}: expected one of {sorted(SCENARIOS)} "
                        f"(or NAME:bspline), FILE.npz, FILE.asc or FILE.py:FUNC")
 

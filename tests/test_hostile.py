@@ -148,3 +148,48 @@ def test_the_fixed_step_integrator_writes_no_casadi_warnings(tmp_path):
     run = _plan("horseshoe", "--start", "1,0", "--goal", "21.5,45", "--integrator", "rk",
                 cwd=tmp_path)
     assert run.returncode == 0 and run.stderr == "", run.stderr[:500]
+
+
+def _holed_asc(path, nodata=-9999.0):
+    """A 12 x 10 plane z = 2 x + 3 y - 1 (cell 2, centres from (1, 1)) with NODATA cells
+    in columns 3-5 and rows 2-3 (counted from the south): 6 cells."""
+    x, y = 1 + 2 * np.arange(12), 1 + 2 * np.arange(10)
+    z = 2 * x[None, :] + 3 * y[:, None] - 1.0
+    z[2:4, 3:6] = nodata
+    rows = "\n".join(" ".join(f"{v:g}" for v in row) for row in z[::-1])
+    path.write_text(f"ncols 12\nnrows 10\nxllcorner 0\nyllcorner 0\ncellsize 2\n"
+                    f"NODATA_value {nodata:g}\n{rows}\n")
+    return x, y
+
+
+def test_nodata_is_counted_and_located_or_filled(tmp_path):
+    x, y = _holed_asc(tmp_path / "hole.asc")
+    with pytest.raises(TerrainError, match=r"6 of 120 cells are NODATA, in x \[7, 11\], "
+                                           r"y \[5, 7\]: fill them"):
+        read_grid(tmp_path / "hole.asc")
+    plane = 2 * x[None, :] + 3 * y[:, None] - 1.0
+    linear = read_grid(tmp_path / "hole.asc", fill="linear")
+    assert np.max(np.abs(linear.z - plane)) < 1e-9       # linear of a plane is the plane
+    nearest = read_grid(tmp_path / "hole.asc", fill="nearest")
+    xx, yy = np.meshgrid(x, y)
+    valid = np.ones(plane.shape, bool)
+    valid[2:4, 3:6] = False
+    for j, i in zip(*np.nonzero(~valid), strict=True):   # brute force: the nearest valid
+        d = np.hypot(xx - x[i], yy - y[j])
+        d[~valid] = np.inf
+        assert nearest.z[j, i] in plane[d == d.min()]
+    assert np.array_equal(nearest.z[valid], plane[valid])
+    with pytest.raises(OptionError, match="fill"):
+        read_grid(tmp_path / "hole.asc", fill="cubic")
+    with pytest.raises(OptionError, match="grid files only"):
+        load_terrain("paraboloid", fill="nearest")
+
+
+def test_nodata_on_the_command_line(tmp_path):
+    _holed_asc(tmp_path / "hole.asc")
+    refused = _plan("hole.asc", "--start-xy", "2,2", "--goal-xy", "20,16", cwd=tmp_path)
+    assert refused.returncode == 2 and "NODATA" in refused.stderr
+    assert "Traceback" not in refused.stderr
+    filled = _plan("hole.asc", "--start-xy", "2,2", "--goal-xy", "20,16", "--fill", "linear",
+                   cwd=tmp_path)
+    assert filled.returncode == 0, filled.stderr
