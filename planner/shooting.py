@@ -287,7 +287,7 @@ def slope_costate(problem: Problem, slope: float) -> float:
 REACH_MARGIN = 1e-4
 
 
-def edge_short_of(job: _Solve, side: float, target: float) -> Trajectory | None:
+def _edge_short_of(job: _Solve, side: float, target: float) -> Trajectory | None:
     """The band-edge extremal on ``side`` (the sign of lambda0) when it ends short of
     ``target`` (on the same side of it as every extremal from that side of the band would,
     were the end monotone in lambda0), else None."""
@@ -385,7 +385,7 @@ def _newton(job: _Solve, start: Trajectory, target: float, opts: FastOptions,
             # Heading for the band edge: if the edge's own extremal falls short of the
             # target, Newton would crawl toward it (23 iterations on the paraboloid's
             # unreachable +450 deg winding); the band scan looks between instead.
-            edge = edge_short_of(job, math.copysign(1.0, cand), target)
+            edge = _edge_short_of(job, math.copysign(1.0, cand), target)
             if edge is not None:
                 return traj, (f"Newton heads for the band edge, whose extremal ends at "
                               f"q = {edge.q_end:.6g}, short of the target {target:.6g}")
@@ -508,7 +508,7 @@ def _edge_brackets(job: _Solve, feasible: list[Trajectory], target: float,
     target at, geometrically, until the miss changes sign."""
     end = min((feasible[0], feasible[-1]), key=lambda t: abs(t.q_end - target))
     side = math.copysign(1.0, end.lam0)
-    if job.problem.chart.period and edge_short_of(job, side, target) is not None:
+    if job.problem.chart.period and _edge_short_of(job, side, target) is not None:
         return []                   # the edge itself falls short: nothing between
     gap = job.band - abs(end.lam0)
     prev = end
