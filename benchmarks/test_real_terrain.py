@@ -56,7 +56,7 @@ def test_jacksboro(record):
         "geodesic_message": geo.message,
         "collocation_shooting_rel_diff": geo.info["length_rel_diff"],
         "mesh_geodesic": mesh})
-    assert geo.converged and geo.method == "shooting", geo.message
+    assert geo.converged and (geo.method, geo.mode) == ("geodesic", "indirect"), geo.message
     assert geo.info["length_rel_diff"] < 1e-9
     # The mesh geodesic converges from below; the planner lies above the finest one by
     # less than that mesh's last change (its error bound for any order >= 1).

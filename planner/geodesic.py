@@ -204,9 +204,9 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
                f"{refinements} refinements")
     if not ok and time.perf_counter() > deadline:
         message = f"time limit reached: {message}"
-    return _result(terrain, "collocation", o.scheme, sol.curve(), "" if ok else message,
+    return _result(terrain, "geodesic", "direct", sol.curve(), "" if ok else message,
                    message, float(sol.dense.sum()), iterations, time.perf_counter() - t0,
-                   {"intervals": len(sol.edges) - 1, "degree": o.degree,
+                   {"intervals": len(sol.edges) - 1, "degree": o.degree, "scheme": o.scheme,
                     "nlp_length": sol.L * distance, "quadrature_rel_error": sol.quad_err,
                     "refinements": refinements}, grid_length)
 
@@ -376,7 +376,7 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
     states = np.column_stack([first, path])
     t = np.linspace(0.0, 1.0, states.shape[1])
     curve = WorldCurve(t, states[0], states[1], unknown[1] * states[2], unknown[1] * states[3])
-    result = _result(terrain, "shooting", "geodesic", curve, "" if ok else message, message,
+    result = _result(terrain, "geodesic", "indirect", curve, "" if ok else message, message,
                      float(unknown[1]) if ok else math.nan, len(history),
                      time.perf_counter() - t0, {"heading0": float(unknown[0])}, grid_length)
     result.history = history

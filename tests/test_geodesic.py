@@ -138,7 +138,8 @@ def test_jacksboro_dem_in_metres():
     result = plan_geodesic(terrain, start, goal, guess=(grid_path.path.x, grid_path.path.y))
     # Collocation passes its own length check after refinement, and geodesic shooting from
     # it converges over 31 km of real terrain to the same length.
-    assert result.converged and result.method == "shooting", result.message
+    assert result.converged, result.message
+    assert (result.method, result.mode) == ("geodesic", "indirect")
     assert result.info["collocation_converged"]
     assert result.info["length_rel_diff"] < 1e-9
     # The exact polyhedral geodesic converges from below, more slowly than h^2 on this
