@@ -7,6 +7,7 @@ JSON still says why), 2 for bad input (one line on stderr, nothing written).
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import os
 import re
@@ -76,7 +77,10 @@ def build_parser() -> argparse.ArgumentParser:
                      epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"planner {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    p = sub.add_parser("plan", help="plan one path")
+    quiet = _Parser(add_help=False)
+    quiet.add_argument("-q", "--quiet", action="store_true",
+                       help="no summary line (the 'planner' logger at WARNING, not INFO)")
+    p = sub.add_parser("plan", help="plan one path", parents=[quiet])
     p.add_argument("--terrain", required=True,
                    help="scenario name (paraboloid, horseshoe, forbidden, haro-1..3, jacksboro; "
                         "NAME:bspline), FILE.npz, FILE.asc, FILE.tif or FILE.py:FUNC")
@@ -120,7 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
                         f"SECONDS; the result says when it was reached [{DEFAULT_TIME_LIMIT:g}]")
     p.add_argument("--json", help="write the result as JSON to PATH, or - for stdout")
     p.add_argument("--plot", help="write the paper-style figure to PATH.png")
-    w = sub.add_parser("sweep", help="a lambda(r_s) sensitivity curve, or many problems")
+    w = sub.add_parser("sweep", help="a lambda(r_s) sensitivity curve, or many problems",
+                       parents=[quiet])
     w.add_argument("--terrain", required=True)
     w.add_argument("--start", help="R,THETA_DEG")
     w.add_argument("--goal", help="R,THETA_DEG")
@@ -140,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--json", help="sensitivity curve JSON to PATH or -")
     w.add_argument("--plot", help="sensitivity curve figure PATH.png")
     c = sub.add_parser("compare", help="every scenario with every planner against the "
-                                       "exact mesh geodesic")
+                                       "exact mesh geodesic", parents=[quiet])
     c.add_argument("--out", default="results", help="output folder [results]")
     c.add_argument("--quick", action="store_true", help="three cases, coarser references")
     c.add_argument("--no-figures", action="store_true")
@@ -231,7 +236,7 @@ def _emit(args, result: PlanResult, text: str, terrain) -> None:
     if args.json != "-":
         state = "converged" if result.converged else "NOT converged"
         lam = f", lambda0 {result.lambda0:.12g}" if math.isfinite(result.lambda0) else ""
-        print(f"{state}: length {result.length:.12g}{lam}, "
+        LOG.info(f"{state}: length {result.length:.12g}{lam}, "
               f"max |dH/du| {result.max_abs_dH_du:.2e}, {result.iterations} iterations, "
               f"{result.integrations} integrations, {result.solve_time_s:.3f} s; "
               f"{result.message}")
@@ -258,7 +263,7 @@ def run_sweep(args) -> int:
             if os.path.exists(tmp):
                 os.unlink(tmp)
         converged = sum(r["converged"] for r in rows)
-        print(f"{converged} of {len(rows)} converged; wrote {args.csv}")
+        LOG.info(f"{converged} of {len(rows)} converged; wrote {args.csv}")
         return 0 if converged == len(rows) else 1
     if args.curve:
         return _run_curve(args, sensitivity)
@@ -281,7 +286,7 @@ def run_sweep(args) -> int:
         _make_parent(Path(args.plot))
         save_figure(plot_sensitivity(curve), args.plot)
     if args.json != "-":
-        print(f"{int(curve.feasible.sum())} of {lambdas.size} costates feasible; "
+        LOG.info(f"{int(curve.feasible.sum())} of {lambdas.size} costates feasible; "
               f"{len(curve.roots)} roots")
     return 0
 
@@ -304,7 +309,7 @@ def _run_curve(args, sensitivity) -> int:
     _write_json(args.json, curve.to_dict())
     if args.json != "-":
         solved = curve.status.count("solved")
-        print(f"{solved} of {len(starts)} starts on the curve"
+        LOG.info(f"{solved} of {len(starts)} starts on the curve"
               + (f"; {curve.end}" if curve.end else ""))
     return 0
 
@@ -399,6 +404,18 @@ def _interrupt(signum, frame) -> None:
     raise KeyboardInterrupt
 
 
+#: The CLI's summary lines: INFO to standard output, silenced by -q (WARNING).
+LOG = logging.getLogger("planner")
+
+
+def _log_to_stdout(quiet: bool) -> None:
+    handler = logging.StreamHandler(sys.stdout)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    LOG.handlers[:] = [handler]
+    LOG.setLevel(logging.WARNING if quiet else logging.INFO)
+    LOG.propagate = False
+
+
 def _interrupted() -> int:
     print("planner: interrupted", file=sys.stderr)
     return 130
@@ -414,6 +431,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         args = build_parser().parse_args(argv)
+        _log_to_stdout(getattr(args, "quiet", False))
         if args.command == "plan" and args.plot and not args.plot.lower().endswith(".png"):
             raise UsageError("--plot must name a .png file")
         if args.command == "sweep":
@@ -421,7 +439,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "compare":
             from .compare import run_comparison
             reports = run_comparison(args.out, quick=args.quick, figures=not args.no_figures)
-            print(f"wrote {args.out}/compare.csv, compare.md and {len(reports)} figures")
+            LOG.info(f"wrote {args.out}/compare.csv, compare.md and {len(reports)} figures")
             return 0
         for output in (args.json, args.plot):
             if output and output != "-":

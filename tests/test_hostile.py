@@ -193,3 +193,15 @@ def test_nodata_on_the_command_line(tmp_path):
     filled = _plan("hole.asc", "--start-xy", "2,2", "--goal-xy", "20,16", "--fill", "linear",
                    cwd=tmp_path)
     assert filled.returncode == 0, filled.stderr
+
+
+def test_quiet_leaves_out_the_summary_line_only(tmp_path):
+    """-q sets the 'planner' logger to WARNING: no summary line on stdout, the JSON still
+    written, the exit status unchanged."""
+    loud = _plan("paraboloid", "--start", "1,0", "--goal", "21.5,45", cwd=tmp_path)
+    quiet = _plan("paraboloid", "--start", "1,0", "--goal", "21.5,45", "-q", "--json",
+                  "out.json", cwd=tmp_path)
+    assert loud.returncode == quiet.returncode == 0
+    assert loud.stdout.startswith("converged: length 462.05891906")
+    assert quiet.stdout == "" and quiet.stderr == ""
+    assert (tmp_path / "out.json").stat().st_size > 1000
