@@ -252,7 +252,8 @@ def run_sweep(args) -> int:
                              f"{args.time_limit:g}")
         tasks = sweeps.read_pairs(args.pairs, args.terrain, args.method, args.time_limit)
         load_terrain(args.terrain)                       # bad terrain: one error, now
-        rows = sweeps.run_tasks(tasks, workers=args.workers, scheduler=args.scheduler)
+        rows = sweeps.run_tasks(tasks, workers=args.workers, scheduler=args.scheduler,
+                                load=load_terrain)
         _make_parent(Path(args.csv))
         fd, tmp = tempfile.mkstemp(dir=Path(args.csv).resolve().parent, suffix=".tmp")
         os.close(fd)

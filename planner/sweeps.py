@@ -7,15 +7,18 @@ from __future__ import annotations
 import csv
 import math
 import sys
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from functools import lru_cache
+from functools import lru_cache, partial
 from pathlib import Path
 
 from .charts import make_chart
 from .errors import OptionError, PlannerError
 from .problem import Formulation, Problem
 from .result import PlanResult
+from .scenarios import scenario_terrain
 from .shooting import shoot
+from .terrain import Terrain
 
 
 @dataclass(frozen=True)
@@ -34,20 +37,24 @@ class Task:
     time_limit: float | None = None
 
 
+TerrainLoader = Callable[[str], Terrain]
+
+
 @lru_cache(maxsize=16)
-def _formulation(terrain: str, pole: tuple[float, float]):
+def _formulation(load: TerrainLoader, terrain: str, pole: tuple[float, float]):
     """One formulation per terrain and pole in each worker process (CasADi functions and
     integrators are built once and reused across its tasks)."""
-    from .readers import load_terrain
-    return Formulation(load_terrain(terrain), make_chart("polar", pole))
+    return Formulation(load(terrain), make_chart("polar", pole))
 
 
-def solve_task(task: Task) -> dict:
-    """Solve one task; errors become rows with converged = False and the message."""
+def solve_task(task: Task, load: TerrainLoader = scenario_terrain) -> dict:
+    """Solve one task, its terrain from ``load`` (a picklable function of the task's
+    terrain specification: scenario names by default, ``planner.readers.load_terrain``
+    for files too); errors become rows with converged = False and the message."""
     row = asdict(task)
     row.pop("pole")
     try:
-        form = _formulation(task.terrain, task.pole)
+        form = _formulation(load, task.terrain, task.pole)
         problem = Problem(form, (task.start_r, math.radians(task.start_theta_deg)),
                           (task.goal_r, math.radians(task.goal_theta_deg)))
         if task.method == "collocation":
@@ -66,26 +73,29 @@ def solve_task(task: Task) -> dict:
 
 
 def run_tasks(tasks: list[Task], *, workers: int = 1, scheduler: str | None = None,
-              progress: bool | None = None) -> list[dict]:
+              progress: bool | None = None,
+              load: TerrainLoader = scenario_terrain) -> list[dict]:
     """Solve tasks in order: serially, on ``workers`` local processes, or on the Dask
-    cluster at ``scheduler`` (an address, or a dask.distributed.Client)."""
+    cluster at ``scheduler`` (an address, or a dask.distributed.Client); each task's
+    terrain comes from ``load`` (see :func:`solve_task`)."""
     progress = sys.stderr.isatty() if progress is None else progress
+    solve = partial(solve_task, load=load)
     if scheduler is not None:
         try:
             from dask.distributed import Client
         except ImportError:
             raise OptionError("--scheduler needs dask: pip install 'planner[dask]'") from None
         client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
-        futures = client.map(solve_task, tasks, pure=False)
+        futures = client.map(solve, tasks, pure=False)
         return client.gather(futures)
     if workers < 1:
         raise OptionError(f"workers must be >= 1, got {workers}")
     workers = min(workers, max(len(tasks), 1))         # never more processes than tasks
     if workers == 1:
-        return [solve_task(t) for t in _bar(tasks, progress)]
+        return [solve(t) for t in _bar(tasks, progress)]
     from concurrent.futures import ProcessPoolExecutor
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(_bar(pool.map(solve_task, tasks, chunksize=1), progress, len(tasks)))
+        return list(_bar(pool.map(solve, tasks, chunksize=1), progress, len(tasks)))
 
 
 def _bar(iterable, progress: bool, total: int | None = None):

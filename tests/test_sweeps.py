@@ -149,3 +149,22 @@ def test_each_pair_has_a_time_limit(tmp_path):
     assert not row["converged"] and "time limit" in row["message"]
     assert main(["sweep", "--terrain", "forbidden", "--pairs", str(pairs), "--csv",
                  str(tmp_path / "o.csv"), "--time-limit", "0"]) == 2
+
+
+def test_sweep_pairs_on_a_grid_file(tmp_path):
+    """A terrain file reaches the workers through the CLI's loader (planner.readers): the
+    B-spline of paraboloid samples gives the paraboloid's figure-12 length."""
+    import numpy as np
+
+    from planner.cli import main
+    axis = np.linspace(-30, 30, 61)
+    np.savez(tmp_path / "bowl.npz", x=axis, y=axis, z=axis[None, :] ** 2 + axis[:, None] ** 2)
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text("start_r,start_theta_deg,goal_r,goal_theta_deg\n1,0,21.5,45\n")
+    out = tmp_path / "out.csv"
+    assert main(["sweep", "--terrain", str(tmp_path / "bowl.npz"), "--pairs", str(pairs),
+                 "--csv", str(out), "-q"]) == 0
+    row = out.read_text().splitlines()[1].split(",")
+    from planner.clairaut import geodesic
+    exact = geodesic(lambda r: 2 * r, 1.0, 21.5, np.radians(45)).length
+    assert abs(float(row[4]) - exact) < 1e-6 * exact
