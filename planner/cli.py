@@ -180,8 +180,6 @@ def run_plan(args) -> PlanResult:
     terrain = load_terrain(args.terrain, knot_spacing=args.knot_spacing,
                            mobility_height=args.mobility_height, fill=args.fill)
     limit = args.time_limit
-    colloc = CollocationOptions(intervals=args.intervals, degree=args.degree,
-                                scheme=args.scheme, mesh=args.mesh, verbose=args.verbose)
     if args.formulation == "geodesic":
         if not (args.start_xy and args.goal_xy) or args.start or args.goal:
             raise UsageError("the geodesic formulation takes --start-xy X,Y and --goal-xy X,Y")
@@ -201,6 +199,8 @@ def run_plan(args) -> PlanResult:
     chart = make_chart(args.formulation, pole)
     start, goal = _points(args, chart)
     integrator = IntegratorOptions(method=args.integrator, step=args.step, jit=args.jit)
+    colloc = CollocationOptions(intervals=args.intervals, degree=args.degree,
+                                scheme=args.scheme, mesh=args.mesh, verbose=args.verbose)
     if args.method == "both":
         problem = Problem(Formulation(terrain, chart), start, goal)
         result, direct, comparison = cross_check(problem, collocation=colloc,

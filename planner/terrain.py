@@ -78,8 +78,8 @@ class Terrain:
     """A smooth elevation z = f(x, y) on the rectangle ``domain`` = (xmin, xmax, ymin, ymax).
 
     ``function`` is a CasADi Function of two scalars (x, y) returning z; it may be built
-    from SX (analytic terrains, and B-spline terrains around a call of the spline) or MX
-    operations.
+    from SX (analytic terrains, and B-spline terrains around one call of their cell
+    lookup) or MX operations.
     """
 
     function: ca.Function
@@ -328,7 +328,7 @@ def integer_ratio(values: np.ndarray, axis: int | None = None) -> tuple[np.ndarr
     big = np.abs(v) if axis is None else np.max(np.abs(v), axis=axis, keepdims=True)
     _, exponent = np.frexp(np.where(big > 0, big, 1.0))
     den = np.ldexp(1.0, np.clip(53 - exponent, 0, 1000))
-    return np.round(v * den), np.broadcast_to(den, v.shape) if axis is None else den
+    return np.round(v * den), den
 
 
 def _table(name: str, rows: np.ndarray) -> ca.Function:
