@@ -11,7 +11,7 @@ from matplotlib.colors import LightSource
 
 from planner import baselines
 from planner.geodesic import plan_geodesic
-from planner.plotting import save_figure
+from planner.output import write_figure
 from planner.scenarios import jacksboro, jacksboro_grid
 
 START, GOAL = (4000.0, 5000.0), (26000.0, 27000.0)
@@ -43,7 +43,7 @@ def main(out: str = "results/jacksboro.png") -> None:
     ax3.plot(result.path.x, result.path.y, result.path.z + 5, "r-", lw=2)
     ax3.set(xlabel="east (m)", ylabel="north (m)", zlabel="elevation (m)")
     fig.tight_layout()
-    save_figure(fig, out)
+    write_figure(fig, out)
     print(f"wrote {out}")
 
 

@@ -30,7 +30,7 @@ SUBMODULES = ("terrain", "charts", "problem", "errors", "result", "compiled", "c
               "integrator", "lattice", "shooting", "collocation", "geodesic",
               "certify", "search", "verification", "api",
               "scenarios", "baselines", "sensitivity", "sweeps", "compare",
-              "readers", "plotting", "cli")
+              "readers", "plotting", "output", "cli")
 
 
 def __getattr__(name: str):

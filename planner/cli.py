@@ -9,13 +9,10 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import os
 import re
 import signal
 import sys
-import tempfile
 import threading
-from pathlib import Path
 
 import numpy as np
 
@@ -30,6 +27,7 @@ from .errors import (
 )
 from .geodesic import GeodesicOptions
 from .integrator import INTEGRATORS, IntegratorOptions
+from .output import check_folder, check_output, write_comparison, write_figure, write_text
 from .problem import Formulation, Problem
 from .readers import FILLS, KNOT_SPACING, MOBILITY_HEIGHT, load_terrain
 from .result import PlanResult, json_text
@@ -223,16 +221,14 @@ def run_plan(args) -> PlanResult:
 
 def _emit(args, result: PlanResult, text: str, terrain) -> None:
     raise_if_interrupted()               # nothing is written after Ctrl-C
-    if args.json == "-":
-        _write_stdout(text + "\n")
-    elif args.json:
-        _write_atomic(Path(args.json), text + "\n")
+    if args.json:
+        write_text(args.json, text + "\n")
     if args.plot:
         if result.path is None:
             print(f"planner: no path to plot ({result.message})", file=sys.stderr)
         else:
-            from .plotting import plot_result, save_figure
-            save_figure(plot_result(result, terrain), args.plot)
+            from .plotting import plot_result
+            write_figure(plot_result(result, terrain), args.plot)
     if args.json != "-":
         state = "converged" if result.converged else "NOT converged"
         lam = f", lambda0 {result.lambda0:.12g}" if math.isfinite(result.lambda0) else ""
@@ -254,15 +250,8 @@ def run_sweep(args) -> int:
         load_terrain(args.terrain)                       # bad terrain: one error, now
         rows = sweeps.run_tasks(tasks, workers=args.workers, scheduler=args.scheduler,
                                 load=load_terrain)
-        _make_parent(Path(args.csv))
-        fd, tmp = tempfile.mkstemp(dir=Path(args.csv).resolve().parent, suffix=".tmp")
-        os.close(fd)
-        try:
-            sweeps.write_rows(tmp, rows)
-            os.replace(tmp, args.csv)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        raise_if_interrupted()
+        write_text(args.csv, sweeps.rows_csv(rows))
         converged = sum(r["converged"] for r in rows)
         LOG.info(f"{converged} of {len(rows)} converged; wrote {args.csv}")
         return 0 if converged == len(rows) else 1
@@ -281,11 +270,12 @@ def run_sweep(args) -> int:
     problem = Problem(Formulation(terrain, make_chart("polar")), (r0, math.radians(t0)),
                       (r1, math.radians(t1)))
     curve = sensitivity.sensitivity_curve(problem, lambdas)
-    _write_json(args.json, curve.to_dict())
+    raise_if_interrupted()
+    if args.json:
+        write_text(args.json, json_text(curve.to_dict()) + "\n")
     if args.plot:
-        from .plotting import plot_sensitivity, save_figure
-        _make_parent(Path(args.plot))
-        save_figure(plot_sensitivity(curve), args.plot)
+        from .plotting import plot_sensitivity
+        write_figure(plot_sensitivity(curve), args.plot)
     if args.json != "-":
         LOG.info(f"{int(curve.feasible.sum())} of {lambdas.size} costates feasible; "
               f"{len(curve.roots)} roots")
@@ -307,7 +297,9 @@ def _run_curve(args, sensitivity) -> int:
     terrain = load_terrain(args.terrain)
     r_f, t_f = _pair(args.goal, "--goal")
     curve = sensitivity.costate_curve(terrain, starts, (r_f, math.radians(t_f)))
-    _write_json(args.json, curve.to_dict())
+    raise_if_interrupted()
+    if args.json:
+        write_text(args.json, json_text(curve.to_dict()) + "\n")
     if args.json != "-":
         solved = curve.status.count("solved")
         LOG.info(f"{solved} of {len(starts)} starts on the curve"
@@ -315,87 +307,17 @@ def _run_curve(args, sensitivity) -> int:
     return 0
 
 
-def _write_json(target: str | None, data: dict) -> None:
-    """A sweep's JSON to stdout (``-``), to a file, or nowhere."""
-    text = json_text(data) + "\n"
-    if target == "-":
-        _write_stdout(text)
-    elif target:
-        _make_parent(Path(target))
-        _write_atomic(Path(target), text)
-
-
-def _write_stdout(text: str) -> None:
-    """``text`` to stdout, a failure (a full disk, a closed pipe) as one UsageError; what
-    could not be written is dropped, so that the interpreter's exit does not fail again."""
-    try:
-        sys.stdout.write(text)
-        sys.stdout.flush()
-    except OSError as exc:
-        null = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(null, sys.stdout.fileno())
-        os.close(null)
-        raise UsageError(f"cannot write to stdout: {exc.strerror}") from None
-
-
-def _check_output(path: Path) -> None:
-    """Before solving: the folder exists (made if needed) and is writable, and the path is
-    not a directory, so that nothing is half-done when the solve ends."""
-    _make_parent(path)
-    try:
-        target = path.resolve() if path.is_symlink() else path
-        if target.is_dir():
-            raise UsageError(f"cannot write {str(path)!r}: it is a directory")
-        if not (target.exists() and not target.is_file()) and \
-                not os.access(target.resolve().parent, os.W_OK):
-            raise UsageError(f"cannot write {str(path)!r}: its folder is not writable")
-    except OSError as exc:
-        raise UsageError(f"cannot write {str(path)!r}: {exc.strerror}") from None
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` without ever destroying what is there: a symlink is
-    followed and its target replaced; a character device or a FIFO is written through;
-    a regular file (or a new path) is replaced atomically, keeping an existing file's mode
-    (a new one gets the umask's). Any failure is one UsageError and leaves the path as it
-    was."""
-    try:
-        target = path.resolve() if path.is_symlink() else path
-        if target.exists() and not target.is_file():
-            if target.is_dir():
-                raise UsageError(f"cannot write {str(path)!r}: it is a directory")
-            with open(target, "w") as f:                   # a device or a FIFO
-                f.write(text)
-            return
-        mode = target.stat().st_mode & 0o7777 if target.exists() else _default_mode()
-        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name[:32]}.",
-                                   suffix=".tmp")
-    except OSError as exc:
-        raise UsageError(f"cannot write {str(path)!r}: {exc.strerror}") from None
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.chmod(tmp, mode)
-        os.replace(tmp, target)
-    except OSError as exc:
-        raise UsageError(f"cannot write {str(path)!r}: {exc.strerror}") from None
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def _default_mode() -> int:
-    """The mode a new file gets from the umask (0666 & ~umask)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
-
-
-def _make_parent(path: Path) -> None:
-    try:
-        path.resolve().parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"cannot create the folder of {str(path)!r}: {exc.strerror}") from None
+def run_compare(args) -> int:
+    """The compare command: the output folder checked first, then every case run and
+    written."""
+    from .compare import run_comparison
+    check_folder(args.out)
+    reports = run_comparison(quick=args.quick)
+    raise_if_interrupted()
+    write_comparison(reports, args.out, figures=not args.no_figures)
+    figures = 0 if args.no_figures else len(reports)
+    LOG.info(f"wrote {args.out}/compare.csv, compare.md and {figures} figures")
+    return 0
 
 
 def _interrupt(signum, frame) -> None:
@@ -433,18 +355,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         _log_to_stdout(getattr(args, "quiet", False))
-        if args.command == "plan" and args.plot and not args.plot.lower().endswith(".png"):
+        if args.command == "compare":
+            return run_compare(args)
+        if args.plot and not args.plot.lower().endswith(".png"):
             raise UsageError("--plot must name a .png file")
+        # Every output path is checked before any solving: nothing is left half-done.
+        for output in (args.json, args.plot, getattr(args, "csv", None)):
+            if output and output != "-":
+                check_output(output)
         if args.command == "sweep":
             return run_sweep(args)
-        if args.command == "compare":
-            from .compare import run_comparison
-            reports = run_comparison(args.out, quick=args.quick, figures=not args.no_figures)
-            LOG.info(f"wrote {args.out}/compare.csv, compare.md and {len(reports)} figures")
-            return 0
-        for output in (args.json, args.plot):
-            if output and output != "-":
-                _check_output(Path(output))
         result = run_plan(args)
     except KeyboardInterrupt:
         return _interrupted()

@@ -1,19 +1,19 @@
 """The research comparison: every scenario case with every planner, against the exact mesh
 geodesic. Used by ``planner compare`` and ``benchmarks/compare_paper.py``.
 
-Writes ``compare.csv``, ``compare.md`` (a Markdown table) and one figure per case in the
-paper's layout: (a) 3D view, (b) contour map with every planner's path, (c) theta(r) of
-the optimal-control paths, (d) their dH/du.
+Its tables are ``compare.csv`` and ``compare.md`` (Markdown); its figures, one per case
+(``planner.plotting.plot_comparison``), take the paper's layout: (a) 3D view, (b) contour
+map with every planner's path, (c) theta(r) of the optimal-control paths, (d) their dH/du.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import math
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -118,35 +118,33 @@ def all_cases(quick: bool = False) -> list[tuple[str, Case]]:
     return cases
 
 
-def run_comparison(out_dir: str | Path = "results", *, quick: bool = False,
-                   figures: bool = True, progress: bool | None = None) -> list[CaseReport]:
-    """Run every case, write ``compare.csv``, ``compare.md`` and the figures."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+def run_comparison(*, quick: bool = False, progress: bool | None = None) -> list[CaseReport]:
+    """Run every case (three with ``quick``), a tqdm bar on a terminal; the tables are
+    :func:`csv_text` and :func:`markdown_table`, and ``planner.output.write_comparison``
+    writes them with the figures."""
     cases = all_cases(quick)
     progress = sys.stderr.isatty() if progress is None else progress
     iterator = cases
     if progress:
         from tqdm import tqdm
         iterator = tqdm(cases, desc="cases", unit="case")
-    reports = []
-    for name, case in iterator:
-        report = run_case(name, case, quick=quick)
-        reports.append(report)
-        if figures:
-            from .plotting import plot_comparison, save_figure
-            save_figure(plot_comparison(report), out / f"{name}_{_slug(case)}.png")
-    rows = [row for r in reports for row in r.rows()]
-    with open(out / "compare.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
-    (out / "compare.md").write_text(markdown_table(reports))
-    return reports
+    return [run_case(name, case, quick=quick) for name, case in iterator]
 
 
-def _slug(case: Case) -> str:
-    return f"{case.start[0]:g}_{case.start[1]:g}_to_{case.goal[0]:g}_{case.goal[1]:g}"
+def figure_name(report: CaseReport) -> str:
+    """File name of a case's figure."""
+    c = report.case
+    return (f"{report.scenario}_{c.start[0]:g}_{c.start[1]:g}_to_"
+            f"{c.goal[0]:g}_{c.goal[1]:g}.png")
+
+
+def csv_text(reports: list[CaseReport]) -> str:
+    """Every row of every report as CSV, columns :data:`COLUMNS`."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(row for r in reports for row in r.rows())
+    return buffer.getvalue()
 
 
 def markdown_table(reports: list[CaseReport]) -> str:

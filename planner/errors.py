@@ -36,6 +36,11 @@ class SolverFailure(PlannerError):
     """A numerical solver failed in a way that leaves no result to report."""
 
 
+class OutputError(PlannerError):
+    """An output path that cannot be written (a directory, an unwritable folder, a full
+    disk)."""
+
+
 class Interrupted(PlannerError):
     """The user interrupted the run (INTERRUPTED was set)."""
 

@@ -59,9 +59,11 @@ def _surface(terrain: Terrain):
 
 def _result(terrain: Terrain, method: str, mode: str, curve: WorldCurve, failure: str,
             message: str, length: float, iterations: int, elapsed: float, info: dict,
-            grid_length: float | None = None) -> PlanResult:
+            grid_length: float | None = None, timed_out: bool = False) -> PlanResult:
     """The certified result (:func:`planner.certify.certify`) of a geodesic solver's path;
-    ``failure`` is '' when the solver met its own tolerances, else why not."""
+    ``failure`` is '' when the solver met its own tolerances, else why not. A solver
+    stopped by its time limit (``timed_out``) is not checked: no time is spent past the
+    limit on a verdict already known."""
     x, y = curve.x, curve.y
     z = terrain(x, y)
     seg = np.sqrt(np.diff(x) ** 2 + np.diff(y) ** 2 + np.diff(z) ** 2)
@@ -70,7 +72,8 @@ def _result(terrain: Terrain, method: str, mode: str, curve: WorldCurve, failure
     heading = np.arctan2(curve.dy, curve.dx)
     path = PlanPath(s, nan, x, y, z, nan, heading, nan)
     cert = certify(terrain, curve, length if math.isfinite(length) else math.inf,
-                   first_order=failure, grid_length=grid_length, s_label="arc length")
+                   first_order=failure, grid_length=grid_length, s_label="arc length",
+                   solver_failure=failure if timed_out else "")
     if cert.ok:
         cert.message = f"converged: {message}, " + cert.message.removeprefix("converged: ")
     elif not failure and not math.isfinite(length):
@@ -186,9 +189,13 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     polyline = _polyline_guess(terrain, guess, start, goal, edges, o)
     first = _GeodesicSolution.solve(terrain, o, edges, polyline, origin, distance, goal,
                                     energy=True, deadline=deadline)
-    sol = _GeodesicSolution.solve(terrain, o, edges, first.on(edges) if first.success
-                                  else polyline, origin, distance, goal, deadline=deadline)
-    iterations, refinements = first.iterations + sol.iterations, 0
+    if time.perf_counter() > deadline:          # no solve starts past the deadline
+        sol, iterations = first, first.iterations
+    else:
+        sol = _GeodesicSolution.solve(terrain, o, edges, first.on(edges) if first.success
+                                      else polyline, origin, distance, goal, deadline=deadline)
+        iterations = first.iterations + sol.iterations
+    refinements = 0
     while sol.success and sol.quad_err > o.quadrature_tol and refinements < o.max_refinements \
             and time.perf_counter() <= deadline:
         threshold = o.quadrature_tol * sol.dense.sum() / math.sqrt(len(sol.dense))
@@ -202,13 +209,14 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     ok = bool(sol.success and sol.quad_err <= o.quadrature_tol)
     message = (f"IPOPT {sol.status}, length check {sol.quad_err:.1e} after "
                f"{refinements} refinements")
-    if not ok and time.perf_counter() > deadline:
+    timed_out = not ok and time.perf_counter() > deadline
+    if timed_out:
         message = f"time limit reached: {message}"
     return _result(terrain, "geodesic", "direct", sol.curve(), "" if ok else message,
                    message, float(sol.dense.sum()), iterations, time.perf_counter() - t0,
                    {"intervals": len(sol.edges) - 1, "degree": o.degree, "scheme": o.scheme,
                     "nlp_length": sol.L * distance, "quadrature_rel_error": sol.quad_err,
-                    "refinements": refinements}, grid_length)
+                    "refinements": refinements}, grid_length, timed_out)
 
 
 def _polyline_guess(terrain: Terrain, guess, start: Point, goal: Point, edges: np.ndarray,
@@ -341,10 +349,12 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
     history = []
     best = (math.inf, unknown, None)
     ok, message, stalls = False, f"no convergence in {max_iter} Newton iterations", 0
+    timed_out = False
     for _ in range(max_iter):
         raise_if_interrupted()
         if time.perf_counter() > deadline:
             message = "time limit reached before the geodesic shooting converged"
+            timed_out = True
             break
         try:
             r, Jm, path = (np.asarray(v) for v in residual(*unknown, start, goal))
@@ -378,7 +388,8 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
     curve = WorldCurve(t, states[0], states[1], unknown[1] * states[2], unknown[1] * states[3])
     result = _result(terrain, "geodesic", "indirect", curve, "" if ok else message, message,
                      float(unknown[1]) if ok else math.nan, len(history),
-                     time.perf_counter() - t0, {"heading0": float(unknown[0])}, grid_length)
+                     time.perf_counter() - t0, {"heading0": float(unknown[0])}, grid_length,
+                     timed_out)
     result.history = history
     result.terminal_miss = miss
     return result

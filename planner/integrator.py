@@ -12,13 +12,14 @@ import contextlib
 import math
 import os
 import sys
+import time
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from .compiled import CompileError, compiled
-from .errors import OptionError
+from .errors import INTERRUPTED, OptionError
 from .problem import BAND_EDGE, CLOSED_FORM, Formulation, Problem, batch
 from .terrain import mapped
 
@@ -144,13 +145,16 @@ class _NewtonResidual(ca.Callback):
     equations at ``sensitivity_tol``, exactly as the safeguarded Newton gets them. par =
     (s_first, q_first, s_last, target, chart parameters (2), branch); only lambda0 and the
     miss are differentiable. Every evaluation is recorded (the Newton history) and counted
-    as one integration; an initial costate outside the band is NaN without integrating."""
+    as one integration; an initial costate outside the band is NaN without integrating,
+    and so is every evaluation past ``deadline`` (``time.perf_counter()``) or after Ctrl-C,
+    which ends the rootfinder within the integration under way."""
 
     def __init__(self, integ: ExtremalIntegrator, steps: int, max_step: float) -> None:
         ca.Callback.__init__(self)
         self.integ, self.steps, self.max_step = integ, steps, max_step
         self.columns = integ.function(False, steps, max_step).size2_out(0)
         self.records: list[tuple[float, float]] = []
+        self.deadline = math.inf
         self.construct("newton_residual", {"is_diff_in": [True, False],
                                            "is_diff_out": [True, False]})
 
@@ -173,7 +177,9 @@ class _NewtonResidual(ca.Callback):
         return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity.dense(4, self.columns)
 
     def start(self, arg, sensitivity: bool) -> tuple[list[float], list[float]] | None:
-        """(x0, p) of the integrator, or None outside the band."""
+        """(x0, p) of the integrator, or None outside the band or past the deadline."""
+        if time.perf_counter() > self.deadline or INTERRUPTED.is_set():
+            return None
         lam0 = float(arg[0])
         s0, q0, s1, _, c0, c1, branch = (float(v) for v in np.asarray(arg[1]).ravel())
         A0 = float(self.integ.formulation.metric(s0, q0, [c0, c1])[0])
@@ -279,6 +285,8 @@ class ExtremalIntegrator:
         self.options = options
         self._cache: dict[tuple[bool, int], ca.Function] = {}
         self.integrations = 0.0
+        #: Seconds the last value-function check took (see value_gradient_check).
+        self.value_check_s = 0.0
         self.jit_active = False
         self.jit_cached = False
         self.jit_error = ""
@@ -481,16 +489,19 @@ class ExtremalIntegrator:
                            lambda: _NewtonResidual(self, steps, max_step))
 
     def solve_root(self, problem: Problem, lam0: float, target: float, *, tol: float,
-                   max_iter: int, branch: float = CLOSED_FORM
+                   max_iter: int, branch: float = CLOSED_FORM, deadline: float = math.inf
                    ) -> tuple[Trajectory, list[tuple[float, float]], bool]:
         """Newton by ``casadi.rootfinder`` from ``lam0`` toward q(s_last) = ``target``: the
         trajectory at its last iterate, every evaluation's (lambda0, miss), and whether it
         met ``tol``. An iteration costs a plain integration and a sensitivity pass, as one
-        of :meth:`run` with sensitivities; the path at the root is its auxiliary output."""
+        of :meth:`run` with sensitivities; the path at the root is its auxiliary output.
+        Past ``deadline`` (``time.perf_counter()``) no integration starts: the rootfinder
+        fails."""
         (s0, q0), (s1, _) = problem.forward
         solver = self.newton(problem, tol, max_iter)
         residual = self.newton_residual(problem)
         residual.records.clear()
+        residual.deadline = deadline
         par = [s0, q0, s1, target, *problem.chart.params, branch]
         try:
             root, states = solver(lam0, par)
@@ -616,12 +627,31 @@ def winding_offset(problem: Problem, turn: float) -> float:
 
 
 def value_gradient_check(problem: Problem, integ: ExtremalIntegrator, path, turn: float,
-                         tol: float, branch: float = CLOSED_FORM) -> float:
+                         tol: float, branch: float = CLOSED_FORM,
+                         deadline: float = math.inf) -> float | None:
     """The largest difference between the derivatives of the optimal length with respect
     to the start and the goal (by the implicit function theorem, :func:`solution_function`)
     and what the costate and the Hamiltonian at the two ends of ``path`` say they are:
     d L*/d(s, q) = (H, -lambda) at the last point in increasing s, (-H, lambda) at the
-    first. Relative to max(1, |H|, |lambda|) at the ends."""
+    first. Relative to max(1, |H|, |lambda|) at the ends.
+
+    None when the rootfinder's integrations fail, or when the check would not end before
+    ``deadline`` (``time.perf_counter()``): it cannot be stopped once started, so it starts
+    only when the time left covers its last duration on this integrator (the first, which
+    also builds its Jacobian, is not bounded)."""
+    if time.perf_counter() + integ.value_check_s > deadline:
+        return None
+    began = time.perf_counter()
+    try:
+        return _value_gradient_error(problem, integ, path, turn, tol, branch)
+    except RuntimeError:
+        return None
+    finally:
+        integ.value_check_s = time.perf_counter() - began
+
+
+def _value_gradient_error(problem: Problem, integ: ExtremalIntegrator, path, turn: float,
+                          tol: float, branch: float) -> float:
     first_last = [0, -1] if not problem.reversed else [-1, 0]
     ends = np.array([[path.s[k], path.state[k]] for k in first_last])      # first, last
     start, goal = (ends[1], ends[0]) if problem.reversed else (ends[0], ends[1])

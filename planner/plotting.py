@@ -3,10 +3,6 @@ path, start and goal, (c) the state q(s) (theta(r) for polar), (d) dH/du along t
 
 from __future__ import annotations
 
-import os
-import tempfile
-from pathlib import Path
-
 import matplotlib.pyplot as plt
 import numpy as np
 
@@ -63,20 +59,6 @@ def plot_result(result: PlanResult, terrain: Terrain, title: str = "") -> plt.Fi
                  f"length {result.length:.6f}")
     fig.tight_layout()
     return fig
-
-
-def save_figure(fig: plt.Figure, path: str | Path) -> None:
-    """Write atomically: a temporary file in the same folder, then a rename."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(suffix=path.suffix or ".png", dir=path.parent or ".")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-    finally:
-        plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 OPTIMAL = ("shooting-fast", "shooting-paper", "collocation", "global")

@@ -122,7 +122,7 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
         integrations += warm.integrations
         found.append((f"{label} -> collocation -> shooting", warm))
     return _best(problem, found, informed.length, iterations, integrations,
-                 time.perf_counter() - t0, binding, time.perf_counter() > deadline)
+                 time.perf_counter() - t0, binding, deadline)
 
 
 def _same_path(problem: Problem, coarse: PlanPath, certified: PlanPath) -> bool:
@@ -136,9 +136,10 @@ def _same_path(problem: Problem, coarse: PlanPath, certified: PlanPath) -> bool:
 
 def _best(problem: Problem, found, grid_length: float | None, iterations: int,
           integrations: int, elapsed: float, binding: list[str],
-          out_of_time: bool) -> PlanResult:
+          deadline: float) -> PlanResult:
     """The shortest converged result of the searches, with every distinct converged
-    extremal; its value-function check unless the time limit has passed."""
+    extremal; its value-function check when it ends before ``deadline``."""
+    out_of_time = time.perf_counter() > deadline
     limit = {"time_limit_reached": True} if out_of_time else {}
     extremals: list[Extremal] = []
     candidates = []
@@ -166,7 +167,7 @@ def _best(problem: Problem, found, grid_length: float | None, iterations: int,
         return out
     best = min(candidates, key=lambda r: r.length)
     if not out_of_time:
-        best = with_value_gradient(problem, best)
+        best = with_value_gradient(problem, best, deadline)
     best.info.update(limit)
     best.mode = "global"
     best.extremals = sorted(extremals, key=lambda e: e.length)

@@ -237,7 +237,8 @@ class _Solve:
         if time.perf_counter() > self.deadline:
             raise _TimeLimit
         traj, iterates, ok = self.integrator.solve_root(
-            self.problem, lam0, target, tol=tol, max_iter=max_iter, branch=branch)
+            self.problem, lam0, target, tol=tol, max_iter=max_iter, branch=branch,
+            deadline=self.deadline)
         self.iterations += len(iterates)
         self.info["rootfinder_iterations"] = self.info.get("rootfinder_iterations", 0) + \
             len(iterates)
@@ -871,21 +872,11 @@ def _assemble(job: _Solve, integrations: float, elapsed: float) -> PlanResult:
         if cand.branch != CLOSED_FORM:
             result.info["max_abs_quadratic_residual"] = float(np.max(np.abs(
                 chosen.path.extra["quadratic_residual"])))
-        # The check (about 10 integrations) is made only before the deadline.
         if cert.ok and job.value_gradient:
-            result.info["value_gradient_check"] = None if time.perf_counter() > job.deadline \
-                else _checked_value_gradient(job, chosen.path, cand.turn, cand.branch)
+            result.info["value_gradient_check"] = value_gradient_check(
+                job.problem, job.integrator, chosen.path, cand.turn, job.miss_tol,
+                cand.branch, deadline=job.deadline)
     return result
-
-
-def _checked_value_gradient(job: _Solve, path, turn: float, branch: float) -> float | None:
-    """:func:`value_gradient_check` of the returned path, None if the rootfinder's
-    integrations fail there."""
-    try:
-        return value_gradient_check(job.problem, job.integrator, path, turn, job.miss_tol,
-                                    branch)
-    except RuntimeError:
-        return None
 
 
 def _candidate(problem: Problem, found: _Found, mode: str) -> ChartCandidate:

@@ -5,6 +5,7 @@ start and goal pairs to a CSV of results. The sensitivity analyses are
 from __future__ import annotations
 
 import csv
+import io
 import math
 import sys
 from collections.abc import Callable
@@ -87,15 +88,29 @@ def run_tasks(tasks: list[Task], *, workers: int = 1, scheduler: str | None = No
             raise OptionError("--scheduler needs dask: pip install 'planner[dask]'") from None
         client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
         futures = client.map(solve, tasks, pure=False)
-        return client.gather(futures)
+        try:
+            return client.gather(futures)
+        except BaseException:                 # Ctrl-C: the cluster stops these tasks too
+            client.cancel(futures)
+            raise
     if workers < 1:
         raise OptionError(f"workers must be >= 1, got {workers}")
     workers = min(workers, max(len(tasks), 1))         # never more processes than tasks
     if workers == 1:
         return [solve(t) for t in _bar(tasks, progress)]
-    from concurrent.futures import ProcessPoolExecutor
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(_bar(pool.map(solve, tasks, chunksize=1), progress, len(tasks)))
+    from multiprocessing import Pool
+    pool = Pool(workers)
+    try:
+        rows = list(_bar(pool.imap(solve, tasks, chunksize=1), progress, len(tasks)))
+    except BaseException:
+        # Ctrl-C (or any failure) stops the workers now, mid-task, instead of waiting for
+        # every task under way to finish.
+        pool.terminate()
+        raise
+    finally:
+        pool.close()
+        pool.join()
+    return rows
 
 
 def _bar(iterable, progress: bool, total: int | None = None):
@@ -132,8 +147,11 @@ def read_pairs(path: str | Path, terrain: str, method: str = "shooting",
         raise OptionError(f"{path}: cannot read the pairs ({exc})") from None
 
 
-def write_rows(path: str | Path, rows: list[dict]) -> None:
-    with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=OUT_COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
+def rows_csv(rows: list[dict]) -> str:
+    """The rows of :func:`run_tasks` as CSV, columns :data:`OUT_COLUMNS`."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=OUT_COLUMNS, extrasaction="ignore",
+                            lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buffer.getvalue()

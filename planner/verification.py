@@ -4,7 +4,6 @@ value-function check of a collocation's multiplier costates."""
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
@@ -44,15 +43,12 @@ def with_value_gradient(problem: Problem, result: PlanResult,
     implicit function theorem through the shooting's rootfinder started from the result's
     own first costate, against the result's costate and Hamiltonian at its two ends
     (docs/method.md). None when it did not converge, the rootfinder's integrations fail,
-    or ``time.perf_counter()`` is past ``deadline`` (the check costs about 10
-    integrations)."""
+    or it would not end before ``deadline`` (``time.perf_counter()``)."""
     check = None
-    if result.converged and result.path is not None and time.perf_counter() <= deadline:
-        try:
-            check = value_gradient_check(problem, integrator_for(problem.formulation),
-                                         result.path, result.info["turn"], 1e-10)
-        except RuntimeError:
-            check = None
+    if result.converged and result.path is not None:
+        check = value_gradient_check(problem, integrator_for(problem.formulation),
+                                     result.path, result.info["turn"], 1e-10,
+                                     deadline=deadline)
     result.info["value_gradient_check"] = check
     return result
 

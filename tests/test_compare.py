@@ -6,10 +6,12 @@ import math
 import pytest
 
 from planner.compare import COLUMNS, run_comparison
+from planner.output import write_comparison
 
 
 def test_quick_comparison_writes_table_csv_and_figures(tmp_path):
-    reports = run_comparison(tmp_path, quick=True, figures=True, progress=False)
+    reports = run_comparison(quick=True, progress=False)
+    write_comparison(reports, tmp_path)
     assert len(reports) == 3
     rows = list(csv.DictReader(open(tmp_path / "compare.csv")))
     assert rows and set(rows[0]) == set(COLUMNS)

@@ -100,27 +100,46 @@ def test_a_terrain_planned_on_is_freed_with_its_solvers():
     assert alive() is None and all(p() is None for p in probes)
 
 
-def test_ctrl_c_during_ipopt_stops_at_once_and_writes_nothing(tmp_path):
-    # Jacksboro collocation runs 3-7 s; SIGINT 2.5 s in lands in IPOPT (or an
-    # integration). It used to be absorbed as a solver error: the run went on and wrote
-    # its JSON.
+def _interrupted_after(args: list[str], seconds: float, cwd, within: float) -> str:
+    """Run ``planner ARGS``, send SIGINT to it alone (as ``kill -INT``) after ``seconds``,
+    check that it stops within ``within`` seconds with exit status 130 and the one line,
+    and return its standard output."""
     import signal
     import time
-    out = tmp_path / "out.json"
-    run = subprocess.Popen([sys.executable, "-m", "planner", "plan", "--terrain", "jacksboro",
-                            "--start-xy", "3000,3000", "--goal-xy", "26000,28000",
-                            "--method", "collocation", "--json", str(out)],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                           cwd=tmp_path)
-    time.sleep(2.5)
+    run = subprocess.Popen([sys.executable, "-m", "planner", *args], stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True, cwd=cwd, start_new_session=True)
+    time.sleep(seconds)
     assert run.poll() is None, "finished before the signal: the test needs a longer run"
     sent = time.perf_counter()
     run.send_signal(signal.SIGINT)
     stdout, stderr = run.communicate(timeout=60)
-    assert time.perf_counter() - sent < 1.5
+    assert time.perf_counter() - sent < within
     assert run.returncode == 130, stderr[-2000:]
     assert stderr.strip().splitlines()[-1] == "planner: interrupted"
+    return stdout
+
+
+def test_ctrl_c_during_ipopt_stops_at_once_and_writes_nothing(tmp_path):
+    # Jacksboro collocation runs 3-7 s; SIGINT 2.5 s in lands in IPOPT (or an
+    # integration). It used to be absorbed as a solver error: the run went on and wrote
+    # its JSON.
+    out = tmp_path / "out.json"
+    stdout = _interrupted_after(["plan", "--terrain", "jacksboro", "--start-xy", "3000,3000",
+                                 "--goal-xy", "26000,28000", "--method", "collocation",
+                                 "--json", str(out)], 2.5, tmp_path, within=1.5)
     assert not out.exists() and stdout == ""
+
+
+def test_ctrl_c_stops_a_sweep_on_workers_at_once(tmp_path):
+    # Pairs around the horseshoe:bspline ring take 10-30 s each. SIGINT to the parent
+    # alone used to wait for the tasks under way (21 s); the workers now stop with it.
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text("start_r,start_theta_deg,goal_r,goal_theta_deg\n"
+                     "1,0,33,180\n1,0,30,170\n1,0,28,160\n")
+    out = tmp_path / "rows.csv"
+    _interrupted_after(["sweep", "--terrain", "horseshoe:bspline", "--pairs", str(pairs),
+                        "--csv", str(out), "--workers", "2"], 4.0, tmp_path, within=3.0)
+    assert not out.exists()
 
 
 def test_a_tolerance_below_the_integration_is_refused():

@@ -263,6 +263,32 @@ def test_a_bad_output_path_is_one_line_before_solving(tmp_path, make_target):
     assert not list(tmp_path.glob("*.tmp")) and not list(tmp_path.glob(".*.tmp"))
 
 
+def test_sweep_and_compare_outputs_are_checked_before_solving(tmp_path):
+    # sweep --csv DIR failed after all the solving, compare --out FILE was a traceback.
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text("start_r,start_theta_deg,goal_r,goal_theta_deg\n1,0,21.5,45\n")
+    taken = tmp_path / "taken"
+    taken.write_text("keep me")
+    runs = {
+        "sweep --csv DIR": ["sweep", "--terrain", "paraboloid", "--pairs", str(pairs),
+                            "--csv", str(tmp_path)],
+        "sweep --plot DIR": ["sweep", "--terrain", "paraboloid", "--start", "1,0",
+                             "--goal", "21.5,45", "--lambda", "-1:1:3", "--plot",
+                             str(tmp_path / "d.png")],
+        "compare --out FILE": ["compare", "--quick", "--out", str(taken)],
+    }
+    (tmp_path / "d.png").mkdir()
+    for what, args in runs.items():
+        began = time.perf_counter()
+        run = subprocess.run([sys.executable, "-m", "planner", *args], capture_output=True,
+                             text=True, timeout=120)
+        assert run.returncode == 2 and run.stderr.count("\n") == 1, (what, run.stderr)
+        assert run.stderr.startswith("planner: error: cannot write"), (what, run.stderr)
+        assert time.perf_counter() - began < 15, what          # refused before solving
+    assert taken.read_text() == "keep me"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.png", "pairs.csv", "taken"]
+
+
 def test_a_full_stdout_is_one_line():
     with open("/dev/full", "w") as full:
         run = _plan_cli("--json", "-", stdout=full)

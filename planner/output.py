@@ -1,0 +1,146 @@
+"""Output files that never destroy what is at their path, for every command and figure.
+
+A path is checked before any solving (:func:`check_output`, :func:`check_folder`), so
+that a bad one is one error line with nothing half-done. Then :func:`write_text` and
+:func:`write_figure` write it: a symlink is followed and its target replaced; a character
+device or a FIFO is written through; a regular file (or a new path) is replaced
+atomically, an existing file keeping its mode and a new one getting the umask's. Every
+failure is one :class:`planner.errors.OutputError` and leaves the path as it was.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+
+from .compare import CaseReport, csv_text, figure_name, markdown_table
+from .errors import OutputError
+from .plotting import plot_comparison
+
+#: Resolution of every figure written, in dots per inch.
+FIGURE_DPI = 110
+
+
+def _make_parent(path: Path) -> None:
+    try:
+        path.resolve().parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create the folder of {str(path)!r}: {exc.strerror}") \
+            from None
+
+
+def check_output(path: str | Path) -> None:
+    """Before solving: the folder of ``path`` exists (made if needed) and is writable, and
+    ``path`` is not a directory."""
+    path = Path(path)
+    _make_parent(path)
+    try:
+        target = path.resolve() if path.is_symlink() else path
+        if target.is_dir():
+            raise OutputError(f"cannot write {str(path)!r}: it is a directory")
+        if not (target.exists() and not target.is_file()) and \
+                not os.access(target.resolve().parent, os.W_OK):
+            raise OutputError(f"cannot write {str(path)!r}: its folder is not writable")
+        if len(target.name.encode()) > os.pathconf(target.resolve().parent, "PC_NAME_MAX"):
+            raise OutputError(f"cannot write {str(path)!r}: File name too long")
+    except OSError as exc:
+        raise OutputError(f"cannot write {str(path)!r}: {exc.strerror}") from None
+
+
+def check_folder(path: str | Path) -> None:
+    """Before solving: ``path`` is a writable directory, or a new one that can be made."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"cannot write into {str(path)!r}: it is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create the folder {str(path)!r}: {exc.strerror}") from None
+    if not os.access(path, os.W_OK):
+        raise OutputError(f"cannot write into {str(path)!r}: it is not writable")
+
+
+def write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` by the rules in the module's docstring."""
+    path = Path(path)
+    _make_parent(path)
+    try:
+        target = path.resolve() if path.is_symlink() else path
+        if target.exists() and not target.is_file():
+            if target.is_dir():
+                raise OutputError(f"cannot write {str(path)!r}: it is a directory")
+            with open(target, "wb") as f:                  # a device or a FIFO
+                f.write(data)
+            return
+        mode = target.stat().st_mode & 0o7777 if target.exists() else _default_mode()
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name[:32]}.",
+                                   suffix=".tmp")
+    except OSError as exc:
+        raise OutputError(f"cannot write {str(path)!r}: {exc.strerror}") from None
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.chmod(tmp, mode)
+        os.replace(tmp, target)
+    except OSError as exc:
+        raise OutputError(f"cannot write {str(path)!r}: {exc.strerror}") from None
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path``; ``-`` is standard output."""
+    if str(path) == "-":
+        write_stdout(text)
+    else:
+        write_bytes(path, text.encode())
+
+
+def write_figure(fig: plt.Figure, path: str | Path) -> None:
+    """Render ``fig`` as PNG, close it, and write it to ``path``."""
+    buffer = io.BytesIO()
+    try:
+        fig.savefig(buffer, format="png", dpi=FIGURE_DPI)
+    finally:
+        plt.close(fig)
+    write_bytes(path, buffer.getvalue())
+
+
+def write_stdout(text: str) -> None:
+    """``text`` to standard output. A failure (a full disk, a closed pipe) is one
+    OutputError; what could not be written is dropped, so that the interpreter's exit
+    does not fail again."""
+    try:
+        sys.stdout.write(text)
+        sys.stdout.flush()
+    except OSError as exc:
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, sys.stdout.fileno())
+        os.close(null)
+        raise OutputError(f"cannot write to stdout: {exc.strerror}") from None
+
+
+def _default_mode() -> int:
+    """The mode a new file gets from the umask (0666 & ~umask)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+def write_comparison(reports: list[CaseReport], out_dir: str | Path,
+                     figures: bool = True) -> None:
+    """``compare.csv``, ``compare.md`` and (with ``figures``) one figure per case into
+    ``out_dir``."""
+    out = Path(out_dir)
+    check_folder(out)
+    if figures:
+        for report in reports:
+            write_figure(plot_comparison(report), out / figure_name(report))
+    write_text(out / "compare.csv", csv_text(reports))
+    write_text(out / "compare.md", markdown_table(reports))
