@@ -43,11 +43,16 @@ def check_output(path: str | Path) -> None:
         target = path.resolve() if path.is_symlink() else path
         if target.is_dir():
             raise OutputError(f"cannot write {str(path)!r}: it is a directory")
-        if not (target.exists() and not target.is_file()) and \
-                not os.access(target.resolve().parent, os.W_OK):
-            raise OutputError(f"cannot write {str(path)!r}: its folder is not writable")
-        if len(target.name.encode()) > os.pathconf(target.resolve().parent, "PC_NAME_MAX"):
+        if target.exists() and not target.is_file():
+            return                                          # a device or a FIFO
+        folder = target.resolve().parent
+        if len(target.name.encode()) > os.pathconf(folder, "PC_NAME_MAX"):
             raise OutputError(f"cannot write {str(path)!r}: File name too long")
+        # A file made and removed: permissions (which root's os.access ignores), read-only
+        # and virtual file systems alike.
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".planner-probe.")
+        os.close(fd)
+        os.unlink(probe)
     except OSError as exc:
         raise OutputError(f"cannot write {str(path)!r}: {exc.strerror}") from None
 

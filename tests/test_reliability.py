@@ -263,6 +263,16 @@ def test_a_bad_output_path_is_one_line_before_solving(tmp_path, make_target):
     assert not list(tmp_path.glob("*.tmp")) and not list(tmp_path.glob(".*.tmp"))
 
 
+def test_every_output_is_checked_before_any_is_written(tmp_path):
+    # --json ok.json --plot UNWRITABLE wrote ok.json, then failed. /proc takes no files,
+    # for root too (whose os.access says every folder is writable).
+    ok = tmp_path / "ok.json"
+    run = _plan_cli("--json", str(ok), "--plot", "/proc/planner-test.png")
+    assert run.returncode == 2 and run.stderr.count("\n") == 1, run.stderr
+    assert run.stderr.startswith("planner: error: cannot write '/proc/planner-test.png'")
+    assert not ok.exists() and list(tmp_path.iterdir()) == []
+
+
 def test_sweep_and_compare_outputs_are_checked_before_solving(tmp_path):
     # sweep --csv DIR failed after all the solving, compare --out FILE was a traceback.
     pairs = tmp_path / "pairs.csv"
