@@ -90,7 +90,7 @@ def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None
             raise OptionError("the geodesic formulation takes world points start and goal")
         result = plan_geodesic(terrain, start, goal, options=geodesic,
                                time_limit=time_limit)
-        return _limited(result, time_limit)
+        return _described(result, terrain, time_limit)
     if pole is None:
         pole = auto_pole(start, goal) if world and formulation == "polar" else (0.0, 0.0)
     chart = make_chart(formulation, pole)
@@ -108,10 +108,12 @@ def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None
     else:
         result = shoot(problem, mode=mode, integrator=integrator, fast=fast, paper=paper,
                        time_limit=time_limit)
-    return _limited(result, time_limit)
+    return _described(result, terrain, time_limit)
 
 
-def _limited(result: PlanResult, time_limit: float | None) -> PlanResult:
+def _described(result: PlanResult, terrain: Terrain, time_limit: float | None) -> PlanResult:
+    """``result`` with the terrain's name, CRS and units and the time limit it had."""
+    result.info["terrain"] = terrain.frame()
     if time_limit is not None:
         result.info["time_limit_s"] = time_limit
     return result

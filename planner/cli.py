@@ -204,6 +204,7 @@ def run_plan(args) -> PlanResult:
         result, direct, comparison = cross_check(problem, collocation=colloc,
                                                  integrator=integrator, time_limit=limit)
         result.info["time_limit_s"] = direct.info["time_limit_s"] = limit
+        result.info["terrain"] = direct.info["terrain"] = terrain.frame()
         text = json_text({"shooting": result.to_dict(), "collocation": direct.to_dict(),
                           "comparison": comparison})
         result.converged = result.converged and direct.converged

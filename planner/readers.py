@@ -1,4 +1,5 @@
-"""Elevation grids from files: ``.npz`` (arrays x, y, z[, mobility]) and ESRI ASCII ``.asc``.
+"""Elevation grids from files: ``.npz`` (arrays x, y, z[, mobility]), ESRI ASCII ``.asc``
+and GeoTIFF ``.tif``.
 
 Every problem with a file is reported as a TerrainError with one line saying what is wrong.
 """
@@ -14,7 +15,19 @@ from scipy.interpolate import griddata
 
 from .errors import OptionError, TerrainError
 from .scenarios import SCENARIOS, scenario_terrain
-from .terrain import UNBOUNDED, Grid, Terrain, bspline_terrain, fit_bspline, from_function
+from .terrain import (
+    MAX_PROJECTION_DISTORTION,
+    UNBOUNDED,
+    Grid,
+    Terrain,
+    equirectangular,
+    from_function,
+    grid_terrain,
+    projected_crs,
+)
+
+#: Whether rasterio (GDAL) reads .tif and .asc; without it .asc has its own reader.
+_HAVE_RASTERIO = importlib.util.find_spec("rasterio") is not None
 
 #: How NODATA cells may be filled: scipy.interpolate's nearest-neighbour or linear
 #: (Delaunay) interpolation of the valid cells, nearest beyond their convex hull.
@@ -22,7 +35,10 @@ FILLS = ("nearest", "linear")
 
 
 def read_grid(path: str | Path, *, fill: str | None = None) -> Grid:
-    """Read a ``.npz``, ``.asc`` or GeoTIFF (``.tif``, with rasterio) elevation grid.
+    """Read a ``.npz``, ``.asc`` or GeoTIFF (``.tif``) elevation grid. GeoTIFF and ESRI
+    ASCII go through rasterio when it is installed (any cell width and height, and the CRS,
+    from the file or a ``.prj`` beside it; a geographic CRS is projected to metres, stated
+    in ``Grid.crs``); without it ``.asc`` has a reader of its own (square cells).
 
     NODATA cells (the file's NODATA value, or NaN) are a TerrainError that counts them and
     gives their bounding box, unless ``fill`` ("nearest" or "linear", :data:`FILLS`) fills
@@ -33,18 +49,19 @@ def read_grid(path: str | Path, *, fill: str | None = None) -> Grid:
     if not path.is_file():
         raise TerrainError(f"terrain file {str(path)!r} does not exist")
     suffix = path.suffix.lower()
+    crs = units = mobility = None
     if suffix == ".npz":
         x, y, z, mobility = _read_npz(path)
-    elif suffix == ".asc":
+    elif suffix == ".asc" and not _HAVE_RASTERIO:
         x, y, z = _read_asc(path)
-        mobility = None
-    elif suffix in (".tif", ".tiff"):
-        x, y, z = _read_geotiff(path)
-        mobility = None
+    elif suffix in (".asc", ".tif", ".tiff"):
+        if suffix == ".asc":
+            _check_asc(path)
+        x, y, z, crs, units = _read_raster(path)
     else:
         raise TerrainError(f"unknown terrain file type {suffix!r}: expected .npz, .asc or "
                            f".tif")
-    return Grid(x, y, _filled(x, y, z, fill, path.name), mobility)
+    return Grid(x, y, _filled(x, y, z, fill, path.name), mobility, crs=crs, units=units)
 
 
 def _filled(x: np.ndarray, y: np.ndarray, z: np.ndarray, fill: str | None,
@@ -96,12 +113,15 @@ def _read_npz(path: Path) -> tuple[np.ndarray, ...]:
 
 
 _ASC_KEYS = ("ncols", "nrows", "xllcorner", "xllcenter", "yllcorner", "yllcenter",
-             "cellsize", "nodata_value")
+             "cellsize", "dx", "dy", "nodata_value")
+_BOM = b"\xef\xbb\xbf"
 
 
-def _read_asc(path: Path) -> Grid:
-    """ESRI ASCII grid: a header of ncols, nrows, xll{corner|center}, yll{corner|center},
-    cellsize and optional NODATA_value, then nrows rows from north to south."""
+def _asc_header(path: Path) -> tuple[list[str], dict[str, float], int]:
+    """The lines of an ESRI ASCII grid (a UTF-8 BOM dropped), its header (ncols, nrows,
+    xll{corner|center}, yll{corner|center}, cellsize or dx and dy, optional NODATA_value;
+    keys in lower case) and the index of the first line of values. An unknown key or a bad
+    value is a TerrainError naming it (GDAL would take the line as the first row)."""
     try:
         lines = path.read_text(encoding="utf-8-sig").splitlines()
     except (OSError, UnicodeDecodeError) as exc:
@@ -121,6 +141,38 @@ def _read_asc(path: Path) -> Grid:
             k += 1
         else:
             break
+    return lines, header, k
+
+
+def _check_asc(path: Path) -> None:
+    """What GDAL would not say by name: an unknown header key, a bad value, a missing
+    size, too few or too many values."""
+    lines, header, k = _asc_header(path)
+    for key in ("ncols", "nrows"):
+        if key not in header:
+            raise TerrainError(f"{path.name}: .asc header lacks {key}")
+    ncols, nrows = header["ncols"], header["nrows"]
+    if ncols != int(ncols) or nrows != int(nrows) or ncols < 1 or nrows < 1:
+        raise TerrainError(f"{path.name}: ncols, nrows must be positive integers")
+    if "cellsize" not in header and not {"dx", "dy"} <= set(header):
+        raise TerrainError(f"{path.name}: .asc header lacks cellsize (or dx and dy)")
+    for axis in "xy":
+        if not {f"{axis}llcorner", f"{axis}llcenter"} & set(header):
+            raise TerrainError(f"{path.name}: .asc header lacks {axis}llcorner or "
+                               f"{axis}llcenter")
+    expected = int(header["ncols"]) * int(header["nrows"])
+    found = sum(len(line.split()) for line in lines[k:])
+    if found != expected:
+        raise TerrainError(f"{path.name}: expected {int(header['nrows'])} x "
+                           f"{int(header['ncols'])} = {expected} elevations, found {found}")
+
+
+def _read_asc(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ESRI ASCII grid without rasterio: square cells, rows from north to south."""
+    lines, header, k = _asc_header(path)
+    if "cellsize" not in header and {"dx", "dy"} & set(header):
+        raise TerrainError(f"{path.name}: cells of their own width and height (dx, dy) are "
+                           f"read through rasterio: pip install 'planner[geotiff]'")
     for key in ("ncols", "nrows", "cellsize"):
         if key not in header:
             raise TerrainError(f"{path.name}: .asc header lacks {key}")
@@ -143,29 +195,54 @@ def _read_asc(path: Path) -> Grid:
     return x0 + cell * np.arange(ncols), y0 + cell * np.arange(nrows), z
 
 
-def _read_geotiff(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """GeoTIFF through rasterio (optional extra ``[geotiff]``): band 1, north-up rasters
-    only; cell centres in the raster's own coordinates (no reprojection)."""
+def _read_raster(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, str | None,
+                                      str | None]:
+    """A GeoTIFF or ESRI ASCII grid through rasterio (GDAL; optional extra ``[geotiff]``):
+    band 1 of a north-up raster, cells of any width and height, NODATA as NaN. Returns
+    cell centres (x, y) increasing, z, the CRS and the units. A geographic CRS (degrees) is
+    projected to metres by :func:`planner.terrain.equirectangular`, stated in the CRS; one
+    spanning too many latitudes for that is refused with how to fix the file."""
+    if not _HAVE_RASTERIO:
+        raise TerrainError(f"reading {path.suffix} needs rasterio: pip install "
+                           f"'planner[geotiff]'")
+    import rasterio
+    from rasterio.crs import CRS
+    from rasterio.io import MemoryFile
     try:
-        import rasterio
-    except ImportError:
-        raise TerrainError("reading GeoTIFF needs rasterio: pip install 'planner[geotiff]'") \
-            from None
-    try:
-        with rasterio.open(path) as src:
-            z = src.read(1).astype(float)
-            t = src.transform
-            nodata = src.nodata
+        data = path.read_bytes()
+        bom = data.startswith(_BOM)       # which GDAL does not read: given from memory
+        memory = MemoryFile(data[len(_BOM):]) if bom else None
+        # GDAL reads ESRI ASCII values as float32 unless told otherwise.
+        options = {"DATATYPE": "Float64"} if path.suffix.lower() == ".asc" else {}
+        with (memory.open(**options) if bom else rasterio.open(path, **options)) as src:
+            band = src.read(1, masked=True)
+            t, crs = src.transform, src.crs
+        prj = path.with_suffix(".prj")
+        if bom and prj.is_file():
+            crs = CRS.from_wkt(prj.read_text(encoding="utf-8-sig"))
     except Exception as exc:  # rasterio raises its own and GDAL's error types
-        raise TerrainError(f"{path.name}: not a readable GeoTIFF ({exc})") from None
+        raise TerrainError(f"{path.name}: not a readable raster ({exc})") from None
+    if np.iscomplexobj(band):
+        raise TerrainError(f"{path.name}: the elevations are complex; they must be real")
     if t.b != 0 or t.d != 0 or t.a <= 0 or t.e >= 0:
         raise TerrainError(f"{path.name}: only north-up rasters without rotation are read")
-    if nodata is not None:
-        z[z == nodata] = np.nan
+    z = band.astype(float).filled(np.nan)[::-1].copy()       # rows south to north
     rows, cols = z.shape
     x = t.c + t.a * (np.arange(cols) + 0.5)
-    y = t.f + t.e * (np.arange(rows) + 0.5)        # decreasing: row 0 is north
-    return x, y[::-1].copy(), z[::-1].copy()
+    y = (t.f + t.e * (np.arange(rows) + 0.5))[::-1].copy()
+    if crs is None:
+        return x, y, z, None, None
+    name = crs.to_string()
+    if not crs.is_geographic:
+        return x, y, z, name, crs.linear_units or None
+    x, y, lat0, distortion = equirectangular(x, y, t.c, t.f + t.e * rows)
+    if distortion > MAX_PROJECTION_DISTORTION:
+        raise TerrainError(
+            f"{path.name}: the grid is in degrees ({name}) and spans too many latitudes to "
+            f"be projected equirectangularly (scale distortion {distortion:.1e} > "
+            f"{MAX_PROJECTION_DISTORTION:g}): reproject it to metres first, for example "
+            f"gdalwarp -t_srs EPSG:326NN (its UTM zone) {path.name} out.tif")
+    return x, y, z, projected_crs(name, lat0, distortion), "metre"
 
 
 def _first_centre(header: dict[str, float], axis: str, cell: float, name: str) -> float:
@@ -187,15 +264,6 @@ def write_asc(path: str | Path, grid: Grid) -> None:
     Path(path).write_text(
         f"ncols {grid.x.size}\nnrows {grid.y.size}\nxllcenter {grid.x[0]:.17g}\n"
         f"yllcenter {grid.y[0]:.17g}\ncellsize {cell:.17g}\n{rows}\n")
-
-
-def grid_terrain(grid: Grid, *, knot_spacing: int = 2, mobility_height: float = 100.0,
-                 name: str = "grid") -> Terrain:
-    """Least-squares bicubic B-spline of a grid; a mobility map is absorbed as extra
-    elevation ``mobility_height * mobility`` (the fit is linear, so fitting the sum equals
-    adding the fits)."""
-    z = grid.z if grid.mobility is None else grid.z + mobility_height * grid.mobility
-    return bspline_terrain(fit_bspline(grid.x, grid.y, z, knot_spacing=knot_spacing), name=name)
 
 
 #: Grid files: one interior B-spline knot every this many samples, unless told otherwise.

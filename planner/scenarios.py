@@ -19,8 +19,11 @@ from .errors import TerrainError
 from .terrain import (
     Grid,
     Terrain,
+    equirectangular,
     from_function,
+    grid_terrain,
     paraboloid,
+    projected_crs,
     sample,
     sampled_terrain,
     with_mobility,
@@ -92,20 +95,17 @@ def haro(case: str, height: float = 50.0) -> Terrain:
     return from_function(f, (-5.0, 60.0, -30.0, 30.0), name=case)
 
 
-EARTH_RADIUS_M = 6_371_008.8
-
-
-def jacksboro_grid():
+def jacksboro_grid() -> Grid:
     """The Jacksboro fault DEM that matplotlib ships, in metres.
 
     The file holds ``elevation`` (344 rows, 403 columns, metres) with bounds in degrees;
     its quirk is that ``ymin`` holds the northern bound and ``ymax`` the southern one
     (ymin > ymax), and row 0 is the northern edge (as an image). Columns run west to east.
-    Cell centres are projected equirectangularly at the grid's mean latitude: x east and
-    y north, in metres from the south-west corner of the grid.
+    Cell centres are projected equirectangularly at the bounds' mean latitude
+    (:func:`planner.terrain.equirectangular`): x east and y north, in metres from the
+    south-west corner of the grid.
     """
     from matplotlib import cbook
-
 
     with cbook.get_sample_data("jacksboro_fault_dem.npz") as data:
         z = np.asarray(data["elevation"], float)
@@ -117,20 +117,18 @@ def jacksboro_grid():
     if not (math.isclose(cols * dx, east - west, rel_tol=1e-3)
             and math.isclose(rows * dy, north - south, rel_tol=1e-3)):
         raise TerrainError("jacksboro: the bounds do not match the grid size")
-    lat0 = math.radians(0.5 * (north + south))
-    metres_per_deg = math.pi / 180 * EARTH_RADIUS_M
-    x = (np.arange(cols) + 0.5) * dx * metres_per_deg * math.cos(lat0)
-    y = (np.arange(rows) + 0.5) * dy * metres_per_deg
-    return Grid(x, y, z[::-1].copy())            # rows south to north
+    x, y, lat0, distortion = equirectangular(
+        west + (np.arange(cols) + 0.5) * dx, south + (np.arange(rows) + 0.5) * dy, west,
+        south, lat0=0.5 * (north + south))
+    return Grid(x, y, z[::-1].copy(),            # rows south to north
+                crs=projected_crs("EPSG:4326 (WGS 84)", lat0, distortion), units="metre")
 
 
 def jacksboro(knot_spacing: int = 8) -> Terrain:
     """The Jacksboro fault DEM as a least-squares bicubic B-spline (x east, y north, m), one
     interior knot every ``knot_spacing`` samples (8: about 600 m, smoothing the 74 m
     roughness that makes local geodesics on the raw samples innumerable)."""
-    grid = jacksboro_grid()
-    return sampled_terrain(grid.x, grid.y, grid.z, knot_spacing=knot_spacing,
-                           name="jacksboro")
+    return grid_terrain(jacksboro_grid(), knot_spacing=knot_spacing, name="jacksboro")
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,8 @@ symbolic expression; nothing here differentiates numerically.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import re
 import weakref
 from collections.abc import Callable
@@ -51,6 +53,9 @@ class Grid:
     y: np.ndarray
     z: np.ndarray
     mobility: np.ndarray | None = None
+    #: As :attr:`Terrain.crs` and :attr:`Terrain.units`.
+    crs: str | None = None
+    units: str | None = None
 
     def __post_init__(self) -> None:
         for name in ("x", "y"):
@@ -73,6 +78,29 @@ class Grid:
                 raise TerrainError("mobility values must lie in [0, 1]")
 
 
+#: The mean Earth radius (IUGG), metres.
+EARTH_RADIUS_M = 6_371_008.8
+#: The largest scale distortion the equirectangular projection of a geographic grid may
+#: have (the relative error of an east-west length at the grid's edge latitude).
+MAX_PROJECTION_DISTORTION = 1e-2
+
+
+def equirectangular(lon: np.ndarray, lat: np.ndarray, west: float, south: float,
+                    lat0: float | None = None) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Longitudes and latitudes (degrees) projected equirectangularly, true to scale at
+    ``lat0`` (the middle of ``lat``'s range by default): x east and y north, in metres from
+    (``west``, ``south``). Returns (x, y, lat0, the scale distortion
+    max |cos(lat) / cos(lat0) - 1| over the grid)."""
+    if lat0 is None:
+        lat0 = 0.5 * (float(np.min(lat)) + float(np.max(lat)))
+    metres_per_deg = math.pi / 180 * EARTH_RADIUS_M
+    x = (np.asarray(lon, float) - west) * metres_per_deg * math.cos(math.radians(lat0))
+    y = (np.asarray(lat, float) - south) * metres_per_deg
+    edges = np.radians([np.min(lat), np.max(lat)])
+    distortion = float(np.max(np.abs(np.cos(edges) / math.cos(math.radians(lat0)) - 1)))
+    return x, y, lat0, distortion
+
+
 @dataclass(frozen=True)
 class Terrain:
     """A smooth elevation z = f(x, y) on the rectangle ``domain`` = (xmin, xmax, ymin, ymax).
@@ -86,6 +114,15 @@ class Terrain:
     domain: Domain = UNBOUNDED
     name: str = "terrain"
     feature_scale: float | None = None
+    #: The coordinate reference system of x and y, as a DEM file gave it (and how the
+    #: planner projected it), or None when unknown.
+    crs: str | None = None
+    #: The unit of x, y and z ("metre"), or None when unknown.
+    units: str | None = None
+
+    def frame(self) -> dict[str, str | None]:
+        """The terrain's name, CRS and units: the JSON's ``terrain`` block."""
+        return {"name": self.name, "crs": self.crs, "units": self.units}
 
     @property
     def feature_length(self) -> float | None:
@@ -396,6 +433,23 @@ def sampled_terrain(x: np.ndarray, y: np.ndarray, z: np.ndarray, *, knot_spacing
                     name: str = "bspline") -> Terrain:
     """Least-squares bicubic B-spline terrain fitted to gridded samples (paper section 2)."""
     return bspline_terrain(fit_bspline(x, y, z, knot_spacing=knot_spacing), name=name)
+
+
+def grid_terrain(grid: Grid, *, knot_spacing: int = 2, mobility_height: float = 100.0,
+                 name: str = "grid") -> Terrain:
+    """Least-squares bicubic B-spline of a grid, with the grid's CRS and units; a mobility
+    map is absorbed as extra elevation ``mobility_height * mobility`` (the fit is linear,
+    so fitting the sum equals adding the fits)."""
+    z = grid.z if grid.mobility is None else grid.z + mobility_height * grid.mobility
+    terrain = bspline_terrain(fit_bspline(grid.x, grid.y, z, knot_spacing=knot_spacing),
+                              name=name)
+    return dataclasses.replace(terrain, crs=grid.crs, units=grid.units)
+
+
+def projected_crs(source: str, lat0: float, distortion: float) -> str:
+    """How a geographic grid was projected by :func:`equirectangular`: its Terrain.crs."""
+    return (f"{source}, projected equirectangularly by planner at latitude {lat0:.6f} deg "
+            f"(scale distortion {distortion:.1e})")
 
 
 def sample(terrain: Terrain, x: np.ndarray, y: np.ndarray) -> np.ndarray:
