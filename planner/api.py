@@ -12,10 +12,9 @@ from .problem import Formulation, Problem
 from .result import PlanResult
 from .search import plan_global
 from .shooting import FastOptions, PaperOptions, shoot
-from .terrain import Terrain
+from .terrain import Point, Terrain
 from .verification import with_value_gradient
 
-Point = tuple[float, float]
 FORMULATIONS = ("polar", "cartesian", "geodesic")
 METHODS = ("shooting", "collocation")
 SEARCHES = ("local", "global")

@@ -24,9 +24,8 @@ from . import lattice
 from .errors import OptionError
 from .lattice import STENCILS, Grid2D
 from .result import PlanPath, PlanResult
-from .terrain import Terrain
+from .terrain import Point, Terrain
 
-Point = tuple[float, float]
 
 def _result(method: str, x, y, z, ok: bool, message: str, elapsed: float,
             iterations: int = 0, info: dict | None = None) -> PlanResult:

@@ -117,6 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fill", choices=FILLS,
                    help="grid files: fill NODATA cells by scipy's nearest or linear "
                         "interpolation of the valid ones [refuse them]")
+    p.add_argument("--crop", action="store_true",
+                   help="grid files: cut the grid to the largest rectangle free of NODATA "
+                        "around the start and the goal")
     p.add_argument("--time-limit", type=float, default=DEFAULT_TIME_LIMIT,
                    help="bound the solve (shooting, collocation, both, global) to about "
                         f"SECONDS; the result says when it was reached [{DEFAULT_TIME_LIMIT:g}]")
@@ -168,6 +171,23 @@ def _points(args, chart) -> tuple[tuple[float, float], tuple[float, float]]:
     return out[0], out[1]
 
 
+def _world_points(args) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The start and the goal as world points (x, y), however they were given."""
+    pole = _pair(args.pole, "--pole") if args.pole is not None else (0.0, 0.0)
+    out = []
+    for polar, world, what in ((args.start, args.start_xy, "start"),
+                               (args.goal, args.goal_xy, "goal")):
+        if world is not None:
+            out.append(_pair(world, f"--{what}-xy"))
+        elif polar is not None:
+            r, th = _pair(polar, f"--{what}")
+            out.append((pole[0] + r * math.cos(math.radians(th)),
+                        pole[1] + r * math.sin(math.radians(th))))
+        else:
+            raise UsageError(f"give exactly one of --{what} R,THETA_DEG and --{what}-xy X,Y")
+    return out[0], out[1]
+
+
 def run_plan(args) -> PlanResult:
     """The plan command: everything but ``--method both`` through :func:`planner.plan`."""
     if args.mobility_height is not None and not args.mobility_height >= 0:
@@ -176,7 +196,8 @@ def run_plan(args) -> PlanResult:
         raise UsageError(f"--time-limit must be a positive number of seconds, got "
                          f"{args.time_limit:g}")
     terrain = load_terrain(args.terrain, knot_spacing=args.knot_spacing,
-                           mobility_height=args.mobility_height, fill=args.fill)
+                           mobility_height=args.mobility_height, fill=args.fill,
+                           crop=_world_points(args) if args.crop else None)
     limit = args.time_limit
     if args.formulation == "geodesic":
         if not (args.start_xy and args.goal_xy) or args.start or args.goal:

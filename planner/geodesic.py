@@ -35,9 +35,7 @@ from .integrator import (
 )
 from .lattice import INFORMED_RESOLUTION, shortest_path
 from .result import PlanPath, PlanResult
-from .terrain import Terrain, mapped
-
-Point = tuple[float, float]
+from .terrain import Point, Terrain, mapped
 
 
 @dataclass(frozen=True)

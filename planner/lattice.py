@@ -22,9 +22,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from .errors import OptionError
 from .problem import Problem
-from .terrain import Terrain
-
-Point = tuple[float, float]
+from .terrain import Point, Terrain
 
 #: Lattice spacing of the informed start: the start-goal distance over this.
 INFORMED_RESOLUTION = 100

@@ -13,12 +13,14 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import griddata
 
-from .errors import OptionError, TerrainError
+from .errors import DomainError, OptionError, TerrainError
 from .scenarios import SCENARIOS, scenario_terrain
 from .terrain import (
     MAX_PROJECTION_DISTORTION,
+    MIN_SAMPLES,
     UNBOUNDED,
     Grid,
+    Point,
     Terrain,
     equirectangular,
     from_function,
@@ -34,15 +36,18 @@ _HAVE_RASTERIO = importlib.util.find_spec("rasterio") is not None
 FILLS = ("nearest", "linear")
 
 
-def read_grid(path: str | Path, *, fill: str | None = None) -> Grid:
+def read_grid(path: str | Path, *, fill: str | None = None,
+              crop: tuple[Point, Point] | None = None) -> Grid:
     """Read a ``.npz``, ``.asc`` or GeoTIFF (``.tif``) elevation grid. GeoTIFF and ESRI
     ASCII go through rasterio when it is installed (any cell width and height, and the CRS,
     from the file or a ``.prj`` beside it; a geographic CRS is projected to metres, stated
     in ``Grid.crs``); without it ``.asc`` has a reader of its own (square cells).
 
     NODATA cells (the file's NODATA value, or NaN) are a TerrainError that counts them and
-    gives their bounding box, unless ``fill`` ("nearest" or "linear", :data:`FILLS`) fills
-    them from the valid cells."""
+    gives their bounding box, unless ``crop`` (a start and a goal, world points) cuts the
+    grid to the largest rectangle of valid cells around them (:func:`crop_around`), or
+    ``fill`` ("nearest" or "linear", :data:`FILLS`) fills them from the valid cells (those
+    the crop kept, when both are given)."""
     if fill is not None and fill not in FILLS:
         raise OptionError(f"fill must be one of {FILLS}, got {fill!r}")
     path = Path(path)
@@ -61,7 +66,57 @@ def read_grid(path: str | Path, *, fill: str | None = None) -> Grid:
     else:
         raise TerrainError(f"unknown terrain file type {suffix!r}: expected .npz, .asc or "
                            f".tif")
+    if crop is not None:
+        cols, rows = crop_around(x, y, np.isnan(z), *crop, name=path.name)
+        x, y, z = x[cols], y[rows], z[rows, cols]
+        mobility = None if mobility is None else mobility[rows, cols]
     return Grid(x, y, _filled(x, y, z, fill, path.name), mobility, crs=crs, units=units)
+
+
+def crop_around(x: np.ndarray, y: np.ndarray, missing: np.ndarray, start: Point, goal: Point,
+                *, name: str = "grid") -> tuple[slice, slice]:
+    """(columns, rows) of the largest rectangle of grid cells free of ``missing`` that holds
+    the cells of ``start`` and ``goal`` (world points). Exact: every rectangle holds the
+    two points' bounding box of cells, and for the columns [L, R] around it the tallest
+    one is fixed by the fewest valid cells above and below that box in those columns, so
+    the largest is found over all (L, R) at once."""
+    def cell(v: float, axis: np.ndarray, what: str) -> int:
+        if not axis[0] <= v <= axis[-1]:
+            raise DomainError(f"{name}: the {what} {v:.12g} is outside the grid "
+                              f"[{axis[0]:.12g}, {axis[-1]:.12g}]")
+        return int(np.argmin(np.abs(axis - v)))
+    (c0, c1), (r0, r1) = (sorted(cell(p[k], axis, f"{'start' if p is start else 'goal'} "
+                                                  f"{'xy'[k]}") for p in (start, goal))
+                          for k, axis in ((0, x), (1, y)))
+    valid = ~missing
+    core = valid[r0:r1 + 1].all(axis=0)             # columns valid through the box's rows
+    if not core[c0:c1 + 1].all():
+        raise TerrainError(f"{name}: NODATA cells lie between the start and the goal, in "
+                           f"the rectangle they span: no NODATA-free crop holds both "
+                           f"(fill them instead)")
+    above = np.cumprod(valid[r1 + 1:], axis=0).sum(axis=0)        # valid runs beyond the box
+    below = np.cumprod(valid[:r0][::-1], axis=0).sum(axis=0)
+    # Columns reachable from the box without crossing a column invalid in its rows.
+    left = c0 - (np.argmin(core[c0::-1]) if not core[:c0 + 1].all() else c0 + 1) + 1
+    right = c1 + (np.argmin(core[c1:]) if not core[c1:].all() else core.size - c1) - 1
+    Ls, Rs = np.arange(left, c0 + 1), np.arange(c1, right + 1)
+
+    def run_min(values: np.ndarray) -> np.ndarray:
+        """min over [L, c0] for each L, and over [c1, R] for each R, with the box's own."""
+        box = values[c0:c1 + 1].min()
+        to_left = np.minimum.accumulate(values[Ls][::-1])[::-1]
+        to_right = np.minimum.accumulate(values[Rs])
+        return np.minimum(np.minimum(to_left[:, None], to_right[None, :]), box)
+    up, down = run_min(above), run_min(below)
+    width, height = Rs[None, :] - Ls[:, None] + 1, r1 - r0 + 1 + up + down
+    area = np.where((width >= MIN_SAMPLES) & (height >= MIN_SAMPLES), width * height, 0)
+    i, j = np.unravel_index(int(np.argmax(area)), area.shape)
+    if area[i, j] == 0:
+        raise TerrainError(f"{name}: no NODATA-free rectangle around the start and the goal "
+                           f"has the {MIN_SAMPLES} x {MIN_SAMPLES} cells a fit needs (fill "
+                           f"the NODATA cells instead)")
+    L, R = int(Ls[i]), int(Rs[j])
+    return slice(L, R + 1), slice(r0 - int(down[i, j]), r1 + int(up[i, j]) + 1)
 
 
 def _filled(x: np.ndarray, y: np.ndarray, z: np.ndarray, fill: str | None,
@@ -76,7 +131,8 @@ def _filled(x: np.ndarray, y: np.ndarray, z: np.ndarray, fill: str | None,
         raise TerrainError(
             f"{name}: {int(missing.sum())} of {z.size} cells are NODATA, in x "
             f"[{x[cols.min()]:g}, {x[cols.max()]:g}], y [{y[rows.min()]:g}, "
-            f"{y[rows.max()]:g}]: fill them (--fill nearest|linear) or clip the file")
+            f"{y[rows.max()]:g}]: fill them (--fill nearest|linear), or crop to the "
+            f"largest rectangle free of them around the start and goal (--crop)")
     if missing.all():
         raise TerrainError(f"{name}: every cell is NODATA")
     xx, yy = np.meshgrid(x, y)
@@ -273,19 +329,22 @@ MOBILITY_HEIGHT = 100.0
 
 
 def load_terrain(spec: str, *, knot_spacing: int | None = None,
-                 mobility_height: float | None = None, fill: str | None = None) -> Terrain:
+                 mobility_height: float | None = None, fill: str | None = None,
+                 crop: tuple[Point, Point] | None = None) -> Terrain:
     """A terrain from a specification: a scenario name (``paraboloid``, ``horseshoe``, ...,
     or ``NAME:bspline`` for its B-spline fit), a grid file (``FILE.npz``, ``FILE.asc``) or
     ``FILE.py:FUNC``, a Python function f(x, y) written with casadi operations (its module
     may define ``DOMAIN = (xmin, xmax, ymin, ymax)``).
 
     ``knot_spacing`` (default KNOT_SPACING), ``mobility_height`` (default
-    MOBILITY_HEIGHT) and ``fill`` (of NODATA cells, :func:`read_grid`) apply to grid files
-    only; given for anything else, they are an OptionError rather than silently ignored."""
+    MOBILITY_HEIGHT), ``fill`` and ``crop`` (of NODATA cells, :func:`read_grid`) apply to
+    grid files only; given for anything else, they are an OptionError rather than silently
+    ignored."""
     grid_file = spec.lower().endswith((".npz", ".asc", ".tif", ".tiff"))
     if not grid_file:
         given = [name for name, v in (("knot_spacing", knot_spacing),
-                                      ("mobility_height", mobility_height), ("fill", fill))
+                                      ("mobility_height", mobility_height), ("fill", fill),
+                                      ("crop", crop))
                  if v is not None]
         if given:
             raise OptionError(f"{' and '.join(given)} appl{'y' if len(given) > 1 else 'ies'} "
@@ -297,7 +356,7 @@ def load_terrain(spec: str, *, knot_spacing: int | None = None,
         return _python_terrain(*spec.rsplit(":", 1))
     if grid_file:
         return grid_terrain(
-            read_grid(spec, fill=fill),
+            read_grid(spec, fill=fill, crop=crop),
             knot_spacing=KNOT_SPACING if knot_spacing is None else knot_spacing,
             mobility_height=MOBILITY_HEIGHT if mobility_height is None else mobility_height,
             name=Path(spec).stem)

@@ -22,6 +22,10 @@ from scipy.interpolate import NdBSpline, make_lsq_spline
 from .errors import DomainError, TerrainError
 
 Domain = tuple[float, float, float, float]
+#: A world point (x, y).
+Point = tuple[float, float]
+#: The fewest samples along each axis a grid may have (a bicubic fit's four).
+MIN_SAMPLES = 4
 UNBOUNDED: Domain = (-np.inf, np.inf, -np.inf, np.inf)
 #: Default feature length of an analytic terrain, as a fraction of its domain's shorter side.
 FEATURE_FRACTION = 1 / 200
@@ -60,8 +64,9 @@ class Grid:
     def __post_init__(self) -> None:
         for name in ("x", "y"):
             a = getattr(self, name)
-            if a.ndim != 1 or a.size < 4:
-                raise TerrainError(f"axis {name} must be 1-D with at least 4 samples")
+            if a.ndim != 1 or a.size < MIN_SAMPLES:
+                raise TerrainError(f"axis {name} must be 1-D with at least {MIN_SAMPLES} "
+                                   f"samples")
             if not np.all(np.isfinite(a)) or not np.all(np.diff(a) > 0):
                 raise TerrainError(f"axis {name} must be finite and strictly increasing")
         if self.z.shape != (self.y.size, self.x.size):

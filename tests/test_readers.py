@@ -121,3 +121,57 @@ def test_the_json_records_the_crs_and_units(tmp_path):
     assert run.returncode == 0, run.stderr
     assert json.loads(run.stdout)["terrain"] == {"name": "utm", "crs": "EPSG:32614",
                                                  "units": "metre"}
+
+
+def _largest_by_brute_force(missing: np.ndarray, cells: list[tuple[int, int]]) -> int:
+    """The area of the largest rectangle of at least 4 x 4 cells, free of ``missing``, that
+    holds every (row, col) of ``cells``, by trying them all (0 when there is none)."""
+    bad = np.pad(np.cumsum(np.cumsum(missing, 0), 1), ((1, 0), (1, 0)))
+    rows, cols = missing.shape
+    best = 0
+    for top in range(rows):
+        for bottom in range(top + 3, rows):
+            for left in range(cols):
+                for right in range(left + 3, cols):
+                    if all(top <= r <= bottom and left <= c <= right for r, c in cells) and \
+                            bad[bottom + 1, right + 1] - bad[top, right + 1] - \
+                            bad[bottom + 1, left] + bad[top, left] == 0:
+                        best = max(best, (bottom - top + 1) * (right - left + 1))
+    return best
+
+
+def test_the_crop_is_the_largest_nodata_free_rectangle_around_both_points():
+    from planner.readers import crop_around
+    rng = np.random.default_rng(7)
+    x, y = np.arange(11.0), np.arange(9.0)
+    found = 0
+    for _ in range(60):
+        missing = rng.random((9, 11)) < 0.06
+        (r0, c0), (r1, c1) = rng.integers(0, (9, 11), size=(2, 2))
+        missing[r0, c0] = missing[r1, c1] = False
+        best = _largest_by_brute_force(missing, [(r0, c0), (r1, c1)])
+        try:
+            cols, rows = crop_around(x, y, missing, (x[c0], y[r0]), (x[c1], y[r1]))
+        except TerrainError:
+            assert best == 0
+            continue
+        assert not missing[rows, cols].any()
+        assert (rows.stop - rows.start) * (cols.stop - cols.start) == best
+        found += 1
+    assert 20 <= found < 60                  # both outcomes were tried
+
+
+def test_crop_on_the_command_line(tmp_path):
+    axis = np.linspace(0.0, 10.0, 41)
+    z = 3 * np.exp(-((axis[None, :] - 5) ** 2 + (axis[:, None] - 5) ** 2) / 8)
+    z[:6, :6] = np.nan                                     # a NODATA corner
+    f = tmp_path / "corner.npz"
+    np.savez(f, x=axis, y=axis, z=z)
+    args = [sys.executable, "-m", "planner", "plan", "--terrain", str(f), "--start-xy",
+            "2,8", "--goal-xy", "9,3", "--json", "-"]
+    refused = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 2 and "36 of 1681 cells are NODATA" in refused.stderr
+    assert "--crop" in refused.stderr
+    run = subprocess.run(args + ["--crop"], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout)["converged"]
