@@ -12,7 +12,7 @@ HERE = Path(__file__).parent
 SENSITIVITY = [
     ("md", """# Sensitivity of the terminal state to the initial costate
 
-The paper's figures 4 and 9, recomputed with `planner.sweeps`: the miss
+The paper's figures 4 and 9, recomputed with `planner.sensitivity`: the miss
 theta(r_f) - theta* (or y(x_f) - y* in the cartesian chart) against lambda(s_start), the
 costates that leave their feasible band, the roots, and local minima of |miss|."""),
     ("code", """import math
@@ -21,7 +21,7 @@ import matplotlib.pyplot as plt
 from planner.charts import CartesianChart, PolarChart
 from planner.problem import Formulation, Problem
 from planner.scenarios import horseshoe
-from planner.sensitivity import sensitivity_curve, start_sweep
+from planner.sensitivity import costate_curve, sensitivity_curve, start_sweep
 from planner.terrain import paraboloid
 from planner.plotting import plot_sensitivity"""),
     ("md", """## Figure 4: the cartesian paraboloid, (0, 0) to (20, 20)
@@ -49,22 +49,39 @@ X, Y = np.meshgrid(x, x)
 fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.5))
 a.contourf(X, Y, horseshoe()(X, Y), 30, cmap="terrain"); a.set_aspect("equal")
 a.set_title("(a) the horseshoe terrain")
+# (b) as a continuous curve: continuation in r_s (predictor d lambda*/d r_s by the
+# implicit function theorem, corrector CasADi's rootfinder), with point solves on top.
+curve = costate_curve(horseshoe(), [(float(r), 0.0) for r in np.linspace(1, 11, 41)],
+                      (33.0, math.pi))
+on = np.array([s == "solved" for s in curve.status])
+b.plot(curve.r_s[on], curve.lambda0[on], "-", label="continuation")
 rows = start_sweep(horseshoe(), [(float(r), 0.0) for r in range(1, 12)], (33.0, math.pi),
                    warm_start=False)
-b.plot([r["r_s"] for r in rows], [r["lambda0"] for r in rows], "o-")
+solved = [r for r in rows if r["converged"]]
+b.plot([r["r_s"] for r in solved], [abs(r["lambda0"]) for r in solved], "o",
+       label="point solves, |lambda*|")
+if curve.end:
+    b.axvline(curve.r_s[on][-1], color="0.6", ls=":", label="curve ends")
 b.set(xlabel="r_s", ylabel="lambda*(r_s)", title="(b) optimal initial costate")
+b.legend()
+print("the curve ends:", curve.end or "it reaches r_s = 11")
 for r in rows:
-    print(f"r_s = {r['r_s']:4.1f}: lambda* = {r['lambda0']:+.6f}, length {r['length']:.6f}, converged {r['converged']}")"""),
+    print(f"r_s = {r['r_s']:4.1f}: lambda* = {r['lambda0']:+.6f}, length {r['length']:.6f}, converged {r['converged']}")
+"""),
     ("md", """**What the curves show.** The miss is monotone inside the band between its edges on the
 paraboloid, so each winding has one root, and the band edge (|lambda| -> sqrt(A)) is
 where the path turns tangent to the level line of the independent variable; past it the
 integration is infeasible (the paper's negative discriminant). The paper's lambda*(r_s)
 on the horseshoe "increases consistently" from near 0; here lambda* is signed (H = L +
-lambda p), so its magnitude is what compares with the paper's figure 9b. It grows from
-0.21 at r_s = 1 to 5.5 at r_s = 6, far from the paper's "not far away from gamma = 0";
-from r_s >= 7 (outside the ring) the planner finds no r-monotone extremal to (33, 180).
-The horseshoe curve has two roots per winding (0.206 and 0.766 for -180 deg), two
-extremals that leave through the opening differently."""),
+lambda p), so its magnitude is what compares with the paper's figure 9b (the horseshoe is
+symmetric about theta = 0, so the point solves return either of two mirror extremals,
++-lambda*). It grows from 0.21 at r_s = 1 to 5.5 at r_s = 6, far from the paper's "not far
+away from gamma = 0". The continuation says why it stops near r_s = 6.67: the band margin
+along the path goes to zero, the extremal turns tangent to a circle about the pole, and
+the r-monotone restriction binds; beyond it (outside the ring) there is no r-monotone
+extremal to (33, 180), which the point solves confirm. The horseshoe curve has two roots
+per winding (0.206 and 0.766 for -180 deg), two extremals that leave through the opening
+differently."""),
 ]
 
 CONVERGENCE = [

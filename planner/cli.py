@@ -13,6 +13,7 @@ import re
 import signal
 import sys
 import threading
+from functools import partial
 
 import numpy as np
 
@@ -135,8 +136,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lambda*(r_s) by continuation along --start-ray to --goal")
     w.add_argument("--start-ray", help="R0:R1:N,THETA_DEG: N starts from r = R0 to R1 at "
                                        "one angle (degrees), for --curve")
-    w.add_argument("--pairs", help="CSV with start_r,start_theta_deg,goal_r,goal_theta_deg")
+    w.add_argument("--pairs", help="CSV of problems: columns start_x,start_y,goal_x,goal_y "
+                                   "(world points) or start_r,start_theta_deg,goal_r,"
+                                   "goal_theta_deg (polar points about --pole, degrees)")
     w.add_argument("--csv", help="output CSV for --pairs")
+    w.add_argument("--formulation", choices=("polar", "cartesian", "geodesic"),
+                   default="polar", help="--pairs: as for plan [polar]")
+    w.add_argument("--pole", help="--pairs: X,Y of the polar chart's pole [placed "
+                                  "automatically for world points; 0,0 for polar ones]")
+    w.add_argument("--knot-spacing", type=int,
+                   help=f"--pairs on grid files: one interior B-spline knot every N "
+                        f"samples [{KNOT_SPACING}]")
     w.add_argument("--method", choices=("shooting", "collocation"), default="shooting")
     w.add_argument("--workers", type=int, default=1, help="local processes [1]")
     w.add_argument("--time-limit", type=float, default=DEFAULT_TIME_LIMIT,
@@ -268,15 +278,24 @@ def run_sweep(args) -> int:
         if not 0 < args.time_limit < float("inf"):
             raise UsageError(f"--time-limit must be a positive number of seconds, got "
                              f"{args.time_limit:g}")
-        tasks = sweeps.read_pairs(args.pairs, args.terrain, args.method, args.time_limit)
-        load_terrain(args.terrain)                       # bad terrain: one error, now
+        pole = None if args.pole is None else _pair(args.pole, "--pole")
+        tasks = sweeps.read_pairs(args.pairs, args.terrain, formulation=args.formulation,
+                                  method=args.method, pole=pole, time_limit=args.time_limit)
+        load = partial(load_terrain, knot_spacing=args.knot_spacing)
+        load(args.terrain)                               # bad terrain: one error, now
         rows = sweeps.run_tasks(tasks, workers=args.workers, scheduler=args.scheduler,
-                                load=load_terrain)
+                                load=load)
         raise_if_interrupted()
         write_text(args.csv, sweeps.rows_csv(rows))
         converged = sum(r["converged"] for r in rows)
         LOG.info(f"{converged} of {len(rows)} converged; wrote {args.csv}")
         return 0 if converged == len(rows) else 1
+    ignored = [o for o, v in (("--formulation", args.formulation != "polar"),
+                              ("--pole", args.pole), ("--knot-spacing", args.knot_spacing))
+               if v]
+    if ignored:
+        raise UsageError(f"{', '.join(ignored)} appl{'ies' if len(ignored) == 1 else 'y'} "
+                         f"to --pairs only")
     if args.curve:
         return _run_curve(args, sensitivity)
     if not (args.start and args.goal and args.lambdas):

@@ -148,6 +148,10 @@ class Terrain:
         reuses them, and they go when the terrain goes."""
         return {}
 
+    def __getstate__(self) -> dict:
+        """Pickled without what solvers built (a worker process builds its own)."""
+        return {k: v for k, v in self.__dict__.items() if k != "built"}
+
     def cached(self, key: tuple, build: Callable):
         """``built[key]``, from ``build()`` the first time."""
         if key not in self.built:

@@ -55,8 +55,10 @@ def test_convergence_fit_recovers_quadratic_order(fig12):
     assert convergence_fit(e, floor=1e-12) == pytest.approx((2.0, 1.0), rel=1e-9)
 
 
-TASKS = [Task("paraboloid", 1, 0, 21.5, 45), Task("paraboloid", 5, 45, 25, 270),
-         Task("horseshoe", 1, 0, 21.5, 90), Task("paraboloid", 3, 0, 3, 10)]
+TASKS = [Task("paraboloid", (1, 0), (21.5, 45), points="polar"),
+         Task("paraboloid", (5, 45), (25, 270), points="polar"),
+         Task("horseshoe", (1, 0), (21.5, 90), points="polar"),
+         Task("paraboloid", (3, 0), (3, 10), points="polar")]
 
 
 def _strip(rows):
@@ -82,6 +84,40 @@ def test_dask_local_cluster_gives_the_serial_results():
             distributed.Client(cluster) as client:
         remote = run_tasks(TASKS, scheduler=client)
     assert _strip(remote) == _strip(serial)
+
+
+def test_pairs_in_memory_and_in_world_points(tmp_path, capsys):
+    # An in-memory terrain (the API) on two processes, handed to each once; world points
+    # (x, y) from a CSV with every formulation.
+    from planner.sweeps import run_pairs
+    terrain = SCENARIOS["horseshoe"].build()
+    pairs = [(1.0, 0.0, 21.5 * math.cos(math.pi / 4), 21.5 * math.sin(math.pi / 4)),
+             (1.0, 0.0, 0.0, 21.5), (3.0, 0.0, 3.0, 0.5)]
+    serial = run_pairs(terrain, pairs, pole=(0.0, 0.0), progress=False)
+    parallel = run_pairs(terrain, pairs, pole=(0.0, 0.0), workers=2, progress=False)
+    assert _strip(parallel) == _strip(serial)
+    polar = run_tasks([Task("horseshoe", (1, 0), (21.5, 45), points="polar"),
+                       Task("horseshoe", (1, 0), (21.5, 90), points="polar")], progress=False)
+    for world, chart in zip(serial, polar, strict=False):
+        assert world["length"] == pytest.approx(chart["length"], rel=1e-9)
+    assert serial[2]["length"] is None and len(serial[2]["message"]) <= 200
+    assert set(serial[0]) == {"start_x", "start_y", "goal_x", "goal_y", "length", "lambda0",
+                              "converged", "status", "iterations", "integrations",
+                              "solve_time_s", "message"}
+    csv_in = tmp_path / "world.csv"
+    csv_in.write_text("start_x,start_y,goal_x,goal_y\n-9,-7.5,8.5,9\n")
+    out = tmp_path / "out.csv"
+    lengths = {}
+    for formulation in ("polar", "cartesian", "geodesic"):
+        assert main(["sweep", "--terrain", "horseshoe", "--pairs", str(csv_in), "--csv",
+                     str(out), "--formulation", formulation]) == 0, formulation
+        header, row = (line.split(",") for line in out.read_text().splitlines())
+        lengths[formulation] = float(dict(zip(header, row, strict=False))["length"])
+    assert lengths["polar"] == pytest.approx(lengths["geodesic"], rel=1e-9)
+    assert lengths["cartesian"] == pytest.approx(lengths["geodesic"], rel=1e-9)
+    assert main(["sweep", "--terrain", "horseshoe", "--start", "1,0", "--goal", "21.5,45",
+                 "--lambda", "-1:1:3", "--pole", "1,1"]) == 2
+    assert "--pole applies to --pairs only" in capsys.readouterr().err
 
 
 def test_sweep_cli_contract(tmp_path, capsys):
