@@ -20,12 +20,15 @@ def main(quick: bool) -> str:
         out.append(f"### {data['benchmark']} ({data['machine']}, {data['date']}"
                    f"{', quick' if data['quick'] else ''})\n")
         rows = data.get("rows")
+        if isinstance(rows, dict):                    # rows by name
+            rows = [{"name": name, **row} for name, row in rows.items()]
         if rows:
-            keys = list(rows[0])
+            keys = list(dict.fromkeys(k for r in rows for k in r))   # every row's keys
             out.append("| " + " | ".join(keys) + " |")
             out.append("|" + "---|" * len(keys))
             for r in rows:
-                out.append("| " + " | ".join(_fmt(r[k]) for k in keys) + " |")
+                out.append("| " + " | ".join(_fmt(r[k]) if k in r else "-" for k in keys)
+                           + " |")
         else:
             for k, v in data.items():
                 if k not in ("benchmark", "quick", "date", "machine"):

@@ -55,7 +55,7 @@ def test_surfaces_of_revolution(profile, record):
     colloc_failures, geodesic_diff = [], []
     for start, goal, ref in random_cases(dg, PAIRS, seed=zlib.crc32(profile.encode())):
         problem = Problem(form, start, goal)
-        result = shoot(problem, fast=FastOptions(windings=(0,)))
+        result = shoot(problem, options=FastOptions(windings=(0,)))
         assert result.converged, result.message
         shooting_err.append(abs(result.length - ref.length) / ref.length)
         costate_err.append(float(np.max(np.abs(np.abs(result.path.costate) - abs(ref.c)))))
@@ -103,7 +103,7 @@ def test_bspline_fit_error_and_its_path_error(profile, record):
         probe = np.random.default_rng(0).uniform(-25, 25, (2, 2000))
         fit_error = float(np.max(np.abs(spline(*probe) - exact(*probe))))
         result = shoot(Problem(Formulation(spline, PolarChart()), start, goal),
-                       fast=FastOptions(windings=(0,)))
+                       options=FastOptions(windings=(0,)))
         assert result.converged
         rows.append({"samples": n, "spacing": 60 / (n - 1), "max_fit_error": fit_error,
                      "rel_length_error": abs(result.length - ref.length) / ref.length})

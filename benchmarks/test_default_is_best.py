@@ -17,6 +17,7 @@ from conftest import QUICK, warm_timing
 from planner.api import plan
 from planner.charts import PolarChart
 from planner.compare import all_cases
+from planner.paper import PaperOptions
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS
 from planner.search import plan_global
@@ -48,7 +49,7 @@ def _runs(terrain, case, problem) -> dict:
         "global": _timed(lambda: plan_global(problem)),
     }
     if not QUICK:
-        runs["paper"] = _timed(lambda: shoot(problem, mode="paper", time_limit=30))
+        runs["paper"] = _timed(lambda: shoot(problem, options=PaperOptions(), time_limit=30))
     return runs
 
 

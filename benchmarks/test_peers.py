@@ -137,7 +137,7 @@ def _case_row(name: str, case) -> dict:
     if ours.converged:
         bare = FastOptions(windings=(problem.winding_of(ours.info["turn"]),),
                            value_gradient=False)
-        _, bare_s = warm_timing(lambda: shoot(problem, fast=bare))
+        _, bare_s = warm_timing(lambda: shoot(problem, options=bare))
     row = {"scenario": name, "figure": case.figure, "reference_m": reference,
            "planner_s": ours_s, "planner_one_winding_s": bare_s, "grid_path_s": lattice_s,
            "planner_converged": bool(ours.converged),

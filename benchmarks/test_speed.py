@@ -15,6 +15,7 @@ from planner.charts import PolarChart
 from planner.clairaut import geodesic
 from planner.collocation import CollocationOptions, collocate
 from planner.integrator import ExtremalIntegrator, IntegratorOptions
+from planner.paper import PaperOptions
 from planner.problem import Formulation, Problem
 from planner.shooting import FastOptions, shoot
 from planner.terrain import paraboloid, sample, sampled_terrain
@@ -48,7 +49,7 @@ def test_shooting_cost_in_forward_integrations(benchmark, record):
         solve, result = _best_time(lambda p=problem: shoot(p, extremal_integrator=integ),
                                    3 if QUICK else 10)
         paper, paper_result = _best_time(
-            lambda p=problem: shoot(p, mode="paper", extremal_integrator=integ), 1)
+            lambda p=problem: shoot(p, options=PaperOptions(), extremal_integrator=integ), 1)
         direct, _ = _best_time(lambda p=problem: collocate(p, CollocationOptions(
             windings=(0,))), 1)
         found = [e for e in result.extremals if e.converged]
@@ -84,11 +85,11 @@ def test_peers_at_matched_accuracy(record):
     # accuracy compared here; its cost is recorded beside.
     one_winding = FastOptions(windings=(0,), informed=False, value_gradient=False)
     ours_t, ours = _best_time(lambda: shoot(problem, extremal_integrator=integ,
-                                            fast=one_winding), 5)
-    certified_t, _ = _best_time(lambda: shoot(problem, extremal_integrator=integ, fast=replace(
+                                            options=one_winding), 5)
+    certified_t, _ = _best_time(lambda: shoot(problem, extremal_integrator=integ, options=replace(
         one_winding, value_gradient=True)), 5)
     informed_t, _ = _best_time(lambda: shoot(problem, extremal_integrator=integ,
-                                             fast=FastOptions(windings=(0,))), 5)
+                                             options=FastOptions(windings=(0,))), 5)
     ours_err = abs(ours.length - exact) / exact
     spacings = [0.8, 0.4, 0.2] if QUICK else [0.8, 0.4, 0.2, 0.1, 0.05]
     mesh, grid = [], []
@@ -147,7 +148,7 @@ def test_scaling_with_bspline_size_and_intervals(record):
         # The scaling of the search itself; the value-gradient certificate (forward
         # sensitivities held to the path's tolerance, which knots slow down) apart.
         bare = FastOptions(value_gradient=False)
-        t, r = _best_time(lambda p=problem, o=bare: shoot(p, fast=o), 4)  # min of 4: CI noise
+        t, r = _best_time(lambda p=problem, o=bare: shoot(p, options=o), 4)  # min of 4: CI noise
         checked, _ = _best_time(lambda p=problem: shoot(p), 1)
         bspline.append({"samples": n, "time_s": t, "fit_and_build_s": build,
                         "with_value_gradient_check_s": checked, "converged": r.converged})

@@ -22,6 +22,7 @@ from planner.charts import CartesianChart, PolarChart
 from planner.problem import Formulation, Problem
 from planner.scenarios import horseshoe
 from planner.sensitivity import costate_curve, sensitivity_curve, start_sweep
+from planner.shooting import FastOptions
 from planner.terrain import paraboloid
 from planner.plotting import plot_sensitivity"""),
     ("md", """## Figure 4: the cartesian paraboloid, (0, 0) to (20, 20)
@@ -56,7 +57,7 @@ curve = costate_curve(horseshoe(), [(float(r), 0.0) for r in np.linspace(1, 11, 
 on = np.array([s == "solved" for s in curve.status])
 b.plot(curve.r_s[on], curve.lambda0[on], "-", label="continuation")
 rows = start_sweep(horseshoe(), [(float(r), 0.0) for r in range(1, 12)], (33.0, math.pi),
-                   warm_start=False)
+                   FastOptions(warm_start=False))
 solved = [r for r in rows if r["converged"]]
 b.plot([r["r_s"] for r in solved], [abs(r["lambda0"]) for r in solved], "o",
        label="point solves, |lambda*|")
@@ -87,7 +88,7 @@ differently."""),
 CONVERGENCE = [
     ("md", """# Convergence of the paper's Newton iterations (figures 10 and 11)
 
-The terminal error at every Newton iteration of the paper's algorithm (`mode="paper"`) for
+The terminal error at every Newton iteration of the paper's algorithm (`PaperOptions`) for
 starts (r, 0), r = 1..11, to (33, 180 deg) on the horseshoe: with gamma = 0 (figure 10) and
 with gamma near the optimum (figure 11), and the order p and rate mu of eq. 26
 (e_{n+1} <= mu e_n^p) fitted over the quadratic phase. The paper claims p = 2, mu < 0.6."""),
@@ -95,7 +96,8 @@ with gamma near the optimum (figure 11), and the order p and rate mu of eq. 26
 import numpy as np
 import matplotlib.pyplot as plt
 from planner.scenarios import horseshoe
-from planner.shooting import PaperOptions
+from planner.paper import PaperOptions
+from planner.shooting import FastOptions
 from planner.sensitivity import convergence_fit, start_sweep
 starts = [(float(r), 0.0) for r in range(1, 12)]
 goal = (33.0, math.pi)
@@ -103,12 +105,12 @@ terrain = horseshoe()"""),
     ("code", """# M = 3000 bracketing steps and no restart keep the notebook under two minutes; with the
 # paper's M = 10000 and 3 restarts the starts r_s >= 7 still fail (measured: 40000 steps).
 budget = dict(epsilon=1e-9, M=3000, max_restarts=0)
-cold = start_sweep(terrain, starts, goal, mode="paper", paper=PaperOptions(**budget))
+cold = start_sweep(terrain, starts, goal, options=PaperOptions(**budget))
 # lambda* from the fast mode, for the starts inside the ring where it exists (the fast
 # mode finds no r-monotone extremal from r_s >= 7 either: see lambda_sensitivity).
-fast = start_sweep(terrain, starts[:6], goal, warm_start=False)
-near = [start_sweep(terrain, [start], goal, mode="paper",
-                    paper=PaperOptions(**budget, gamma=max(abs(f["lambda0"]) - 0.01, 0)))[0]
+fast = start_sweep(terrain, starts[:6], goal, FastOptions(warm_start=False))
+near = [start_sweep(terrain, [start], goal,
+                    PaperOptions(**budget, gamma=max(abs(f["lambda0"]) - 0.01, 0)))[0]
         for start, f in zip(starts, fast)]
 fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
 for ax, rows, title in ((axes[0], cold, "gamma = 0 (fig. 10)"), (axes[1], near, "gamma near optimum (fig. 11)")):

@@ -14,9 +14,10 @@ from .charts import CartesianChart, PolarChart
 from .collocation import CollocationOptions, collocate
 from .errors import DomainError, InfeasibleProblem, OptionError, PlannerError, TerrainError
 from .integrator import IntegratorOptions
+from .paper import PaperOptions
 from .problem import Formulation, Problem
 from .result import Extremal, PlanPath, PlanResult
-from .shooting import FastOptions, PaperOptions, shoot
+from .shooting import FastOptions, shoot
 from .terrain import Terrain, from_function, paraboloid, sampled_terrain, with_mobility
 from .verification import cross_check
 
@@ -27,7 +28,7 @@ except PackageNotFoundError:          # run from a source tree that was never in
 
 #: The package's modules, by layer (see the README): each an attribute of ``planner``.
 SUBMODULES = ("terrain", "charts", "problem", "errors", "result", "compiled", "clairaut",
-              "integrator", "lattice", "shooting", "collocation", "geodesic",
+              "integrator", "lattice", "shooting", "paper", "collocation", "geodesic",
               "certify", "search", "verification", "api",
               "scenarios", "baselines", "sensitivity", "sweeps", "compare",
               "readers", "plotting", "output", "cli")

@@ -11,7 +11,7 @@ from .integrator import IntegratorOptions
 from .problem import Formulation, Problem
 from .result import PlanResult
 from .search import plan_global
-from .shooting import FastOptions, PaperOptions, shoot
+from .shooting import ShootingOptions, shoot
 from .terrain import Point, Terrain
 from .verification import with_value_gradient
 
@@ -23,9 +23,9 @@ SEARCHES = ("local", "global")
 def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None, *,
          chart_start: Point | None = None, chart_goal: Point | None = None,
          formulation: str = "polar", pole: Point | None = None,
-         method: str = "shooting", mode: str = "fast", search: str = "local",
-         integrator: IntegratorOptions | None = None, fast: FastOptions | None = None,
-         paper: PaperOptions | None = None,
+         method: str = "shooting", search: str = "local",
+         shooting: ShootingOptions | None = None,
+         integrator: IntegratorOptions | None = None,
          collocation: CollocationOptions | None = None,
          geodesic: GeodesicOptions | None = None,
          time_limit: float | None = None) -> PlanResult:
@@ -52,13 +52,13 @@ def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None
         Indirect shooting (:func:`planner.shooting.shoot`) or direct collocation with IPOPT
         (:func:`planner.collocation.collocate`); :func:`planner.verification.cross_check`
         runs both and compares them.
-    mode : {"fast", "paper"}
-        Shooting mode.
     search : {"local", "global"}
         ``"global"``: also shoot from bent collocations of other homotopy classes
         (:func:`planner.search.plan_global`).
-    integrator, fast, paper, collocation, geodesic : options dataclasses; defaults when
-        None (``geodesic`` for the geodesic formulation's collocation).
+    shooting : FastOptions or planner.paper.PaperOptions, optional
+        The shooting strategy and its settings (fast mode by default).
+    integrator, collocation, geodesic : options dataclasses; defaults when None
+        (``geodesic`` for the geodesic formulation's collocation).
     time_limit : float, optional
         Seconds the solve may take (about: the integration or IPOPT iteration under way
         when it passes finishes); the result says when it was reached, and carries it as
@@ -105,8 +105,7 @@ def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None
         result = plan_global(problem, collocation=collocation, integrator=integrator,
                              time_limit=time_limit)
     else:
-        result = shoot(problem, mode=mode, integrator=integrator, fast=fast, paper=paper,
-                       time_limit=time_limit)
+        result = shoot(problem, shooting, integrator=integrator, time_limit=time_limit)
     return _described(result, terrain, time_limit)
 
 

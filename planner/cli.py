@@ -29,10 +29,10 @@ from .errors import (
 from .geodesic import GeodesicOptions
 from .integrator import INTEGRATORS, IntegratorOptions
 from .output import check_folder, check_output, write_comparison, write_figure, write_text
+from .paper import PaperOptions
 from .problem import Formulation, Problem
 from .readers import FILLS, KNOT_SPACING, MOBILITY_HEIGHT, load_terrain
 from .result import PlanResult, json_text
-from .shooting import PaperOptions
 from .verification import cross_check
 
 #: Seconds a `planner plan` solve may take unless --time-limit says otherwise.
@@ -242,8 +242,9 @@ def run_plan(args) -> PlanResult:
     else:
         result = plan(terrain, chart_start=start, chart_goal=goal,
                       formulation=args.formulation, pole=pole, method=args.method,
-                      mode=args.mode, search=args.search, integrator=integrator,
-                      paper=PaperOptions(seed=args.seed, root=args.root),
+                      search=args.search, integrator=integrator,
+                      shooting=PaperOptions(seed=args.seed, root=args.root)
+                      if args.mode == "paper" else None,
                       collocation=colloc if args.method == "collocation" else None,
                       time_limit=limit)
         text = result.to_json()

@@ -21,6 +21,7 @@ from . import baselines
 from .charts import PolarChart
 from .collocation import collocate
 from .geodesic import plan_geodesic
+from .paper import PaperOptions
 from .problem import Formulation, Problem
 from .result import PlanResult
 from .scenarios import SCENARIOS, Case
@@ -74,7 +75,7 @@ class CaseReport:
 def _planners(quick: bool) -> dict[str, Callable[[Problem], PlanResult]]:
     return {
         "shooting-fast": lambda p: shoot(p),
-        "shooting-paper": lambda p: shoot(p, mode="paper", time_limit=20 if quick else 120),
+        "shooting-paper": lambda p: shoot(p, PaperOptions(), time_limit=20 if quick else 120),
         "collocation": lambda p: collocate(p),
         "global": lambda p: plan_global(p, amplitudes=() if quick else (-0.6, -0.3, 0.3, 0.6)),
     }

@@ -84,8 +84,8 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
         max_refinements=0)
     informed = informed_start(problem)
     # The value-function check costs about 10 integrations: made once, on the winner.
-    first = shoot(problem, integrator=integrator, informed=informed,
-                  fast=FastOptions(value_gradient=False), time_limit=seconds_left(deadline))
+    first = shoot(problem, FastOptions(value_gradient=False), integrator=integrator,
+                  informed=informed, time_limit=seconds_left(deadline))
     found: list[tuple[str, PlanResult]] = [("shooting", first)]
     guesses = [(f"bent guess {a:+g}", g) for a, g in
                zip(amplitudes, _bent_guesses(problem, amplitudes), strict=True)]
@@ -112,11 +112,11 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
             continue
         if any(_same_path(problem, direct.path, r.path) for _, r in found if r.converged):
             continue
-        warm = shoot(problem, integrator=integrator, warm_start=False, informed=informed,
-                     fast=FastOptions(windings=(problem.winding_of(direct.info["turn"]),),
-                                      initial_costate=problem.first_costate(direct.path),
-                                      initial_source="bent", informed=False, scan=False,
-                                      value_gradient=False),
+        warm = shoot(problem, FastOptions(windings=(problem.winding_of(direct.info["turn"]),),
+                                          initial_costate=problem.first_costate(direct.path),
+                                          initial_source="bent", informed=False, scan=False,
+                                          value_gradient=False, warm_start=False),
+                     integrator=integrator, informed=informed,
                      time_limit=seconds_left(deadline))
         iterations += warm.iterations
         integrations += warm.integrations

@@ -22,7 +22,7 @@ from .integrator import (
     winding_offset,
 )
 from .problem import Formulation, Problem
-from .shooting import FastOptions, newton_in_bracket, shoot
+from .shooting import FastOptions, ShootingOptions, newton_in_bracket, shoot
 
 
 @dataclass
@@ -159,7 +159,7 @@ def costate_curve(terrain, starts: Iterable[tuple[float, float]], goal: tuple[fl
                                             "band_margin")}
     status = ["unreached"] * n
     first = Problem(form, starts[0], goal)
-    result = shoot(first, integrator=integrator, fast=FastOptions(tol=tol))
+    result = shoot(first, FastOptions(tol=tol), integrator=integrator)
     if not result.converged:
         return CostateCurve(r, *out.values(), status,
                             end=f"no extremal at r_s = {r[0]:g}: {result.message}")
@@ -240,16 +240,15 @@ def _curve_end(problem: Problem, integ, lam: float, r_s: float,
             f"and the extremal of this winding stops continuing smoothly")
 
 
-def start_sweep(terrain, starts: Iterable[tuple[float, float]], goal: tuple[float, float], *,
-                mode: str = "fast", paper: object = None,
-                warm_start: bool = True) -> list[dict]:
+def start_sweep(terrain, starts: Iterable[tuple[float, float]], goal: tuple[float, float],
+                options: ShootingOptions | None = None) -> list[dict]:
     """The optimal initial costate lambda*(r_s) for a family of polar starts (r, theta in
-    radians) to one goal (paper figure 9b), with each run's Newton record."""
+    radians) to one goal (paper figure 9b), each shot with ``options`` (fast mode by
+    default, or planner.paper.PaperOptions), with each run's Newton record."""
     form = Formulation(terrain, make_chart("polar"))
     rows = []
     for start in starts:
-        result = shoot(Problem(form, start, goal), mode=mode, paper=paper,
-                       warm_start=warm_start)
+        result = shoot(Problem(form, start, goal), options)
         rows.append({"r_s": start[0], "theta_s": start[1], "lambda0": result.lambda0,
                      "length": result.length, "converged": result.converged,
                      "iterations": result.iterations, "integrations": result.integrations,

@@ -5,20 +5,18 @@ costate and accumulated 3D length (a CasADi integrator) gives the terminal state
 variational equations, integrated alongside when asked, give d q(s) / d lambda(s_start)
 exactly (CasADi automatic differentiation of the right-hand side).
 
-Two modes:
+``shoot(problem, options)`` runs the strategy its options name, as rockit's
+``ocp.method(...)`` does: :class:`FastOptions` (the default, here) or
+:class:`planner.paper.PaperOptions` (the paper's algorithm as published). Both record
+what they search for on one :class:`ShootingRun`, which certifies every extremal found
+(:mod:`planner.certify`) and returns the shortest.
 
-* ``fast`` (default): per winding, a predictor for lambda(s_start) from the costate frozen
-  along the straight chart line (exact on surfaces of revolution) and from the straight
-  line's own costate, then Newton with exact sensitivities, safeguarded so that it never
-  leaves the feasible band: a step that fails is halved, a bracket is bisected, and when
-  Newton fails a scan of the band finds brackets. Terminal tolerance 1e-10.
-* ``paper``: the paper's algorithm as published: bracketing from gamma in steps Delta
-  until the miss is below zeta (at most M steps), Newton-Raphson (at most N iterations)
-  to epsilon, random restarts gamma ~ U(0, 1) delta from a seeded generator; the root of
-  the paper's quadratic selected by table 5 and the acute/obtuse rule.
-
-Newton is written here rather than with casadi.rootfinder because the safeguards (band,
-bracket, step halving) and the per-iteration record need to sit between iterations.
+Fast mode: per winding, a predictor for lambda(s_start) from the costate frozen along the
+straight chart line (exact on surfaces of revolution) and from the straight line's own
+costate, then Newton with exact sensitivities (``casadi.rootfinder`` where the iteration is
+safe, :func:`_newton`'s safeguards around it), never leaving the feasible band: a step that
+fails is halved, a bracket is bisected, and when Newton fails a scan of the band finds
+brackets. Terminal tolerance 1e-10.
 """
 
 from __future__ import annotations
@@ -27,6 +25,7 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 from functools import cached_property
+from typing import ClassVar
 
 import casadi as ca
 import numpy as np
@@ -57,11 +56,8 @@ from .lattice import InformedStart, informed_start
 from .problem import (
     BAND_CUSHION,
     CLOSED_FORM,
-    LOWER_ROOT,
-    UPPER_ROOT,
     Problem,
     batch,
-    wrap_angle,
 )
 from .result import Extremal, PlanResult
 
@@ -75,18 +71,59 @@ TOLERANCE_OVER_RELTOL = 10.0
 
 
 @dataclass(frozen=True)
-class FastOptions:
+class ShootingOptions:
+    """What a shooting strategy tells :func:`shoot`: its name, its terminal tolerance, how
+    its terminal miss and Newton record read, and how it searches (:meth:`run`)."""
+
+    #: The strategy's name: the results' ``mode``.
+    mode: ClassVar[str] = ""
+    #: Report ``value_gradient_check`` on a converged result (the implicit-function
+    #: derivatives of the length, about 10 integrations' worth; docs/method.md).
+    value_gradient: bool = True
+
+    def for_problem(self, problem: Problem, integ: ExtremalIntegrator) -> ShootingOptions:
+        """These options in the problem's units."""
+        return self
+
+    @property
+    def terminal_tol(self) -> float:
+        """The terminal miss below which an extremal counts as reaching the goal."""
+        raise NotImplementedError
+
+    def informed_start(self, problem: Problem,
+                       given: InformedStart | None) -> InformedStart | None:
+        """The grid-graph start the strategy uses (None: none)."""
+        return None
+
+    def terminal_miss(self, problem: Problem, traj: Trajectory, turn: float) -> float:
+        """|miss| of ``traj`` toward the goal reached by ``turn``."""
+        return abs(traj.q_end - (problem.forward[0][1] + turn))
+
+    def history_entry(self, lam0: float, miss: float, branch: float) -> tuple[float, float]:
+        """One Newton iteration as the strategy records it."""
+        return lam0, miss
+
+    def run(self, job: ShootingRun) -> None:
+        """Search, recording every extremal on ``job``."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class FastOptions(ShootingOptions):
     """Fast mode: terminal tolerance ``tol`` (radians in polar; relative to
     ``Problem.q_unit``, the largest end-point coordinate, in cartesian), at most ``max_iter``
     Newton iterations per start, ``scan_points`` costates in a band scan, the windings k
     searched (polar), an optional ``initial_costate`` that replaces the predictors (found
     by ``initial_source``), ``informed``: also start from the grid-graph shortest path
     (:mod:`planner.lattice`), whose initial slope predicts the costate of the globally
-    shortest winding, ``value_gradient``: report ``value_gradient_check`` on a
-    converged result (the implicit-function derivatives of the length, about 10
-    integrations' worth; docs/method.md), and ``scan``: when a winding's predictors fail,
-    look for brackets in a scan of the band (off: only the predictors, as when another
-    search has already scanned)."""
+    shortest winding, ``value_gradient`` (:class:`ShootingOptions`), ``scan``: when a
+    winding's predictors fail, look for brackets in a scan of the band (off: only the
+    predictors, as when another search has already scanned), and ``warm_start``: when no
+    winding converges, solve by collocation and shoot again from its costates (the
+    direct-then-indirect warm start of von Stryk and Bulirsch), and start the grid-graph
+    winding from the collocation of the whole grid-graph path."""
+
+    mode: ClassVar[str] = "fast"
 
     tol: float = 1e-10
     max_iter: int = 40
@@ -95,8 +132,8 @@ class FastOptions:
     initial_costate: float | None = None
     initial_source: str = "collocation"
     informed: bool = True
-    value_gradient: bool = True
     scan: bool = True
+    warm_start: bool = True
 
     def __post_init__(self) -> None:
         if not self.tol > 0:
@@ -104,44 +141,28 @@ class FastOptions:
         if self.max_iter < 1 or self.scan_points < 2:
             raise OptionError("max_iter >= 1 and scan_points >= 2 are required")
 
+    def for_problem(self, problem: Problem, integ: ExtremalIntegrator) -> FastOptions:
+        """``tol`` in the chart's units; OptionError below what the integration reaches."""
+        reach = TOLERANCE_OVER_RELTOL * integ.options.reltol
+        if integ.options.method == "cvodes" and self.tol < reach:
+            raise OptionError(f"tol {self.tol:g} is below what the integration can reach "
+                              f"({TOLERANCE_OVER_RELTOL:g} x its reltol "
+                              f"{integ.options.reltol:g}): ask for at least {reach:g}, or "
+                              f"tighten IntegratorOptions.reltol")
+        return replace(self, tol=self.tol * problem.q_unit)
 
-@dataclass(frozen=True)
-class PaperOptions:
-    """The paper's algorithm (its figure 8) and its parameters, by the paper's symbols,
-    defaults from its section 5.1."""
+    @property
+    def terminal_tol(self) -> float:
+        return self.tol
 
-    #: gamma: the first initial costate of the bracketing (lambda(r_s) = gamma, increasing).
-    gamma: float = 0.0
-    #: zeta: the terminal miss |theta* - theta(r_f)| below which a bracketing step hands
-    #: over to Newton-Raphson.
-    zeta: float = 0.2
-    #: epsilon: Newton-Raphson's terminal tolerance on that miss (radians).
-    epsilon: float = 1e-4
-    #: Delta: the bracketing step in the costate.
-    Delta: float = 0.001
-    #: M: the most bracketing steps of one run.
-    M: int = 10000
-    #: N: the most Newton-Raphson iterations from one bracket.
-    N: int = 100
-    #: delta: a restart draws gamma ~ U(0, 1) delta.
-    delta: float = 20.0
-    #: Runs after the first, each from a random gamma (the paper restarts until solved).
-    max_restarts: int = 3
-    #: Seed of the restarts' generator (the same seed gives the same run).
-    seed: int = 0
-    #: The root of the paper's quadratic in p: "table" (its table 5 and the acute/obtuse
-    #: rule), "upper", "lower" or "both".
-    root: str = "table"
+    def informed_start(self, problem: Problem,
+                       given: InformedStart | None) -> InformedStart | None:
+        if given is not None or not self.informed or self.initial_costate is not None:
+            return given
+        return informed_start(problem)
 
-    def __post_init__(self) -> None:
-        if not (self.zeta > 0 and self.epsilon > 0 and self.Delta > 0 and self.delta > 0):
-            raise OptionError("zeta, epsilon, Delta and delta must be positive")
-        if self.M < 1 or self.N < 1 or self.max_restarts < 0:
-            raise OptionError("M >= 1, N >= 1 and max_restarts >= 0 are required")
-        if self.root not in ("table", "upper", "lower", "both"):
-            raise OptionError(f"root must be table, upper, lower or both, got {self.root!r}")
-        if self.seed < 0:
-            raise OptionError(f"seed must be a non-negative integer, got {self.seed}")
+    def run(self, job: ShootingRun) -> None:
+        _run_fast(job, self)
 
 
 #: Default tolerance of the independent check of stationarity along a returned path.
@@ -155,9 +176,10 @@ class _TimeLimit(Exception):
 
 
 @dataclass
-class _Found:
-    """One extremal searched for: its trajectory (None when none was found) and why not,
-    the integrations its search cost, which start found it, and its certificate."""
+class SearchedExtremal:
+    """One extremal searched for: the turn it realises, its trajectory (None when none was
+    found) and why not, the integrations its search cost, which start found it, the root
+    branch of the control law, and its certificate."""
 
     turn: float
     traj: Trajectory | None
@@ -173,30 +195,32 @@ class _Found:
 
 
 @dataclass
-class _Solve:
-    """One solve: the integrator, counts, the Newton record, and every extremal found with
-    its certificate."""
+class ShootingRun:
+    """One shooting run, whatever its strategy: the problem, the integrator, the options
+    (in the problem's units), counts, the Newton record, the deadline, and every extremal
+    searched for with its certificate."""
 
     problem: Problem
     integrator: ExtremalIntegrator
-    scan_points: int = 32
-    miss_tol: float = 1e-10
-    dH_du_tol: float = 1e-8
-    mode: str = "fast"
+    options: ShootingOptions
+    dH_du_tol: float = SHOOTING_DH_DU_TOL
     informed: InformedStart | None = None
-    value_gradient: bool = True
     iterations: int = 0
     history: list[tuple[float, float]] = field(default_factory=list)
     deadline: float = math.inf
-    found: list[_Found] = field(default_factory=list)
+    found: list[SearchedExtremal] = field(default_factory=list)
     info: dict = field(default_factory=dict)
     stop: str = ""
+
+    @property
+    def miss_tol(self) -> float:
+        return self.options.terminal_tol
 
     @property
     def certified(self) -> list[CertifiedPath]:
         return [f.certified for f in self.found if f.certified is not None]
 
-    def add(self, found: _Found) -> None:
+    def add(self, found: SearchedExtremal) -> None:
         """Record an extremal searched for, certified at once when one was found; one that
         was found already (same turn and initial costate) is not listed twice (its cost
         counts in the result's total, the extremal keeps the cost of the search that found
@@ -208,8 +232,7 @@ class _Solve:
                             known.traj.lam0)):
                     return
             grid = None if self.informed is None else self.informed.length
-            found.certified = certify_chart(self.problem, _candidate(self.problem, found,
-                                                                     self.mode),
+            found.certified = certify_chart(self.problem, _candidate(self, found),
                                             miss_tol=self.miss_tol, dH_du_tol=self.dH_du_tol,
                                             grid_length=grid)
         self.found.append(found)
@@ -243,8 +266,8 @@ class _Solve:
         self.info["rootfinder_iterations"] = self.info.get("rootfinder_iterations", 0) + \
             len(iterates)
         # History in the mode's own terms: the paper's lambda and its miss, target - q_end.
-        self.history += [(lam, miss) for lam, miss in iterates] if self.mode == "fast" \
-            else [(-branch * lam, -miss) for lam, miss in iterates]
+        self.history += [self.options.history_entry(lam, miss, branch)
+                         for lam, miss in iterates]
         return traj, ok
 
     @cached_property
@@ -267,7 +290,7 @@ class _Solve:
     def scan(self) -> list[Trajectory]:
         """Plain integrations over the band, denser near its edges (shared by windings),
         at the search tolerance: they only locate brackets, from which Newton starts anew."""
-        t = np.linspace(-1, 1, self.scan_points + 2)[1:-1]
+        t = np.linspace(-1, 1, self.options.scan_points + 2)[1:-1]
         return [self.run(float(self.band * math.sin(math.pi / 2 * v)), sensitivity=False,
                          search=True) for v in t]
 
@@ -288,7 +311,7 @@ def slope_costate(problem: Problem, slope: float) -> float:
 REACH_MARGIN = 1e-4
 
 
-def _edge_short_of(job: _Solve, side: float, target: float) -> Trajectory | None:
+def _edge_short_of(job: ShootingRun, side: float, target: float) -> Trajectory | None:
     """The band-edge extremal on ``side`` (the sign of lambda0) when it ends short of
     ``target`` (on the same side of it as every extremal from that side of the band would,
     were the end monotone in lambda0), else None."""
@@ -343,7 +366,7 @@ STEP_HALVINGS_FROM_ELSEWHERE = 3
 QUADRATIC_REGION = 1e-3
 
 
-def _newton(job: _Solve, start: Trajectory, target: float, opts: FastOptions,
+def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOptions,
             bracket: tuple[Trajectory, Trajectory] | None = None,
             halvings: int = STEP_HALVINGS) -> tuple[Trajectory, str]:
     """Safeguarded Newton on miss(lambda0) = q(s_end) - target, a step that leaves the
@@ -425,7 +448,7 @@ def newton_in_bracket(problem: Problem, integ: ExtremalIntegrator, lam_a: float,
     """The safeguarded Newton of fast mode inside the bracket [lam_a, lam_b] of initial
     costates, whose extremals end on either side of q = ``target``, to |miss| <= ``tol``:
     the last trajectory and "" on success, else why not."""
-    job = _Solve(problem, integ)
+    job = ShootingRun(problem, integ, FastOptions(tol=tol))
     ta, tb = (integ.run(problem, lam) for lam in (lam_a, lam_b))
     seed = min((ta, tb), key=lambda t: abs(t.q_end - target))
     return _newton(job, integ.run(problem, seed.lam0, sensitivity=True), target,
@@ -445,7 +468,7 @@ def _rebracket(lo: Trajectory, hi: Trajectory, t: Trajectory, target: float):
     return lo, t
 
 
-def _solve_winding(job: _Solve, turn: float, opts: FastOptions
+def _solve_winding(job: ShootingRun, turn: float, opts: FastOptions
                    ) -> tuple[Trajectory | None, str, str]:
     """The extremal realising ``turn``, or None and why not, and which start found it.
     With ``opts.scan`` False (a start found elsewhere, as the global search's bent
@@ -487,7 +510,7 @@ def _solve_winding(job: _Solve, turn: float, opts: FastOptions
     return None, "; ".join(dict.fromkeys(reasons)), ""
 
 
-def _all_roots(job: _Solve, turn: float, opts: FastOptions) -> list[Trajectory]:
+def _all_roots(job: ShootingRun, turn: float, opts: FastOptions) -> list[Trajectory]:
     """Every extremal of a winding that the band scan brackets (one per sign change)."""
     (_, q0), _ = job.problem.forward
     target = q0 + turn
@@ -502,7 +525,7 @@ def _all_roots(job: _Solve, turn: float, opts: FastOptions) -> list[Trajectory]:
     return found
 
 
-def _edge_brackets(job: _Solve, feasible: list[Trajectory], target: float,
+def _edge_brackets(job: ShootingRun, feasible: list[Trajectory], target: float,
                    refinements: int = 14) -> list[tuple[Trajectory, Trajectory]]:
     """Extremals that start nearly tangent to the level line of s sit between the outermost
     scanned costate and the band edge: march toward the edge the scan ends nearer to the
@@ -524,7 +547,7 @@ def _edge_brackets(job: _Solve, feasible: list[Trajectory], target: float,
     return []
 
 
-def _second_order_search(job: _Solve, opts: FastOptions) -> None:
+def _second_order_search(job: ShootingRun, opts: FastOptions) -> None:
     """The other extremals of every winding, from the band scan's brackets."""
     known = [f.traj.lam0 for f in job.found if f.traj is not None]
     for turn in dict.fromkeys(f.turn for f in job.found):
@@ -532,11 +555,12 @@ def _second_order_search(job: _Solve, opts: FastOptions) -> None:
         for traj in _all_roots(job, turn, opts):
             if all(abs(traj.lam0 - lam) > 1e-8 * max(1.0, abs(lam)) for lam in known):
                 known.append(traj.lam0)
-                job.add(_Found(turn, traj, "", job.integrator.integrations - before, "scan"))
+                job.add(SearchedExtremal(turn, traj, "", job.integrator.integrations - before,
+                                         "scan"))
                 before = job.integrator.integrations
 
 
-def _collocation_warm_start(job: _Solve, opts: FastOptions) -> None:
+def _collocation_warm_start(job: ShootingRun, opts: FastOptions) -> None:
     """Newton from the costate of the collocation solution of every winding that has no
     certified extremal, from its straight line."""
     problem = job.problem
@@ -550,8 +574,8 @@ def _collocation_warm_start(job: _Solve, opts: FastOptions) -> None:
                                     q0 + found.turn, opts)
             why = f"{found.why}; warm start from collocation: {failure or 'converged'}"
             if not failure:
-                job.add(_Found(found.turn, traj, why, job.integrator.integrations - before,
-                               "collocation"))
+                job.add(SearchedExtremal(found.turn, traj, why,
+                                         job.integrator.integrations - before, "collocation"))
                 continue
         else:
             why = f"{found.why}; collocation did not converge either ({direct.message})"
@@ -568,73 +592,6 @@ def _unique(guesses: list[tuple[float, str]]) -> list[tuple[float, str]]:
 
 
 # ----------------------------------------------------------------------------- paper mode
-
-def table5_root(theta_start: float, theta_goal: float) -> float:
-    """The paper's root selection (table 5, and the acute/obtuse rule for start and goal in
-    one quadrant): UPPER_ROOT ("+ve", anticlockwise) or LOWER_ROOT ("-ve", clockwise).
-
-    Quadrants are (0, pi/2], (pi/2, pi], (pi, 3pi/2], (3pi/2, 2pi], so that 270 degrees is
-    in the third quadrant as in the paper's figure 16 and 0 degrees counts as 360.
-    """
-    def quadrant(a: float) -> int:
-        a = float(np.mod(a, 2 * np.pi)) or 2 * np.pi
-        return min(int(math.ceil(a / (np.pi / 2))), 4) - 1
-
-    table = [["=", "+", "-", "-"],
-             ["-", "=", "+", "-"],
-             ["-", "-", "=", "+"],
-             ["+", "+", "-", "="]]
-    entry = table[quadrant(theta_start)][quadrant(theta_goal)]
-    if entry == "=":
-        alpha = float(np.mod(theta_goal - theta_start, 2 * np.pi))
-        entry = "+" if alpha < np.pi / 2 else "-"
-    return UPPER_ROOT if entry == "+" else LOWER_ROOT
-
-
-def _paper_branches(problem: Problem, root: str) -> list[float]:
-    if root == "upper":
-        return [UPPER_ROOT]
-    if root == "lower":
-        return [LOWER_ROOT]
-    if root == "both" or problem.chart.period is None:
-        return [UPPER_ROOT, LOWER_ROOT]
-    (_, qa), (_, qb) = problem.forward
-    return [table5_root(qa, qb)]
-
-
-def _paper_miss(problem: Problem, traj: Trajectory) -> float:
-    """theta*(s_f) - theta(s_f), on the circle for polar (the paper compares angles)."""
-    _, (_, q_goal) = problem.forward
-    d = q_goal - traj.q_end
-    return float(wrap_angle(d)) if problem.chart.period else d
-
-
-def _paper_search(job: _Solve, branch: float, opts: PaperOptions,
-                  rng: np.random.Generator) -> tuple[Trajectory | None, str, int]:
-    """Figure 8 for one root branch. The paper's lambda enters its quadratic only squared;
-    the costate integrated is its signed form -branch * lambda, consistent with the root."""
-    outer = 0
-    gamma = opts.gamma
-    for restart in range(opts.max_restarts + 1):
-        lam = gamma
-        for _j in range(opts.M):
-            outer += 1
-            traj = job.run(-branch * lam, sensitivity=False, branch=branch)
-            miss = abs(_paper_miss(job.problem, traj)) if traj.feasible else math.inf
-            if miss < opts.zeta:
-                # The inner Newton-Raphson (to epsilon, at most N iterations) is CasADi's
-                # rootfinder, toward the goal angle nearest the bracketed end.
-                target = traj.q_end + _paper_miss(job.problem, traj)
-                t, ok = job.root(-branch * lam, target, opts.epsilon, opts.N, branch)
-                if ok:
-                    return t, "", outer
-            lam += opts.Delta
-        gamma = float(rng.uniform(0, 1) * opts.delta)
-        if restart < opts.max_restarts:
-            job.history.append((math.nan, math.nan))
-    return None, (f"paper algorithm found no extremal in {opts.max_restarts + 1} runs of "
-                  f"M = {opts.M} bracketing steps"), outer
-
 
 def solution_function(problem: Problem, winding: int = 0, *,
                       integrator: IntegratorOptions | None = None,
@@ -666,8 +623,9 @@ def solution_function(problem: Problem, winding: int = 0, *,
     SolverFailure
         When the base problem's extremal of that winding does not converge.
     """
-    fast = replace(fast or FastOptions(), windings=(winding,), informed=False)
-    result = shoot(problem, integrator=integrator, fast=fast, warm_start=False)
+    fast = replace(fast or FastOptions(), windings=(winding,), informed=False,
+                   warm_start=False)
+    result = shoot(problem, fast, integrator=integrator)
     if not result.converged:
         raise SolverFailure(f"no extremal of winding {winding} to continue from: "
                             f"{result.message}")
@@ -682,10 +640,9 @@ def solution_function(problem: Problem, winding: int = 0, *,
 
 # ----------------------------------------------------------------------------- entry point
 
-def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions | None = None,
-          fast: FastOptions | None = None, paper: PaperOptions | None = None,
-          dH_du_tol: float = SHOOTING_DH_DU_TOL, warm_start: bool = True,
-          time_limit: float | None = None,
+def shoot(problem: Problem, options: ShootingOptions | None = None, *,
+          integrator: IntegratorOptions | None = None,
+          dH_du_tol: float = SHOOTING_DH_DU_TOL, time_limit: float | None = None,
           extremal_integrator: ExtremalIntegrator | None = None,
           informed: InformedStart | None = None) -> PlanResult:
     """Solve ``problem`` by indirect shooting.
@@ -694,21 +651,19 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
     ----------
     problem : Problem
         Terrain, chart, start and goal.
-    mode : {"fast", "paper"}
-        The safeguarded Newton on every winding, or the paper's algorithm.
-    integrator, fast, paper : options dataclasses; defaults when None.
+    options : FastOptions or planner.paper.PaperOptions, optional
+        The strategy and its settings: the safeguarded Newton on every winding
+        (:class:`FastOptions`, the default) or the paper's algorithm.
+    integrator : IntegratorOptions, optional
     dH_du_tol : float
         Bound on max |dH/du| along the returned path for it to count as converged.
-    warm_start : bool
-        Fast mode: when no winding converges, solve by collocation and shoot again from its
-        costates (the direct-then-indirect warm start of von Stryk and Bulirsch).
     time_limit : float, optional
         Seconds; past it no further integration starts, and the extremals found so far are
         assessed (converged = False with the reason if none is).
     extremal_integrator : ExtremalIntegrator, optional
         Reuse integrators already built for this formulation.
     informed : InformedStart, optional
-        The grid-graph start (fast mode with ``fast.informed``); computed when None.
+        The grid-graph start (fast mode with ``informed``); computed when None.
 
     Returns
     -------
@@ -717,43 +672,28 @@ def shoot(problem: Problem, *, mode: str = "fast", integrator: IntegratorOptions
         one is returned. ``converged`` is False, with the reason in ``message``, when none
         is.
     """
-    if mode not in ("fast", "paper"):
-        raise OptionError(f"mode must be 'fast' or 'paper', got {mode!r}")
+    options = options or FastOptions()
+    if not isinstance(options, ShootingOptions):
+        raise OptionError(f"options must be FastOptions or PaperOptions, got "
+                          f"{type(options).__name__}")
     if not dH_du_tol > 0:
         raise OptionError(f"dH_du_tol must be positive, got {dH_du_tol}")
     deadline = deadline_of(time_limit)
     integ = extremal_integrator or integrator_for(problem.formulation, integrator)
     counted_from = integ.integrations
-    fast = fast or FastOptions()
-    reach = TOLERANCE_OVER_RELTOL * integ.options.reltol
-    if mode == "fast" and integ.options.method == "cvodes" and fast.tol < reach:
-        raise OptionError(f"tol {fast.tol:g} is below what the integration can reach "
-                          f"({TOLERANCE_OVER_RELTOL:g} x its reltol {integ.options.reltol:g}): "
-                          f"ask for at least {reach:g}, or tighten IntegratorOptions.reltol")
-    fast = replace(fast, tol=fast.tol * problem.q_unit)
-    paper = paper or PaperOptions()
-    tol = fast.tol if mode == "fast" else paper.epsilon
-    if mode == "fast" and fast.informed and fast.initial_costate is None and informed is None:
-        informed = informed_start(problem)
-    elif mode == "paper":
-        informed = None
-    job = _Solve(problem, integ, scan_points=fast.scan_points, miss_tol=tol,
-                 dH_du_tol=dH_du_tol, mode=mode, informed=informed,
-                 value_gradient=fast.value_gradient or mode == "paper")
-    job.deadline = deadline
+    options = options.for_problem(problem, integ)
+    job = ShootingRun(problem, integ, options, dH_du_tol=dH_du_tol,
+                      informed=options.informed_start(problem, informed), deadline=deadline)
     t_start = time.perf_counter()
     try:
-        if mode == "fast":
-            _run_fast(job, fast, warm_start)
-        else:
-            _run_paper(job, paper)
+        options.run(job)
     except _TimeLimit:
         job.info["time_limit_reached"] = True
     elapsed = time.perf_counter() - t_start
     return _assemble(job, integ.integrations - counted_from, elapsed)
 
 
-def _run_fast(job: _Solve, opts: FastOptions, warm_start: bool) -> None:
+def _run_fast(job: ShootingRun, opts: FastOptions) -> None:
     """The grid-graph start first, then every other winding from the straight-line
     predictors, unless a bound shows it cannot beat the certified length already found
     (:func:`planner.certify.pruned`), then the second-order search and the collocation
@@ -765,11 +705,11 @@ def _run_fast(job: _Solve, opts: FastOptions, warm_start: bool) -> None:
                     f"it (plan with the geodesic formulation)")
         return
     if informed is not None and informed.usable:
-        _grid_start(job, informed, opts, warm_start)
+        _grid_start(job, informed, opts)
     for turn in problem.turns(opts.windings):
         why = pruned(problem, turn, job.certified)
         if why:
-            job.add(_Found(turn, None, why, 0, "bound"))
+            job.add(SearchedExtremal(turn, None, why, 0, "bound"))
             continue
         # A winding the grid start certified is not solved again: its extremal is the one
         # near the grid graph's shortest path, and the straight-line predictors' would be
@@ -780,19 +720,18 @@ def _run_fast(job: _Solve, opts: FastOptions, warm_start: bool) -> None:
             continue
         before = integ.integrations
         traj, why, source = _solve_winding(job, turn, opts)
-        job.add(_Found(turn, traj, why, integ.integrations - before, source))
+        job.add(SearchedExtremal(turn, traj, why, integ.integrations - before, source))
     if _needs_second_order_search(job):
         _second_order_search(job, opts)
         job.info["second_order_search"] = True
-    if warm_start and not any(c.ok for c in job.certified):
+    if opts.warm_start and not any(c.ok for c in job.certified):
         _collocation_warm_start(job, opts)
         job.info["warm_start"] = "collocation"
 
 
-def _grid_start(job: _Solve, informed: InformedStart, opts: FastOptions,
-                warm_start: bool) -> None:
+def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) -> None:
     """The extremal of the grid-graph path's winding: Newton from the costate of the
-    collocation that starts from the whole grid-graph path (with ``warm_start``), else from
+    collocation that starts from the whole grid-graph path (``opts.warm_start``), else from
     the costate of the path's initial slope. The collocation goes first: it costs a few
     integrations' worth, and the initial slope of a lattice path is often too crude for
     Newton (the wrong sign on the horseshoe), whose failing steps near the band edge are
@@ -800,7 +739,7 @@ def _grid_start(job: _Solve, informed: InformedStart, opts: FastOptions,
     problem = job.problem
     turn = problem.snapped_turn(informed.turn)
     target = problem.forward[0][1] + turn
-    if warm_start:
+    if opts.warm_start:
         before = job.integrator.integrations
         direct = collocate(problem, turns=[turn], informed=informed, grid_guess=True,
                            time_limit=job.remaining())
@@ -808,8 +747,8 @@ def _grid_start(job: _Solve, informed: InformedStart, opts: FastOptions,
         if direct.converged:
             traj, why = _newton(job, job.run(problem.first_costate(direct.path)), target, opts)
             if not why:
-                job.add(_Found(turn, traj, "", job.integrator.integrations - before,
-                               "collocation"))
+                job.add(SearchedExtremal(turn, traj, "", job.integrator.integrations - before,
+                                         "collocation"))
                 if job.found[-1].certified.ok:
                     return
     before = job.integrator.integrations
@@ -817,10 +756,11 @@ def _grid_start(job: _Solve, informed: InformedStart, opts: FastOptions,
     if first.feasible:
         traj, why = _newton(job, first, target, opts)
         if not why:
-            job.add(_Found(turn, traj, "", job.integrator.integrations - before, "grid"))
+            job.add(SearchedExtremal(turn, traj, "", job.integrator.integrations - before,
+                                     "grid"))
 
 
-def _needs_second_order_search(job: _Solve) -> bool:
+def _needs_second_order_search(job: ShootingRun) -> bool:
     """True when the shortest stationary extremal found has a conjugate point (a saddle, as
     the straight-line guess gives on symmetric obstacles)."""
     stationary = [c for c in job.certified
@@ -829,22 +769,7 @@ def _needs_second_order_search(job: _Solve) -> bool:
         min(stationary, key=lambda c: c.length).certificate.conjugate_point is not None
 
 
-def _run_paper(job: _Solve, opts: PaperOptions) -> None:
-    problem, integ = job.problem, job.integrator
-    rng = np.random.default_rng(opts.seed)
-    job.info["outer_iterations"] = 0
-    job.info["newton_iterations"] = 0
-    for branch in _paper_branches(problem, opts.root):
-        before, newton_before = integ.integrations, job.iterations
-        traj, why, n_outer = _paper_search(job, branch, opts, rng)
-        job.info["outer_iterations"] += n_outer
-        job.info["newton_iterations"] += job.iterations - newton_before
-        job.iterations += n_outer
-        turn = traj.q_end - problem.forward[0][1] if traj is not None else math.nan
-        job.add(_Found(turn, traj, why, integ.integrations - before, "paper", branch))
-
-
-def _assemble(job: _Solve, integrations: float, elapsed: float) -> PlanResult:
+def _assemble(job: ShootingRun, integrations: float, elapsed: float) -> PlanResult:
     """The shortest certified extremal, every extremal searched for reported."""
     problem = job.problem
     extremals = [f.extremal() if f.certified is None else f.certified.extremal()
@@ -852,7 +777,7 @@ def _assemble(job: _Solve, integrations: float, elapsed: float) -> PlanResult:
     why = job.stop or "; ".join(e.message for e in extremals)
     if job.info.get("time_limit_reached"):
         why = f"time limit reached before an extremal converged; {why}".rstrip("; ")
-    result = PlanResult("shooting", problem.chart.name, job.mode, False,
+    result = PlanResult("shooting", problem.chart.name, job.options.mode, False,
                         "no extremal found: " + why,
                         iterations=job.iterations, integrations=int(round(integrations)),
                         solve_time_s=elapsed, extremals=extremals, history=job.history,
@@ -872,20 +797,19 @@ def _assemble(job: _Solve, integrations: float, elapsed: float) -> PlanResult:
         if cand.branch != CLOSED_FORM:
             result.info["max_abs_quadratic_residual"] = float(np.max(np.abs(
                 chosen.path.extra["quadratic_residual"])))
-        if cert.ok and job.value_gradient:
+        if cert.ok and job.options.value_gradient:
             result.info["value_gradient_check"] = value_gradient_check(
                 job.problem, job.integrator, chosen.path, cand.turn, job.miss_tol,
                 cand.branch, deadline=job.deadline)
     return result
 
 
-def _candidate(problem: Problem, found: _Found, mode: str) -> ChartCandidate:
+def _candidate(job: ShootingRun, found: SearchedExtremal) -> ChartCandidate:
     """A trajectory as the certification layer takes it (increasing s)."""
-    traj = found.traj
+    problem, traj = job.problem, found.traj
     q = problem.formulation.evaluate_path(traj.s, traj.q, traj.lam, problem.chart.params,
                                           found.branch)
-    miss = abs(_paper_miss(problem, traj)) if mode == "paper" else \
-        abs(traj.q_end - (problem.forward[0][1] + found.turn))
+    miss = job.options.terminal_miss(problem, traj, found.turn)
     along = traj.length if not problem.reversed else traj.length[-1] - traj.length
     extra = {"length_along": along}
     if found.branch != CLOSED_FORM:

@@ -20,6 +20,7 @@ import numpy as np
 from .api import plan
 from .errors import OptionError, PlannerError
 from .scenarios import scenario_terrain
+from .shooting import ShootingOptions
 from .terrain import Point, Terrain
 
 #: The CSV columns of each way of giving the points: world points (x, y), or polar points
@@ -46,7 +47,7 @@ class Task:
         World points (x, y) with ``points="world"``; polar points (r, theta in degrees)
         about ``pole`` with ``points="polar"``.
     points : {"world", "polar"}
-    formulation, method, mode :
+    formulation, method, shooting :
         As :func:`planner.api.plan`.
     pole : (float, float), optional
         The polar chart's pole; by default placed by :func:`planner.charts.auto_pole` for
@@ -61,7 +62,7 @@ class Task:
     points: str = "world"
     formulation: str = "polar"
     method: str = "shooting"
-    mode: str = "fast"
+    shooting: ShootingOptions | None = None
     pole: Point | None = None
     time_limit: float | None = None
 
@@ -97,8 +98,8 @@ def solve_task(task: Task, load: TerrainLoader = scenario_terrain) -> dict:
         terrain = task.terrain if isinstance(task.terrain, Terrain) else \
             _WORKER_TERRAIN[0] if task.terrain == _IN_MEMORY and _WORKER_TERRAIN else \
             _loaded(load, task.terrain)
-        options = dict(formulation=task.formulation, method=task.method, mode=task.mode,
-                       time_limit=task.time_limit)
+        options = dict(formulation=task.formulation, method=task.method,
+                       shooting=task.shooting, time_limit=task.time_limit)
         if task.points == "polar":
             pole = task.pole or (0.0, 0.0)
             (r0, t0), (r1, t1) = ((r, math.radians(t)) for r, t in (task.start, task.goal))
@@ -196,7 +197,8 @@ def _bar(iterable, progress: bool, total: int | None = None):
 
 
 def run_pairs(terrain: Terrain, pairs, *, points: str = "world", formulation: str = "polar",
-              method: str = "shooting", mode: str = "fast", pole: Point | None = None,
+              method: str = "shooting", shooting: ShootingOptions | None = None,
+              pole: Point | None = None,
               time_limit: float | None = None, workers: int = 1, scheduler=None,
               progress: bool | None = None) -> list[dict]:
     """Plan between many pairs of points on one in-memory terrain.
@@ -207,7 +209,7 @@ def run_pairs(terrain: Terrain, pairs, *, points: str = "world", formulation: st
     pairs : array_like, shape (n, 4)
         Rows (start, goal): ``start_x, start_y, goal_x, goal_y`` for world points, or
         ``start_r, start_theta_deg, goal_r, goal_theta_deg`` with ``points="polar"``.
-    points, formulation, method, mode, pole, time_limit :
+    points, formulation, method, shooting, pole, time_limit :
         As :class:`Task`.
     workers, scheduler, progress :
         As :func:`run_tasks`.
@@ -224,13 +226,14 @@ def run_pairs(terrain: Terrain, pairs, *, points: str = "world", formulation: st
     if points not in PAIR_COLUMNS:
         raise OptionError(f"points must be one of {tuple(PAIR_COLUMNS)}, got {points!r}")
     tasks = [Task(terrain, (a, b), (c, d), points=points, formulation=formulation,
-                  method=method, mode=mode, pole=pole, time_limit=time_limit)
+                  method=method, shooting=shooting, pole=pole, time_limit=time_limit)
              for a, b, c, d in array.tolist()]
     return run_tasks(tasks, workers=workers, scheduler=scheduler, progress=progress)
 
 
 def read_pairs(path: str | Path, terrain: str, *, formulation: str = "polar",
-               method: str = "shooting", mode: str = "fast", pole: Point | None = None,
+               method: str = "shooting", shooting: ShootingOptions | None = None,
+               pole: Point | None = None,
                time_limit: float | None = None) -> list[Task]:
     """Tasks from a CSV with the columns ``start_x,start_y,goal_x,goal_y`` (world points)
     or ``start_r,start_theta_deg,goal_r,goal_theta_deg`` (polar points about ``pole``),
@@ -253,7 +256,7 @@ def read_pairs(path: str | Path, terrain: str, *, formulation: str = "polar",
                                       f"{', '.join(columns)}")
                 a, b, c, d = (float(row[k]) for k in columns)
                 tasks.append(Task(terrain, (a, b), (c, d), points=kinds[0],
-                                  formulation=formulation, method=method, mode=mode,
+                                  formulation=formulation, method=method, shooting=shooting,
                                   pole=pole, time_limit=time_limit))
             return tasks
     except (OSError, ValueError, csv.Error) as exc:

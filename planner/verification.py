@@ -68,6 +68,5 @@ def cross_check(problem: Problem, *, collocation: CollocationOptions | None = No
         fast = FastOptions(tol=fast.tol, max_iter=fast.max_iter, scan_points=fast.scan_points,
                            windings=(problem.winding_of(direct.info["turn"]),),
                            initial_costate=problem.first_costate(direct.path))
-    indirect = shoot(problem, integrator=integrator, fast=fast,
-                     time_limit=seconds_left(deadline))
+    indirect = shoot(problem, fast, integrator=integrator, time_limit=seconds_left(deadline))
     return indirect, direct, compare(problem, indirect, direct)

@@ -54,3 +54,21 @@ def test_every_module_is_an_attribute_of_planner():
     assert modules == set(planner.SUBMODULES)
     for name in planner.SUBMODULES:
         assert getattr(planner, name).__name__ == f"planner.{name}"
+
+
+#: The layers, lowest first (README, "Modules, by layer"): a module imports only from its
+#: own layer and those below. ``certify`` sits right above the core: it is the one
+#: certification every solver calls on the paths it builds.
+LAYERS = [CORE, {"certify"},
+          {"integrator", "lattice", "shooting", "paper", "collocation", "geodesic"},
+          {"search", "verification", "api"},
+          {"scenarios", "baselines", "sensitivity", "sweeps", "compare"},
+          {"readers", "plotting", "output", "cli"}]
+
+
+def test_lower_layers_never_import_higher_ones():
+    assert set().union(*LAYERS) == set(planner.SUBMODULES)
+    level = {m: k for k, layer in enumerate(LAYERS) for m in layer}
+    upward = [(m, d) for m, pairs in _imports().items() if m in level
+              for d in {d for d, _ in pairs} if d in level and level[d] > level[m]]
+    assert upward == []

@@ -24,7 +24,7 @@ def test_adaptive_cartesian_finds_the_meridian(meridian_problem):
     # stays 1/2, so relative integration errors of 1e-12 reach y(20) amplified to ~1e-6:
     # the terminal tolerance is set to what the chart allows here: 1e-5 in y (a tolerance
     # relative to Problem.q_unit, the largest end-point coordinate, 20).
-    result = shoot(meridian_problem, fast=FastOptions(tol=1e-5 / meridian_problem.q_unit))
+    result = shoot(meridian_problem, options=FastOptions(tol=1e-5 / meridian_problem.q_unit))
     assert result.converged, result.message
     assert np.max(np.abs(result.path.state - result.path.s)) < 1e-5
     exact = quad(lambda rho: math.sqrt(1 + 4 * rho**2), 0, 20 * math.sqrt(2), epsabs=0,
@@ -50,14 +50,14 @@ def test_explicit_euler_with_unit_step_reproduces_figure6(meridian_problem):
     # points, so the extremal is reported, and not as converged.
     euler = IntegratorOptions(method="euler", step=1.0)
     result = shoot(meridian_problem, integrator=euler,
-                   fast=FastOptions(initial_costate=-24 / math.sqrt(577)), warm_start=False)
+                   options=FastOptions(initial_costate=-24 / math.sqrt(577), warm_start=False))
     assert not result.converged and "below the 3D polyline" in result.message
     path = result.path
     assert path.s[1] == pytest.approx(1.0) and path.state[1] > 20
     true_length = path.length_3d()                  # the same polyline on the real surface
     discrete = result.info["candidate_length"]
     assert discrete < 0.1 * true_length
-    meridian = shoot(meridian_problem, fast=FastOptions(tol=1e-5 / meridian_problem.q_unit))
+    meridian = shoot(meridian_problem, options=FastOptions(tol=1e-5 / meridian_problem.q_unit))
     assert discrete < meridian.length < true_length
 
 
@@ -71,7 +71,7 @@ def test_steep_ridge_extremal_near_the_band_edge():
     # ~4e-5): adaptive trial steps overshoot the band and give NaN right-hand sides, which
     # must be retried with smaller steps, not end the integration.
     form = Formulation(from_function(ridge, (-40, 40, -40, 40), name="ridge"), PolarChart())
-    result = shoot(Problem(form, (3.0, 0.0), (15.0, 0.8)), fast=FastOptions(windings=(0,)))
+    result = shoot(Problem(form, (3.0, 0.0), (15.0, 0.8)), options=FastOptions(windings=(0,)))
     assert result.converged, result.message
     assert result.info["min_band_margin"] < 1e-3
     assert result.max_abs_dH_du <= 1e-8

@@ -19,6 +19,8 @@ from planner.scenarios import SCENARIOS, scenario_terrain
 from planner.shooting import FastOptions, shoot
 from planner.terrain import from_function
 
+NO_WARM_START = FastOptions(warm_start=False)
+
 HORSESHOE_ACROSS = ((10.6, -7.98), (-13.25, -6.56))
 HORSESHOE_ACROSS_LENGTH = 23.9117606782        # geodesic, collocation and RK agree
 
@@ -49,8 +51,7 @@ def test_a_length_below_its_own_polyline_is_not_converged():
     blind = from_function(lambda x, y: scenario_terrain("horseshoe").function(x, y),
                           (-40, 40, -40, 40), name="horseshoe_blind", feature_scale=1e3)
     problem = world_problem(blind, *HORSESHOE_ACROSS)
-    result = shoot(problem, fast=FastOptions(windings=(0,), informed=False),
-                   warm_start=False)
+    result = shoot(problem, FastOptions(windings=(0,), informed=False, warm_start=False))
     straight = result.extremals[0]
     assert not straight.converged
     assert "below the 3D polyline" in straight.message
@@ -70,7 +71,7 @@ def test_a_terrain_with_a_step_is_not_converged():
 def test_a_kink_is_not_smooth_either():
     roof = from_function(lambda x, y: 3 * ca.fabs(x - 10), (-30, 30, -30, 30), name="roof")
     problem = Problem(Formulation(roof, CartesianChart()), (0.0, 0.0), (19.0, 3.5))
-    result = shoot(problem, fast=FastOptions(windings=(0,)))
+    result = shoot(problem, options=FastOptions(windings=(0,)))
     assert not result.converged and "kink" in result.message
 
 
@@ -108,7 +109,7 @@ def test_jacobi_equation_agrees_with_the_family_of_extremals():
     problem = Problem(Formulation(SCENARIOS["haro-1"].build(), PolarChart()), case.start_rad,
                       case.goal_rad)
     # Without the grid start the straight-line predictor finds the saddle over the obstacle.
-    result = shoot(problem, fast=FastOptions(informed=False))
+    result = shoot(problem, options=FastOptions(informed=False))
     saddle = next(e for e in result.extremals if e.conjugate_point is not None)
     traj = integrator_for(problem.formulation).run(problem, saddle.lambda0, sensitivity=True)
     S = traj.dq_dlam0
@@ -159,8 +160,8 @@ def test_no_method_claims_less_than_its_own_polyline(ridges):
     terrain = from_function(f, (-20, 20, -20, 20), name="ridges")
     start, goal = (-18.0, -2.0), (18.0, 3.0)
     few = CollocationOptions(intervals=30, windings=(0,), max_iter=150, informed=False)
-    results = [shoot(world_problem(terrain, start, goal), warm_start=False),
-               shoot(world_problem(terrain, start, goal, "cartesian"), warm_start=False),
+    results = [shoot(world_problem(terrain, start, goal), NO_WARM_START),
+               shoot(world_problem(terrain, start, goal, "cartesian"), NO_WARM_START),
                collocate(world_problem(terrain, start, goal), few),
                collocate(world_problem(terrain, start, goal, "cartesian"), few),
                plan_geodesic(terrain, start, goal, options=few)]
@@ -224,7 +225,7 @@ def test_no_certified_extremal_is_shorter_than_its_winding_bound():
     for start, goal in (((1, 0), (21.5, 90)), ((5, 45), (25, 270)), ((1, 180), (21, 180))):
         problem = Problem(Formulation(terrain, PolarChart()),
                           (start[0], math.radians(start[1])), (goal[0], math.radians(goal[1])))
-        result = shoot(problem, fast=FastOptions(windings=(-1, 0, 1, 2)))
+        result = shoot(problem, options=FastOptions(windings=(-1, 0, 1, 2)))
         certified = [e for e in result.extremals if e.converged]
         assert certified
         for e in certified:

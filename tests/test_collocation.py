@@ -2,6 +2,7 @@
 cross-check with shooting."""
 
 import math
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
@@ -106,7 +107,7 @@ def test_tunnelling_guard_refines_or_reports(horseshoe_problem):
     refined = collocate(horseshoe_problem, CollocationOptions(intervals=20, windings=(0,)))
     assert refined.converged, refined.message
     assert refined.info["refinements"] >= 1 and refined.info["intervals"] > 20
-    fine = shoot(horseshoe_problem, fast=FastOptions(windings=(0,)))
+    fine = shoot(horseshoe_problem, options=FastOptions(windings=(0,)))
     assert refined.length == pytest.approx(fine.length, rel=1e-8)
 
 
@@ -118,9 +119,9 @@ def test_ipopt_failure_is_not_converged(horseshoe_problem):
 
 def test_fast_shooting_falls_back_to_collocation(horseshoe_problem):
     crippled = FastOptions(max_iter=2, scan_points=2, windings=(0,))
-    alone = shoot(horseshoe_problem, fast=crippled, warm_start=False)
+    alone = shoot(horseshoe_problem, replace(crippled, warm_start=False))
     assert not alone.converged
-    helped = shoot(horseshoe_problem, fast=crippled)
+    helped = shoot(horseshoe_problem, options=crippled)
     assert helped.converged and helped.info["warm_start"] == "collocation"
 
 

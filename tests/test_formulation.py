@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from planner.charts import CartesianChart, PolarChart
+from planner.paper import table5_root
 from planner.problem import CLOSED_FORM, LOWER_ROOT, UPPER_ROOT, Formulation
-from planner.shooting import table5_root
 from planner.terrain import from_function
 
 

@@ -102,7 +102,7 @@ def test_conjugate_point_is_flagged_on_the_saddle_over_a_hill():
                       sc.cases[0].goal_rad)
     # Without the grid start the straight-line predictor finds the saddle over the hill;
     # the second-order search then finds the minima beside it.
-    result = shoot(problem, fast=FastOptions(informed=False))
+    result = shoot(problem, options=FastOptions(informed=False))
     over = [e for e in result.extremals if e.conjugate_point is not None]
     assert over and 20 < over[0].conjugate_point < 45       # past the hill's centre r = 25
     assert "conjugate point" in over[0].message

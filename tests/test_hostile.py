@@ -154,9 +154,9 @@ def test_a_tolerance_below_the_integration_is_refused():
     terrain = paraboloid()
     with pytest.raises(OptionError, match=r"tol 1e-16 is below what the integration"):
         plan(terrain, chart_start=(1.0, 0.0), chart_goal=(21.5, math.pi / 2),
-             fast=FastOptions(tol=1e-16))
+             shooting=FastOptions(tol=1e-16))
     tight = plan(terrain, chart_start=(1.0, 0.0), chart_goal=(21.5, math.pi / 2),
-                 fast=FastOptions(tol=1e-15),
+                 shooting=FastOptions(tol=1e-15),
                  integrator=IntegratorOptions(abstol=1e-16, reltol=1e-16))
     assert not tight.converged or abs(tight.info["turn"] - math.pi / 2) < 1e-12
 

@@ -37,7 +37,7 @@ def test_surfaces_of_revolution_match_clairaut(a, b, width, r0, dr, turn):
     except ValueError:
         return                                  # no r-monotone geodesic for this turn
     result = shoot(Problem(Formulation(terrain, PolarChart()), (r0, 0.0), (r0 + dr, turn)),
-                   fast=FastOptions(windings=(0,)))
+                   options=FastOptions(windings=(0,)))
     assert result.converged, result.message
     assert abs(result.length - ref.length) / ref.length <= 1e-9
 
@@ -62,7 +62,7 @@ def test_smooth_terrains_invariants(params, goal_r, goal_t):
     terrain = from_function(f, (-30, 30, -30, 30))
     start, goal = (1.5, 0.2), (goal_r, goal_t)
     form = Formulation(terrain, PolarChart())
-    result = shoot(Problem(form, start, goal), fast=FastOptions(windings=(0,)))
+    result = shoot(Problem(form, start, goal), options=FastOptions(windings=(0,)))
     if not result.converged:
         return                                   # no r-monotone extremal: nothing to compare
     L = result.length
@@ -71,18 +71,18 @@ def test_smooth_terrains_invariants(params, goal_r, goal_t):
     p1 = np.array([*PolarChart().to_world(*goal), float(terrain(*PolarChart().to_world(*goal)))])
     assert L >= np.linalg.norm(p1 - p0) * (1 - 1e-10)       # integration tolerance
     # Reversal.
-    back = shoot(Problem(form, goal, start), fast=FastOptions(windings=(0,)))
+    back = shoot(Problem(form, goal, start), options=FastOptions(windings=(0,)))
     assert back.converged and back.length == pytest.approx(L, rel=1e-9)
     # A constant added to the terrain changes nothing.
     lifted = from_function(lambda x, y: f(x, y) + 123.0, terrain.domain)
     up = shoot(Problem(Formulation(lifted, PolarChart()), start, goal),
-               fast=FastOptions(windings=(0,)))
+               options=FastOptions(windings=(0,)))
     assert up.converged and up.length == pytest.approx(L, rel=1e-9)
     # Scaling x, y and z by k scales the length by k.
     k = 2.5
     scaled = from_function(lambda x, y: k * f(x / k, y / k), (-75, 75, -75, 75))
     big = shoot(Problem(Formulation(scaled, PolarChart()), (k * start[0], start[1]),
-                        (k * goal[0], goal[1])), fast=FastOptions(windings=(0,)))
+                        (k * goal[0], goal[1])), options=FastOptions(windings=(0,)))
     assert big.converged and big.length == pytest.approx(k * L, rel=1e-9)
     # Collocation agrees.
     direct = collocate(Problem(form, start, goal), CollocationOptions(windings=(0,)))

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import rasterio
 from rasterio.crs import CRS
-from rasterio.transform import from_origin
+from rasterio.transform import Affine
 from rasterio.warp import transform as proj_transform
 
 from planner import readers
@@ -31,7 +31,7 @@ def _tif(path, z: np.ndarray, west: float, north: float, dx: float, dy: float,
          crs: CRS | None) -> None:
     with rasterio.open(path, "w", driver="GTiff", height=z.shape[0], width=z.shape[1],
                        count=1, dtype="float64", crs=crs,
-                       transform=from_origin(west, north, dx, dy), nodata=-9999.0) as dst:
+                       transform=Affine(dx, 0.0, west, 0.0, -dy, north), nodata=-9999.0) as dst:
         dst.write(z, 1)
 
 

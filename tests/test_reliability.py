@@ -13,9 +13,10 @@ from planner.charts import PolarChart
 from planner.collocation import CollocationOptions
 from planner.errors import DomainError, InfeasibleProblem, OptionError, TerrainError
 from planner.integrator import IntegratorOptions
+from planner.paper import PaperOptions
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS
-from planner.shooting import FastOptions, PaperOptions, shoot
+from planner.shooting import FastOptions, shoot
 from planner.terrain import paraboloid
 
 ROOT = Path(__file__).resolve().parents[1]

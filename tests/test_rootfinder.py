@@ -9,6 +9,7 @@ import pytest
 from planner.charts import PolarChart
 from planner.clairaut import geodesic
 from planner.errors import SolverFailure
+from planner.paper import PaperOptions
 from planner.problem import Formulation, Problem
 from planner.scenarios import scenario_terrain
 from planner.shooting import shoot, solution_function
@@ -82,7 +83,7 @@ def test_paper_mode_counts_on_the_figures_are_those_of_the_hand_written_newton(
         start, goal, counts):
     # (bracketing steps, Newton iterations) of figures 12, 13, 14 and 16 as the
     # hand-written Newton-Raphson recorded them before the rootfinder replaced it.
-    result = shoot(_problem(paraboloid(), start, goal), mode="paper")
+    result = shoot(_problem(paraboloid(), start, goal), PaperOptions())
     assert result.converged, result.message
     outer, newton = counts
     assert (result.info["outer_iterations"], result.info["newton_iterations"]) == counts
@@ -91,7 +92,7 @@ def test_paper_mode_counts_on_the_figures_are_those_of_the_hand_written_newton(
 
 def test_paper_mode_newton_is_the_rootfinder():
     problem = _problem(paraboloid(), (1, 0), (21.5, 45))
-    result = shoot(problem, mode="paper")
+    result = shoot(problem, options=PaperOptions())
     assert result.converged, result.message
     assert result.info["rootfinder_iterations"] >= 1
     assert result.info["newton_iterations"] == result.info["rootfinder_iterations"]
@@ -142,7 +143,7 @@ def test_the_costate_curve_agrees_with_point_solves_and_says_where_it_ends():
     winding = first.winding_of(shoot(first).info["turn"])
     for r, lam in zip(r_s, curve.lambda0, strict=True):
         point = shoot(Problem(form, (float(r), 0.0), goal),
-                      fast=FastOptions(windings=(winding,), informed=False))
+                      options=FastOptions(windings=(winding,), informed=False))
         assert point.converged, point.message
         assert lam == pytest.approx(point.lambda0, abs=1e-9)
     # Past r_s ~ 6.67 the extremal turns tangent to a circle about the pole: the curve

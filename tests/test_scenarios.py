@@ -67,7 +67,7 @@ def test_haro_paths_go_around_not_over(name):
     assert result.length < 0.5 * straight_length(problem)
     assert np.max(result.path.z) < 5.0
     # The straight-line predictor (without the grid start) finds the saddle over the hill.
-    alone = shoot(problem, fast=FastOptions(informed=False))
+    alone = shoot(problem, options=FastOptions(informed=False))
     saddles = [e for e in alone.extremals if e.conjugate_point is not None]
     assert saddles and all(e.length > result.length for e in saddles)
     assert alone.length == pytest.approx(result.length, rel=1e-9)

@@ -7,9 +7,11 @@ import pytest
 from conftest import PAPER_CASES, polar_point
 
 from planner.clairaut import geodesic, geodesic_of_constant
+from planner.errors import OptionError
 from planner.integrator import ExtremalIntegrator, IntegratorOptions
+from planner.paper import PaperOptions
 from planner.problem import Problem
-from planner.shooting import PaperOptions, shoot
+from planner.shooting import FastOptions, shoot
 
 
 def paraboloid_slope(r):
@@ -92,7 +94,7 @@ def test_reversed_problem_has_the_same_length(paraboloid_polar):
 @pytest.mark.parametrize("case", PAPER_CASES, ids=lambda c: f"{c[0]}->{c[1]}")
 def test_paper_mode_converges_and_counts(case, paraboloid_polar):
     start, goal = (polar_point(p) for p in case)
-    result = shoot(Problem(paraboloid_polar, start, goal), mode="paper")
+    result = shoot(Problem(paraboloid_polar, start, goal), options=PaperOptions())
     assert result.converged, result.message
     assert result.terminal_miss < 1e-4                       # the paper's epsilon
     ref = geodesic(paraboloid_slope, start[0], goal[0], result.info["turn"])
@@ -111,19 +113,32 @@ def test_paper_mode_converges_and_counts(case, paraboloid_polar):
 
 def test_paper_mode_reproduces_figure16_suboptimal_root(paraboloid_polar):
     start, goal = polar_point((5, 45)), polar_point((25, 270))
-    wrong = shoot(Problem(paraboloid_polar, start, goal), mode="paper",
-                  paper=PaperOptions(root="upper"))
-    right = shoot(Problem(paraboloid_polar, start, goal), mode="paper")
+    wrong = shoot(Problem(paraboloid_polar, start, goal), options=PaperOptions(root="upper"))
+    right = shoot(Problem(paraboloid_polar, start, goal), options=PaperOptions())
     assert wrong.converged and right.converged
     assert wrong.info["turn"] == pytest.approx(math.radians(225), abs=1e-4)
     assert right.info["turn"] == pytest.approx(math.radians(-135), abs=1e-4)
     assert wrong.length > right.length + 1.0
 
 
+def test_the_options_type_chooses_the_strategy(paraboloid_polar):
+    # As rockit's ocp.method(...): no mode string beside the options that must agree
+    # with it (scan_points was read from the fast options in paper mode).
+    problem = Problem(paraboloid_polar, (1.0, 0.0), (21.5, math.radians(45)))
+    paper = shoot(problem, PaperOptions(seed=3))
+    fast = shoot(problem, FastOptions(windings=(0,)))
+    assert (paper.mode, fast.mode) == ("paper", "fast")
+    assert paper.info["outer_iterations"] > 0 and "outer_iterations" not in fast.info
+    assert paper.length == pytest.approx(fast.length, rel=1e-9)
+    assert not hasattr(PaperOptions(), "scan_points")
+    with pytest.raises(OptionError, match="FastOptions or PaperOptions"):
+        shoot(problem, "paper")
+
+
 def test_paper_mode_is_deterministic_with_seed(paraboloid_polar):
     start, goal = polar_point((1, 0)), polar_point((21.5, 45))
-    a = shoot(Problem(paraboloid_polar, start, goal), mode="paper", paper=PaperOptions(seed=7))
-    b = shoot(Problem(paraboloid_polar, start, goal), mode="paper", paper=PaperOptions(seed=7))
+    a = shoot(Problem(paraboloid_polar, start, goal), options=PaperOptions(seed=7))
+    b = shoot(Problem(paraboloid_polar, start, goal), options=PaperOptions(seed=7))
     assert a.history == b.history and a.length == b.length
 
 
@@ -132,15 +147,15 @@ def test_paper_mode_random_restarts_are_seeded(paraboloid_polar):
     # reached; the restarts gamma ~ U(0, 1) delta must find it.
     start, goal = polar_point((1, 0)), polar_point((21.5, 45))
     opts = dict(M=20, delta=0.3, max_restarts=40)
-    runs = [shoot(Problem(paraboloid_polar, start, goal), mode="paper",
-                  paper=PaperOptions(seed=seed, **opts)) for seed in (1, 1, 2)]
+    runs = [shoot(Problem(paraboloid_polar, start, goal), PaperOptions(seed=seed, **opts))
+            for seed in (1, 1, 2)]
     assert all(r.converged for r in runs)
     assert runs[0].history == runs[1].history
     assert runs[0].history != runs[2].history
     assert any(math.isnan(lam) for lam, _ in runs[0].history)     # a restart is recorded
     assert runs[0].info["outer_iterations"] > 20
-    stuck = shoot(Problem(paraboloid_polar, start, goal), mode="paper",
-                  paper=PaperOptions(M=20, delta=0.01, max_restarts=2))
+    stuck = shoot(Problem(paraboloid_polar, start, goal),
+                  PaperOptions(M=20, delta=0.01, max_restarts=2))
     assert not stuck.converged and "no extremal" in stuck.message
 
 

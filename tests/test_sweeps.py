@@ -8,10 +8,11 @@ import pytest
 
 from planner.charts import PolarChart
 from planner.cli import main
+from planner.paper import PaperOptions
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS
 from planner.sensitivity import convergence_fit, sensitivity_curve
-from planner.shooting import PaperOptions, shoot
+from planner.shooting import shoot
 from planner.sweeps import Task, run_tasks
 from planner.terrain import paraboloid
 
@@ -47,7 +48,7 @@ def test_infeasible_costates_say_where_they_left_the_band():
 
 
 def test_convergence_fit_recovers_quadratic_order(fig12):
-    result = shoot(fig12, mode="paper", paper=PaperOptions(epsilon=1e-13))
+    result = shoot(fig12, options=PaperOptions(epsilon=1e-13))
     errors = [abs(m) for _, m in result.history if math.isfinite(m)]
     p, mu = convergence_fit(errors, floor=1e-11, ceiling=0.5)
     assert 1.7 < p < 2.3 and mu < 0.6           # the paper's claim, measured
