@@ -1,12 +1,14 @@
-"""Real terrain: the Jacksboro fault DEM (matplotlib's sample data, in metres), 31 km from
-start to goal. The unconstrained geodesic (collocation, then geodesic shooting) and the
-polar planner with the automatic pole (fast mode; the global search in the full run)
-against exact polyhedral geodesics on ever finer meshes."""
+"""Real terrain: the two DEMs matplotlib ships, the Jacksboro fault (31 km from start to
+goal) and the Coast Mountains north of Vancouver (74 km), in metres. The unconstrained
+geodesic (collocation, then geodesic shooting) and the polar planner with the automatic
+pole (fast mode; the global search in the full run) against exact polyhedral geodesics on
+ever finer meshes."""
 
 import math
 import time
 
 import numpy as np
+import pytest
 from conftest import QUICK
 from scipy.spatial import cKDTree
 
@@ -15,11 +17,18 @@ from planner.api import plan
 from planner.charts import auto_pole, make_chart
 from planner.geodesic import plan_geodesic
 from planner.problem import Formulation, Problem
-from planner.scenarios import jacksboro
+from planner.scenarios import coast_mountains, jacksboro
 from planner.search import plan_global
 from planner.shooting import shoot
 
 START, GOAL = (4000.0, 5000.0), (26000.0, 27000.0)
+#: The real DEMs matplotlib ships: terrain, start, goal, the grid graph's spacing and the
+#: mesh geodesics' spacings (quick run, full run), metres.
+DEMS = {
+    "jacksboro": (jacksboro, START, GOAL, 200, (200, 100), (200, 100, 50, 25)),
+    "coast_mountains": (coast_mountains, (10000.0, 10000.0), (65000.0, 60000.0), 500,
+                        (1000, 500), (1000, 500, 250, 125)),
+}
 
 
 def _timed(fn):
@@ -28,28 +37,29 @@ def _timed(fn):
     return out, time.perf_counter() - t
 
 
-def test_jacksboro(record):
-    terrain = jacksboro()
-    grid, grid_s = _timed(lambda: baselines.grid_shortest_path(terrain, START, GOAL,
-                                                               spacing=200))
-    geo, geo_s = _timed(lambda: plan_geodesic(terrain, START, GOAL,
+@pytest.mark.parametrize("name", DEMS)
+def test_real_dem(record, name):
+    build, start, goal, grid_h, quick_h, full_h = DEMS[name]
+    terrain = build()
+    grid, grid_s = _timed(lambda: baselines.grid_shortest_path(terrain, start, goal,
+                                                               spacing=grid_h))
+    geo, geo_s = _timed(lambda: plan_geodesic(terrain, start, goal,
                                               guess=(grid.path.x, grid.path.y)))
-    chart = make_chart("polar", auto_pole(START, GOAL))
-    problem = Problem(Formulation(terrain, chart), chart.to_chart(*START),
-                      chart.to_chart(*GOAL))
+    chart = make_chart("polar", auto_pole(start, goal))
+    problem = Problem(Formulation(terrain, chart), chart.to_chart(*start),
+                      chart.to_chart(*goal))
     fast, fast_s = _timed(lambda: shoot(problem))
     rows = {"grid_graph": (grid.length, grid_s), "geodesic": (geo.length, geo_s),
             "polar_fast": (fast.length, fast_s)}
     if not QUICK:
         best, best_s = _timed(lambda: plan_global(problem))
         rows["polar_global"] = (best.length, best_s)
-    spacings = (200, 100) if QUICK else (200, 100, 50, 25)
     mesh = []
-    for h in spacings:
-        m, m_s = _timed(lambda h=h: baselines.mesh_geodesic(terrain, START, GOAL, spacing=h))
+    for h in quick_h if QUICK else full_h:
+        m, m_s = _timed(lambda h=h: baselines.mesh_geodesic(terrain, start, goal, spacing=h))
         mesh.append({"spacing_m": h, "length_m": m.length, "time_s": m_s})
-    record("jacksboro", {
-        "start": START, "goal": GOAL,
+    record(name, {
+        "start": start, "goal": goal, "crs": terrain.crs,
         "planners": [{"planner": k, "length_m": v[0], "time_s": v[1],
                       "rel_diff_geodesic": (v[0] - geo.length) / geo.length}
                      for k, v in rows.items()],

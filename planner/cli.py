@@ -81,8 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="no summary line (the 'planner' logger at WARNING, not INFO)")
     p = sub.add_parser("plan", help="plan one path", parents=[quiet])
     p.add_argument("--terrain", required=True,
-                   help="scenario name (paraboloid, horseshoe, forbidden, haro-1..3, jacksboro; "
-                        "NAME:bspline), FILE.npz, FILE.asc, FILE.tif or FILE.py:FUNC")
+                   help="scenario name (paraboloid, horseshoe, forbidden, haro-1..3; "
+                        "NAME:bspline; the real DEMs jacksboro, coast-mountains), FILE.npz, "
+                        "FILE.asc, FILE.tif or FILE.py:FUNC")
     p.add_argument("--start", help="R,THETA_DEG (polar)")
     p.add_argument("--goal", help="R,THETA_DEG (polar)")
     p.add_argument("--start-xy", help="X,Y world point")

@@ -131,6 +131,46 @@ def jacksboro(knot_spacing: int = 8) -> Terrain:
     return grid_terrain(jacksboro_grid(), knot_spacing=knot_spacing, name="jacksboro")
 
 
+#: The Coast Mountains window of matplotlib's topobathy sample: longitudes (degrees east,
+#: 0-360) and latitudes from these on, to the grid's north-east corner.
+COAST_MOUNTAINS_FROM = (236.9, 49.3)
+
+
+def coast_mountains_grid() -> Grid:
+    """The Coast Mountains north of Vancouver, from the second real DEM matplotlib ships
+    (``topobathy.npz``: topography and bathymetry of the Salish Sea region, ``topo`` in
+    metres on a Mercator grid: 2 arcminutes in longitude, latitudes evenly spaced in
+    Mercator y, 80 to 77 arcseconds apart), in metres.
+
+    The window east of 236.9 deg E (123.1 W) and north of 49.3 deg N, 33 x 32 samples, is
+    land but for two cells at -1 m. The file stores its axes in float32; they are rebuilt
+    evenly spaced (longitude, and Mercator y for latitude) between their first and last
+    values, then projected equirectangularly at the window's mean latitude
+    (:func:`planner.terrain.equirectangular`, scale distortion 7e-3): x east and y north,
+    in metres from its south-west cell corner.
+    """
+    from matplotlib import cbook
+
+    with cbook.get_sample_data("topobathy.npz") as data:
+        z = np.asarray(data["topo"], float)
+        lon, lat = (np.asarray(data[k], float) for k in ("longitude", "latitude"))
+    cols, rows = lon >= COAST_MOUNTAINS_FROM[0], lat >= COAST_MOUNTAINS_FROM[1]
+    lon = np.linspace(lon[cols][0], lon[cols][-1], int(cols.sum()))
+    mercator = np.log(np.tan(np.pi / 4 + np.radians(lat[rows][[0, -1]]) / 2))
+    lat = np.degrees(2 * np.arctan(np.exp(np.linspace(*mercator, int(rows.sum())))) - np.pi / 2)
+    west, south = lon[0] - 0.5 * (lon[1] - lon[0]), lat[0] - 0.5 * (lat[1] - lat[0])
+    x, y, lat0, distortion = equirectangular(lon, lat, west, south)
+    return Grid(x, y, z[np.ix_(rows, cols)],
+                crs=projected_crs("EPSG:4326 (WGS 84)", lat0, distortion), units="metre")
+
+
+def coast_mountains(knot_spacing: int = 2) -> Terrain:
+    """The Coast Mountains DEM as a least-squares bicubic B-spline (x east, y north, m), one
+    interior knot every ``knot_spacing`` samples (2: about 5 km)."""
+    return grid_terrain(coast_mountains_grid(), knot_spacing=knot_spacing,
+                        name="coast-mountains")
+
+
 @dataclass(frozen=True)
 class Case:
     """One planning case: polar start and goal (r, theta in degrees) about the origin."""
@@ -177,6 +217,10 @@ SCENARIOS: dict[str, Scenario] = {
         "jacksboro", jacksboro, (),
         "real DEM of the Jacksboro fault (matplotlib sample data), metres; plan with "
         "--start-xy/--goal-xy, for example 4000,5000 to 26000,27000"),
+    "coast-mountains": Scenario(
+        "coast-mountains", coast_mountains, (),
+        "real DEM of the Coast Mountains north of Vancouver (matplotlib sample data), "
+        "metres; plan with --start-xy/--goal-xy, for example 10000,10000 to 65000,60000"),
     **{name: Scenario(name, (lambda n=name: haro(n)), (Case((5, 0), (45, 0), "22/23"),),
                       f"flat ground, obstacles {HARO_OBSTACLES[name]} (x, y, radius), "
                       f"height 50")

@@ -172,3 +172,34 @@ def test_geodesic_from_a_rough_grid_path_around_a_steep_bowl():
     assert result.converged, result.message
     ref = geodesic(lambda r: 2 * r, r0, r1, turn).length
     assert abs(result.length - ref) / ref <= 1e-9
+
+
+def test_coast_mountains_dem_in_metres():
+    # The second real DEM matplotlib ships: 74 km across the Coast Mountains, where the
+    # polar default and the geodesic agree and exact mesh geodesics converge up to them.
+    from matplotlib import cbook
+
+    from planner.api import plan
+    from planner.scenarios import COAST_MOUNTAINS_FROM, coast_mountains, coast_mountains_grid
+    grid = coast_mountains_grid()
+    with cbook.get_sample_data("topobathy.npz") as data:
+        lon, lat = np.asarray(data["longitude"], float), np.asarray(data["latitude"], float)
+        raw = np.asarray(data["topo"], float)[np.ix_(lat >= COAST_MOUNTAINS_FROM[1],
+                                                     lon >= COAST_MOUNTAINS_FROM[0])]
+    assert grid.z.shape == raw.shape == (32, 33) and np.array_equal(grid.z, raw)
+    assert grid.units == "metre" and "scale distortion 6.9e-03" in grid.crs
+    # 32 steps of 2 arcminutes at 49.65 N, in metres; the rebuilt Mercator latitudes are
+    # the file's to its float32 rounding (one unit in the last place is 0.4 m).
+    assert grid.x[-1] - grid.x[0] == pytest.approx(32 / 30 * 111195 * math.cos(
+        math.radians(49.65)), rel=1e-4)
+    lat_file = lat[lat >= COAST_MOUNTAINS_FROM[1]]
+    assert np.allclose(grid.y - grid.y[0], (lat_file - lat_file[0]) * 111195.08, atol=1.0)
+    terrain = coast_mountains()
+    start, goal = (10000.0, 10000.0), (65000.0, 60000.0)
+    geodesic = plan_geodesic(terrain, start, goal)
+    polar = plan(terrain, start, goal)
+    assert geodesic.converged and polar.converged, (geodesic.message, polar.message)
+    assert polar.length == pytest.approx(geodesic.length, rel=1e-9)
+    mesh = [baselines.mesh_geodesic(terrain, start, goal, spacing=h).length
+            for h in (1000, 500)]
+    assert mesh[0] < mesh[1] < geodesic.length < mesh[1] + 2 * (mesh[1] - mesh[0])
