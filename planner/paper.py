@@ -127,7 +127,9 @@ def _paper_search(job: ShootingRun, branch: float, opts: PaperOptions,
         lam = gamma
         for _j in range(opts.M):
             outer += 1
-            traj = job.run(-branch * lam, sensitivity=False, branch=branch)
+            # Each step only asks whether the miss is below zeta (0.2 rad): integrated at
+            # the search tolerance (:meth:`ExtremalIntegrator.run`), Newton at the path's.
+            traj = job.run(-branch * lam, sensitivity=False, branch=branch, search=True)
             miss = abs(_paper_miss(job.problem, traj)) if traj.feasible else math.inf
             if miss < opts.zeta:
                 # The inner Newton-Raphson (to epsilon, at most N iterations) is CasADi's
