@@ -175,10 +175,10 @@ def test_jit_speedup(record, tmp_path, monkeypatch):
     axis = np.linspace(-30, 30, 64)
     spline = sampled_terrain(axis, axis, sample(paraboloid(), axis, axis))
     rows = []
-    for name, terrain_of, goal in (("paraboloid", paraboloid, (21.5, math.pi / 4)),
-                                   ("horseshoe", horseshoe, (21.5, math.pi / 4)),
-                                   ("paraboloid B-spline 64^2", lambda: spline,
-                                    (21.5, math.pi / 4))):
+    cases = (("paraboloid", paraboloid, (21.5, math.pi / 4)),
+             ("horseshoe", horseshoe, (21.5, math.pi / 4)),
+             ("paraboloid B-spline 64^2", lambda: spline, (21.5, math.pi / 4)))
+    for name, terrain_of, goal in cases[:1] if QUICK else cases:        # each compiles
         times = {}
         for build in ("plain", "compile", "cache"):       # a new formulation each time
             problem = Problem(Formulation(terrain_of(), PolarChart()), (1.0, 0.0), goal)
