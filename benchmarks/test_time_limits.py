@@ -4,8 +4,9 @@ extremal integration on the same terrain, measured in one run.
 Each case is solved twice without a limit (the first builds its CasADi functions and
 NLPs: a first build is not interrupted, see docs/reliability.md), then under limits of a
 fifth, two fifths and three fifths of the second run's time. The overrun is the wall time
-past the limit: the integration or IPOPT iteration under way, and the certification of
-the result in hand. The quick mode runs one case (the analytic horseshoe) at one limit."""
+past the limit: the integration or IPOPT iteration under way, and the assembly of the
+result in hand (past the limit nothing is certified). The quick mode runs one case (the
+analytic horseshoe) at one limit."""
 
 import math
 import time
@@ -19,9 +20,11 @@ from planner.problem import Formulation, Problem
 from planner.readers import load_terrain
 
 FRACTIONS = (0.4,) if QUICK else (0.2, 0.4, 0.6)
-#: What a return may take past the limit beyond one integration: Python's bookkeeping,
-#: the result's assembly, and one IPOPT iteration on the largest NLP here.
-SLACK_S = 0.5
+#: What a return may take past the limit beyond the integration under way (with its
+#: sensitivities, two plain ones' worth): an IPOPT iteration, or the start-up of an IPOPT
+#: solve begun just before the limit (up to 0.2 s on the 600-interval Jacksboro geodesic
+#: NLP), and the assembly of the result in hand, sampled but not certified past the limit.
+SLACK_S = 0.25
 
 HORSESHOE_POINTS = dict(chart_start=(1.0, 0.0), chart_goal=(33.0, math.pi))
 JACKSBORO_POINTS = ((3000.0, 3000.0), (26000.0, 28000.0))
@@ -95,7 +98,7 @@ def test_time_limits_hold(record):
             if not result.converged:
                 assert result.info.get("time_limit_reached"), (name, limit, result.message)
                 assert not math.isfinite(result.length) or result.length is None
-            if elapsed > limit + integration + SLACK_S:
+            if elapsed > limit + 2 * integration + SLACK_S:
                 failures.append((name, runs[-1]))
         figures[name] = {"unlimited_s": full, "unlimited_converged": unlimited.converged,
                          "one_integration_s": integration, "runs": runs}

@@ -29,6 +29,7 @@ solver that produced them:
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,6 +43,8 @@ from .terrain import Terrain
 LENGTH_CHECK_TOL = 1e-6
 #: Above this estimated interpolation error the samples cannot certify a length at all.
 RESOLUTION_CAP = 1e-3
+#: Why a path found when the time limit had passed is not converged.
+TIME_LIMIT_UNCERTIFIED = "time limit reached before the path was certified"
 #: Relative slack of the polyline lower bound (rounding of the path samples).
 POLYLINE_SLACK = 1e-9
 #: A piece of the path breaks the fundamental theorem of calculus when its mismatch exceeds
@@ -257,7 +260,8 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
             first_order: str = "", legendre_clebsch: np.ndarray | None = None,
             report_at: np.ndarray | None = None, grid_length: float | None = None,
             binding: tuple[float, float] | None = None, s_label: str = "s",
-            quantity: str = "path", solver_failure: str = "") -> Certificate:
+            quantity: str = "path", solver_failure: str = "",
+            deadline: float = math.inf) -> Certificate:
     """Judge a path: the one certification every planner's result goes through.
 
     Parameters
@@ -273,6 +277,10 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
     solver_failure : str
         '' when the solver ended normally, else how it failed (IPOPT's status); decides
         the verdict before any check.
+    deadline : float
+        ``time.perf_counter()`` of the run's time limit: past it nothing is checked, and
+        the path is not converged (TIME_LIMIT_UNCERTIFIED), so that a time limit bounds
+        the run to the step under way.
     legendre_clebsch : array, optional
         H_uu at the samples; the parametric Legendre function det(g) / |T|_g^3 when None.
     report_at : array, optional
@@ -288,8 +296,8 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
     Certificate
     """
     cert = Certificate(False, "", grid_length=grid_length)
-    if solver_failure:
-        cert.message = solver_failure
+    if solver_failure or time.perf_counter() > deadline:
+        cert.message = solver_failure or TIME_LIMIT_UNCERTIFIED
         return cert
     if not all(np.all(np.isfinite(a)) for a in (curve.x, curve.y, curve.dx, curve.dy)) \
             or not math.isfinite(claimed_length):
@@ -433,12 +441,20 @@ class CertifiedPath:
 
 def certify_chart(problem: Problem, cand: ChartCandidate, *, miss_tol: float,
                   dH_du_tol: float, grid_length: float | None = None,
-                  first_order: str = "", solver_failure: str = "") -> CertifiedPath:
+                  first_order: str = "", solver_failure: str = "",
+                  deadline: float = math.inf) -> CertifiedPath:
     """Certify a chart solver's candidate: stationarity and the band from the formulation at
     the path's own samples, then :func:`certify`. ``first_order`` and ``solver_failure``
-    carry failures the solver already knows of (the quadrature check; IPOPT's status)."""
+    carry failures the solver already knows of (the quadrature check; IPOPT's status);
+    past ``deadline`` only the path is built (:func:`certify`)."""
     form, chart = problem.formulation, problem.chart
     cp = chart.params
+    if time.perf_counter() > deadline:
+        world = batch(form.world_point, s=cand.s, q=cand.q, p=cand.p, cp=cp)
+        path = chart_path(problem, cand, world, np.full(cand.s.shape, np.nan))
+        return CertifiedPath(cand, path, Certificate(
+            False, solver_failure or TIME_LIMIT_UNCERTIFIED, grid_length=grid_length),
+            math.nan)
     has_control = np.ones(cand.s.shape, bool) if cand.control is None else cand.control
     world = batch(form.world_point, s=cand.s, q=cand.q, p=cand.p, cp=cp)
     sc, qc, pc, lc = (a[has_control] for a in (cand.s, cand.q, cand.p, cand.lam))

@@ -329,7 +329,10 @@ class _Collocator:
         N, d, b = nlp.N, nlp.d, nlp.basis
         # The scaled objective (length / span) scales the multipliers by 1 / span.
         lam = lam_g[: N * d].reshape(N, d) * span / b.B[1:]
-        nlp_length, dense = self._lengths(edges, Qm, Qc, slopes, b)
+        if self.out_of_time:                  # not certified: no time spent on its lengths
+            nlp_length = dense = np.full(N, np.nan)
+        else:
+            nlp_length, dense = self._lengths(edges, Qm, Qc, slopes, b)
         return _Solution(edges, Qm, Qc, slopes, lam, float(out["f"]) * span, dense, nlp_length,
                          str(stats.get("return_status", "unknown")),
                          bool(stats.get("success", False)), int(stats.get("iter_count", 0)))
@@ -579,7 +582,8 @@ def _certified(problem: Problem, job: _Collocator, turn: float, source: str, sol
                    f"(quadrature tunnelling)")
     checked = certify_chart(problem, cand, miss_tol=1e-9 * max(1.0, abs(turn)),
                             dH_du_tol=dH_du_tol, grid_length=grid_length, first_order=failure,
-                            solver_failure="" if sol.success else f"IPOPT: {sol.status}")
+                            solver_failure="" if sol.success else f"IPOPT: {sol.status}",
+                            deadline=job.deadline)
     if checked.ok:
         checked.certificate.message = (f"converged: IPOPT {sol.status}, quadrature check "
                                        f"{quad_err:.1e}, " + checked.certificate.message

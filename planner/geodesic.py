@@ -57,11 +57,12 @@ def _surface(terrain: Terrain):
 
 def _result(terrain: Terrain, method: str, mode: str, curve: WorldCurve, failure: str,
             message: str, length: float, iterations: int, elapsed: float, info: dict,
-            grid_length: float | None = None, timed_out: bool = False) -> PlanResult:
+            grid_length: float | None = None, timed_out: bool = False,
+            deadline: float = math.inf) -> PlanResult:
     """The certified result (:func:`planner.certify.certify`) of a geodesic solver's path;
     ``failure`` is '' when the solver met its own tolerances, else why not. A solver
-    stopped by its time limit (``timed_out``) is not checked: no time is spent past the
-    limit on a verdict already known."""
+    stopped by its time limit (``timed_out``), or any path past ``deadline``, is not
+    checked: no time is spent past the limit (:func:`planner.certify.certify`)."""
     x, y = curve.x, curve.y
     z = terrain(x, y)
     seg = np.sqrt(np.diff(x) ** 2 + np.diff(y) ** 2 + np.diff(z) ** 2)
@@ -71,7 +72,7 @@ def _result(terrain: Terrain, method: str, mode: str, curve: WorldCurve, failure
     path = PlanPath(s, nan, x, y, z, nan, heading, nan)
     cert = certify(terrain, curve, length if math.isfinite(length) else math.inf,
                    first_order=failure, grid_length=grid_length, s_label="arc length",
-                   solver_failure=failure if timed_out else "")
+                   solver_failure=failure if timed_out else "", deadline=deadline)
     if cert.ok:
         cert.message = f"converged: {message}, " + cert.message.removeprefix("converged: ")
     elif not failure and not math.isfinite(length):
@@ -214,7 +215,7 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
                    message, float(sol.dense.sum()), iterations, time.perf_counter() - t0,
                    {"intervals": len(sol.edges) - 1, "degree": o.degree, "scheme": o.scheme,
                     "nlp_length": sol.L * distance, "quadrature_rel_error": sol.quad_err,
-                    "refinements": refinements}, grid_length, timed_out)
+                    "refinements": refinements}, grid_length, timed_out, deadline)
 
 
 def _polyline_guess(terrain: Terrain, guess, start: Point, goal: Point, edges: np.ndarray,
@@ -387,7 +388,7 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
     result = _result(terrain, "geodesic", "indirect", curve, "" if ok else message, message,
                      float(unknown[1]) if ok else math.nan, len(history),
                      time.perf_counter() - t0, {"heading0": float(unknown[0])}, grid_length,
-                     timed_out)
+                     timed_out, deadline)
     result.history = history
     result.terminal_miss = miss
     return result

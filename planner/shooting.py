@@ -234,7 +234,7 @@ class ShootingRun:
             grid = None if self.informed is None else self.informed.length
             found.certified = certify_chart(self.problem, _candidate(self, found),
                                             miss_tol=self.miss_tol, dH_du_tol=self.dH_du_tol,
-                                            grid_length=grid)
+                                            grid_length=grid, deadline=self.deadline)
         self.found.append(found)
 
     def remaining(self) -> float | None:

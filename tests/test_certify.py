@@ -127,6 +127,13 @@ def test_certify_rejects_a_claim_shorter_than_the_polyline():
     exact = certify(terrain, curve, honest.length)
     assert exact.ok, exact.message
     assert exact.length >= exact.polyline_length
+    # Past the run's time limit nothing is checked and nothing is converged, so that the
+    # limit bounds the run to the step under way (issue 15.2).
+    import time
+
+    from planner.certify import TIME_LIMIT_UNCERTIFIED
+    late = certify(terrain, curve, honest.length, deadline=time.perf_counter() - 1.0)
+    assert not late.ok and late.message == TIME_LIMIT_UNCERTIFIED
 
 
 def test_the_reversing_grid_path_is_reported_at_once():
