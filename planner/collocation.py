@@ -27,7 +27,7 @@ import casadi as ca
 import numpy as np
 
 from .certify import CertifiedPath, ChartCandidate, best, certify_chart, pruned
-from .errors import INTERRUPTED, OptionError, deadline_of, raise_if_interrupted
+from .errors import INTERRUPTED, OptionError, deadline_of, fits, raise_if_interrupted
 from .lattice import InformedStart, informed_start
 from .problem import BINDING_MARGIN, Problem, batch
 from .result import Extremal, PlanPath, PlanResult
@@ -277,6 +277,11 @@ class _Collocator:
         self.options = options
         self.iterations = 0
         self.deadline = deadline
+        #: Seconds the last NLP solve took: a start or a refinement begins only when that
+        #: fits before the deadline (an IPOPT solve's start-up cannot be stopped).
+        self.last_solve_s = 0.0
+        #: Whether the time limit stopped anything.
+        self.time_limit_reached = False
 
     @property
     def out_of_time(self) -> bool:
@@ -312,6 +317,7 @@ class _Collocator:
         frac = np.diff(edges) / span
         par = np.r_[s0, s1, self.problem.chart.params, q0, q_goal, frac]
         nlp.stop.deadline = self.deadline
+        began = time.perf_counter()
         try:
             out = nlp.solver(x0=nlp.pack(*guess, span), p=par, lbg=0, ubg=0)
         except RuntimeError as exc:     # IPOPT or an evaluation error inside it
@@ -322,6 +328,7 @@ class _Collocator:
         else:
             stats = nlp.solver.stats()
         raise_if_interrupted()
+        self.last_solve_s = time.perf_counter() - began
         self.iterations += int(stats.get("iter_count", 0))
         x = np.asarray(out["x"]).ravel()
         lam_g = np.asarray(out["lam_g"]).ravel()
@@ -519,11 +526,13 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
     bounded: list[Extremal] = []
     (_, q0), _ = problem.forward
     for turn, source, shape in starts:
-        why = "not solved: the time limit was reached" if job.out_of_time else \
+        late = not fits(job.deadline, job.last_solve_s)
+        job.time_limit_reached |= late
+        why = "not solved: the time limit was reached" if late else \
             pruned(problem, turn, [c.certified for c in solved])
         if why:
             bounded.append(Extremal(turn, float("nan"), float("nan"), False, why,
-                                    start_source="bound" if not job.out_of_time else source))
+                                    start_source=source if late else "bound"))
             continue
         edges = job.initial_mesh(turn)
         b = job.nlp(len(edges) - 1).basis
@@ -531,9 +540,12 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
             _guess_from_samples(*shape, edges, b)
         sol = job.solve(edges, start, q0 + turn)
         refinements = 0
-        while sol.success and refinements < options.max_refinements and not job.out_of_time:
+        while sol.success and refinements < options.max_refinements:
             refined = job.refine(sol)
             if refined is None:
+                break
+            if not fits(job.deadline, job.last_solve_s):
+                job.time_limit_reached = True
                 break
             refinements += 1
             sol = job.solve(refined[0], refined[1], q0 + turn)
@@ -595,7 +607,7 @@ def _assemble(problem: Problem, job: _Collocator, solved: list[_Solved],
               bounded: list[Extremal], elapsed: float,
               options: CollocationOptions) -> PlanResult:
     """The shortest certified solution; every start reported, pruned ones included."""
-    limit = {"time_limit_reached": True} if job.out_of_time else {}
+    limit = {"time_limit_reached": True} if job.out_of_time or job.time_limit_reached else {}
     if not solved:
         return PlanResult("collocation", problem.chart.name, options.scheme, False,
                           "time limit reached before any start was solved",

@@ -61,6 +61,13 @@ def deadline_of(time_limit: float | None) -> float:
     return time.perf_counter() + time_limit
 
 
+def fits(deadline: float, seconds: float) -> bool:
+    """True when a step of about ``seconds`` (its last duration), started now, ends before
+    ``deadline``: a step that cannot be stopped once started (an IPOPT solve's start-up, the
+    value-function check) starts only then."""
+    return time.perf_counter() + seconds <= deadline
+
+
 def seconds_left(deadline: float) -> float | None:
     """What is left of ``deadline`` as the time limit of a solver started now: None without
     a deadline, and at least 1e-9 (the solver then stops at once) once it has passed."""

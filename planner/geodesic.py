@@ -25,7 +25,7 @@ import numpy as np
 
 from .certify import WorldCurve, certify
 from .collocation import LagrangeBasis, TranscriptionOptions, ipopt_solver, split_intervals
-from .errors import DomainError, deadline_of, raise_if_interrupted
+from .errors import DomainError, deadline_of, fits, raise_if_interrupted
 from .integrator import (
     MAX_OUTPUT_POINTS,
     SAMPLES_PER_FEATURE,
@@ -188,18 +188,23 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     polyline = _polyline_guess(terrain, guess, start, goal, edges, o)
     first = _GeodesicSolution.solve(terrain, o, edges, polyline, origin, distance, goal,
                                     energy=True, deadline=deadline)
-    if time.perf_counter() > deadline:          # no solve starts past the deadline
+    stopped = not fits(deadline, first.seconds)   # no solve that cannot end before it
+    if stopped:
         sol, iterations = first, first.iterations
     else:
         sol = _GeodesicSolution.solve(terrain, o, edges, first.on(edges) if first.success
                                       else polyline, origin, distance, goal, deadline=deadline)
         iterations = first.iterations + sol.iterations
     refinements = 0
-    while sol.success and sol.quad_err > o.quadrature_tol and refinements < o.max_refinements \
-            and time.perf_counter() <= deadline:
+    # A refinement (warm-started, about as long as the solve before it) starts only when
+    # that fits before the deadline: an IPOPT solve's start-up cannot be stopped.
+    while sol.success and sol.quad_err > o.quadrature_tol and refinements < o.max_refinements:
         threshold = o.quadrature_tol * sol.dense.sum() / math.sqrt(len(sol.dense))
         refined = split_intervals(sol.edges, np.abs(sol.dense - sol.nlp), threshold, o.degree)
         if refined is None:
+            break
+        if not fits(deadline, sol.seconds):
+            stopped = True
             break
         sol = _GeodesicSolution.solve(terrain, o, refined, sol.on(refined), origin, distance, goal,
                                       deadline=deadline)
@@ -208,14 +213,16 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     ok = bool(sol.success and sol.quad_err <= o.quadrature_tol)
     message = (f"IPOPT {sol.status}, length check {sol.quad_err:.1e} after "
                f"{refinements} refinements")
-    timed_out = not ok and time.perf_counter() > deadline
+    timed_out = not ok and (stopped or time.perf_counter() > deadline)
     if timed_out:
         message = f"time limit reached: {message}"
     return _result(terrain, "geodesic", "direct", sol.curve(), "" if ok else message,
                    message, float(sol.dense.sum()), iterations, time.perf_counter() - t0,
                    {"intervals": len(sol.edges) - 1, "degree": o.degree, "scheme": o.scheme,
                     "nlp_length": sol.L * distance, "quadrature_rel_error": sol.quad_err,
-                    "refinements": refinements}, grid_length, timed_out, deadline)
+                    "refinements": refinements,
+                    **({"time_limit_reached": True} if timed_out else {})},
+                   grid_length, timed_out, deadline)
 
 
 def _polyline_guess(terrain: Terrain, guess, start: Point, goal: Point, edges: np.ndarray,
@@ -261,6 +268,7 @@ class _GeodesicSolution:
     success: bool
     iterations: int
     basis: LagrangeBasis
+    seconds: float          # wall time of the solve
 
     @property
     def quad_err(self) -> float:
@@ -280,6 +288,7 @@ class _GeodesicSolution:
         lbx = np.full(w0.shape, -np.inf)
         if not energy:
             lbx[-1] = 0.0                               # L >= 0: the speed condition is L^2
+        began = time.perf_counter()
         try:
             out = solver(x0=w0, lbg=0, ubg=0, lbx=lbx, p=np.r_[origin, goal, np.diff(edges)])
             stats = solver.stats()
@@ -299,7 +308,7 @@ class _GeodesicSolution:
             L = float(w[-1])
         return cls(edges, Xm, Xc, L, dense, L * distance * np.diff(edges),
                    str(stats.get("return_status")), bool(stats.get("success")),
-                   int(stats.get("iter_count", 0)), b)
+                   int(stats.get("iter_count", 0)), b, time.perf_counter() - began)
 
     def on(self, edges: np.ndarray) -> tuple:
         """The initial guess on a new mesh from this solution's polynomials."""

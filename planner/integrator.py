@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from .compiled import CompileError, compiled
-from .errors import INTERRUPTED, OptionError
+from .errors import INTERRUPTED, OptionError, fits
 from .problem import BAND_EDGE, CLOSED_FORM, Formulation, Problem, batch
 from .terrain import mapped
 
@@ -639,7 +639,7 @@ def value_gradient_check(problem: Problem, integ: ExtremalIntegrator, path, turn
     ``deadline`` (``time.perf_counter()``): it cannot be stopped once started, so it starts
     only when the time left covers its last duration on this integrator (the first, which
     also builds its Jacobian, is not bounded)."""
-    if time.perf_counter() + integ.value_check_s > deadline:
+    if not fits(deadline, integ.value_check_s):
         return None
     began = time.perf_counter()
     try:
