@@ -28,7 +28,14 @@ from .errors import (
 )
 from .geodesic import GeodesicOptions
 from .integrator import INTEGRATORS, IntegratorOptions
-from .output import check_folder, check_output, write_comparison, write_figure, write_text
+from .output import (
+    FIGURE_FORMATS,
+    check_folder,
+    check_output,
+    write_comparison,
+    write_figure,
+    write_text,
+)
 from .paper import PaperOptions
 from .problem import Formulation, Problem
 from .readers import FILLS, KNOT_SPACING, MOBILITY_HEIGHT, load_terrain
@@ -126,7 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="bound the solve (shooting, collocation, both, global) to about "
                         f"SECONDS; the result says when it was reached [{DEFAULT_TIME_LIMIT:g}]")
     p.add_argument("--json", help="write the result as JSON to PATH, or - for stdout")
-    p.add_argument("--plot", help="write the paper-style figure to PATH.png")
+    p.add_argument("--plot", help="write the paper-style figure to PATH (.png, .pdf or "
+                                  ".svg); with --method both, the two paths overlaid")
     w = sub.add_parser("sweep", help="a lambda(r_s) sensitivity curve, or many problems",
                        parents=[quiet])
     w.add_argument("--terrain", required=True)
@@ -155,7 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
                         f"[{DEFAULT_TIME_LIMIT:g}]")
     w.add_argument("--scheduler", help="address of a Dask distributed scheduler")
     w.add_argument("--json", help="sensitivity curve JSON to PATH or -")
-    w.add_argument("--plot", help="sensitivity curve figure PATH.png")
+    w.add_argument("--plot", help="sensitivity curve figure PATH (.png, .pdf or .svg)")
     c = sub.add_parser("compare", help="every scenario with every planner against the "
                                        "exact mesh geodesic", parents=[quiet])
     c.add_argument("--out", default="results", help="output folder [results]")
@@ -240,7 +248,9 @@ def run_plan(args) -> PlanResult:
         text = json_text({"shooting": result.to_dict(), "collocation": direct.to_dict(),
                           "comparison": comparison})
         result.converged = result.converged and direct.converged
+        other = direct
     else:
+        other = None
         result = plan(terrain, chart_start=start, chart_goal=goal,
                       formulation=args.formulation, pole=pole, method=args.method,
                       search=args.search, integrator=integrator,
@@ -249,11 +259,12 @@ def run_plan(args) -> PlanResult:
                       collocation=colloc if args.method == "collocation" else None,
                       time_limit=limit)
         text = result.to_json()
-    _emit(args, result, text, terrain)
+    _emit(args, result, text, terrain, other)
     return result
 
 
-def _emit(args, result: PlanResult, text: str, terrain) -> None:
+def _emit(args, result: PlanResult, text: str, terrain,
+          other: PlanResult | None = None) -> None:
     raise_if_interrupted()               # nothing is written after Ctrl-C
     if args.json:
         write_text(args.json, text + "\n")
@@ -262,7 +273,7 @@ def _emit(args, result: PlanResult, text: str, terrain) -> None:
             print(f"planner: no path to plot ({result.message})", file=sys.stderr)
         else:
             from .plotting import plot_result
-            write_figure(plot_result(result, terrain), args.plot)
+            write_figure(plot_result(result, terrain, other=other), args.plot)
     if args.json != "-":
         state = "converged" if result.converged else "NOT converged"
         lam = f", lambda0 {result.lambda0:.12g}" if math.isfinite(result.lambda0) else ""
@@ -400,8 +411,8 @@ def main(argv: list[str] | None = None) -> int:
         _log_to_stdout(getattr(args, "quiet", False))
         if args.command == "compare":
             return run_compare(args)
-        if args.plot and not args.plot.lower().endswith(".png"):
-            raise UsageError("--plot must name a .png file")
+        if args.plot and not args.plot.lower().endswith(FIGURE_FORMATS):
+            raise UsageError(f"--plot must name a {', '.join(FIGURE_FORMATS)} file")
         # Every output path is checked before any solving: nothing is left half-done.
         for output in (args.json, args.plot, getattr(args, "csv", None)):
             if output and output != "-":

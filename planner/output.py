@@ -24,6 +24,8 @@ from .plotting import plot_comparison
 
 #: Resolution of every figure written, in dots per inch.
 FIGURE_DPI = 110
+#: The figure formats written, by file suffix.
+FIGURE_FORMATS = (".png", ".pdf", ".svg")
 
 
 def _make_parent(path: Path) -> None:
@@ -108,10 +110,16 @@ def write_text(path: str | Path, text: str) -> None:
 
 
 def write_figure(fig: plt.Figure, path: str | Path) -> None:
-    """Render ``fig`` as PNG, close it, and write it to ``path``."""
+    """Render ``fig`` in the format of ``path``'s suffix (FIGURE_FORMATS), close it, and
+    write it to ``path``."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in FIGURE_FORMATS:
+        plt.close(fig)
+        raise OutputError(f"cannot write {str(path)!r}: a figure is one of "
+                          f"{', '.join(FIGURE_FORMATS)}")
     buffer = io.BytesIO()
     try:
-        fig.savefig(buffer, format="png", dpi=FIGURE_DPI)
+        fig.savefig(buffer, format=suffix[1:], dpi=FIGURE_DPI)
     finally:
         plt.close(fig)
     write_bytes(path, buffer.getvalue())

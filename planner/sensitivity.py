@@ -37,6 +37,8 @@ class SensitivityCurve:
     left_band_at: np.ndarray        # s where the costate left its band (NaN: it did not)
     roots: list[dict] = field(default_factory=list)
     local_minima: list[float] = field(default_factory=list)
+    #: The chart: "polar" (miss in radians of theta) or "cartesian" (in units of y).
+    chart: str = "polar"
 
     def to_dict(self) -> dict:
         nan_to_none = lambda a: [None if not math.isfinite(v) else float(v)  # noqa: E731
@@ -64,7 +66,8 @@ def sensitivity_curve(problem: Problem, lambdas: Iterable[float], *,
     feasible = np.isfinite(ends.q_end) & ~(ends.band > 0)
     miss = np.where(feasible, ends.q_end - base, np.nan)
     length = np.where(feasible, ends.length, np.nan)
-    curve = SensitivityCurve(lambdas, miss, length, feasible, ends.left_band_at)
+    curve = SensitivityCurve(lambdas, miss, length, feasible, ends.left_band_at,
+                             chart=problem.chart.name)
     period = problem.chart.period or 0.0
     for k in windings if period else (0,):
         target = base + period * k
