@@ -45,11 +45,14 @@ print("local minima of |miss| at", curve.local_minima)"""),
     ("md", """## Figure 9: the horseshoe and lambda* against the start location
 
 Starts (r, 0) for r = 1..11 to the goal (33, 180 deg)."""),
-    ("code", """x = np.linspace(-15, 15, 200)
-X, Y = np.meshgrid(x, x)
-fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.5))
-a.contourf(X, Y, horseshoe()(X, Y), 30, cmap="terrain"); a.set_aspect("equal")
-a.set_title("(a) the horseshoe terrain")
+    ("code", """X, Y = np.meshgrid(np.linspace(-36, 14, 250), np.linspace(-15, 15, 150))
+fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
+filled = a.contourf(X, Y, horseshoe()(X, Y), 30, cmap="terrain")
+fig.colorbar(filled, ax=a, label="elevation z")
+a.plot(np.arange(1, 12), np.zeros(11), "o", color="k", ms=4, label="starts (r_s, 0)")
+a.plot(-33.0, 0.0, "s", color="crimson", ms=8, label="goal (33, 180 deg)")
+a.set(aspect="equal", xlabel="x", ylabel="y", title="(a) the horseshoe terrain")
+a.legend(fontsize=8, loc="lower left")
 # (b) as a continuous curve: continuation in r_s (predictor d lambda*/d r_s by the
 # implicit function theorem, corrector CasADi's rootfinder), with point solves on top.
 curve = costate_curve(horseshoe(), [(float(r), 0.0) for r in np.linspace(1, 11, 41)],
@@ -59,12 +62,15 @@ b.plot(curve.r_s[on], curve.lambda0[on], "-", label="continuation")
 rows = start_sweep(horseshoe(), [(float(r), 0.0) for r in range(1, 12)], (33.0, math.pi),
                    FastOptions(warm_start=False))
 solved = [r for r in rows if r["converged"]]
+unsolved = [r["r_s"] for r in rows if not r["converged"]]
 b.plot([r["r_s"] for r in solved], [abs(r["lambda0"]) for r in solved], "o",
        label="point solves, |lambda*|")
+b.plot(unsolved, np.zeros(len(unsolved)), "x", color="crimson", ms=8,
+       label="no r-monotone extremal")
 if curve.end:
     b.axvline(curve.r_s[on][-1], color="0.6", ls=":", label="curve ends")
 b.set(xlabel="r_s", ylabel="lambda*(r_s)", title="(b) optimal initial costate")
-b.legend()
+b.legend(fontsize=8);
 print("the curve ends:", curve.end or "it reaches r_s = 11")
 for r in rows:
     print(f"r_s = {r['r_s']:4.1f}: lambda* = {r['lambda0']:+.6f}, length {r['length']:.6f}, converged {r['converged']}")
@@ -96,6 +102,7 @@ with gamma near the optimum (figure 11), and the order p and rate mu of eq. 26
 import numpy as np
 import matplotlib.pyplot as plt
 from planner.scenarios import horseshoe
+from matplotlib.ticker import MaxNLocator
 from planner.paper import PaperOptions
 from planner.shooting import FastOptions
 from planner.sensitivity import convergence_fit, start_sweep
@@ -117,8 +124,9 @@ for ax, rows, title in ((axes[0], cold, "gamma = 0 (fig. 10)"), (axes[1], near, 
     for r in rows:
         ax.semilogy(range(1, len(r["errors"]) + 1), r["errors"], ".-", label=f"r_s = {r['r_s']:g}")
     ax.set(xlabel="Newton iteration", title=title)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
 axes[0].set_ylabel("|theta* - theta(r_f)|")
-axes[1].legend(fontsize=7)"""),
+axes[1].legend(fontsize=7);"""),
     ("code", """print("gamma = 0:")
 print(" r_s  converged  Newton  outer+Newton  p      mu")
 for r in cold + [None] + near:
