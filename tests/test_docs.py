@@ -36,3 +36,42 @@ def test_every_json_key_is_documented():
     for r in results:
         missing |= _keys(r.to_dict()) - DOCUMENTED
     assert not missing, sorted(missing)
+
+
+RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+README = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+BENCHMARKS_DOC = (Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md").read_text()
+
+
+def _result(name: str) -> dict:
+    import json
+    return json.loads((RESULTS / f"{name}.json").read_text())
+
+
+def test_the_reliability_figures_are_the_benchmarks_own():
+    # The README's and docs/reliability.md's figures, read back from the files the
+    # benchmarks write (a figure retyped by hand drifts: 4.9e-14 against 6.7e-15 once).
+    limits = _result("time_limits")
+    worst = max(r["overrun_s"] for v in limits.values() if isinstance(v, dict)
+                for r in v["runs"])
+    memory = _result("memory")["same_terrain"]
+    reliability = (Path(__file__).resolve().parents[1] / "docs" / "reliability.md").read_text()
+    for text in (" ".join(README.split()), " ".join(reliability.split())):
+        quoted = float(re.search(r"within (\d\.\d+) s", text).group(1))
+        assert worst <= quoted < worst + 0.01, (quoted, worst)
+        grown = float(re.search(r"by (\d+\.\d) MB", text).group(1))
+        assert grown == round(memory["growth_mb"], 1)
+
+
+def test_the_second_dem_figures_are_the_benchmarks_own():
+    data = _result("coast_mountains")
+    lengths = {p["planner"]: p["length_m"] for p in data["planners"]}
+    paragraph = BENCHMARKS_DOC[BENCHMARKS_DOC.index("A second real DEM"):]
+    paragraph = paragraph[:paragraph.index("\n- ")]
+    assert f"{lengths['geodesic']:.3f} m" in paragraph
+    meshes = ", ".join(f"{m['length_m']:.2f}" for m in data["mesh_geodesic"])
+    assert meshes in " ".join(paragraph.split())
+    worst = max(abs(p["rel_diff_geodesic"]) for p in data["planners"]
+                if p["planner"].startswith("polar"))
+    quoted = float(re.search(r"to (\d\.\de-\d+);", " ".join(paragraph.split())).group(1))
+    assert worst <= quoted < 1.1 * worst + 1e-13
