@@ -285,8 +285,10 @@ class ExtremalIntegrator:
         self.options = options
         self._cache: dict[tuple[bool, int], ca.Function] = {}
         self.integrations = 0.0
-        #: Seconds the last value-function check took (see value_gradient_check).
+        #: Seconds the last value-function check took (see value_gradient_check), and the
+        #: last integration at the path's tolerance (per plain integration).
         self.value_check_s = 0.0
+        self.integration_s = 0.0
         self.jit_active = False
         self.jit_cached = False
         self.jit_error = ""
@@ -404,6 +406,7 @@ class ExtremalIntegrator:
         p = [s0, span, *problem.chart.params, branch]
         self.integrations += 2 if sensitivity else 1
         two_pass = sensitivity and self.options.method == "cvodes"
+        began = time.perf_counter()
         try:
             xs = self.function(sensitivity, steps, max_step, search and not sensitivity)(
                 x0=x0, p=p)["xf"].full()
@@ -412,6 +415,8 @@ class ExtremalIntegrator:
                                                                p=p)["xf"].full()
         except RuntimeError as exc:
             return self._infeasible(lam0, s0, q0, f"integration failed: {_first_line(exc)}")
+        if not search:
+            self.integration_s = (time.perf_counter() - began) / (2 if sensitivity else 1)
         return self._trajectory(problem, lam0, xs, sensitivity)
 
     def _trajectory(self, problem: Problem, lam0: float, xs: np.ndarray,
@@ -626,6 +631,11 @@ def winding_offset(problem: Problem, turn: float) -> float:
     return q_first + turn - q_last
 
 
+#: What a first value-function check costs, in plain integrations at the path's tolerance
+#: (measured: about 29 on the Jacksboro DEM, 1.0 s).
+VALUE_CHECK_INTEGRATIONS = 40
+
+
 def value_gradient_check(problem: Problem, integ: ExtremalIntegrator, path, turn: float,
                          tol: float, branch: float = CLOSED_FORM,
                          deadline: float = math.inf) -> float | None:
@@ -637,9 +647,14 @@ def value_gradient_check(problem: Problem, integ: ExtremalIntegrator, path, turn
 
     None when the rootfinder's integrations fail, or when the check would not end before
     ``deadline`` (``time.perf_counter()``): it cannot be stopped once started, so it starts
-    only when the time left covers its last duration on this integrator (the first, which
-    also builds its Jacobian, is not bounded)."""
-    if not fits(deadline, integ.value_check_s):
+    only when the time left covers its last duration on this integrator, or the first time
+    VALUE_CHECK_INTEGRATIONS integrations (one is made to time them if none was)."""
+    cost = integ.value_check_s
+    if not cost and math.isfinite(deadline):
+        if not integ.integration_s:
+            integ.run(problem, problem.first_costate(path))
+        cost = VALUE_CHECK_INTEGRATIONS * integ.integration_s
+    if not fits(deadline, cost):
         return None
     began = time.perf_counter()
     try:
