@@ -192,7 +192,8 @@ def _points(args, chart) -> tuple[tuple[float, float], tuple[float, float]]:
 
 def _world_points(args) -> tuple[tuple[float, float], tuple[float, float]]:
     """The start and the goal as world points (x, y), however they were given."""
-    pole = _pair(args.pole, "--pole") if args.pole is not None else (0.0, 0.0)
+    chart = make_chart("polar", _pair(args.pole, "--pole") if args.pole is not None
+                       else (0.0, 0.0))
     out = []
     for polar, world, what in ((args.start, args.start_xy, "start"),
                                (args.goal, args.goal_xy, "goal")):
@@ -200,8 +201,7 @@ def _world_points(args) -> tuple[tuple[float, float], tuple[float, float]]:
             out.append(_pair(world, f"--{what}-xy"))
         elif polar is not None:
             r, th = _pair(polar, f"--{what}")
-            out.append((pole[0] + r * math.cos(math.radians(th)),
-                        pole[1] + r * math.sin(math.radians(th))))
+            out.append(tuple(float(v) for v in chart.to_world(r, math.radians(th))))
         else:
             raise UsageError(f"give exactly one of --{what} R,THETA_DEG and --{what}-xy X,Y")
     return out[0], out[1]

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .api import plan
+from .charts import make_chart
 from .errors import OptionError, PlannerError
 from .scenarios import scenario_terrain
 from .shooting import ShootingOptions
@@ -107,7 +108,8 @@ def solve_task(task: Task, load: TerrainLoader = scenario_terrain) -> dict:
                 result = plan(terrain, chart_start=(r0, t0), chart_goal=(r1, t1), pole=pole,
                               **options)
             else:
-                result = plan(terrain, *((pole[0] + r * math.cos(t), pole[1] + r * math.sin(t))
+                chart = make_chart("polar", pole)
+                result = plan(terrain, *(tuple(float(v) for v in chart.to_world(r, t))
                                          for r, t in ((r0, t0), (r1, t1))), **options)
         else:
             result = plan(terrain, task.start, task.goal, pole=task.pole, **options)
