@@ -4,7 +4,7 @@ and solve it with the method, formulation and search asked for."""
 from __future__ import annotations
 
 from .charts import auto_pole, make_chart
-from .collocation import CollocationOptions, collocate
+from .collocation import CollocationOptions, collocate, collocate_winding
 from .errors import OptionError, deadline_of
 from .geodesic import GeodesicOptions, plan_geodesic
 from .integrator import IntegratorOptions
@@ -105,7 +105,8 @@ def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None
         result = plan_global(problem, collocation=collocation, integrator=integrator,
                              time_limit=time_limit)
     else:
-        result = shoot(problem, shooting, integrator=integrator, time_limit=time_limit)
+        result = shoot(problem, shooting, integrator=integrator, time_limit=time_limit,
+                       direct=collocate_winding)
     return _described(result, terrain, time_limit)
 
 

@@ -466,6 +466,16 @@ def _extrapolate(nodes: np.ndarray, values: np.ndarray, at: float) -> float:
     return float(np.polyval(np.polyfit(nodes, values, len(nodes) - 1), at))
 
 
+def collocate_winding(problem: Problem, turn: float, informed: InformedStart | None,
+                      time_limit: float | None) -> PlanResult:
+    """The collocation of the one winding ``turn``, from ``informed``'s whole grid-graph path
+    when it is given, else from the straight chart line: the direct solver of shooting's
+    warm start (``shoot(problem, direct=collocate_winding)``, as :func:`planner.plan`
+    calls it)."""
+    return collocate(problem, turns=[turn], informed=informed,
+                     grid_guess=informed is not None, time_limit=time_limit)
+
+
 def collocate(problem: Problem, options: CollocationOptions | None = None, *,
               guess: PlanPath | None = None, turns: list[float] | None = None,
               dH_du_tol: float = COLLOCATION_DH_DU_TOL,

@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from .collocation import CollocationOptions, collocate
+from .collocation import CollocationOptions, collocate, collocate_winding
 from .errors import deadline_of, seconds_left
 from .integrator import IntegratorOptions
 from .lattice import informed_start
@@ -85,7 +85,8 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
     informed = informed_start(problem)
     # The value-function check costs about 10 integrations: made once, on the winner.
     first = shoot(problem, FastOptions(value_gradient=False), integrator=integrator,
-                  informed=informed, time_limit=seconds_left(deadline))
+                  informed=informed, time_limit=seconds_left(deadline),
+                  direct=collocate_winding)
     found: list[tuple[str, PlanResult]] = [("shooting", first)]
     guesses = [(f"bent guess {a:+g}", g) for a, g in
                zip(amplitudes, _bent_guesses(problem, amplitudes), strict=True)]

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import ClassVar
@@ -32,7 +33,6 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .certify import CertifiedPath, ChartCandidate, best, certify_chart, pruned
-from .collocation import collocate
 from .errors import (
     OptionError,
     SolverFailure,
@@ -118,10 +118,11 @@ class FastOptions(ShootingOptions):
     (:mod:`planner.lattice`), whose initial slope predicts the costate of the globally
     shortest winding, ``value_gradient`` (:class:`ShootingOptions`), ``scan``: when a
     winding's predictors fail, look for brackets in a scan of the band (off: only the
-    predictors, as when another search has already scanned), and ``warm_start``: when no
-    winding converges, solve by collocation and shoot again from its costates (the
-    direct-then-indirect warm start of von Stryk and Bulirsch), and start the grid-graph
-    winding from the collocation of the whole grid-graph path."""
+    predictors, as when another search has already scanned), and ``warm_start``: when
+    ``shoot`` is given a direct solver (``direct=``; :func:`planner.plan` passes the
+    collocation's), start the grid-graph winding from its solution of the whole grid-graph
+    path, and when no winding converges, solve each by it and shoot again from its
+    costates (the direct-then-indirect warm start of von Stryk and Bulirsch)."""
 
     mode: ClassVar[str] = "fast"
 
@@ -168,6 +169,14 @@ class FastOptions(ShootingOptions):
 #: Default tolerance of the independent check of stationarity along a returned path.
 SHOOTING_DH_DU_TOL = 1e-8
 
+#: A direct solver of one winding, the source of the warm start's costates:
+#: ``direct(problem, turn, informed, time_limit)`` solves the extremal of that turn from
+#: the whole grid-graph path of ``informed`` when it is given (else from the straight chart
+#: line) within ``time_limit`` seconds (None: no limit). Shooting takes it as an argument
+#: and does not import a direct method: one solver does not call another, the layer above
+#: composes them (:func:`planner.collocation.collocate_winding` is the package's).
+DirectSolver = Callable[[Problem, float, InformedStart | None, float | None], PlanResult]
+
 
 # ----------------------------------------------------------------------------- fast mode
 
@@ -197,14 +206,15 @@ class SearchedExtremal:
 @dataclass
 class ShootingRun:
     """One shooting run, whatever its strategy: the problem, the integrator, the options
-    (in the problem's units), counts, the Newton record, the deadline, and every extremal
-    searched for with its certificate."""
+    (in the problem's units), the direct solver for warm starts (if any), counts, the
+    Newton record, the deadline, and every extremal searched for with its certificate."""
 
     problem: Problem
     integrator: ExtremalIntegrator
     options: ShootingOptions
     dH_du_tol: float = SHOOTING_DH_DU_TOL
     informed: InformedStart | None = None
+    direct: DirectSolver | None = None
     iterations: int = 0
     history: list[tuple[float, float]] = field(default_factory=list)
     deadline: float = math.inf
@@ -238,7 +248,7 @@ class ShootingRun:
         self.found.append(found)
 
     def remaining(self) -> float | None:
-        """Seconds left before the deadline (None without one) for a collocation started
+        """Seconds left before the deadline (None without one) for a direct solve started
         from here; raises _TimeLimit when none are."""
         if time.perf_counter() > self.deadline:
             raise _TimeLimit
@@ -560,25 +570,26 @@ def _second_order_search(job: ShootingRun, opts: FastOptions) -> None:
                 before = job.integrator.integrations
 
 
-def _collocation_warm_start(job: ShootingRun, opts: FastOptions) -> None:
-    """Newton from the costate of the collocation solution of every winding that has no
+def _direct_warm_start(job: ShootingRun, opts: FastOptions, direct: DirectSolver) -> None:
+    """Newton from the costate of the direct solution of every winding that has no
     certified extremal, from its straight line."""
     problem = job.problem
     (_, q0), _ = problem.forward
     for found in [f for f in job.found if f.certified is None and f.start_source != "bound"
                   or f.certified is not None and not f.certified.ok]:
         before = job.integrator.integrations
-        direct = collocate(problem, turns=[found.turn], time_limit=job.remaining())
-        if direct.converged:
-            traj, failure = _newton(job, job.run(problem.first_costate(direct.path)),
+        solved = direct(problem, found.turn, None, job.remaining())
+        job.info["warm_start"] = solved.method
+        if solved.converged:
+            traj, failure = _newton(job, job.run(problem.first_costate(solved.path)),
                                     q0 + found.turn, opts)
-            why = f"{found.why}; warm start from collocation: {failure or 'converged'}"
+            why = f"{found.why}; warm start from {solved.method}: {failure or 'converged'}"
             if not failure:
                 job.add(SearchedExtremal(found.turn, traj, why,
-                                         job.integrator.integrations - before, "collocation"))
+                                         job.integrator.integrations - before, solved.method))
                 continue
         else:
-            why = f"{found.why}; collocation did not converge either ({direct.message})"
+            why = f"{found.why}; {solved.method} did not converge either ({solved.message})"
         found.why = why
         found.integrations += job.integrator.integrations - before
 
@@ -644,7 +655,8 @@ def shoot(problem: Problem, options: ShootingOptions | None = None, *,
           integrator: IntegratorOptions | None = None,
           dH_du_tol: float = SHOOTING_DH_DU_TOL, time_limit: float | None = None,
           extremal_integrator: ExtremalIntegrator | None = None,
-          informed: InformedStart | None = None) -> PlanResult:
+          informed: InformedStart | None = None,
+          direct: DirectSolver | None = None) -> PlanResult:
     """Solve ``problem`` by indirect shooting.
 
     Parameters
@@ -664,6 +676,9 @@ def shoot(problem: Problem, options: ShootingOptions | None = None, *,
         Reuse integrators already built for this formulation.
     informed : InformedStart, optional
         The grid-graph start (fast mode with ``informed``); computed when None.
+    direct : DirectSolver, optional
+        The direct solver of fast mode's warm starts (``FastOptions.warm_start``), for
+        example :func:`planner.collocation.collocate_winding`; without it, shooting alone.
 
     Returns
     -------
@@ -683,7 +698,8 @@ def shoot(problem: Problem, options: ShootingOptions | None = None, *,
     counted_from = integ.integrations
     options = options.for_problem(problem, integ)
     job = ShootingRun(problem, integ, options, dH_du_tol=dH_du_tol,
-                      informed=options.informed_start(problem, informed), deadline=deadline)
+                      informed=options.informed_start(problem, informed), direct=direct,
+                      deadline=deadline)
     t_start = time.perf_counter()
     try:
         options.run(job)
@@ -724,14 +740,14 @@ def _run_fast(job: ShootingRun, opts: FastOptions) -> None:
     if _needs_second_order_search(job):
         _second_order_search(job, opts)
         job.info["second_order_search"] = True
-    if opts.warm_start and not any(c.ok for c in job.certified):
-        _collocation_warm_start(job, opts)
-        job.info["warm_start"] = "collocation"
+    if opts.warm_start and job.direct is not None and not any(c.ok for c in job.certified):
+        _direct_warm_start(job, opts, job.direct)
 
 
 def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) -> None:
     """The extremal of the grid-graph path's winding: Newton from the costate of the
-    collocation that starts from the whole grid-graph path (``opts.warm_start``), else from
+    direct solution from the whole grid-graph path (``opts.warm_start`` and a direct
+    solver given), else from
     the costate of the path's initial slope. The collocation goes first: it costs a few
     integrations' worth, and the initial slope of a lattice path is often too crude for
     Newton (the wrong sign on the horseshoe), whose failing steps near the band edge are
@@ -739,16 +755,15 @@ def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) ->
     problem = job.problem
     turn = problem.snapped_turn(informed.turn)
     target = problem.forward[0][1] + turn
-    if opts.warm_start:
+    if opts.warm_start and job.direct is not None:
         before = job.integrator.integrations
-        direct = collocate(problem, turns=[turn], informed=informed, grid_guess=True,
-                           time_limit=job.remaining())
-        job.info["warm_start"] = "collocation"
-        if direct.converged:
-            traj, why = _newton(job, job.run(problem.first_costate(direct.path)), target, opts)
+        solved = job.direct(problem, turn, informed, job.remaining())
+        job.info["warm_start"] = solved.method
+        if solved.converged:
+            traj, why = _newton(job, job.run(problem.first_costate(solved.path)), target, opts)
             if not why:
                 job.add(SearchedExtremal(turn, traj, "", job.integrator.integrations - before,
-                                         "collocation"))
+                                         solved.method))
                 if job.found[-1].certified.ok:
                     return
     before = job.integrator.integrations

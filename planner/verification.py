@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from .collocation import CollocationOptions, collocate
+from .collocation import CollocationOptions, collocate, collocate_winding
 from .errors import deadline_of, seconds_left
 from .integrator import IntegratorOptions, integrator_for, value_gradient_check
 from .problem import Problem
@@ -68,5 +68,6 @@ def cross_check(problem: Problem, *, collocation: CollocationOptions | None = No
         fast = FastOptions(tol=fast.tol, max_iter=fast.max_iter, scan_points=fast.scan_points,
                            windings=(problem.winding_of(direct.info["turn"]),),
                            initial_costate=problem.first_costate(direct.path))
-    indirect = shoot(problem, fast, integrator=integrator, time_limit=seconds_left(deadline))
+    indirect = shoot(problem, fast, integrator=integrator, time_limit=seconds_left(deadline),
+                     direct=collocate_winding)
     return indirect, direct, compare(problem, indirect, direct)

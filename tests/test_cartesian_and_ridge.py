@@ -8,6 +8,7 @@ import pytest
 from scipy.integrate import quad
 
 from planner.charts import CartesianChart, PolarChart
+from planner.collocation import collocate_winding
 from planner.integrator import IntegratorOptions
 from planner.problem import Formulation, Problem
 from planner.shooting import FastOptions, shoot
@@ -24,7 +25,8 @@ def test_adaptive_cartesian_finds_the_meridian(meridian_problem):
     # stays 1/2, so relative integration errors of 1e-12 reach y(20) amplified to ~1e-6:
     # the terminal tolerance is set to what the chart allows here: 1e-5 in y (a tolerance
     # relative to Problem.q_unit, the largest end-point coordinate, 20).
-    result = shoot(meridian_problem, options=FastOptions(tol=1e-5 / meridian_problem.q_unit))
+    result = shoot(meridian_problem, options=FastOptions(tol=1e-5 / meridian_problem.q_unit),
+                   direct=collocate_winding)
     assert result.converged, result.message
     assert np.max(np.abs(result.path.state - result.path.s)) < 1e-5
     exact = quad(lambda rho: math.sqrt(1 + 4 * rho**2), 0, 20 * math.sqrt(2), epsabs=0,

@@ -11,7 +11,7 @@ from conftest import PAPER_CASES, polar_point
 
 from planner.charts import PolarChart
 from planner.clairaut import geodesic
-from planner.collocation import CollocationOptions, collocate
+from planner.collocation import CollocationOptions, collocate, collocate_winding
 from planner.problem import Formulation, Problem
 from planner.scenarios import horseshoe
 from planner.shooting import FastOptions, shoot
@@ -119,9 +119,12 @@ def test_ipopt_failure_is_not_converged(horseshoe_problem):
 
 def test_fast_shooting_falls_back_to_collocation(horseshoe_problem):
     crippled = FastOptions(max_iter=2, scan_points=2, windings=(0,))
-    alone = shoot(horseshoe_problem, replace(crippled, warm_start=False))
-    assert not alone.converged
-    helped = shoot(horseshoe_problem, options=crippled)
+    # Shooting calls no other solver by itself; the layer above hands it the collocation.
+    assert not shoot(horseshoe_problem, crippled).converged
+    switched_off = shoot(horseshoe_problem, replace(crippled, warm_start=False),
+                         direct=collocate_winding)
+    assert not switched_off.converged
+    helped = shoot(horseshoe_problem, options=crippled, direct=collocate_winding)
     assert helped.converged and helped.info["warm_start"] == "collocation"
 
 
