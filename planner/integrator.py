@@ -467,6 +467,31 @@ class ExtremalIntegrator:
 
         return self.cached(("residual", steps, max_step), build)
 
+    def end_derivatives(self, problem: Problem) -> ca.Function:
+        """E(lam0, p) -> (x_last, d_x_last, rate_first, rate_last): the state x = (q,
+        lambda, length) at s_last of the extremal from lambda(s_first) = lam0, its
+        derivatives in (q_first, lam0) (CasADi's forward sensitivities through the
+        integrator, two directions, outside CVODES' error test as for the rootfinder),
+        and dx/ds at the two ends; p as :meth:`run` passes it. What the value-function
+        check differentiates the optimal length by (:func:`value_gradient_check`)."""
+        max_step, steps = self._grid(problem)
+
+        def build() -> ca.Function:
+            integrate = self._build(False, steps, max_step, differentiable=True)
+            tau, X, P, ode = self._dae(False)
+            rate = ca.Function("rate", [tau, X, P], [ode[:3] / P[1]])
+            q0, lam0, p = ca.MX.sym("q0"), ca.MX.sym("lam0"), ca.MX.sym("p", 5)
+            x0 = ca.vertcat(q0, lam0, 0, 0)
+            xs = integrate(x0=x0, p=p)["xf"]
+            x_last = xs[:3, -1]
+            return ca.Function(
+                "end_derivatives", [lam0, p, q0],
+                [x_last, ca.jacobian(x_last, ca.vertcat(q0, lam0)), rate(0, x0, p),
+                 rate(1, xs[:, -1], p)],
+                ["lam0", "p", "q0"], ["x_last", "d_x_last", "rate_first", "rate_last"])
+
+        return self.cached(("end_derivatives", steps, max_step), build)
+
     def _grid(self, problem: Problem) -> tuple[float, int]:
         """The largest adaptive step and the fixed step count of ``problem``'s integrator."""
         steps = self.options.fixed_steps(problem.forward[1][0] - problem.forward[0][0])
@@ -640,12 +665,13 @@ def value_gradient_check(problem: Problem, integ: ExtremalIntegrator, path, turn
                          tol: float, branch: float = CLOSED_FORM,
                          deadline: float = math.inf) -> float | None:
     """The largest difference between the derivatives of the optimal length with respect
-    to the start and the goal (by the implicit function theorem, :func:`solution_function`)
-    and what the costate and the Hamiltonian at the two ends of ``path`` say they are:
-    d L*/d(s, q) = (H, -lambda) at the last point in increasing s, (-H, lambda) at the
-    first. Relative to max(1, |H|, |lambda|) at the ends.
+    to the start and the goal (by the implicit function theorem on the terminal condition,
+    see :func:`_value_gradient_error`) and what the costate and the Hamiltonian at the two
+    ends of ``path`` say they are: d L*/d(s, q) = (H, -lambda) at the last point in
+    increasing s, (-H, lambda) at the first. Relative to max(1, |H|, |lambda|) at the ends.
 
-    None when the rootfinder's integrations fail, or when the check would not end before
+    None when the integrations fail or give no finite derivative (the sensitivities of the
+    control law at lambda = 0 exactly, a meridian), or when the check would not end before
     ``deadline`` (``time.perf_counter()``): it cannot be stopped once started, so it starts
     only when the time left covers its last duration on this integrator, or the first time
     VALUE_CHECK_INTEGRATIONS integrations (one is made to time them if none was)."""
@@ -658,7 +684,9 @@ def value_gradient_check(problem: Problem, integ: ExtremalIntegrator, path, turn
         return None
     began = time.perf_counter()
     try:
-        return _value_gradient_error(problem, integ, path, turn, tol, branch)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            error = _value_gradient_error(problem, integ, path, turn, tol, branch)
+        return error if math.isfinite(error) else None
     except RuntimeError:
         return None
     finally:
@@ -667,22 +695,43 @@ def value_gradient_check(problem: Problem, integ: ExtremalIntegrator, path, turn
 
 def _value_gradient_error(problem: Problem, integ: ExtremalIntegrator, path, turn: float,
                           tol: float, branch: float) -> float:
-    first_last = [0, -1] if not problem.reversed else [-1, 0]
-    ends = np.array([[path.s[k], path.state[k]] for k in first_last])      # first, last
-    start, goal = (ends[1], ends[0]) if problem.reversed else (ends[0], ends[1])
-    lam_first = float(path.costate[first_last[0]])
-    solution = parametric_solution(problem, integ, tol, branch)
-    jacobian = integ.cached(("jacobian", solution), solution.jacobian)
+    """The implicit function theorem on the terminal condition F = q(s_last) - target = 0
+    of the extremal from lambda(s_first), with x = (q, lambda, length):
+    d lambda0 / d e = -(dF/de) / (dF/d lambda0) and dL*/de = dL/de + dL/d lambda0 *
+    d lambda0 / d e for each end coordinate e. d x_last / d(q_first, lambda0) are CasADi's
+    forward sensitivities (two directions); the ends' s enter through the flow itself,
+    d x_last / d s_last = f(s_last) and d x_last / d s_first = -(d x_last / d x_first)
+    f(s_first). Solved again by the rootfinder first when ``path``'s own costate misses
+    the goal by more than ``tol`` (a collocation's)."""
+    first, last = (0, -1) if not problem.reversed else (-1, 0)
+    (s0, q0), (s1, _) = problem.forward
+    target = q0 + turn
+    p = [s0, s1 - s0, *problem.chart.params, branch]
+    lam_first = float(path.costate[first])
+    ends = integ.end_derivatives(problem)
     with stderr_silenced():
-        out = jacobian(start=start, goal=goal, guess=lam_first,
-                       offset=winding_offset(problem, turn))
-    d_start = np.asarray(out["jac_length_start"]).ravel()
-    d_goal = np.asarray(out["jac_length_goal"]).ravel()
-    d_first, d_last = (d_goal, d_start) if problem.reversed else (d_start, d_goal)
+        out = ends(lam0=lam_first, p=p, q0=q0)
+        if not abs(float(out["x_last"][0]) - target) <= tol:
+            par = [s0, q0, s1, target, *problem.chart.params, branch]
+            lam_first = float(integ.newton(problem, tol, 50)(lam_first, par)[0])
+            out = ends(lam0=lam_first, p=p, q0=q0)
+    sens = np.asarray(out["d_x_last"])              # rows q, lambda, length; (q0, lambda0)
+    rate_first = np.asarray(out["rate_first"]).ravel()
+    rate_last = np.asarray(out["rate_last"]).ravel()
+    by_s_first = -(sens[:, 0] * rate_first[0] + sens[:, 1] * rate_first[1])
+    by_s_first[2] -= rate_first[2]
+    # d(q_last, length_last) / d(s_first, q_first, s_last, q_last); the target moves with
+    # q_last one for one.
+    dF = np.array([by_s_first[0], sens[0, 0], rate_last[0], -1.0])
+    dL = np.array([by_s_first[2], sens[2, 0], rate_last[2], 0.0])
+    gradient = dL - sens[2, 1] * dF / sens[0, 1]
+    d_first, d_last = gradient[:2], gradient[2:]
     form, cp = problem.formulation, problem.chart.params
-    lam = np.array([path.costate[k] for k in first_last])
-    p = batch(form.control, s=ends[:, 0], q=ends[:, 1], lam=lam, cp=cp, branch=branch)["p_law"]
-    H = batch(form.hamiltonian, s=ends[:, 0], q=ends[:, 1], p=p, lam=lam, cp=cp)["out0"]
+    s_ends = np.array([path.s[first], path.s[last]])
+    q_ends = np.array([path.state[first], path.state[last]])
+    lam = np.array([path.costate[first], path.costate[last]])
+    p_law = batch(form.control, s=s_ends, q=q_ends, lam=lam, cp=cp, branch=branch)["p_law"]
+    H = batch(form.hamiltonian, s=s_ends, q=q_ends, p=p_law, lam=lam, cp=cp)["out0"]
     expected_first = np.array([-H[0], lam[0]])
     expected_last = np.array([H[1], -lam[1]])
     scale = max(1.0, *np.abs(H), *np.abs(lam))
