@@ -173,10 +173,16 @@ class _Pieces:
 
     @classmethod
     def of(cls, curve: WorldCurve, t_edges: np.ndarray | None = None) -> _Pieces:
+        """The pieces between consecutive ``t_edges`` (the samples' t by default)."""
         edges = curve.t if t_edges is None else t_edges
+        return cls.between(curve, edges[:-1], edges[1:])
+
+    @classmethod
+    def between(cls, curve: WorldCurve, left: np.ndarray, right: np.ndarray) -> _Pieces:
+        """The pieces [left[i], right[i]]."""
         nodes, w = _GAUSS
-        h = np.diff(edges)
-        t = edges[:-1, None] + h[:, None] * (nodes[None, :] + 1) / 2
+        h = right - left
+        t = left[:, None] + h[:, None] * (nodes[None, :] + 1) / 2
         return cls(*curve.at(t), h[:, None] * w[None, :] / 2)
 
 
@@ -189,46 +195,59 @@ def _speed(terrain: Terrain, pieces: _Pieces):
     return speed, dz, (gx, gy), tuple(h.reshape(shape) for h in hess.T)
 
 
-def _ftc_mismatch(pieces: _Pieces, z_ends: np.ndarray, grad_ends: np.ndarray, dz: np.ndarray,
-                  hess) -> tuple[np.ndarray, ...]:
+def _ftc_mismatch(pieces: _Pieces, z_change: np.ndarray, grad_change: np.ndarray,
+                  dz: np.ndarray, hess) -> tuple[np.ndarray, ...]:
     """Per piece: |change of f - integral of grad f . dx| and |change of grad f - integral
-    of Hess f dx|, with the variation each is measured against."""
+    of Hess f dx|, with the variation each is measured against; ``z_change`` and
+    ``grad_change`` (n, 2) are f and grad f at the pieces' right ends minus their left."""
     fxx, fxy, fyy = hess
     w = pieces.weights
-    z_err = np.abs(np.diff(z_ends) - np.sum(w * dz, axis=1))
+    z_err = np.abs(z_change - np.sum(w * dz, axis=1))
     z_scale = np.sum(w * np.abs(dz), axis=1)
     hx, hy = fxx * pieces.vx + fxy * pieces.vy, fxy * pieces.vx + fyy * pieces.vy
-    g_change = np.diff(grad_ends, axis=0)
-    g_err = np.hypot(g_change[:, 0] - np.sum(w * hx, axis=1),
-                     g_change[:, 1] - np.sum(w * hy, axis=1))
+    g_err = np.hypot(grad_change[:, 0] - np.sum(w * hx, axis=1),
+                     grad_change[:, 1] - np.sum(w * hy, axis=1))
     g_scale = np.sum(w * np.hypot(hx, hy), axis=1)
     return z_err, z_scale, g_err, g_scale
 
 
 def _rough_piece(terrain: Terrain, curve: WorldCurve, pieces: _Pieces, dz, hess) -> str:
-    """Where the terrain is not smooth along the path (a jump or a kink), or ''."""
+    """Where the terrain is not smooth along the path (a jump or a kink), or ''. A piece
+    whose fundamental theorem of calculus fails is a suspect; it is rough when the
+    mismatch persists on its SMOOTH_SUBDIVISIONS sub-pieces (every suspect at once, one
+    evaluation of the terrain)."""
     z_ends, grad_ends, _ = terrain.derivatives(curve.x, curve.y)
-    z_err, z_scale, g_err, g_scale = _ftc_mismatch(pieces, z_ends, grad_ends, dz, hess)
+    z_err, z_scale, g_err, g_scale = _ftc_mismatch(pieces, np.diff(z_ends),
+                                                   np.diff(grad_ends, axis=0), dz, hess)
     z_floor = 1e-12 * (1 + np.abs(z_ends).max())
     suspects = np.nonzero((z_err > SMOOTH_TOL * z_scale + z_floor)
                           | (g_err > SMOOTH_TOL * g_scale + 1e-9))[0]
-    for k in suspects:
-        t = np.linspace(curve.t[k], curve.t[k + 1], SMOOTH_SUBDIVISIONS + 1)
-        fine = _Pieces.of(curve, t)
-        _, fine_dz, _, fine_hess = _speed(terrain, fine)
-        fine_x, fine_y, _, _ = curve.at(t)
-        fine_z, fine_grad, _ = terrain.derivatives(fine_x, fine_y)
-        ze, zs, ge, gs = _ftc_mismatch(fine, fine_z, fine_grad, fine_dz, fine_hess)
-        where = (f"between (x, y) = ({curve.x[k]:.6g}, {curve.y[k]:.6g}) and "
-                 f"({curve.x[k + 1]:.6g}, {curve.y[k + 1]:.6g})")
-        if ze.sum() > 0.5 * z_err[k] and ze.sum() > SMOOTH_TOL * zs.sum() + z_floor:
-            return (f"the terrain is not smooth along the path: its elevation jumps by "
-                    f"{ze.sum():.3g} {where}, which its gradient does not account for")
-        if ge.sum() > 0.5 * g_err[k] and ge.sum() > SMOOTH_TOL * gs.sum() + 1e-9:
-            return (f"the terrain is not smooth along the path: its slope jumps by "
-                    f"{ge.sum():.3g} {where} (a kink), which its Hessian does not account "
-                    f"for")
-    return ""
+    if suspects.size == 0:
+        return ""
+    n = SMOOTH_SUBDIVISIONS
+    t = np.linspace(curve.t[suspects], curve.t[suspects + 1], n + 1, axis=1)   # (K, n+1)
+    fine = _Pieces.between(curve, t[:, :-1].ravel(), t[:, 1:].ravel())
+    _, fine_dz, _, fine_hess = _speed(terrain, fine)
+    fine_x, fine_y, _, _ = curve.at(t.ravel())
+    fine_z, fine_grad, _ = terrain.derivatives(fine_x, fine_y)
+    fine_z, fine_grad = fine_z.reshape(t.shape), fine_grad.reshape(*t.shape, 2)
+    ze, zs, ge, gs = (v.reshape(suspects.size, n).sum(axis=1) for v in _ftc_mismatch(
+        fine, np.diff(fine_z, axis=1).ravel(), np.diff(fine_grad, axis=1).reshape(-1, 2),
+        fine_dz, fine_hess))
+    jumps = (ze > 0.5 * z_err[suspects]) & (ze > SMOOTH_TOL * zs + z_floor)
+    kinks = (ge > 0.5 * g_err[suspects]) & (ge > SMOOTH_TOL * gs + 1e-9)
+    rough = np.nonzero(jumps | kinks)[0]
+    if rough.size == 0:
+        return ""
+    i = rough[0]
+    k = suspects[i]
+    where = (f"between (x, y) = ({curve.x[k]:.6g}, {curve.y[k]:.6g}) and "
+             f"({curve.x[k + 1]:.6g}, {curve.y[k + 1]:.6g})")
+    if jumps[i]:
+        return (f"the terrain is not smooth along the path: its elevation jumps by "
+                f"{ze[i]:.3g} {where}, which its gradient does not account for")
+    return (f"the terrain is not smooth along the path: its slope jumps by {ge[i]:.3g} "
+            f"{where} (a kink), which its Hessian does not account for")
 
 
 def _conjugate_point(arc_steps: np.ndarray, curvature: np.ndarray) -> int | None:
