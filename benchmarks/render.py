@@ -3,13 +3,21 @@
     python benchmarks/render.py [--quick] > benchmarks/results/README.md
     python benchmarks/render.py --before-after     # docs/benchmarks.md's table of issue 12
     python benchmarks/render.py --peers            # docs/benchmarks.md's peer table
+    python benchmarks/render.py --docs             # rewrite docs/benchmarks.md's blocks
+
+docs/benchmarks.md quotes no figure by hand: every figure in it sits in a block between
+``<!-- render.py NAME -->`` and ``<!-- /render.py -->`` that :func:`docs_blocks` renders
+from these files (tests/test_docs.py checks that the committed blocks are the rendering).
 """
 
 import json
+import re
 import sys
 from pathlib import Path
 
 RESULTS = Path(__file__).parent / "results"
+DOCS = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
+BLOCK = re.compile(r"(<!-- render\.py (\S+) -->\n)(.*?)(<!-- /render\.py -->)", re.S)
 
 
 def main(quick: bool) -> str:
@@ -90,6 +98,118 @@ def peers() -> str:
     return "\n".join(out)
 
 
+def _load(name: str) -> dict:
+    return json.loads((RESULTS / f"{name}.json").read_text())
+
+
+def _span(values, fmt: str = ".2g", unit: str = "") -> str:
+    """'a to b' (or 'a' when they agree) of the smallest and largest value."""
+    lo, hi = min(values), max(values)
+    a, b = f"{lo:{fmt}}", f"{hi:{fmt}}"
+    return f"{a}{unit}" if a == b else f"{a} to {b}{unit}"
+
+
+def headlines() -> str:
+    """The figures docs/benchmarks.md quotes, one bullet per benchmark file, each naming
+    its file and date."""
+    out = []
+    acc = {n: _load(f"accuracy_{n}") for n in ("paraboloid", "quarter-paraboloid",
+                                                "gaussian-hill")}
+    out.append(
+        "- Surfaces of revolution against Clairaut (`accuracy_*`, "
+        f"{acc['paraboloid']['date']}, {acc['paraboloid']['pairs']} seeded pairs each on "
+        "the paraboloid, 0.25 r^2 and the Gaussian hill): largest relative length error of "
+        "shooting " + ", ".join(f"{a['shooting_rel_length_error']['max']:.1e}"
+                                for a in acc.values())
+        + ", of collocation " + ", ".join(f"{a['collocation_rel_length_error']['max']:.1e}"
+                                          for a in acc.values())
+        + "; the geodesic within " + ", ".join(
+            f"{max(abs(a['geodesic_rel_diff']['min']), abs(a['geodesic_rel_diff']['max'])):.1e}"
+            for a in acc.values()) + ".")
+    hill = _load("bspline_gaussian-hill")
+    out.append(
+        f"- B-spline fits of the Gaussian hill (`bspline_gaussian-hill`, {hill['date']}): "
+        "for " + ", ".join(str(r["samples"]) for r in hill["rows"]) + " samples per axis "
+        "the fit error is " + ", ".join(f"{r['max_fit_error']:.1e}" for r in hill["rows"])
+        + " and the length error " + ", ".join(f"{r['rel_length_error']:.1e}"
+                                               for r in hill["rows"]) + ".")
+    spline = _load("speed_bspline")
+    rows = spline["rows"]
+    out.append(
+        f"- The 161^2 horseshoe B-spline DEM against the analytic horseshoe, default plan "
+        f"(1, 0) -> (21.5, 45 deg) (`speed_bspline`, {spline['date']}): "
+        f"{spline['bspline_over_analytic_time']:.2f}x its time "
+        f"({rows['horseshoe:bspline']['time_s']:.3f} s against "
+        f"{rows['horseshoe']['time_s']:.3f} s), {rows['horseshoe:bspline']['integrations']} "
+        f"integrations against {rows['horseshoe']['integrations']}.")
+    shooting = _load("speed_shooting")
+    r = shooting["rows"]
+    out.append(
+        f"- Fast shooting on the paraboloid's four figures (`speed_shooting`, "
+        f"{shooting['date']}): {_span([x['integrations_returned_winding'] for x in r], 'd')} "
+        f"integrations on the returned winding, the whole solve "
+        f"{_span([x['time_over_one_integration'] for x in r], '.0f')} single-integration "
+        f"times; paper mode {_span([x['paper_over_fast_time'] for x in r], '.2g')} times "
+        f"fast mode's.")
+    peers = _load("peers")
+    faster = [x for x in peers["rows"] if (x.get("solve_bvp@1e-09") or {}).get("time_s")
+              is not None and x["solve_bvp@1e-09"]["time_s"] < x["planner_s"]]
+    out.append(
+        f"- Against the peers at 1e-9 (`peers`, {peers['date']}): solve_bvp from the grid "
+        f"path is faster than the default on {len(faster)} of {len(peers['rows'])} cases "
+        "(table below).")
+    for name in ("jacksboro", "coast_mountains"):
+        d = _load(name)
+        planners = {x["planner"]: x for x in d["planners"]}
+        polar = [x for k, x in planners.items() if k.startswith("polar")]
+        out.append(
+            f"- `{name}` ({d['date']}), ({d['start'][0]:g}, {d['start'][1]:g}) -> "
+            f"({d['goal'][0]:g}, {d['goal'][1]:g}): the geodesic "
+            f"{planners['geodesic']['length_m']:.3f} m in {planners['geodesic']['time_s']:.2f} "
+            "s; " + "; ".join(
+                f"{x['planner']} {x['rel_diff_geodesic']:+.1e} relative in "
+                f"{x['time_s']:.2f} s" for x in polar)
+            + f"; the grid graph {planners['grid_graph']['rel_diff_geodesic']:+.1e}; the "
+            "exact mesh geodesic at " + ", ".join(f"{m['spacing_m']:g}"
+                                                  for m in d["mesh_geodesic"])
+            + " m: " + ", ".join(f"{m['length_m']:.2f}" for m in d["mesh_geodesic"])
+            + " m.")
+    scaling = _load("scaling")
+    b = scaling["bspline"]
+    out.append(
+        f"- Scaling (`scaling`, {scaling['date']}): a plan on B-spline fits of "
+        f"{b[0]['samples']}^2 to {b[-1]['samples']}^2 samples takes {b[0]['time_s']:.2f} to "
+        f"{b[-1]['time_s']:.2f} s (fit and build once: {b[0]['fit_and_build_s']:.2f} to "
+        f"{b[-1]['fit_and_build_s']:.2f} s); collocation "
+        f"{scaling['collocation'][0]['time_s']:.2f} s at "
+        f"{scaling['collocation'][0]['intervals']} intervals to "
+        f"{scaling['collocation'][-1]['time_s']:.2f} s at "
+        f"{scaling['collocation'][-1]['intervals']}.")
+    steps = _load("speed_steps")
+    last = {}
+    for x in steps["rows"]:
+        last[x["samples"]] = x
+    out.append(
+        f"- What each integrator change bought (`speed_steps`, {steps['date']}): from BDF "
+        "with coupled tolerances to Adams, the second sensitivity pass and the compiled "
+        "right-hand side, " + ", ".join(f"{x['over_bdf']:.0f}x at {n}^2 samples"
+                                        for n, x in last.items()) + ".")
+    jit = _load("speed_jit")
+    out.append(
+        f"- Compiled right-hand side (`speed_jit`, {jit['date']}): " + ", ".join(
+            f"{x['speedup']:.2f}x on {x['terrain']}" for x in jit["rows"])
+        + " per solve, for " + _span([x["first_solve_with_compile_s"] - x["first_solve_s"]
+                                      for x in jit["rows"]], ".1f", " s")
+        + " of compilation once.")
+    return "\n".join(out)
+
+
+def docs_blocks(text: str) -> str:
+    """``text`` (docs/benchmarks.md) with every generated block rendered afresh."""
+    render = {"headlines": headlines, "before-after": before_after, "peers": peers}
+    return BLOCK.sub(lambda m: m.group(1) + render[m.group(2)]() + "\n" + m.group(4), text)
+
+
 def _fmt(v) -> str:
     if isinstance(v, float):
         return f"{v:.3g}"
@@ -105,5 +225,7 @@ if __name__ == "__main__":
         print(before_after())
     elif "--peers" in sys.argv:
         print(peers())
+    elif "--docs" in sys.argv:
+        DOCS.write_text(docs_blocks(DOCS.read_text()))
     else:
         print(main("--quick" in sys.argv))
