@@ -63,15 +63,20 @@ def test_the_reliability_figures_are_the_benchmarks_own():
         assert grown == round(memory["growth_mb"], 1)
 
 
-def test_the_second_dem_figures_are_the_benchmarks_own():
-    data = _result("coast_mountains")
-    lengths = {p["planner"]: p["length_m"] for p in data["planners"]}
-    paragraph = BENCHMARKS_DOC[BENCHMARKS_DOC.index("A second real DEM"):]
-    paragraph = paragraph[:paragraph.index("\n- ")]
-    assert f"{lengths['geodesic']:.3f} m" in paragraph
-    meshes = ", ".join(f"{m['length_m']:.2f}" for m in data["mesh_geodesic"])
-    assert meshes in " ".join(paragraph.split())
-    worst = max(abs(p["rel_diff_geodesic"]) for p in data["planners"]
-                if p["planner"].startswith("polar"))
-    quoted = float(re.search(r"to (\d\.\de-\d+);", " ".join(paragraph.split())).group(1))
-    assert worst <= quoted < 1.1 * worst + 1e-13
+def test_the_benchmark_figures_in_the_docs_are_the_benchmarks_own():
+    # docs/benchmarks.md quotes figures only in blocks that benchmarks/render.py renders
+    # from benchmarks/results; a block edited by hand, or a results file changed without
+    # `python benchmarks/render.py --docs`, fails here.
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("render", RESULTS.parent / "render.py")
+    render = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(render)
+    blocks = render.BLOCK.findall(BENCHMARKS_DOC)
+    assert {name for _, name, _, _ in blocks} == {"headlines", "before-after", "peers"}
+    assert render.docs_blocks(BENCHMARKS_DOC) == BENCHMARKS_DOC
+    # Outside the blocks, no measured figure: no seconds, no "x" ratios, no errors.
+    outside = render.BLOCK.sub("", BENCHMARKS_DOC)
+    assert not re.findall(r"\d\.\d+ s\b|\d(?:\.\d+)?x\b|\d\.\de-\d+", outside)
+    coast = _result("coast_mountains")
+    geodesic = next(p for p in coast["planners"] if p["planner"] == "geodesic")
+    assert f"{geodesic['length_m']:.3f} m" in BENCHMARKS_DOC
