@@ -186,9 +186,7 @@ def headlines() -> str:
         f"{scaling['collocation'][-1]['time_s']:.2f} s at "
         f"{scaling['collocation'][-1]['intervals']}.")
     steps = _load("speed_steps")
-    last = {}
-    for x in steps["rows"]:
-        last[x["samples"]] = x
+    last = {x["samples"]: x for x in steps["rows"]}          # each size's last change
     out.append(
         f"- What each integrator change bought (`speed_steps`, {steps['date']}): from BDF "
         "with coupled tolerances to Adams, the second sensitivity pass and the compiled "

@@ -394,8 +394,7 @@ class ExtremalIntegrator:
         tolerance, for integrations that locate brackets and bound the reach (the band
         scan, the band edges): never a path that is returned or certified, and 9x faster
         on the horseshoe's band scan, whose near-tangent extremals are the costliest."""
-        (s0, q0), (s1, _) = problem.forward
-        span = s1 - s0
+        (s0, q0), _ = problem.forward
         max_step, steps = self._grid(problem)
         A0 = float(self.formulation.metric(s0, q0, problem.chart.params)[0])
         if not (lam0**2 < A0 * (1 - BAND_EDGE)):
@@ -403,7 +402,7 @@ class ExtremalIntegrator:
                                     f"lambda0 = {lam0:.6g} is outside the feasible band "
                                     f"|lambda| < sqrt(A) = {math.sqrt(A0):.6g} at the start")
         x0 = [q0, lam0, 0.0, 0.0] + ([0.0, 1.0] if sensitivity else [])
-        p = [s0, span, *problem.chart.params, branch]
+        p = flow_parameters(problem, branch)
         self.integrations += 2 if sensitivity else 1
         two_pass = sensitivity and self.options.method == "cvodes"
         began = time.perf_counter()
@@ -468,8 +467,9 @@ class ExtremalIntegrator:
         return self.cached(("residual", steps, max_step), build)
 
     def end_derivatives(self, problem: Problem) -> ca.Function:
-        """E(lam0, p) -> (x_last, d_x_last, rate_first, rate_last): the state x = (q,
-        lambda, length) at s_last of the extremal from lambda(s_first) = lam0, its
+        """E(q0, lam0, p) -> (x_last, d_x_last, rate_first, rate_last): the state x = (q,
+        lambda, length) at s_last of the extremal from q(s_first) = q0 and
+        lambda(s_first) = lam0, its
         derivatives in (q_first, lam0) (CasADi's forward sensitivities through the
         integrator, two directions, outside CVODES' error test as for the rootfinder),
         and dx/ds at the two ends; p as :meth:`run` passes it. What the value-function
@@ -485,10 +485,10 @@ class ExtremalIntegrator:
             xs = integrate(x0=x0, p=p)["xf"]
             x_last = xs[:3, -1]
             return ca.Function(
-                "end_derivatives", [lam0, p, q0],
+                "end_derivatives", [q0, lam0, p],
                 [x_last, ca.jacobian(x_last, ca.vertcat(q0, lam0)), rate(0, x0, p),
                  rate(1, xs[:, -1], p)],
-                ["lam0", "p", "q0"], ["x_last", "d_x_last", "rate_first", "rate_last"])
+                ["q0", "lam0", "p"], ["x_last", "d_x_last", "rate_first", "rate_last"])
 
         return self.cached(("end_derivatives", steps, max_step), build)
 
@@ -589,8 +589,8 @@ class ExtremalIntegrator:
         o = self.options
         integ = ca.integrator("costate_at", "cvodes", {"t": tau_, "x": X, "p": P, "ode": ode},
                               0.0, grid, o.cvodes_options())
-        lam = np.asarray(integ(x0=[q0, lam0, 0, 0], p=[s0, s1 - s0, *problem.chart.params,
-                                                       CLOSED_FORM])["xf"])[1]
+        lam = np.asarray(integ(x0=[q0, lam0, 0, 0],
+                               p=flow_parameters(problem, CLOSED_FORM))["xf"])[1]
         return np.interp(tau, np.r_[0.0, grid], np.r_[lam0, lam])
 
     @staticmethod
@@ -647,6 +647,13 @@ def parametric_solution(problem: Problem, integ: ExtremalIntegrator, tol: float,
                            ["lam0", "length"], FORWARD_DERIVATIVES)
 
     return integ.cached(("solution", residual, problem.reversed, tol, branch), build)
+
+
+def flow_parameters(problem: Problem, branch: float = CLOSED_FORM) -> list[float]:
+    """The extremal integrators' parameter vector p = (s_first, span of s, chart
+    parameters (2), branch of the control law) for ``problem``."""
+    (s0, _), (s1, _) = problem.forward
+    return [s0, s1 - s0, *problem.chart.params, branch]
 
 
 def winding_offset(problem: Problem, turn: float) -> float:
@@ -706,15 +713,17 @@ def _value_gradient_error(problem: Problem, integ: ExtremalIntegrator, path, tur
     first, last = (0, -1) if not problem.reversed else (-1, 0)
     (s0, q0), (s1, _) = problem.forward
     target = q0 + turn
-    p = [s0, s1 - s0, *problem.chart.params, branch]
+    p = flow_parameters(problem, branch)
     lam_first = float(path.costate[first])
     ends = integ.end_derivatives(problem)
     with stderr_silenced():
-        out = ends(lam0=lam_first, p=p, q0=q0)
+        out = ends(q0=q0, lam0=lam_first, p=p)
         if not abs(float(out["x_last"][0]) - target) <= tol:
-            par = [s0, q0, s1, target, *problem.chart.params, branch]
-            lam_first = float(integ.newton(problem, tol, 50)(lam_first, par)[0])
-            out = ends(lam0=lam_first, p=p, q0=q0)
+            root, _, solved = integ.solve_root(problem, lam_first, target, tol=tol,
+                                               max_iter=50, branch=branch)
+            if not solved:
+                return math.nan
+            out = ends(q0=q0, lam0=root.lam0, p=p)
     sens = np.asarray(out["d_x_last"])              # rows q, lambda, length; (q0, lambda0)
     rate_first = np.asarray(out["rate_first"]).ravel()
     rate_last = np.asarray(out["rate_last"]).ravel()
