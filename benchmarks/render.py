@@ -3,11 +3,13 @@
     python benchmarks/render.py [--quick] > benchmarks/results/README.md
     python benchmarks/render.py --before-after     # docs/benchmarks.md's table of issue 12
     python benchmarks/render.py --peers            # docs/benchmarks.md's peer table
-    python benchmarks/render.py --docs             # rewrite docs/benchmarks.md's blocks
+    python benchmarks/render.py --docs             # rewrite the docs' blocks
 
-docs/benchmarks.md quotes no figure by hand: every figure in it sits in a block between
-``<!-- render.py NAME -->`` and ``<!-- /render.py -->`` that :func:`docs_blocks` renders
-from these files (tests/test_docs.py checks that the committed blocks are the rendering).
+The docs quote no figure by hand: every measured figure in README.md and docs/*.md sits
+between ``<!-- render.py NAME -->`` and ``<!-- /render.py -->``, a block of lines or a few
+words inside a sentence, that :func:`docs_blocks` renders from these files or from the
+comparison table `planner compare` writes (docs/compare.md); tests/test_docs.py checks that
+the committed blocks are the rendering.
 """
 
 import json
@@ -16,8 +18,14 @@ import sys
 from pathlib import Path
 
 RESULTS = Path(__file__).parent / "results"
-DOCS = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
-BLOCK = re.compile(r"(<!-- render\.py (\S+) -->\n)(.*?)(<!-- /render\.py -->)", re.S)
+ROOT = Path(__file__).resolve().parents[1]
+#: Every file whose figures are rendered.
+DOCS = [ROOT / "README.md", *sorted(set((ROOT / "docs").glob("*.md"))
+                                     - {ROOT / "docs" / "compare.md"})]
+#: The comparison table `planner compare --out docs` writes (the full run, not --quick).
+COMPARISON = ROOT / "docs" / "compare.md"
+#: A rendered block: its name, then the figures, on lines of their own or inline.
+BLOCK = re.compile(r"(<!-- render\.py (\S+) -->\n?)(.*?)(\n?<!-- /render\.py -->)", re.S)
 
 
 def main(quick: bool) -> str:
@@ -202,10 +210,94 @@ def headlines() -> str:
     return "\n".join(out)
 
 
+def _compared(scenario: str, goal: str, method: str = "shooting-fast") -> float:
+    """A method's length on one case of the comparison table (docs/compare.md)."""
+    for line in COMPARISON.read_text().splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if cells[0] == scenario and cells[2].endswith(f"-> {goal}") and cells[3] == method:
+            return float(cells[6])
+    raise KeyError((scenario, goal, method))
+
+
+def _scenario_row(case: str) -> dict:
+    return next(r for r in _load("scenarios")["rows"] if r["case"] == case)
+
+
+def _overruns() -> list[dict]:
+    """Every run of the time-limit benchmark, with its case."""
+    return [{"case": case, **run} for case, v in _load("time_limits").items()
+            if isinstance(v, dict) for run in v["runs"]]
+
+
+def _worst_overrun() -> str:
+    """The largest overrun, rounded up to the hundredth of a second the docs quote."""
+    import math
+    return f"{math.ceil(max(r['overrun_s'] for r in _overruns()) * 100) / 100:.2f} s"
+
+
+def _overrun_in_integrations() -> str:
+    """The largest overrun on each terrain, in that terrain's plain integrations."""
+    worst = {}
+    for r in _overruns():
+        terrain = r["case"].split(", ")[1].split()[0].replace("jacksboro", "Jacksboro")
+        worst[terrain] = max(worst.get(terrain, 0.0), r["overrun_in_integrations"])
+    quoted = [f"{v:.1f} of {k}" for k, v in sorted(worst.items(), key=lambda kv: -kv[1])]
+    return quoted[0].replace(" of ", " plain integrations of ", 1) + "".join(
+        f", {q}" for q in quoted[1:])
+
+
+def _jacksboro_against_mesh() -> str:
+    """The geodesic's relative difference from the mesh geodesics' Richardson limit."""
+    from planner.baselines import richardson
+    d = _load("jacksboro")
+    limit = richardson([m["length_m"] for m in d["mesh_geodesic"]],
+                       [m["spacing_m"] for m in d["mesh_geodesic"]])
+    geodesic = next(x for x in d["planners"] if x["planner"] == "geodesic")["length_m"]
+    return f"{abs(geodesic - limit) / limit:.0e}"
+
+
+def _geodesic_against_polar() -> str:
+    """The largest relative difference of the geodesic from polar shooting on the
+    paraboloid's figures (r-monotone geodesics)."""
+    rows = [r for r in _load("scenarios")["rows"] if r["case"].startswith("paraboloid")]
+    return f"{max(abs(r['polar_minus_geodesic_rel']) for r in rows):.0e}"
+
+
+def _memory(block: str, key: str, fmt: str = ".1f") -> str:
+    return f"{_load('memory')[block][key]:{fmt}} MB"
+
+
+def _coast_distortion() -> str:
+    return re.search(r"scale distortion (\S+)\)", _load("coast_mountains")["crs"]).group(1)
+
+
+def _forbidden_geodesic() -> str:
+    row = _scenario_row("forbidden 21 (5, 45)->(31, 180)")
+    return f"{row['geodesic']:.4f}; the mesh geodesics' limit {row['mesh_limit']:.4f}"
+
+
+#: The figures the docs quote inside their sentences, by block name.
+FIGURES = {
+    "time-limit-overrun": _worst_overrun,
+    "time-limit-integrations": _overrun_in_integrations,
+    "memory-same-terrain": lambda: _memory("same_terrain", "growth_mb"),
+    "memory-fresh-terrain": lambda: _memory("fresh_terrain_each_call", "growth_after_trim_mb"),
+    "memory-fresh-terrain-untrimmed": lambda: _memory("fresh_terrain_each_call",
+                                                      "growth_mb", ".0f"),
+    "jacksboro-against-mesh": _jacksboro_against_mesh,
+    "geodesic-against-polar": _geodesic_against_polar,
+    "coast-distortion": _coast_distortion,
+    "forbidden-geodesic": _forbidden_geodesic,
+    "forbidden-variant": lambda: f"{_compared('forbidden', '(31, 100)'):.4f}",
+    "haro-around": lambda: (f"{_compared('haro-1', '(45, 0)'):.3f} and "
+                            f"{_compared('haro-3', '(45, 0)'):.3f}"),
+}
+
+
 def docs_blocks(text: str) -> str:
-    """``text`` (docs/benchmarks.md) with every generated block rendered afresh."""
-    render = {"headlines": headlines, "before-after": before_after, "peers": peers}
-    return BLOCK.sub(lambda m: m.group(1) + render[m.group(2)]() + "\n" + m.group(4), text)
+    """``text`` (one of :data:`DOCS`) with every generated block rendered afresh."""
+    render = {"headlines": headlines, "before-after": before_after, "peers": peers, **FIGURES}
+    return BLOCK.sub(lambda m: m.group(1) + render[m.group(2)]() + m.group(4), text)
 
 
 def _fmt(v) -> str:
@@ -224,6 +316,7 @@ if __name__ == "__main__":
     elif "--peers" in sys.argv:
         print(peers())
     elif "--docs" in sys.argv:
-        DOCS.write_text(docs_blocks(DOCS.read_text()))
+        for doc in DOCS:
+            doc.write_text(docs_blocks(doc.read_text()))
     else:
         print(main("--quick" in sys.argv))

@@ -48,35 +48,51 @@ def _result(name: str) -> dict:
     return json.loads((RESULTS / f"{name}.json").read_text())
 
 
-def test_the_reliability_figures_are_the_benchmarks_own():
-    # The README's and docs/reliability.md's figures, read back from the files the
-    # benchmarks write (a figure retyped by hand drifts: 4.9e-14 against 6.7e-15 once).
-    limits = _result("time_limits")
-    worst = max(r["overrun_s"] for v in limits.values() if isinstance(v, dict)
-                for r in v["runs"])
-    memory = _result("memory")["same_terrain"]
-    reliability = (Path(__file__).resolve().parents[1] / "docs" / "reliability.md").read_text()
-    for text in (" ".join(README.split()), " ".join(reliability.split())):
-        quoted = float(re.search(r"within (\d\.\d+) s", text).group(1))
-        assert worst <= quoted < worst + 0.01, (quoted, worst)
-        grown = float(re.search(r"by (\d+\.\d) MB", text).group(1))
-        assert grown == round(memory["growth_mb"], 1)
-
-
-def test_the_benchmark_figures_in_the_docs_are_the_benchmarks_own():
-    # docs/benchmarks.md quotes figures only in blocks that benchmarks/render.py renders
-    # from benchmarks/results; a block edited by hand, or a results file changed without
-    # `python benchmarks/render.py --docs`, fails here.
+def _render():
     import importlib.util
     spec = importlib.util.spec_from_file_location("render", RESULTS.parent / "render.py")
     render = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(render)
-    blocks = render.BLOCK.findall(BENCHMARKS_DOC)
-    assert {name for _, name, _, _ in blocks} == {"headlines", "before-after", "peers"}
-    assert render.docs_blocks(BENCHMARKS_DOC) == BENCHMARKS_DOC
-    # Outside the blocks, no measured figure: no seconds, no "x" ratios, no errors.
-    outside = render.BLOCK.sub("", BENCHMARKS_DOC)
-    assert not re.findall(r"\d\.\d+ s\b|\d(?:\.\d+)?x\b|\d\.\de-\d+", outside)
+    return render
+
+
+#: What a measured figure looks like: seconds, an "x" ratio, an error with a mantissa, a
+#: length to four or more decimals, megabytes. Tolerances and bars ("1e-9") are not.
+MEASURED = re.compile(r"\d\.\d+ s\b|(?<![-\w])\d(?:\.\d+)?x\b(?!/)|\d\.\d+e-\d+|\d+\.\d{4,}"
+                      r"|\d(?:\.\d+)? MB\b")
+
+
+def test_the_figures_in_the_docs_are_the_benchmarks_own():
+    # The README and docs/*.md quote measured figures only in blocks that
+    # benchmarks/render.py renders from benchmarks/results and the comparison table (a
+    # figure retyped by hand drifts: 4.9e-14 against 6.7e-15 once); a block edited by
+    # hand, or a results file changed without `python benchmarks/render.py --docs`, fails.
+    render = _render()
+    assert {d.name for d in render.DOCS} >= {"README.md", "benchmarks.md", "method.md",
+                                             "reproduction.md", "reliability.md"}
+    names = set()
+    for doc in render.DOCS:
+        text = doc.read_text()
+        assert render.docs_blocks(text) == text, doc.name
+        names |= {name for _, name, _, _ in render.BLOCK.findall(text)}
+        outside = render.BLOCK.sub("", text)
+        assert not MEASURED.findall(outside), (doc.name, MEASURED.findall(outside))
+    # Every figure the renderer knows is quoted somewhere, so none is rendered for nobody.
+    assert names == {"headlines", "before-after", "peers", *render.FIGURES}
+
+
+def test_a_rendered_figure_is_the_file_s_number():
+    # The rendering reads the files: the worst time-limit overrun and the memory growth
+    # as the benchmarks wrote them.
+    render = _render()
+    limits = _result("time_limits")
+    worst = max(r["overrun_s"] for v in limits.values() if isinstance(v, dict)
+                for r in v["runs"])
+    quoted = float(render.FIGURES["time-limit-overrun"]().split()[0])
+    assert worst <= quoted < worst + 0.01, (quoted, worst)
+    grown = _result("memory")["same_terrain"]["growth_mb"]
+    assert render.FIGURES["memory-same-terrain"]() == f"{grown:.1f} MB"
+    assert f"<!-- render.py memory-same-terrain -->{grown:.1f} MB<" in README
     coast = _result("coast_mountains")
     geodesic = next(p for p in coast["planners"] if p["planner"] == "geodesic")
     assert f"{geodesic['length_m']:.3f} m" in BENCHMARKS_DOC
