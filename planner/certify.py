@@ -535,6 +535,22 @@ def pruned(problem: Problem, turn: float, certified: list[CertifiedPath]) -> str
             f"than the certified {min(lengths):.9g}")
 
 
+#: A coarse solution this close to a certified extremal everywhere (radians; relative to the
+#: end points in cartesian, Problem.q_unit) is that extremal: 30 unrefined collocation
+#: intervals are accurate to about 1e-5 there, and distinct extremals around an obstacle
+#: differ by 1e-2 and more.
+PATH_MATCH = 1e-3
+
+
+def same_path(problem: Problem, s: np.ndarray, q: np.ndarray, certified: PlanPath) -> bool:
+    """True when the samples q(s) lie within PATH_MATCH of a certified path everywhere: the
+    same extremal (an extremal is fixed by its initial costate, and a path that close has
+    it to the coarse solution's accuracy), not worth solving again."""
+    order = np.argsort(certified.s)
+    along = np.interp(s, certified.s[order], certified.state[order])
+    return bool(np.max(np.abs(q - along)) < PATH_MATCH * problem.q_unit)
+
+
 def best(certified: list[CertifiedPath]) -> CertifiedPath | None:
     """The shortest certified path; without one, the shortest first-order path (reported as
     not converged, with its reason), None when there is no path at all."""

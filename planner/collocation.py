@@ -26,7 +26,15 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .certify import CertifiedPath, ChartCandidate, best, certify_chart, pruned
+from .certify import (
+    PATH_MATCH,
+    CertifiedPath,
+    ChartCandidate,
+    best,
+    certify_chart,
+    pruned,
+    same_path,
+)
 from .errors import INTERRUPTED, OptionError, deadline_of, fits, raise_if_interrupted
 from .lattice import InformedStart, informed_start
 from .problem import BINDING_MARGIN, Problem, batch
@@ -432,13 +440,16 @@ def _candidate(problem: Problem, sol: _Solution, b: LagrangeBasis, turn: float,
     form, cp = problem.formulation, problem.chart.params
     N, d = sol.Qc.shape
     h = np.diff(sol.edges)
-    s = np.concatenate([np.r_[sol.edges[k], sol.edges[k] + h[k] * b.tau[1:]]
-                        for k in range(N)] + [sol.edges[-1:]])
-    q = np.concatenate([np.r_[sol.Qm[k], sol.Qc[k]] for k in range(N)] + [sol.Qm[-1:]])
-    is_colloc = np.concatenate([np.r_[False, np.ones(d, bool)] for _ in range(N)] + [[False]])
-    lam_mesh = np.r_[[_extrapolate(b.tau[1:], sol.lam[k], 0.0) for k in range(N)],
-                     _extrapolate(b.tau[1:], sol.lam[-1], 1.0)]
-    lam = np.concatenate([np.r_[lam_mesh[k], sol.lam[k]] for k in range(N)] + [lam_mesh[-1:]])
+    def per_interval(mesh: np.ndarray, colloc: np.ndarray) -> np.ndarray:
+        # Each interval's mesh point, then its collocation points; the last mesh point.
+        return np.r_[np.column_stack([mesh[:-1], colloc]).ravel(), mesh[-1]]
+
+    s = per_interval(sol.edges, sol.edges[:-1, None] + h[:, None] * b.tau[None, 1:])
+    q = per_interval(sol.Qm, sol.Qc)
+    is_colloc = per_interval(np.zeros(N + 1, bool), np.ones((N, d), bool)).astype(bool)
+    lam_mesh = np.r_[sol.lam @ _lagrange_weights(b.tau[1:], 0.0),
+                     sol.lam[-1] @ _lagrange_weights(b.tau[1:], 1.0)]
+    lam = per_interval(lam_mesh, sol.lam)
     _, slope = _evaluate(sol, b, s)
     slope[is_colloc] = sol.slopes.ravel()
     # From the left, a mesh point has the slope of the previous interval's polynomial.
@@ -459,11 +470,10 @@ def _candidate(problem: Problem, sol: _Solution, b: LagrangeBasis, turn: float,
                                  "polyline_length": along})
 
 
-def _extrapolate(nodes: np.ndarray, values: np.ndarray, at: float) -> float:
-    """The interpolating polynomial through (nodes, values) evaluated at ``at``."""
-    if len(nodes) == 1:
-        return float(values[0])
-    return float(np.polyval(np.polyfit(nodes, values, len(nodes) - 1), at))
+def _lagrange_weights(nodes: np.ndarray, at: float) -> np.ndarray:
+    """The weights w with values @ w the interpolating polynomial through (nodes, values)
+    evaluated at ``at`` (the Lagrange basis there)."""
+    return np.array([np.prod([(at - m) / (n - m) for m in nodes if m != n]) for n in nodes])
 
 
 def collocate_winding(problem: Problem, turn: float, informed: InformedStart | None,
@@ -549,6 +559,11 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
         start = _straight_guess(problem, edges, b, turn) if shape is None else \
             _guess_from_samples(*shape, edges, b)
         sol = job.solve(edges, start, q0 + turn)
+        known = _known_path(problem, job, sol, turn, solved)
+        if known:
+            bounded.append(Extremal(turn, float("nan"), float("nan"), False, known,
+                                    start_source=source))
+            continue
         refinements = 0
         while sol.success and refinements < options.max_refinements:
             refined = job.refine(sol)
@@ -562,6 +577,25 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
         solved.append(_certified(problem, job, turn, source, sol, refinements, dH_du_tol,
                                  grid))
     return _assemble(problem, job, solved, bounded, time.perf_counter() - t_start, options)
+
+
+def _known_path(problem: Problem, job: _Collocator, sol: _Solution, turn: float,
+                solved: list[_Solved]) -> str:
+    """Why a start's first solve need not be refined and certified, or "": it lies on a
+    path of the same turn that an earlier start already certified (the grid-graph and
+    straight-line starts of one winding often reach the same extremal; refining and
+    certifying it twice cost a third of a collocation on the horseshoe)."""
+    if not sol.success:
+        return ""
+    b = job.nlp(len(sol.edges) - 1).basis
+    s = np.linspace(sol.edges[0], sol.edges[-1], 4 * len(sol.edges))
+    q, _ = _evaluate(sol, b, s)
+    for earlier in solved:
+        c = earlier.certified
+        if c.ok and c.candidate.turn == turn and same_path(problem, s, q, c.path):
+            return (f"not refined: its first solve lies within {PATH_MATCH:g} of the path "
+                    f"the {c.candidate.start_source} start certified")
+    return ""
 
 
 def _stopped(problem: Problem, options: CollocationOptions, informed: InformedStart,

@@ -16,7 +16,7 @@ point), returning the shortest and reporting every extremal found:
    GLOBAL_IPOPT_ITERATIONS (a bent guess that needs more is crawling along the band edge;
    forbidden: 19 s of 20 went to two such guesses; the solved ones take 10-25). It is shot
    from only when IPOPT solved it, its quadrature is sound (COARSE_QUADRATURE) and it is
-   not an extremal already certified (PATH_MATCH).
+   not an extremal already certified (:func:`planner.certify.same_path`).
 
 Only the winner gets the value-function check (about 10 integrations' worth).
 """
@@ -27,6 +27,7 @@ import time
 
 import numpy as np
 
+from .certify import same_path
 from .collocation import CollocationOptions, collocate, collocate_winding
 from .errors import deadline_of, seconds_left
 from .integrator import IntegratorOptions
@@ -41,10 +42,6 @@ GLOBAL_IPOPT_ITERATIONS = 50
 #: Intervals of a bent-guess collocation: it only has to find the basin (unrefined), the
 #: shooting from its costate then solves the extremal to full accuracy.
 GLOBAL_INTERVALS = 30
-#: A bent guess's collocation this close to a certified extremal (radians; relative to the
-#: end points in cartesian) is that extremal: its 30 unrefined intervals are accurate to
-#: about 1e-5 there, and distinct extremals around an obstacle differ by 1e-2 and more.
-PATH_MATCH = 1e-3
 #: The largest relative disagreement between a bent guess's coarse quadrature and its
 #: recomputed length for it to count as a basin worth shooting from.
 COARSE_QUADRATURE = 1e-2
@@ -111,7 +108,8 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
                 direct.info.get("ipopt_status") not in IPOPT_SOLVED or \
                 not direct.info.get("quadrature_rel_error", np.inf) <= COARSE_QUADRATURE:
             continue
-        if any(_same_path(problem, direct.path, r.path) for _, r in found if r.converged):
+        if any(same_path(problem, direct.path.s, direct.path.state, r.path)
+               for _, r in found if r.converged):
             continue
         warm = shoot(problem, FastOptions(windings=(problem.winding_of(direct.info["turn"]),),
                                           initial_costate=problem.first_costate(direct.path),
@@ -124,15 +122,6 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
         found.append((f"{label} -> collocation -> shooting", warm))
     return _best(problem, found, informed.length, iterations, integrations,
                  time.perf_counter() - t0, binding, deadline)
-
-
-def _same_path(problem: Problem, coarse: PlanPath, certified: PlanPath) -> bool:
-    """True when a bent guess's coarse collocation lies within PATH_MATCH of a certified
-    extremal everywhere: the same extremal (an extremal is fixed by its initial costate,
-    and a path that close has it to the collocation's accuracy), not worth shooting again."""
-    order = np.argsort(certified.s)
-    along = np.interp(coarse.s, certified.s[order], certified.state[order])
-    return bool(np.max(np.abs(coarse.state - along)) < PATH_MATCH * problem.q_unit)
 
 
 def _best(problem: Problem, found, grid_length: float | None, iterations: int,

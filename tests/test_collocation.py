@@ -13,7 +13,7 @@ from planner.charts import PolarChart
 from planner.clairaut import geodesic
 from planner.collocation import CollocationOptions, collocate, collocate_winding
 from planner.problem import Formulation, Problem
-from planner.scenarios import horseshoe
+from planner.scenarios import SCENARIOS, horseshoe
 from planner.shooting import FastOptions, shoot
 from planner.terrain import from_function
 from planner.verification import cross_check
@@ -144,3 +144,26 @@ def test_collocation_in_metres_on_a_dem_converges():
     result = collocate(problem, turns=[informed.turn], informed=informed, grid_guess=True)
     assert result.converged, result.message
     assert result.iterations <= 30
+
+
+def test_a_start_that_reaches_a_certified_path_is_not_solved_again(horseshoe_problem):
+    # The grid-graph and straight-line starts of the horseshoe's winding reach the same
+    # extremal: the straight start stops after its first solve and says so, and the result
+    # is the one the grid start certified.
+    result = collocate(horseshoe_problem, CollocationOptions(windings=(0,)))
+    assert result.converged, result.message
+    by_source = {e.start_source: e for e in result.extremals}
+    assert by_source["grid"].converged
+    straight = by_source["straight"]
+    assert not straight.converged and math.isnan(straight.length)
+    assert "lies within 0.001 of the path the grid start certified" in straight.message
+    alone = collocate(horseshoe_problem, CollocationOptions(windings=(0,), informed=False))
+    assert alone.converged and alone.length == pytest.approx(result.length, rel=1e-9)
+    # Where the straight start reaches another extremal (haro-1: the saddle over the top),
+    # it is refined and certified on its own.
+    haro = SCENARIOS["haro-1"]
+    problem = Problem(Formulation(haro.build(), PolarChart()), haro.cases[0].start_rad,
+                      haro.cases[0].goal_rad)
+    solved = {e.start_source: e for e in collocate(problem).extremals}
+    assert solved["straight"].length > 2 * solved["grid"].length
+    assert "conjugate point" in solved["straight"].message
