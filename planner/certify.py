@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -551,10 +552,33 @@ def same_path(problem: Problem, s: np.ndarray, q: np.ndarray, certified: PlanPat
     return bool(np.max(np.abs(q - along)) < PATH_MATCH * problem.q_unit)
 
 
+#: Lengths this close (relative) are one length: below what the certificate can tell apart
+#: (its length check and the solvers' tolerances), above the rounding of two solves of one
+#: length (mirror-image paths on the horseshoe, by two routes: 6e-12).
+LENGTH_TIE = 1e-9
+
+
+def shortest(items: list, length: Callable[[object], float],
+             turn: Callable[[object], float]):
+    """The item of least ``length`` (non-finite counts as infinite); of those within
+    LENGTH_TIE of it, the one of smallest |turn|, then the positive turn (the winding-0 half
+    turn, as :func:`~planner.problem.wrap_angle` maps it to +pi). On a symmetric terrain
+    every route then returns the same one of two mirror-image paths, not the one its
+    rounding happened to favour."""
+    def finite(item) -> float:
+        value = length(item)
+        return value if math.isfinite(value) else math.inf
+    least = min(finite(item) for item in items)
+    tied = [item for item in items if finite(item) <= least * (1 + LENGTH_TIE)
+            or finite(item) == least]
+    return min(tied, key=lambda item: (abs(turn(item)), -turn(item)))
+
+
 def best(certified: list[CertifiedPath]) -> CertifiedPath | None:
     """The shortest certified path; without one, the shortest first-order path (reported as
-    not converged, with its reason), None when there is no path at all."""
+    not converged, with its reason), None when there is no path at all. Ties as
+    :func:`shortest`."""
     if not certified:
         return None
-    return min(certified, key=lambda c: (not c.ok, c.length if math.isfinite(c.length)
-                                         else math.inf))
+    pool = [c for c in certified if c.ok] or certified
+    return shortest(pool, lambda c: c.length, lambda c: c.candidate.turn)

@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from .certify import same_path
+from .certify import same_path, shortest
 from .collocation import CollocationOptions, collocate, collocate_winding
 from .errors import deadline_of, seconds_left
 from .integrator import IntegratorOptions
@@ -155,7 +155,7 @@ def _best(problem: Problem, found, grid_length: float | None, iterations: int,
         out.info["grid_length"] = grid_length
         out.info["restriction_binding"] = bool(binding)
         return out
-    best = min(candidates, key=lambda r: r.length)
+    best = shortest(candidates, lambda r: r.length, lambda r: r.info["turn"])
     if not out_of_time:
         best = with_value_gradient(problem, best, deadline)
     best.info.update(limit)

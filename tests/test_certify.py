@@ -250,3 +250,28 @@ def test_windings_that_cannot_win_are_pruned_and_reported():
             assert e.integrations == 0 and not e.converged and math.isnan(e.length)
             assert e.message.startswith("pruned:")
             assert problem.length_bound(e.turn) > result.length
+
+
+def test_mirror_image_paths_are_returned_the_same_way_by_every_route():
+    # The horseshoe is symmetric about the x axis: to (33, 180 deg) the +180 and -180 deg
+    # extremals have one length, which two routes round differently (6e-12). Every route
+    # returns the winding-0 one (+180 deg, as wrap_angle maps the half turn), not the one
+    # its rounding favoured; it had depended on whether a collocation started the search.
+    from planner.api import plan
+    from planner.certify import LENGTH_TIE, shortest
+    from planner.search import plan_global
+    terrain = scenario_terrain("horseshoe")
+    problem = Problem(Formulation(terrain, PolarChart()), (1.0, 0.0), (33.0, math.pi))
+    results = [plan(terrain, chart_start=problem.start, chart_goal=problem.goal),
+               shoot(problem), plan_global(problem)]
+    assert all(r.converged for r in results)
+    assert [r.info["turn"] for r in results] == [math.pi] * 3
+    lengths = [r.length for r in results]
+    assert max(lengths) - min(lengths) < LENGTH_TIE * min(lengths)
+    mirrored = {e.turn: e for e in results[1].extremals if e.converged}
+    assert mirrored[math.pi].lambda0 == pytest.approx(-mirrored[-math.pi].lambda0, rel=1e-8)
+    # Outside the tie, the shorter wins whatever its turn.
+    assert shortest([(1.0, 3.0), (1.0 + 1e-6, 0.0)], lambda c: c[0], lambda c: c[1]) == \
+        (1.0, 3.0)
+    assert shortest([(1.0 + 1e-12, 3.0), (1.0, -3.0)], lambda c: c[0], lambda c: c[1]) == \
+        (1.0 + 1e-12, 3.0)

@@ -163,6 +163,6 @@ def test_sweep_curve_cli_writes_the_json_contract(capsys):
     data = json.loads(capsys.readouterr().out)
     assert {"r_s", "lambda0", "length", "dlambda_dr_s", "band_margin", "status"} <= set(data)
     assert data["status"] == ["solved"] * 3 and len(data["lambda0"]) == 3
-    assert data["lambda0"][0] == pytest.approx(0.2061090767, abs=1e-9)
+    assert data["lambda0"][0] == pytest.approx(-0.2061090767, abs=1e-9)     # winding 0: +180 deg
     assert main(["sweep", "--terrain", "horseshoe", "--curve", "--start-ray", "1:3",
                  "--goal", "33,180"]) == 2
