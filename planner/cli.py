@@ -20,7 +20,7 @@ import numpy as np
 from . import __version__
 from .api import plan
 from .charts import auto_pole, make_chart
-from .collocation import SCHEMES, CollocationOptions
+from .collocation import CollocationOptions
 from .errors import (
     INTERRUPTED,
     PlannerError,
@@ -40,6 +40,7 @@ from .paper import PaperOptions
 from .problem import Formulation, Problem
 from .readers import FILLS, KNOT_SPACING, MOBILITY_HEIGHT, load_terrain
 from .result import PlanResult, json_text
+from .transcription import SCHEMES
 from .verification import cross_check
 
 #: Seconds a `planner plan` solve may take unless --time-limit says otherwise.

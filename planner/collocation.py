@@ -35,95 +35,24 @@ from .certify import (
     pruned,
     same_path,
 )
-from .errors import INTERRUPTED, OptionError, deadline_of, fits, raise_if_interrupted
+from .errors import OptionError, deadline_of, fits, raise_if_interrupted
 from .lattice import InformedStart, informed_start
 from .problem import BINDING_MARGIN, Problem, batch
 from .result import Extremal, PlanPath, PlanResult
 from .terrain import mapped
-
-SCHEMES = ("legendre", "radau")
+from .transcription import (
+    DeadlineStop,
+    LagrangeBasis,
+    TranscriptionOptions,
+    ipopt_solver,
+    split_intervals,
+)
 
 #: Default bound on max |dH/du| at the collocation points. Looser than the shooting's:
 #: IPOPT meets stationarity in the scaled NLP to its tolerance, and dividing the
 #: multipliers by B_j h and multiplying by dp/du (large where the path climbs a wall
 #: steeply) magnifies that residual.
 COLLOCATION_DH_DU_TOL = 1e-6
-
-
-class DeadlineStop(ca.Callback):
-    """IPOPT's iteration callback: asks it to stop (status User_Requested_Stop) once
-    ``time.perf_counter()`` passes ``deadline``, which each solve sets. IPOPT's own
-    ``max_wall_time`` is fixed when the solver is built, and the solvers are built once
-    per terrain; the callback's deadline changes with every call."""
-
-    def __init__(self, nx: int, ng: int, n_par: int) -> None:
-        ca.Callback.__init__(self)
-        self.sizes = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "lam_p": n_par, "f": 1}
-        self.deadline = float("inf")
-        self.construct("deadline_stop", {})
-
-    def get_n_in(self) -> int:
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self) -> int:
-        return 1
-
-    def get_name_in(self, i: int) -> str:
-        return ca.nlpsol_out(i)
-
-    def get_name_out(self, i: int) -> str:
-        return "stop"
-
-    def get_sparsity_in(self, i: int) -> ca.Sparsity:
-        return ca.Sparsity.dense(self.sizes.get(ca.nlpsol_out(i), 0), 1)
-
-    def eval(self, arg):
-        return [1.0 if time.perf_counter() > self.deadline or INTERRUPTED.is_set() else 0.0]
-
-
-def ipopt_solver(name: str, nlp: dict, options: dict) -> tuple[ca.Function, DeadlineStop]:
-    """``casadi.nlpsol(name, "ipopt", nlp, options)`` with a DeadlineStop as its iteration
-    callback (kept with it: CasADi holds only a reference)."""
-    sizes = [nlp[k].numel() if k in nlp else 0 for k in ("x", "g", "p")]
-    stop = DeadlineStop(*sizes)
-    return ca.nlpsol(name, "ipopt", nlp, {**options, "iteration_callback": stop}), stop
-
-
-@dataclass(frozen=True)
-class TranscriptionOptions:
-    """The settings every collocation of the package shares (the chart's,
-    :class:`CollocationOptions`, and the geodesic's, ``planner.geodesic.GeodesicOptions``).
-    """
-
-    #: N, the mesh's intervals (refinements split them).
-    intervals: int = 100
-    #: d, the collocation points per interval.
-    degree: int = 3
-    #: "legendre" (Gauss) or "radau" collocation points.
-    scheme: str = "legendre"
-    #: IPOPT's tolerance.
-    tol: float = 1e-12
-    #: IPOPT's iteration limit on each mesh.
-    max_iter: int = 3000
-    #: The relative disagreement allowed between the NLP's quadrature of the length and
-    #: the length recomputed along the dense path; intervals that exceed it are split.
-    quadrature_tol: float = 1e-10
-    #: The most rounds of splitting.
-    max_refinements: int = 4
-    #: IPOPT prints its iterations.
-    verbose: bool = False
-
-    def __post_init__(self) -> None:
-        if self.intervals < 1:
-            raise OptionError(f"intervals must be >= 1, got {self.intervals}")
-        if not 1 <= self.degree <= 9:
-            raise OptionError(f"degree must be in 1..9, got {self.degree}")
-        if self.scheme not in SCHEMES:
-            raise OptionError(f"scheme must be one of {SCHEMES}, got {self.scheme!r}")
-        if not (self.tol > 0 and self.quadrature_tol > 0) or self.max_iter < 1 \
-                or self.max_refinements < 0:
-            raise OptionError("tol, quadrature_tol > 0, max_iter >= 1 and "
-                              "max_refinements >= 0 are required")
 
 
 @dataclass(frozen=True)
@@ -143,64 +72,6 @@ class CollocationOptions(TranscriptionOptions):
         if self.mesh not in ("uniform", "steep"):
             raise OptionError(f"mesh must be 'uniform' or 'steep', got {self.mesh!r}")
 
-
-@dataclass(frozen=True)
-class LagrangeBasis:
-    """Lagrange basis on [0, 1] through 0 and the collocation points."""
-
-    tau: np.ndarray        # 0 and the d collocation points
-    C: np.ndarray          # C[r, j]: derivative of basis r at point j
-    D: np.ndarray          # D[r]: basis r at 1
-    B: np.ndarray          # B[j]: quadrature weight of point j
-    power: np.ndarray      # power[r]: basis r's coefficients, highest power first
-    power_slope: np.ndarray  # power_slope[r]: its derivative's, padded to the same length
-
-    @classmethod
-    def build(cls, degree: int, scheme: str) -> LagrangeBasis:
-        tau = np.r_[0.0, ca.collocation_points(degree, scheme)]
-        n = degree + 1
-        power, power_slope = np.zeros((n, n)), np.zeros((n, n))
-        for r in range(n):
-            poly = np.poly1d([1.0])
-            for m in range(n):
-                if m != r:
-                    poly *= np.poly1d([1.0, -tau[m]]) / (tau[r] - tau[m])
-            power[r] = poly.coeffs
-            power_slope[r, 1:] = np.polyder(poly).coeffs
-        C = (np.vander(tau, n) @ power_slope.T).T
-        D = np.vander([1.0], n)[0] @ power.T
-        B = np.array([np.polyint(np.poly1d(power[r]))(1.0) for r in range(n)])
-        return cls(tau, C, D, B, power, power_slope)
-
-    def values(self, t: np.ndarray) -> np.ndarray:
-        """Basis values at t: shape (len(t), d + 1)."""
-        return np.vander(np.asarray(t, float).ravel(), len(self.tau)) @ self.power.T
-
-    def derivatives(self, t: np.ndarray) -> np.ndarray:
-        return np.vander(np.asarray(t, float).ravel(), len(self.tau)) @ self.power_slope.T
-
-    def evaluate(self, edges: np.ndarray, coef: np.ndarray,
-                 s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Value and derivative at ``s`` of the piecewise polynomial on the mesh ``edges``
-        with coefficients ``coef[k, r, ...]`` (interval k, basis r)."""
-        k = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, len(edges) - 2)
-        h = np.diff(edges)[k]
-        t = (s - edges[k]) / h
-        value = np.einsum("ir,ir...->i...", self.values(t), coef[k])
-        slope = np.einsum("ir,ir...->i...", self.derivatives(t), coef[k])
-        return value, slope / h.reshape(-1, *[1] * (coef.ndim - 2))
-
-    def gauss_points(self, edges: np.ndarray, coef: np.ndarray) -> tuple[np.ndarray, ...]:
-        """The 24-point Gauss rule on every interval, for recomputing a length along the
-        piecewise polynomial (coefficients ``coef[k, r, ...]``): the points s (N, 24), the
-        values and slopes there (N, 24, ...) and the weights (N, 24), widths included."""
-        nodes, weights = np.polynomial.legendre.leggauss(24)
-        t, h = (nodes + 1) / 2, np.diff(edges)
-        scale = h.reshape(-1, 1, *[1] * (coef.ndim - 2))
-        value = np.einsum("tr,kr...->kt...", self.values(t), coef)
-        slope = np.einsum("tr,kr...->kt...", self.derivatives(t), coef) / scale
-        return (edges[:-1, None] + h[:, None] * t[None, :], value, slope,
-                h[:, None] * weights[None, :] / 2)
 
 class Transcription:
     """The collocation NLP of one formulation for N intervals, built once and solved for any
@@ -371,10 +242,8 @@ class _Collocator:
         forbidden's straight start, and certification reports the binding anyway)."""
         if self.binds(sol):
             return None
-        total = float(np.sum(sol.dense_length))
-        threshold = self.options.quadrature_tol * total / max(len(sol.nlp_length), 1) ** 0.5
-        error = np.abs(sol.dense_length - sol.nlp_length)
-        new_edges = split_intervals(sol.edges, error, threshold, self.options.degree)
+        new_edges = split_intervals(sol.edges, sol.dense_length, sol.nlp_length,
+                                    self.options.quadrature_tol, self.options.degree)
         if new_edges is None:
             return None
         return new_edges, self.interpolate(sol, new_edges)
@@ -403,24 +272,6 @@ class _Collocator:
 def _evaluate(sol: _Solution, b: LagrangeBasis, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """q(s) and dq/ds(s) of the piecewise polynomial of a solution."""
     return b.evaluate(sol.edges, np.column_stack([sol.Qm[:-1], sol.Qc]), s)
-
-
-#: The fewest and the most pieces a refinement splits an interval into.
-SPLIT_PIECES = (2, 8)
-
-
-def split_intervals(edges: np.ndarray, error: np.ndarray, threshold: float,
-                    degree: int) -> np.ndarray | None:
-    """The mesh with every interval whose error exceeds ``threshold`` split into enough
-    pieces for it, as its error falls at least as h^(d + 1) (2 to 8 pieces); None when no
-    interval does."""
-    if not np.any(error > threshold):
-        return None
-    pieces = np.where(error > threshold, np.clip(np.ceil(
-        (error / threshold) ** (1 / (degree + 1))), *SPLIT_PIECES), 1).astype(int)
-    return np.unique(np.concatenate(
-        [np.linspace(a, b, n + 1)[:-1] for a, b, n in
-         zip(edges[:-1], edges[1:], pieces, strict=True)] + [edges[-1:]]))
 
 
 def _straight_guess(problem: Problem, edges: np.ndarray, b: LagrangeBasis, turn: float) -> tuple:
@@ -476,14 +327,22 @@ def _lagrange_weights(nodes: np.ndarray, at: float) -> np.ndarray:
     return np.array([np.prod([(at - m) / (n - m) for m in nodes if m != n]) for n in nodes])
 
 
+#: The quadrature tolerance of a collocation whose costate only starts shooting's Newton
+#: (:func:`collocate_winding`): the shooting solves the extremal to its own tolerance and
+#: is certified on its own. On Jacksboro (3000, 3000) -> (26000, 28000) the warm start at
+#: the collocation's own 1e-10 took five IPOPT solves, about half of the default plan.
+WARM_START_QUADRATURE = 1e-8
+
+
 def collocate_winding(problem: Problem, turn: float, informed: InformedStart | None,
                       time_limit: float | None) -> PlanResult:
     """The collocation of the one winding ``turn``, from ``informed``'s whole grid-graph path
-    when it is given, else from the straight chart line: the direct solver of shooting's
-    warm start (``shoot(problem, direct=collocate_winding)``, as :func:`planner.plan`
-    calls it)."""
-    return collocate(problem, turns=[turn], informed=informed,
-                     grid_guess=informed is not None, time_limit=time_limit)
+    when it is given, else from the straight chart line, refined to WARM_START_QUADRATURE:
+    the direct solver of shooting's warm start (``shoot(problem, direct=collocate_winding)``,
+    as :func:`planner.plan` calls it)."""
+    return collocate(problem, CollocationOptions(quadrature_tol=WARM_START_QUADRATURE),
+                     turns=[turn], informed=informed, grid_guess=informed is not None,
+                     time_limit=time_limit)
 
 
 def collocate(problem: Problem, options: CollocationOptions | None = None, *,

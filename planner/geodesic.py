@@ -24,7 +24,6 @@ import casadi as ca
 import numpy as np
 
 from .certify import WorldCurve, certify
-from .collocation import LagrangeBasis, TranscriptionOptions, ipopt_solver, split_intervals
 from .errors import DomainError, deadline_of, fits, raise_if_interrupted
 from .integrator import (
     MAX_OUTPUT_POINTS,
@@ -36,13 +35,14 @@ from .integrator import (
 from .lattice import INFORMED_RESOLUTION, shortest_path
 from .result import PlanPath, PlanResult
 from .terrain import Point, Terrain, mapped
+from .transcription import LagrangeBasis, TranscriptionOptions, ipopt_solver, split_intervals
 
 
 @dataclass(frozen=True)
 class GeodesicOptions(TranscriptionOptions):
     """The geodesic collocation's settings: the shared ones only (it has no chart, so no
     windings, and starts from the grid-graph path always). Any
-    :class:`~planner.collocation.TranscriptionOptions` (a ``CollocationOptions`` too) is
+    :class:`~planner.transcription.TranscriptionOptions` (a ``CollocationOptions`` too) is
     read for those."""
 
 
@@ -124,7 +124,12 @@ def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max
             "geodesic", {"x": w, "f": E if energy else L, "g": ca.vertcat(*g), "p": par},
             {"ipopt.tol": tol, "ipopt.max_iter": max_iter,
              "ipopt.print_level": 5 if verbose else 0, "print_time": verbose,
-             "ipopt.sb": "yes", "show_eval_warnings": False})
+             "ipopt.sb": "yes", "show_eval_warnings": False,
+             # The length L couples every speed condition: one dense column in the KKT
+             # matrix. MUMPS's automatic ordering let it fill in (Jacksboro, 250
+             # intervals: 1.2 s in the linear solves of six iterations); METIS's nested
+             # dissection orders it last (0.12 s).
+             "ipopt.mumps_pivot_order": METIS_ORDERING})
         return solver, stop, speed2, b
     return terrain.cached(("geodesic nlp", N, d, scheme, tol, max_iter, verbose, energy), build)
 
@@ -168,6 +173,99 @@ def _geodesic_residual(terrain: Terrain, points: int, max_step: float) -> ca.Fun
     return terrain.cached(("geodesic shooting", points, max_step), build)
 
 
+#: MUMPS's ICNTL(7) for METIS, IPOPT's ``mumps_pivot_order``.
+METIS_ORDERING = 5
+#: The quadrature tolerance a collocation is refined to when it starts the geodesic
+#: shooting (:func:`plan_geodesic`), refined on to its own ``quadrature_tol`` only when the
+#: shooting fails: the shooting solves the geodesic to its own tolerance and is certified
+#: on its own. Tighter than the chart's warm start (``collocation.WARM_START_QUADRATURE``)
+#: because the collocation's length is reported as the cross-check of the shooting's
+#: (``length_rel_diff``), which the tests hold to 1e-9 (Jacksboro: 3e-11). On Jacksboro
+#: the refined meshes are 404 and 462 intervals instead of 619 and 721.
+GEODESIC_START_QUADRATURE = 1e-9
+
+
+@dataclass
+class _GeodesicCollocation:
+    """One collocation of the geodesic under way: its latest solution, refined on demand."""
+
+    terrain: Terrain
+    options: TranscriptionOptions
+    origin: np.ndarray
+    distance: float
+    goal: Point
+    deadline: float
+    grid_length: float | None
+    began: float
+    sol: _GeodesicSolution
+    iterations: int
+    refinements: int = 0
+    #: Whether the deadline stopped a solve from starting.
+    stopped: bool = False
+
+    @classmethod
+    def start(cls, terrain: Terrain, start: Point, goal: Point, o: TranscriptionOptions,
+              guess, grid_length: float | None, deadline: float) -> _GeodesicCollocation:
+        """The energy NLP, then the length NLP from it, on the initial mesh."""
+        _require_points(terrain, start, goal)
+        began = time.perf_counter()
+        origin, distance = np.asarray(start, float), math.dist(start, goal)
+        edges = np.linspace(0, 1, o.intervals + 1)
+        polyline = _polyline_guess(terrain, guess, start, goal, edges, o)
+        first = _GeodesicSolution.solve(terrain, o, edges, polyline, origin, distance, goal,
+                                        energy=True, deadline=deadline)
+        job = cls(terrain, o, origin, distance, goal, deadline, grid_length, began, first,
+                  first.iterations)
+        if not fits(deadline, first.seconds):    # no solve that cannot end before it
+            job.stopped = True
+            return job
+        job.sol = _GeodesicSolution.solve(terrain, o, edges, first.on(edges) if first.success
+                                          else polyline, origin, distance, goal,
+                                          deadline=deadline)
+        job.iterations += job.sol.iterations
+        return job
+
+    def refine(self, quadrature_tol: float) -> None:
+        """Split the intervals whose lengths disagree until the total agrees to
+        ``quadrature_tol``, at most ``options.max_refinements`` times in all. A refinement
+        (warm-started, about as long as the solve before it) starts only when that fits
+        before the deadline: an IPOPT solve's start-up cannot be stopped."""
+        o, sol = self.options, self.sol
+        while not self.stopped and sol.success and sol.quad_err > quadrature_tol and \
+                self.refinements < o.max_refinements:
+            refined = split_intervals(sol.edges, sol.dense, sol.nlp, quadrature_tol, o.degree)
+            if refined is None:
+                break
+            if not fits(self.deadline, sol.seconds):
+                self.stopped = True
+                break
+            sol = _GeodesicSolution.solve(self.terrain, o, refined, sol.on(refined),
+                                          self.origin, self.distance, self.goal,
+                                          deadline=self.deadline)
+            self.iterations += sol.iterations
+            self.refinements += 1
+        self.sol = sol
+
+    def result(self, quadrature_tol: float) -> PlanResult:
+        """The certified result of the latest solution, converged when IPOPT solved it and
+        its quadrature agrees to ``quadrature_tol``."""
+        o, sol = self.options, self.sol
+        ok = bool(sol.success and sol.quad_err <= quadrature_tol)
+        message = (f"IPOPT {sol.status}, length check {sol.quad_err:.1e} after "
+                   f"{self.refinements} refinements")
+        timed_out = not ok and (self.stopped or time.perf_counter() > self.deadline)
+        if timed_out:
+            message = f"time limit reached: {message}"
+        return _result(self.terrain, "geodesic", "direct", sol.curve(), "" if ok else message,
+                       message, float(sol.dense.sum()), self.iterations,
+                       time.perf_counter() - self.began,
+                       {"intervals": len(sol.edges) - 1, "degree": o.degree,
+                        "scheme": o.scheme, "nlp_length": sol.L * self.distance,
+                        "quadrature_rel_error": sol.quad_err, "refinements": self.refinements,
+                        **({"time_limit_reached": True} if timed_out else {})},
+                       self.grid_length, timed_out, self.deadline)
+
+
 def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
                        options: TranscriptionOptions | None = None,
                        guess: tuple[np.ndarray, np.ndarray] | None = None,
@@ -181,48 +279,9 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     Past ``deadline`` (``time.perf_counter()``) IPOPT stops and no solve starts.
     """
     o = options or GeodesicOptions()
-    _require_points(terrain, start, goal)
-    t0 = time.perf_counter()
-    origin, distance = np.asarray(start, float), math.dist(start, goal)
-    edges = np.linspace(0, 1, o.intervals + 1)
-    polyline = _polyline_guess(terrain, guess, start, goal, edges, o)
-    first = _GeodesicSolution.solve(terrain, o, edges, polyline, origin, distance, goal,
-                                    energy=True, deadline=deadline)
-    stopped = not fits(deadline, first.seconds)   # no solve that cannot end before it
-    if stopped:
-        sol, iterations = first, first.iterations
-    else:
-        sol = _GeodesicSolution.solve(terrain, o, edges, first.on(edges) if first.success
-                                      else polyline, origin, distance, goal, deadline=deadline)
-        iterations = first.iterations + sol.iterations
-    refinements = 0
-    # A refinement (warm-started, about as long as the solve before it) starts only when
-    # that fits before the deadline: an IPOPT solve's start-up cannot be stopped.
-    while sol.success and sol.quad_err > o.quadrature_tol and refinements < o.max_refinements:
-        threshold = o.quadrature_tol * sol.dense.sum() / math.sqrt(len(sol.dense))
-        refined = split_intervals(sol.edges, np.abs(sol.dense - sol.nlp), threshold, o.degree)
-        if refined is None:
-            break
-        if not fits(deadline, sol.seconds):
-            stopped = True
-            break
-        sol = _GeodesicSolution.solve(terrain, o, refined, sol.on(refined), origin, distance, goal,
-                                      deadline=deadline)
-        iterations += sol.iterations
-        refinements += 1
-    ok = bool(sol.success and sol.quad_err <= o.quadrature_tol)
-    message = (f"IPOPT {sol.status}, length check {sol.quad_err:.1e} after "
-               f"{refinements} refinements")
-    timed_out = not ok and (stopped or time.perf_counter() > deadline)
-    if timed_out:
-        message = f"time limit reached: {message}"
-    return _result(terrain, "geodesic", "direct", sol.curve(), "" if ok else message,
-                   message, float(sol.dense.sum()), iterations, time.perf_counter() - t0,
-                   {"intervals": len(sol.edges) - 1, "degree": o.degree, "scheme": o.scheme,
-                    "nlp_length": sol.L * distance, "quadrature_rel_error": sol.quad_err,
-                    "refinements": refinements,
-                    **({"time_limit_reached": True} if timed_out else {})},
-                   grid_length, timed_out, deadline)
+    job = _GeodesicCollocation.start(terrain, start, goal, o, guess, grid_length, deadline)
+    job.refine(o.quadrature_tol)
+    return job.result(o.quadrature_tol)
 
 
 def _polyline_guess(terrain: Terrain, guess, start: Point, goal: Point, edges: np.ndarray,
@@ -431,8 +490,10 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
                   options: TranscriptionOptions | None = None,
                   guess: tuple[np.ndarray, np.ndarray] | None = None,
                   time_limit: float | None = None) -> PlanResult:
-    """Collocation, then geodesic shooting from its heading and length; the shooting result
-    (with the collocation's in ``info``) when it converges, else the collocation's. Its
+    """Collocation refined to GEODESIC_START_QUADRATURE, then geodesic shooting from its
+    heading and length; the shooting result (with the collocation's in ``info``) when it
+    converges. When it does not, the collocation is refined to its own ``quadrature_tol``
+    and shot from again, and the collocation's result is returned if that fails too. Its
     ``iterations`` and ``solve_time_s`` are those of both (each is in ``info`` too).
 
     ``guess`` is the collocation's initial polyline (x, y); by default the 16-connected
@@ -447,17 +508,27 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     grid_length = None if lattice is None else lattice.surface_length(terrain)
     if guess is None and lattice is not None:
         guess = (lattice.x, lattice.y)
-    direct = collocate_geodesic(terrain, start, goal, options=options, guess=guess,
-                                grid_length=grid_length, deadline=deadline)
-    guess_length = direct.info["candidate_length"]
-    if direct.path is None or not math.isfinite(guess_length):
+    o = options or GeodesicOptions()
+    job = _GeodesicCollocation.start(terrain, start, goal, o, guess, grid_length, deadline)
+    loose = max(o.quadrature_tol, GEODESIC_START_QUADRATURE)
+    job.refine(loose)
+    direct = job.result(loose)
+    indirect = _shoot_from(terrain, start, goal, direct, grid_length, deadline)
+    if indirect is not None and not indirect.converged and job.sol.quad_err > o.quadrature_tol:
+        # The shooting failed from the loose start: the collocation is refined to its own
+        # tolerance, to be the answer or a better start.
+        job.refine(o.quadrature_tol)
+        direct = job.result(o.quadrature_tol)
+        again = _shoot_from(terrain, start, goal, direct, grid_length, deadline)
+        if again is not None:
+            again.iterations += indirect.iterations
+            again.solve_time_s += indirect.solve_time_s
+            indirect = again
+    if indirect is None:
         return _limited(direct, deadline)
-    x, y = direct.path.x, direct.path.y
-    heading = math.atan2(y[1] - y[0], x[1] - x[0])
-    indirect = shoot_geodesic(terrain, start, goal, heading=heading, length=guess_length,
-                              grid_length=grid_length, deadline=deadline)
     # Timings sit under one key ("timings"), which with solve_time_s is all that differs
     # between two runs of the same input.
+    guess_length = direct.info["candidate_length"]
     split = {"collocation_iterations": direct.iterations,
              "shooting_iterations": indirect.iterations,
              "timings": {"collocation_s": direct.solve_time_s,
@@ -466,6 +537,7 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     if indirect.converged:
         indirect.info.update(split, collocation_length=guess_length,
                              collocation_converged=direct.converged,
+                             collocation_quadrature_rel_error=job.sol.quad_err,
                              length_rel_diff=abs(indirect.length - guess_length) /
                              guess_length)
         indirect.iterations, indirect.solve_time_s = both
@@ -474,6 +546,19 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     direct.iterations, direct.solve_time_s = both
     direct.message += f"; geodesic shooting from it: {indirect.message}"
     return _limited(direct, deadline)
+
+
+def _shoot_from(terrain: Terrain, start: Point, goal: Point, direct: PlanResult,
+                grid_length: float | None, deadline: float) -> PlanResult | None:
+    """Geodesic shooting from a collocation's heading and length; None when the collocation
+    gave no path to start from."""
+    guess_length = direct.info["candidate_length"]
+    if direct.path is None or not math.isfinite(guess_length):
+        return None
+    x, y = direct.path.x, direct.path.y
+    heading = math.atan2(y[1] - y[0], x[1] - x[0])
+    return shoot_geodesic(terrain, start, goal, heading=heading, length=guess_length,
+                          grid_length=grid_length, deadline=deadline)
 
 
 def _limited(result: PlanResult, deadline: float) -> PlanResult:

@@ -60,7 +60,8 @@ def test_every_module_is_an_attribute_of_planner():
 #: own layer and those below. ``certify`` sits right above the core: it is the one
 #: certification every solver calls on the paths it builds.
 LAYERS = [CORE, {"certify"},
-          {"integrator", "lattice", "shooting", "paper", "collocation", "geodesic"},
+          {"integrator", "lattice", "shooting", "paper", "transcription", "collocation",
+           "geodesic"},
           {"search", "verification", "api"},
           {"scenarios", "baselines", "sensitivity", "sweeps", "compare"},
           {"readers", "plotting", "output", "cli"}]
@@ -72,3 +73,13 @@ def test_lower_layers_never_import_higher_ones():
     upward = [(m, d) for m, pairs in _imports().items() if m in level
               for d in {d for d, _ in pairs} if d in level and level[d] > level[m]]
     assert upward == []
+
+
+def test_no_solver_imports_another_solver():
+    # One solver does not call another: shooting gets its warm starts from a direct
+    # solver it is handed, and the two collocations share only planner.transcription
+    # (and paper mode is shooting's own algorithm, on its run record).
+    solvers = {"shooting", "collocation", "geodesic"}
+    crossing = [(m, d) for m, pairs in _imports().items() if m in solvers
+                for d in {d for d, _ in pairs} if d in solvers and d != m]
+    assert crossing == []

@@ -74,6 +74,36 @@ def test_geodesic_collocation_refines_until_its_length_check_passes():
     assert abs(refined.length - ref) / ref < 1e-9
 
 
+def test_plan_refines_the_collocation_only_as_far_as_the_shooting_needs(monkeypatch):
+    # The collocation that starts the shooting is refined to GEODESIC_START_QUADRATURE, not
+    # to its own (tighter) tolerance; only when the shooting fails from it is it refined on
+    # and shot from again.
+    from planner import geodesic as module
+    from planner.collocation import CollocationOptions
+    start, goal = (1.0, 0.0), polar_xy(21.5, 45)
+    ref = geodesic(lambda r: 2 * r, 1, 21.5, math.radians(45)).length
+    options = CollocationOptions(intervals=25, quadrature_tol=1e-13)
+    result = plan_geodesic(paraboloid(), start, goal, options=options)
+    assert result.converged and abs(result.length - ref) / ref <= 1e-9, result.message
+    first = result.info["collocation_quadrature_rel_error"]
+    assert 1e-13 < first <= module.GEODESIC_START_QUADRATURE
+    alone = collocate_geodesic(paraboloid(), start, goal, options=options)
+    assert alone.info["quadrature_rel_error"] < first          # refined further alone
+    calls = []
+
+    def failing_once(*args, **kwargs):
+        out = shoot_geodesic(*args, **kwargs)
+        calls.append(kwargs["length"])
+        if len(calls) == 1:
+            out.converged = False
+        return out
+    monkeypatch.setattr(module, "shoot_geodesic", failing_once)
+    again = plan_geodesic(paraboloid(), start, goal, options=options)
+    assert again.converged and len(calls) == 2, again.message
+    assert again.info["collocation_quadrature_rel_error"] < first
+    assert abs(calls[1] - ref) < abs(calls[0] - ref)          # from a better start
+
+
 def test_auto_pole_makes_the_segment_r_monotone():
     start, goal = (3.0, 4.0), (-10.0, 12.0)
     pole = auto_pole(start, goal)

@@ -61,16 +61,17 @@ def _jacksboro_problem():
 
 
 def test_time_limit_bounds_collocation_the_global_search_and_both():
-    # Unlimited, these take 1.5-4 s (collocation), 3-10 s (global) and 3-6 s (both) on
-    # Jacksboro. Each stops within the limit plus the integration or IPOPT iteration under
-    # way (one integration on this DEM: 0.4 s) and says so.
+    # Unlimited, each takes more than twice its limit on Jacksboro (the global search's
+    # default plan alone about 1.4 s, so it has certified nothing at 0.5 s). Each stops
+    # within the limit plus the integration or IPOPT iteration under way (one integration
+    # on this DEM: 0.4 s) and says so.
     from planner.collocation import collocate
     from planner.search import plan_global
     from planner.verification import cross_check
     problem = _jacksboro_problem()
     runs = {"collocation": (0.5, lambda: collocate(problem, time_limit=0.5)),
-            "global": (1.0, lambda: plan_global(problem, time_limit=1.0)),
-            "both": (1.0, lambda: cross_check(problem, time_limit=1.0)[0])}
+            "global": (0.5, lambda: plan_global(problem, time_limit=0.5)),
+            "both": (0.5, lambda: cross_check(problem, time_limit=0.5)[0])}
     for name, (limit, run) in runs.items():
         t = time.perf_counter()
         result = run()
