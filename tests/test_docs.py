@@ -48,12 +48,13 @@ def _result(name: str) -> dict:
     return json.loads((RESULTS / f"{name}.json").read_text())
 
 
-def _render():
+def _script(name: str):
+    """A script of benchmarks/, imported."""
     import importlib.util
-    spec = importlib.util.spec_from_file_location("render", RESULTS.parent / "render.py")
-    render = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(render)
-    return render
+    spec = importlib.util.spec_from_file_location(name, RESULTS.parent / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 #: What a measured figure looks like: seconds, an "x" ratio, an error with a mantissa, a
@@ -67,7 +68,7 @@ def test_the_figures_in_the_docs_are_the_benchmarks_own():
     # benchmarks/render.py renders from benchmarks/results and the comparison table (a
     # figure retyped by hand drifts: 4.9e-14 against 6.7e-15 once); a block edited by
     # hand, or a results file changed without `python benchmarks/render.py --docs`, fails.
-    render = _render()
+    render = _script("render")
     assert {d.name for d in render.DOCS} >= {"README.md", "benchmarks.md", "method.md",
                                              "reproduction.md", "reliability.md"}
     names = set()
@@ -84,7 +85,7 @@ def test_the_figures_in_the_docs_are_the_benchmarks_own():
 def test_a_rendered_figure_is_the_file_s_number():
     # The rendering reads the files: the worst time-limit overrun and the memory growth
     # as the benchmarks wrote them.
-    render = _render()
+    render = _script("render")
     limits = _result("time_limits")
     worst = max(r["overrun_s"] for v in limits.values() if isinstance(v, dict)
                 for r in v["runs"])
@@ -96,3 +97,21 @@ def test_a_rendered_figure_is_the_file_s_number():
     coast = _result("coast_mountains")
     geodesic = next(p for p in coast["planners"] if p["planner"] == "geodesic")
     assert f"{geodesic['length_m']:.3f} m" in BENCHMARKS_DOC
+
+
+def test_every_docs_figure_is_drawn_by_the_figures_script_and_the_readme_shows_two():
+    figures = _script("figures")
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    drawn = set(figures.COMMANDS) | set(figures.COMPARISON)
+    assert {p.name for p in docs.glob("*.png")} == drawn
+    shown = re.findall(r"!\[[^\]]*\]\(docs/([^)]+)\)", README)
+    assert len(shown) == 2 and set(shown) <= drawn
+    for name in shown:
+        assert (docs / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_figures_script_draws_what_it_says(tmp_path):
+    # The sensitivity figure, the cheaper of the two commands, drawn afresh.
+    figures = _script("figures")
+    [path] = figures.write(["sweep_horseshoe.png"], tmp_path)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
