@@ -21,7 +21,7 @@ COMMANDS = {
     "plan_horseshoe_both.png": ["plan", "--terrain", "horseshoe", "--start", "1,0", "--goal",
                                 "21.5,45", "--method", "both"],
     "sweep_horseshoe.png": ["sweep", "--terrain", "horseshoe", "--start", "1,0", "--goal",
-                            "33,180", "--lambda", "-1:1:400"],
+                            "33,180", "--lambda", "-1:1:200"],
 }
 #: The figures of the full comparison the docs keep.
 COMPARISON = ("compare_haro-1.png", "compare_forbidden.png")

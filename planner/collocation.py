@@ -327,22 +327,14 @@ def _lagrange_weights(nodes: np.ndarray, at: float) -> np.ndarray:
     return np.array([np.prod([(at - m) / (n - m) for m in nodes if m != n]) for n in nodes])
 
 
-#: The quadrature tolerance of a collocation whose costate only starts shooting's Newton
-#: (:func:`collocate_winding`): the shooting solves the extremal to its own tolerance and
-#: is certified on its own. On Jacksboro (3000, 3000) -> (26000, 28000) the warm start at
-#: the collocation's own 1e-10 took five IPOPT solves, about half of the default plan.
-WARM_START_QUADRATURE = 1e-8
-
-
 def collocate_winding(problem: Problem, turn: float, informed: InformedStart | None,
                       time_limit: float | None) -> PlanResult:
     """The collocation of the one winding ``turn``, from ``informed``'s whole grid-graph path
-    when it is given, else from the straight chart line, refined to WARM_START_QUADRATURE:
-    the direct solver of shooting's warm start (``shoot(problem, direct=collocate_winding)``,
+    when it is given, else from the straight chart line: the direct solver of shooting's
+    warm start (``shoot(problem, direct=collocate_winding)``,
     as :func:`planner.plan` calls it)."""
-    return collocate(problem, CollocationOptions(quadrature_tol=WARM_START_QUADRATURE),
-                     turns=[turn], informed=informed, grid_guess=informed is not None,
-                     time_limit=time_limit)
+    return collocate(problem, turns=[turn], informed=informed,
+                     grid_guess=informed is not None, time_limit=time_limit)
 
 
 def collocate(problem: Problem, options: CollocationOptions | None = None, *,

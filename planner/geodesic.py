@@ -35,7 +35,12 @@ from .integrator import (
 from .lattice import INFORMED_RESOLUTION, shortest_path
 from .result import PlanPath, PlanResult
 from .terrain import Point, Terrain, mapped
-from .transcription import LagrangeBasis, TranscriptionOptions, ipopt_solver, split_intervals
+from .transcription import (
+    LagrangeBasis,
+    TranscriptionOptions,
+    ipopt_solver,
+    split_intervals,
+)
 
 
 @dataclass(frozen=True)
@@ -173,16 +178,16 @@ def _geodesic_residual(terrain: Terrain, points: int, max_step: float) -> ca.Fun
     return terrain.cached(("geodesic shooting", points, max_step), build)
 
 
+#: The quadrature tolerance the collocation is refined to before it starts the geodesic
+#: shooting (:func:`plan_geodesic`), refined on to its own ``quadrature_tol`` only when the
+#: shooting fails from it: the shooting solves the geodesic to its own tolerance and is
+#: certified on its own, and the collocation's recomputed length, reported as the
+#: cross-check ``length_rel_diff``, still agrees with it far inside the 1e-9 the tests
+#: hold it to (Jacksboro: 3e-11). On Jacksboro the plan takes 1.6 s against 2.2 s refined
+#: to 1e-10 (meshes of 404 and 462 intervals instead of 619 and 721).
+WARM_START_QUADRATURE = 1e-9
 #: MUMPS's ICNTL(7) for METIS, IPOPT's ``mumps_pivot_order``.
 METIS_ORDERING = 5
-#: The quadrature tolerance a collocation is refined to when it starts the geodesic
-#: shooting (:func:`plan_geodesic`), refined on to its own ``quadrature_tol`` only when the
-#: shooting fails: the shooting solves the geodesic to its own tolerance and is certified
-#: on its own. Tighter than the chart's warm start (``collocation.WARM_START_QUADRATURE``)
-#: because the collocation's length is reported as the cross-check of the shooting's
-#: (``length_rel_diff``), which the tests hold to 1e-9 (Jacksboro: 3e-11). On Jacksboro
-#: the refined meshes are 404 and 462 intervals instead of 619 and 721.
-GEODESIC_START_QUADRATURE = 1e-9
 
 
 @dataclass
@@ -231,8 +236,7 @@ class _GeodesicCollocation:
         (warm-started, about as long as the solve before it) starts only when that fits
         before the deadline: an IPOPT solve's start-up cannot be stopped."""
         o, sol = self.options, self.sol
-        while not self.stopped and sol.success and sol.quad_err > quadrature_tol and \
-                self.refinements < o.max_refinements:
+        while not self.stopped and sol.success and self.refinements < o.max_refinements:
             refined = split_intervals(sol.edges, sol.dense, sol.nlp, quadrature_tol, o.degree)
             if refined is None:
                 break
@@ -490,7 +494,7 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
                   options: TranscriptionOptions | None = None,
                   guess: tuple[np.ndarray, np.ndarray] | None = None,
                   time_limit: float | None = None) -> PlanResult:
-    """Collocation refined to GEODESIC_START_QUADRATURE, then geodesic shooting from its
+    """Collocation refined to WARM_START_QUADRATURE, then geodesic shooting from its
     heading and length; the shooting result (with the collocation's in ``info``) when it
     converges. When it does not, the collocation is refined to its own ``quadrature_tol``
     and shot from again, and the collocation's result is returned if that fails too. Its
@@ -510,7 +514,7 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
         guess = (lattice.x, lattice.y)
     o = options or GeodesicOptions()
     job = _GeodesicCollocation.start(terrain, start, goal, o, guess, grid_length, deadline)
-    loose = max(o.quadrature_tol, GEODESIC_START_QUADRATURE)
+    loose = max(o.quadrature_tol, WARM_START_QUADRATURE)
     job.refine(loose)
     direct = job.result(loose)
     indirect = _shoot_from(terrain, start, goal, direct, grid_length, deadline)

@@ -155,13 +155,17 @@ SPLIT_PIECES = (2, 8)
 
 def split_intervals(edges: np.ndarray, dense: np.ndarray, quadrature: np.ndarray,
                     quadrature_tol: float, degree: int) -> np.ndarray | None:
-    """The mesh refined for a total length that agrees to ``quadrature_tol``: every interval
-    whose recomputed length ``dense`` and NLP quadrature ``quadrature`` disagree by more
+    """The mesh refined for a total length that agrees to ``quadrature_tol``; None when it
+    already does (the recomputed lengths ``dense`` and the NLP's ``quadrature`` summed), or
+    when no interval exceeds its share. Every interval whose two lengths disagree by more
     than its share (quadrature_tol times the length over sqrt(N): errors of random sign
     add up as sqrt(N)) is split into enough pieces for it, as its error falls at least as
-    h^(d + 1) (2 to 8 pieces); None when no interval does."""
+    h^(d + 1) (2 to 8 pieces)."""
+    total = float(np.sum(dense))
+    if abs(total - float(np.sum(quadrature))) <= quadrature_tol * total:
+        return None
     error = np.abs(dense - quadrature)
-    threshold = quadrature_tol * float(np.sum(dense)) / max(len(dense), 1) ** 0.5
+    threshold = quadrature_tol * total / max(len(dense), 1) ** 0.5
     if not np.any(error > threshold):
         return None
     pieces = np.where(error > threshold, np.clip(np.ceil(

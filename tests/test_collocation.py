@@ -169,20 +169,13 @@ def test_a_start_that_reaches_a_certified_path_is_not_solved_again(horseshoe_pro
     assert "conjugate point" in solved["straight"].message
 
 
-def test_the_warm_start_collocation_is_refined_only_as_far_as_newton_needs(horseshoe_problem):
-    # Shooting's warm start (collocate_winding) stops refining at WARM_START_QUADRATURE:
-    # the horseshoe's grid winding needs no refinement at it, two at 1e-10, and the shooting
-    # from it reaches the same extremal.
-    from planner.collocation import WARM_START_QUADRATURE
-    from planner.lattice import informed_start
-    informed = informed_start(horseshoe_problem)
-    turn = horseshoe_problem.snapped_turn(informed.turn)
-    warm = collocate_winding(horseshoe_problem, turn, informed, None)
-    full = collocate(horseshoe_problem, turns=[turn], informed=informed, grid_guess=True)
-    assert warm.converged and full.converged
-    assert warm.info["refinements"] < full.info["refinements"]
-    assert full.info["quadrature_rel_error"] <= 1e-10 < warm.info["quadrature_rel_error"] \
-        <= WARM_START_QUADRATURE
-    shot = shoot(horseshoe_problem, direct=collocate_winding)
-    assert shot.converged and shot.info["start_source"] == "collocation", shot.message
-    assert shot.length == pytest.approx(full.length, rel=1e-9)
+def test_the_mesh_is_refined_until_the_total_length_agrees_and_no_further():
+    # Intervals above their share (1e-10 of the length over sqrt(4)) are split while the
+    # totals disagree; once they agree the mesh is final, whatever single intervals say.
+    from planner.transcription import split_intervals
+    edges, dense = np.linspace(0, 1, 5), np.ones(4)
+    over = 5e-10 * np.array([1, -1, 1, -1])                    # each above, summing to 0
+    assert split_intervals(edges, dense, dense + over, 1e-10, 3) is None
+    refined = split_intervals(edges, dense, dense + np.abs(over), 1e-10, 3)
+    assert refined is not None and len(refined) > len(edges)
+    assert set(edges) <= set(refined)

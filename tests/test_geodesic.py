@@ -75,7 +75,7 @@ def test_geodesic_collocation_refines_until_its_length_check_passes():
 
 
 def test_plan_refines_the_collocation_only_as_far_as_the_shooting_needs(monkeypatch):
-    # The collocation that starts the shooting is refined to GEODESIC_START_QUADRATURE, not
+    # The collocation that starts the shooting is refined to WARM_START_QUADRATURE, not
     # to its own (tighter) tolerance; only when the shooting fails from it is it refined on
     # and shot from again.
     from planner import geodesic as module
@@ -86,7 +86,7 @@ def test_plan_refines_the_collocation_only_as_far_as_the_shooting_needs(monkeypa
     result = plan_geodesic(paraboloid(), start, goal, options=options)
     assert result.converged and abs(result.length - ref) / ref <= 1e-9, result.message
     first = result.info["collocation_quadrature_rel_error"]
-    assert 1e-13 < first <= module.GEODESIC_START_QUADRATURE
+    assert 1e-13 < first <= module.WARM_START_QUADRATURE
     alone = collocate_geodesic(paraboloid(), start, goal, options=options)
     assert alone.info["quadrature_rel_error"] < first          # refined further alone
     calls = []
