@@ -45,6 +45,7 @@ from .transcription import (
     LagrangeBasis,
     TranscriptionOptions,
     ipopt_solver,
+    solve_nlp,
     split_intervals,
 )
 
@@ -113,10 +114,8 @@ class Transcription:
         g = ca.vertcat(ca.vec(defects), continuity, Qm[0] - q_start, Qm[N] - q_goal)
         x = ca.vertcat(Qm, ca.vec(Qc), ca.vec(slopes))
         o = self.options
-        opts = {"ipopt.tol": o.tol, "ipopt.max_iter": o.max_iter,
-                "ipopt.print_level": 5 if o.verbose else 0, "print_time": o.verbose,
-                "ipopt.sb": "yes", "show_eval_warnings": False}
-        return ipopt_solver("collocation", {"x": x, "f": J, "g": g, "p": par}, opts)
+        return ipopt_solver("collocation", {"x": x, "f": J, "g": g, "p": par}, tol=o.tol,
+                            max_iter=o.max_iter, verbose=o.verbose)
 
     def unpack(self, x: np.ndarray, span: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """States at the mesh and collocation points, and dq/ds (from the NLP's dq/dt)."""
@@ -197,15 +196,7 @@ class _Collocator:
         par = np.r_[s0, s1, self.problem.chart.params, q0, q_goal, frac]
         nlp.stop.deadline = self.deadline
         began = time.perf_counter()
-        try:
-            out = nlp.solver(x0=nlp.pack(*guess, span), p=par, lbg=0, ubg=0)
-        except RuntimeError as exc:     # IPOPT or an evaluation error inside it
-            out = {"x": nlp.pack(*guess, span), "lam_g": np.zeros(nlp.solver.size1_out("lam_g")),
-                   "f": np.nan}
-            stats = {"return_status": f"solver error: {str(exc).splitlines()[-1]}",
-                     "success": False, "iter_count": 0}
-        else:
-            stats = nlp.solver.stats()
+        out, stats = solve_nlp(nlp.solver, nlp.pack(*guess, span), p=par, lbg=0, ubg=0)
         raise_if_interrupted()
         self.last_solve_s = time.perf_counter() - began
         self.iterations += int(stats.get("iter_count", 0))

@@ -39,6 +39,7 @@ from .transcription import (
     LagrangeBasis,
     TranscriptionOptions,
     ipopt_solver,
+    solve_nlp,
     split_intervals,
 )
 
@@ -127,14 +128,12 @@ def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max
         w = ca.vertcat(ca.vec(Xm), ca.vec(Xc), ca.vec(U), *([] if energy else [L]))
         solver, stop = ipopt_solver(
             "geodesic", {"x": w, "f": E if energy else L, "g": ca.vertcat(*g), "p": par},
-            {"ipopt.tol": tol, "ipopt.max_iter": max_iter,
-             "ipopt.print_level": 5 if verbose else 0, "print_time": verbose,
-             "ipopt.sb": "yes", "show_eval_warnings": False,
-             # The length L couples every speed condition: one dense column in the KKT
-             # matrix. MUMPS's automatic ordering let it fill in (Jacksboro, 250
-             # intervals: 1.2 s in the linear solves of six iterations); METIS's nested
-             # dissection orders it last (0.12 s).
-             "ipopt.mumps_pivot_order": METIS_ORDERING})
+            tol=tol, max_iter=max_iter, verbose=verbose,
+            # The length L couples every speed condition: one dense column in the KKT
+            # matrix. MUMPS's automatic ordering let it fill in (Jacksboro, 250 intervals:
+            # 1.2 s in the linear solves of six iterations); METIS's nested dissection
+            # orders it last (0.12 s).
+            extra={"ipopt.mumps_pivot_order": METIS_ORDERING})
         return solver, stop, speed2, b
     return terrain.cached(("geodesic nlp", N, d, scheme, tol, max_iter, verbose, energy), build)
 
@@ -352,12 +351,8 @@ class _GeodesicSolution:
         if not energy:
             lbx[-1] = 0.0                               # L >= 0: the speed condition is L^2
         began = time.perf_counter()
-        try:
-            out = solver(x0=w0, lbg=0, ubg=0, lbx=lbx, p=np.r_[origin, goal, np.diff(edges)])
-            stats = solver.stats()
-        except RuntimeError as exc:
-            out = {"x": w0}
-            stats = {"return_status": f"error: {str(exc).splitlines()[-1]}", "success": False}
+        out, stats = solve_nlp(solver, w0, lbg=0, ubg=0, lbx=lbx,
+                               p=np.r_[origin, goal, np.diff(edges)])
         w = np.asarray(out["x"]).ravel()
         Xm = origin + distance * w[: 2 * (N + 1)].reshape(N + 1, 2)
         Xc = origin + distance * w[2 * (N + 1): 2 * (N + 1) + 2 * N * d].reshape(N * d, 2)
@@ -366,7 +361,7 @@ class _GeodesicSolution:
         speed = np.sqrt(mapped(speed2, len(q))(q[:, 0], q[:, 1], dq.T).full())
         dense = (speed.reshape(N, -1) * weights).sum(axis=1)
         if energy:                               # E = L^2 at the optimum (scaled)
-            L = math.sqrt(float(out["f"])) if "f" in out else math.nan
+            L = math.sqrt(float(out["f"]))
         else:
             L = float(w[-1])
         return cls(edges, Xm, Xc, L, dense, L * distance * np.diff(edges),

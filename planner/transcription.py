@@ -46,12 +46,29 @@ class DeadlineStop(ca.Callback):
         return [1.0 if time.perf_counter() > self.deadline or INTERRUPTED.is_set() else 0.0]
 
 
-def ipopt_solver(name: str, nlp: dict, options: dict) -> tuple[ca.Function, DeadlineStop]:
-    """``casadi.nlpsol(name, "ipopt", nlp, options)`` with a DeadlineStop as its iteration
-    callback (kept with it: CasADi holds only a reference)."""
+def ipopt_solver(name: str, nlp: dict, *, tol: float, max_iter: int, verbose: bool,
+                 extra: dict | None = None) -> tuple[ca.Function, DeadlineStop]:
+    """``casadi.nlpsol(name, "ipopt", nlp, ...)`` at IPOPT tolerance ``tol`` and iteration
+    limit ``max_iter``, silent unless ``verbose``, with ``extra`` IPOPT options and a
+    DeadlineStop as its iteration callback (kept with it: CasADi holds only a reference)."""
     sizes = [nlp[k].numel() if k in nlp else 0 for k in ("x", "g", "p")]
     stop = DeadlineStop(*sizes)
-    return ca.nlpsol(name, "ipopt", nlp, {**options, "iteration_callback": stop}), stop
+    options = {"ipopt.tol": tol, "ipopt.max_iter": max_iter,
+               "ipopt.print_level": 5 if verbose else 0, "print_time": verbose,
+               "ipopt.sb": "yes", "show_eval_warnings": False, **(extra or {}),
+               "iteration_callback": stop}
+    return ca.nlpsol(name, "ipopt", nlp, options), stop
+
+
+def solve_nlp(solver: ca.Function, x0: np.ndarray, **args) -> tuple[dict, dict]:
+    """IPOPT's output and statistics; when IPOPT (or an evaluation inside it) raises, the
+    initial point, no multipliers, a NaN objective and a status that says why."""
+    try:
+        return solver(x0=x0, **args), solver.stats()
+    except RuntimeError as exc:
+        return ({"x": x0, "lam_g": np.zeros(solver.size1_out("lam_g")), "f": np.nan},
+                {"return_status": f"solver error: {str(exc).splitlines()[-1]}",
+                 "success": False, "iter_count": 0})
 
 
 @dataclass(frozen=True)
