@@ -14,6 +14,8 @@ import tempfile
 from pathlib import Path
 
 from planner.cli import main
+from planner.compare import case_figure_name
+from planner.scenarios import SCENARIOS
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 #: Each figure in docs/ and the planner command that draws it (its --plot added).
@@ -23,8 +25,8 @@ COMMANDS = {
     "sweep_horseshoe.png": ["sweep", "--terrain", "horseshoe", "--start", "1,0", "--goal",
                             "33,180", "--lambda", "-1:1:200"],
 }
-#: The figures of the full comparison the docs keep.
-COMPARISON = ("compare_haro-1.png", "compare_forbidden.png")
+#: The figures of the full comparison the docs keep: scenario and case of each.
+COMPARISON = {"compare_haro-1.png": ("haro-1", 0), "compare_forbidden.png": ("forbidden", 0)}
 
 
 def write(names: list[str] | None = None, folder: Path = DOCS) -> list[Path]:
@@ -42,8 +44,10 @@ def write_comparison(folder: Path = DOCS) -> None:
     with tempfile.TemporaryDirectory() as out:
         if main(["compare", "-q", "--out", out]) != 0:
             raise SystemExit("figures: planner compare failed")
-        for name in (*COMPARISON, "compare.md"):
-            shutil.copy(Path(out) / name, folder / name)
+        for name, (scenario, case) in COMPARISON.items():
+            source = case_figure_name(scenario, SCENARIOS[scenario].cases[case])
+            shutil.copy(Path(out) / source, folder / name)
+        shutil.copy(Path(out) / "compare.md", folder / "compare.md")
 
 
 if __name__ == "__main__":

@@ -182,6 +182,13 @@ def headlines() -> str:
                                                   for m in d["mesh_geodesic"])
             + " m: " + ", ".join(f"{m['length_m']:.2f}" for m in d["mesh_geodesic"])
             + " m.")
+    pair = _load("jacksboro_pairs")["pairs"][0]
+    if "polar_warm_s" in pair:
+        out.append(
+            f"- Jacksboro ({pair['start'][0]:g}, {pair['start'][1]:g}) -> ({pair['goal'][0]:g}, "
+            f"{pair['goal'][1]:g}) warm (`jacksboro_pairs`): the polar default "
+            f"{pair['polar_warm_s']:.2f} s, the geodesic {pair['geodesic_warm_s']:.2f} s (best "
+            f"of three), agreeing to {pair['rel_diff']:.0e} relative.")
     scaling = _load("scaling")
     b = scaling["bspline"]
     out.append(

@@ -2,10 +2,13 @@
 on one terrain, and on a fresh terrain each call (whose solvers go with it), measured after
 garbage collection; with glibc, also after ``malloc_trim`` hands freed memory back (glibc
 keeps freed blocks in its arenas, which resident memory counts). 1000 calls in the full
-run, 10 in the quick one."""
+run, 10 in the quick one. Each measurement runs in a fresh process: in the process of the
+other benchmarks, what glibc kept of their freed blocks made the untrimmed growth on one
+terrain 20.6 MB once, and 2.3 MB alone."""
 
 import ctypes
 import gc
+import multiprocessing
 
 from conftest import QUICK
 
@@ -32,7 +35,12 @@ def _trim() -> bool:
     return True
 
 
-def _growth(make_terrain) -> dict:
+def _growth(same_terrain: bool) -> dict:
+    """CALLS plans on one terrain (``same_terrain``) or on a fresh one each call."""
+    one = paraboloid()
+
+    def make_terrain():
+        return one if same_terrain else paraboloid()
     planner.plan(make_terrain(), chart_start=START, chart_goal=GOAL)
     gc.collect()
     _trim()
@@ -47,9 +55,8 @@ def _growth(make_terrain) -> dict:
 
 
 def test_memory_stays_flat_over_many_plans(record):
-    one = paraboloid()
-    same = _growth(lambda: one)
-    fresh = _growth(paraboloid)
+    with multiprocessing.get_context("spawn").Pool(1, maxtasksperchild=1) as pool:
+        same, fresh = pool.map(_growth, [True, False], chunksize=1)
     record("memory", {"same_terrain": same, "fresh_terrain_each_call": fresh})
     # Held memory, not what glibc keeps of freed blocks: after malloc_trim where there is
     # one (untrimmed, 10 plans on one terrain once grew 20.2 MB after the other

@@ -149,5 +149,12 @@ def test_jacksboro_default_finds_the_geodesic(record):
             assert row["rel_diff"] < 1e-8 and row["largest_gap_m"] < 1.0, row
         else:
             assert not polar.converged and row["restriction_binding"], (row, polar.message)
+        if not QUICK and not rows:
+            # The issue's pair warm (its NLPs and integrators built by the calls above):
+            # issue 13 asks for at most 2 s each.
+            row["geodesic_warm_s"] = min(_timed(lambda a=a, b=b: plan_geodesic(terrain, a, b))[1]
+                                         for _ in range(3))
+            row["polar_warm_s"] = min(_timed(lambda a=a, b=b: plan(terrain, a, b))[1]
+                                      for _ in range(3))
         rows.append(row)
     record("jacksboro_pairs", {"pairs": rows})

@@ -134,9 +134,13 @@ def run_comparison(*, quick: bool = False, progress: bool | None = None) -> list
 
 def figure_name(report: CaseReport) -> str:
     """File name of a case's figure."""
-    c = report.case
-    return (f"{report.scenario}_{c.start[0]:g}_{c.start[1]:g}_to_"
-            f"{c.goal[0]:g}_{c.goal[1]:g}.png")
+    return case_figure_name(report.scenario, report.case)
+
+
+def case_figure_name(scenario: str, case) -> str:
+    """File name of the figure of ``case`` (a scenario's case) of ``scenario``."""
+    return (f"{scenario}_{case.start[0]:g}_{case.start[1]:g}_to_"
+            f"{case.goal[0]:g}_{case.goal[1]:g}.png")
 
 
 def csv_text(reports: list[CaseReport]) -> str:

@@ -103,6 +103,9 @@ def test_every_docs_figure_is_drawn_by_the_figures_script_and_the_readme_shows_t
     figures = _script("figures")
     docs = Path(__file__).resolve().parents[1] / "docs"
     drawn = set(figures.COMMANDS) | set(figures.COMPARISON)
+    from planner.compare import case_figure_name
+    for scenario, case in figures.COMPARISON.values():       # cases planner compare draws
+        assert case_figure_name(scenario, SCENARIOS[scenario].cases[case]).endswith(".png")
     assert {p.name for p in docs.glob("*.png")} == drawn
     shown = re.findall(r"!\[[^\]]*\]\(docs/([^)]+)\)", README)
     assert len(shown) == 2 and set(shown) <= drawn
