@@ -110,7 +110,7 @@ class Transcription:
         J = ca.dot(ca.vec(ca.DM(b.B[1:]) @ frac.T), L.T)
         nodes = ca.vertcat(Qm[:-1].T, Qc)                       # (d + 1, N): q_k0 .. q_kd
         defects = ca.repmat(frac.T, d, 1) * slopes - ca.DM(b.C[:, 1:]).T @ nodes
-        continuity = Qm[1:] - (ca.DM(b.D).T @ nodes).T
+        continuity = Qm[1:] - (ca.DM(b.at_one).T @ nodes).T
         g = ca.vertcat(ca.vec(defects), continuity, Qm[0] - q_start, Qm[N] - q_goal)
         x = ca.vertcat(Qm, ca.vec(Qc), ca.vec(slopes))
         o = self.options

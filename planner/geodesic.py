@@ -120,7 +120,7 @@ def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max
             nodes = ca.vertcat(Xm[i, :-1], ca.reshape(Xc[i, :], d, N))  # (d + 1, N)
             g += [ca.vec(ca.repmat(frac.T, d, 1) * ca.reshape(U[i, :], d, N)
                          - ca.DM(b.C[:, 1:]).T @ nodes),
-                  (Xm[i, 1:] - ca.DM(b.D).T @ nodes).T]
+                  (Xm[i, 1:] - ca.DM(b.at_one).T @ nodes).T]
         E = ca.dot(ca.vec(ca.DM(b.B[1:]) @ frac.T), v2.T)
         if not energy:
             g.append(v2.T - L**2)

@@ -114,7 +114,7 @@ class LagrangeBasis:
 
     tau: np.ndarray        # 0 and the d collocation points
     C: np.ndarray          # C[r, j]: derivative of basis r at point j
-    D: np.ndarray          # D[r]: basis r at 1
+    at_one: np.ndarray     # at_one[r]: basis r at 1 (continuity to the next interval)
     B: np.ndarray          # B[j]: quadrature weight of point j
     power: np.ndarray      # power[r]: basis r's coefficients, highest power first
     power_slope: np.ndarray  # power_slope[r]: its derivative's, padded to the same length
@@ -132,9 +132,9 @@ class LagrangeBasis:
             power[r] = poly.coeffs
             power_slope[r, 1:] = np.polyder(poly).coeffs
         C = (np.vander(tau, n) @ power_slope.T).T
-        D = np.vander([1.0], n)[0] @ power.T
+        at_one = np.vander([1.0], n)[0] @ power.T
         B = np.array([np.polyint(np.poly1d(power[r]))(1.0) for r in range(n)])
-        return cls(tau, C, D, B, power, power_slope)
+        return cls(tau, C, at_one, B, power, power_slope)
 
     def values(self, t: np.ndarray) -> np.ndarray:
         """Basis values at t: shape (len(t), d + 1)."""
