@@ -182,6 +182,15 @@ def headlines() -> str:
                                                   for m in d["mesh_geodesic"])
             + " m: " + ", ".join(f"{m['length_m']:.2f}" for m in d["mesh_geodesic"])
             + " m.")
+    colloc = _load("speed_collocation")
+    rows = colloc["rows"]
+    out.append(
+        f"- Collocation, `plan(method=\"collocation\")` (`speed_collocation`, "
+        f"{colloc['date']}): the horseshoe (1, 0) -> (21.5, 45 deg) "
+        f"{rows['horseshoe']['first_call_s']:.2f} s on its first call, "
+        f"{rows['horseshoe']['warm_s']:.3f} s warm, {rows['horseshoe']['ipopt_iterations']} "
+        f"IPOPT iterations in all; haro-1 {rows['haro-1']['first_call_s']:.2f} s on its first "
+        f"call, {rows['haro-1']['warm_s']:.3f} s warm.")
     pair = _load("jacksboro_pairs")["pairs"][0]
     if "polar_warm_s" in pair:
         out.append(

@@ -266,3 +266,26 @@ def test_bspline_dem_against_the_analytic_terrain(record):
     # derivative; as its piecewise polynomial 2.6-3.4x (the knots' kinks still cost CVODES
     # 2.5x the steps, and the value-function check its sensitivities).
     assert ratio <= 5
+
+
+def test_collocation_first_call_and_warm(record):
+    """``plan(method="collocation")`` as issue 13 measures it: the first call on a fresh
+    terrain (its NLPs built on the way) and warm (best of five), with IPOPT's iterations over
+    every start and refinement, on the horseshoe (1, 0) -> (21.5, 45 deg) and haro-1."""
+    from planner.api import plan
+    from planner.scenarios import SCENARIOS
+    rows = {}
+    for name, goal in (("horseshoe", (21.5, math.pi / 4)), ("haro-1", (45.0, 0.0))):
+        start = (1.0, 0.0) if name == "horseshoe" else (5.0, 0.0)
+        terrain = SCENARIOS[name].build()
+        first, result = _best_time(lambda t=terrain, g=goal, s=start: plan(
+            t, chart_start=s, chart_goal=g, method="collocation"), 1)
+        warm, again = _best_time(lambda t=terrain, g=goal, s=start: plan(
+            t, chart_start=s, chart_goal=g, method="collocation"), 2 if QUICK else 5)
+        assert result.converged and again.converged, result.message
+        assert again.length == pytest.approx(result.length, rel=1e-12)
+        rows[name] = {"first_call_s": first, "warm_s": warm, "ipopt_iterations": again.iterations,
+                      "length": again.length}
+    record("speed_collocation", {"rows": rows})
+    # Issue 13's iteration bar (its timings are the file's, not an assertion).
+    assert rows["horseshoe"]["ipopt_iterations"] <= 60
