@@ -48,6 +48,12 @@ RESOLUTION_CAP = 1e-3
 TIME_LIMIT_UNCERTIFIED = "time limit reached before the path was certified"
 #: Relative slack of the polyline lower bound (rounding of the path samples).
 POLYLINE_SLACK = 1e-9
+#: Lengths this close (relative) are one length: below what the certificate can tell apart
+#: (its length check and the solvers' tolerances), above the rounding of two solves of one
+#: length (mirror-image paths on the horseshoe, by two routes: 6e-12). It decides ties
+#: (:func:`shortest`), whether a path is longer than the grid graph's or than a winding's
+#: bound, and which extremals the global search reports as one.
+LENGTH_TIE = 1e-9
 #: A piece of the path breaks the fundamental theorem of calculus when its mismatch exceeds
 #: this fraction of the variation along it, and keeps doing so on SMOOTH_SUBDIVISIONS
 #: sub-pieces (a quadrature error shrinks there, a jump does not).
@@ -367,7 +373,7 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
     cert.smooth = not rough
     cert.ok, cert.message = _verdict(cert, exit_message, first_order, rough, claimed_length,
                                      s_label, tolerance)
-    if grid_length is not None and cert.ok and cert.length > grid_length * (1 + 1e-9):
+    if grid_length is not None and cert.ok and cert.length > grid_length * (1 + LENGTH_TIE):
         cert.message += (f"; longer than the grid-graph path ({grid_length:.9g}): a shorter "
                          f"path exists")
     return cert
@@ -529,7 +535,7 @@ def pruned(problem: Problem, turn: float, certified: list[CertifiedPath]) -> str
     if not lengths:
         return ""
     bound = problem.length_bound(turn)
-    if bound <= min(lengths) * (1 + 1e-9):
+    if bound <= min(lengths) * (1 + LENGTH_TIE):
         return ""
     return (f"pruned: every {problem.chart.s_label}-monotone path with this turn is at least "
             f"{bound:.9g} long (the shortest plane curve with it, lifted by the climb), more "
@@ -550,12 +556,6 @@ def same_path(problem: Problem, s: np.ndarray, q: np.ndarray, certified: PlanPat
     order = np.argsort(certified.s)
     along = np.interp(s, certified.s[order], certified.state[order])
     return bool(np.max(np.abs(q - along)) < PATH_MATCH * problem.q_unit)
-
-
-#: Lengths this close (relative) are one length: below what the certificate can tell apart
-#: (its length check and the solvers' tolerances), above the rounding of two solves of one
-#: length (mirror-image paths on the horseshoe, by two routes: 6e-12).
-LENGTH_TIE = 1e-9
 
 
 def shortest(items: list, length: Callable[[object], float],

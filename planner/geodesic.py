@@ -210,8 +210,8 @@ class _GeodesicCollocation:
     @classmethod
     def start(cls, terrain: Terrain, start: Point, goal: Point, o: TranscriptionOptions,
               guess, grid_length: float | None, deadline: float) -> _GeodesicCollocation:
-        """The energy NLP, then the length NLP from it, on the initial mesh."""
-        _require_points(terrain, start, goal)
+        """The energy NLP, then the length NLP from it, on the initial mesh (the points
+        checked by the caller)."""
         began = time.perf_counter()
         origin, distance = np.asarray(start, float), math.dist(start, goal)
         edges = np.linspace(0, 1, o.intervals + 1)
@@ -282,6 +282,7 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     Past ``deadline`` (``time.perf_counter()``) IPOPT stops and no solve starts.
     """
     o = options or GeodesicOptions()
+    _require_points(terrain, start, goal)
     job = _GeodesicCollocation.start(terrain, start, goal, o, guess, grid_length, deadline)
     job.refine(o.quadrature_tol)
     return job.result(o.quadrature_tol)

@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from .certify import same_path, shortest
+from .certify import LENGTH_TIE, same_path, shortest
 from .collocation import CollocationOptions, collocate, collocate_winding
 from .errors import deadline_of, seconds_left
 from .integrator import IntegratorOptions
@@ -135,7 +135,7 @@ def _best(problem: Problem, found, grid_length: float | None, iterations: int,
     candidates = []
     for label, result in found:
         for e in result.extremals:
-            if e.converged and all(abs(e.length - k.length) > 1e-9 * e.length
+            if e.converged and all(abs(e.length - k.length) > LENGTH_TIE * e.length
                                    for k in extremals if k.converged):
                 extremals.append(Extremal(e.turn, e.length, e.lambda0, True,
                                           f"{label}: {e.message}", e.integrations,
