@@ -252,13 +252,14 @@ def _worst_overrun() -> str:
 
 
 def _overrun_in_integrations() -> str:
-    """The largest overrun on each terrain, in that terrain's plain integrations."""
+    """The largest overrun on each terrain, in integrations on that terrain (the
+    benchmark's unit: the larger of one across the terrain and one of the planned path)."""
     worst = {}
     for r in _overruns():
         terrain = r["case"].split(", ")[1].split()[0].replace("jacksboro", "Jacksboro")
         worst[terrain] = max(worst.get(terrain, 0.0), r["overrun_in_integrations"])
     quoted = [f"{v:.1f} of {k}" for k, v in sorted(worst.items(), key=lambda kv: -kv[1])]
-    return quoted[0].replace(" of ", " plain integrations of ", 1) + "".join(
+    return quoted[0].replace(" of ", " integrations of ", 1) + "".join(
         f", {q}" for q in quoted[1:])
 
 

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import fits
 from .problem import BINDING_MARGIN, CLOSED_FORM, Problem, batch, wrap_angle
 from .result import Extremal, PlanPath
 from .terrain import Terrain
@@ -304,9 +305,12 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
         '' when the solver ended normally, else how it failed (IPOPT's status); decides
         the verdict before any check.
     deadline : float
-        ``time.perf_counter()`` of the run's time limit: past it nothing is checked, and
-        the path is not converged (TIME_LIMIT_UNCERTIFIED), so that a time limit bounds
-        the run to the step under way.
+        ``time.perf_counter()`` of the run's time limit. The certification starts only
+        when the time left covers what the last one on this terrain cost per sample, and
+        no check starts past the deadline (it is read between them, none of which costs
+        more than one evaluation of the terrain along the path); a path not certified
+        for either reason is not converged (TIME_LIMIT_UNCERTIFIED), so that a time limit
+        bounds the run to the step under way.
     legendre_clebsch : array, optional
         H_uu at the samples; the parametric Legendre function det(g) / |T|_g^3 when None.
     report_at : array, optional
@@ -322,9 +326,15 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
     Certificate
     """
     cert = Certificate(False, "", grid_length=grid_length)
-    if solver_failure or time.perf_counter() > deadline:
-        cert.message = solver_failure or TIME_LIMIT_UNCERTIFIED
+    if solver_failure:
+        cert.message = solver_failure
         return cert
+    late = Certificate(False, TIME_LIMIT_UNCERTIFIED, grid_length=grid_length)
+    # Seconds per sample of the last complete certification on this terrain.
+    cost = terrain.cached(("certification cost",), dict)
+    if not fits(deadline, cost.get("per_sample_s", 0.0) * curve.t.size):
+        return late
+    began = time.perf_counter()
     if not all(np.all(np.isfinite(a)) for a in (curve.x, curve.y, curve.dx, curve.dy)) \
             or not math.isfinite(claimed_length):
         cert.message = first_order or f"non-finite values along the {quantity}"
@@ -345,6 +355,8 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
     cert.polyline_length = float(np.sum(np.sqrt(np.diff(curve.x) ** 2 + np.diff(curve.y) ** 2
                                                 + np.diff(z) ** 2)))
     cert.length_rel_diff = abs(claimed_length - cert.length) / cert.length
+    if time.perf_counter() > deadline:
+        return late
     # The interpolant's own error, estimated from the same rule on every other sample
     # (the error of a cubic Hermite length falls as h^4: this overestimates it 15-fold).
     if curve.t.size >= 5:
@@ -363,12 +375,16 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
         det = 1 + gx**2 + gy**2
         legendre_clebsch = det / speed**3 * np.hypot(pieces.vx, pieces.vy) ** 3
     cert.legendre_clebsch_min = float(np.min(legendre_clebsch))
+    if time.perf_counter() > deadline:
+        return late
     K = (fxx * fyy - fxy**2) / (1 + gx**2 + gy**2) ** 2
     step = _conjugate_point((pieces.weights * speed).ravel(), K.ravel())
     if step is not None:
         t_gauss = curve.t[:-1, None] + np.diff(curve.t)[:, None] * (_GAUSS[0][None, :] + 1) / 2
         where = report_at if report_at is not None else np.r_[0.0, np.cumsum(seg3d)]
         cert.conjugate_point = float(np.interp(t_gauss.ravel()[step], curve.t, where))
+    if time.perf_counter() > deadline:
+        return late
     rough = _rough_piece(terrain, curve, pieces, dz, hess)
     cert.smooth = not rough
     cert.ok, cert.message = _verdict(cert, exit_message, first_order, rough, claimed_length,
@@ -376,6 +392,7 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
     if grid_length is not None and cert.ok and cert.length > grid_length * (1 + LENGTH_TIE):
         cert.message += (f"; longer than the grid-graph path ({grid_length:.9g}): a shorter "
                          f"path exists")
+    cost["per_sample_s"] = (time.perf_counter() - began) / curve.t.size
     return cert
 
 
@@ -509,7 +526,7 @@ def certify_chart(problem: Problem, cand: ChartCandidate, *, miss_tol: float,
     cert = certify(form.terrain, curve, cand.length, first_order=first_order,
                    legendre_clebsch=H_uu, report_at=cand.s, grid_length=grid_length,
                    binding=(float(margin[k]), float(sc[k])), s_label=chart.s_label,
-                   solver_failure=solver_failure)
+                   solver_failure=solver_failure, deadline=deadline)
     if cert.ok:
         cert.message = (f"converged: terminal miss {cand.terminal_miss:.2e}, max |dH/du| "
                         f"{max_dH:.2e}, " + cert.message.removeprefix("converged: "))

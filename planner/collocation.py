@@ -45,6 +45,7 @@ from .transcription import (
     LagrangeBasis,
     TranscriptionOptions,
     ipopt_solver,
+    refinement_fits,
     solve_nlp,
     split_intervals,
 )
@@ -411,7 +412,8 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
             refined = job.refine(sol)
             if refined is None:
                 break
-            if not fits(job.deadline, job.last_solve_s):
+            if not refinement_fits(job.deadline, job.last_solve_s, len(sol.edges) - 1,
+                                   len(refined[0]) - 1):
                 job.time_limit_reached = True
                 break
             refinements += 1

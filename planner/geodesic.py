@@ -39,6 +39,7 @@ from .transcription import (
     LagrangeBasis,
     TranscriptionOptions,
     ipopt_solver,
+    refinement_fits,
     solve_nlp,
     split_intervals,
 )
@@ -138,11 +139,20 @@ def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max
     return terrain.cached(("geodesic nlp", N, d, scheme, tol, max_iter, verbose, energy), build)
 
 
-def _geodesic_residual(terrain: Terrain, points: int, max_step: float) -> ca.Function:
-    """(heading, length, start, goal) -> (end miss, its Jacobian, trajectory), built once
-    per terrain and output grid. The Jacobian comes from the variational equations in a
-    second integration at the sensitivity tolerance (as in planner.shooting: held to the
-    path's tolerance they would set the step size at every knot)."""
+@dataclass(frozen=True)
+class _GeodesicShooting:
+    """The geodesic shooting's two integrations, built once per terrain and output grid:
+    ``end`` (heading, length, start, goal) -> (end miss, trajectory) at the path's
+    tolerance, and ``jacobian`` (heading, length, start) -> d end / d (heading, length)
+    from the variational equations at the sensitivity tolerance (as in planner.shooting:
+    held to the path's tolerance they would set the step size at every knot). Two
+    functions, so that a Newton iteration can stop between its integrations."""
+
+    end: ca.Function
+    jacobian: ca.Function
+
+
+def _geodesic_shooting(terrain: Terrain, points: int, max_step: float) -> _GeodesicShooting:
     def build():
         sym, xs, ys, _, grad, hess = _surface(terrain)
         v, Lp, S = sym.sym("v", 2), sym.sym("L"), sym.sym("S", 4, 2)
@@ -172,8 +182,9 @@ def _geodesic_residual(terrain: Terrain, points: int, max_step: float) -> ca.Fun
         S0 = ca.horzcat(ca.vertcat(0, 0, ca.jacobian(v0, phi)), ca.DM.zeros(4, 1))
         traj = F(x0=x0, p=L)["xf"]
         S_end = ca.reshape(variational(x0=ca.vertcat(x0, ca.vec(S0)), p=L)["xf"][4:], 4, 2)
-        return ca.Function("residual", [phi, L, start, goal],
-                           [traj[0:2, -1] - goal, S_end[0:2, :], traj])
+        return _GeodesicShooting(
+            ca.Function("geodesic_end", [phi, L, start, goal], [traj[0:2, -1] - goal, traj]),
+            ca.Function("geodesic_jacobian", [phi, L, start], [S_end[0:2, :]]))
     return terrain.cached(("geodesic shooting", points, max_step), build)
 
 
@@ -232,14 +243,15 @@ class _GeodesicCollocation:
     def refine(self, quadrature_tol: float) -> None:
         """Split the intervals whose lengths disagree until the total agrees to
         ``quadrature_tol``, at most ``options.max_refinements`` times in all. A refinement
-        (warm-started, about as long as the solve before it) starts only when that fits
-        before the deadline: an IPOPT solve's start-up cannot be stopped."""
+        starts only when it is expected to end before the deadline
+        (:func:`planner.transcription.refinement_fits`)."""
         o, sol = self.options, self.sol
         while not self.stopped and sol.success and self.refinements < o.max_refinements:
             refined = split_intervals(sol.edges, sol.dense, sol.nlp, quadrature_tol, o.degree)
             if refined is None:
                 break
-            if not fits(self.deadline, sol.seconds):
+            if not refinement_fits(self.deadline, sol.seconds, len(sol.edges) - 1,
+                                   len(refined) - 1):
                 self.stopped = True
                 break
             sol = _GeodesicSolution.solve(self.terrain, o, refined, sol.on(refined),
@@ -394,6 +406,10 @@ class _GeodesicSolution:
                           left[:, 1])
 
 
+#: Why the geodesic shooting stopped at its deadline.
+LATE_SHOOTING = "time limit reached before the geodesic shooting converged"
+
+
 def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: float,
                    length: float, tol: float = 1e-10, max_iter: int = 30,
                    points: int = 401, grid_length: float | None = None,
@@ -403,14 +419,11 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
     terminal miss is below ``tol`` times the start-goal distance, or, where integration
     noise of the end point (about 1e-10 of 31 km on real terrain) keeps it above that,
     when it is below 100 times as much and the next Newton step would change the length
-    by less than ``tol`` relative (the length is then known to that accuracy). No Newton
-    iteration starts past ``deadline`` (``time.perf_counter()``)."""
+    by less than ``tol`` relative (the length is then known to that accuracy). Past
+    ``deadline`` (``time.perf_counter()``) neither of a Newton iteration's two
+    integrations (the path, then its sensitivities) starts."""
     t0 = time.perf_counter()
-    max_step = _max_step(terrain, length)
-    if max_step > 0:          # as many samples per feature length as the polar shooting's
-        points = max(points, min(round(SAMPLES_PER_FEATURE / max_step) + 1,
-                                 MAX_OUTPUT_POINTS))
-    residual = _geodesic_residual(terrain, points, max_step)
+    shooting = _shooting_for(terrain, length, points)
     bound = tol * math.dist(start, goal)
     unknown = np.array([heading, length], float)
     history = []
@@ -420,11 +433,10 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
     for _ in range(max_iter):
         raise_if_interrupted()
         if time.perf_counter() > deadline:
-            message = "time limit reached before the geodesic shooting converged"
-            timed_out = True
+            message, timed_out = LATE_SHOOTING, True
             break
         try:
-            r, Jm, path = (np.asarray(v) for v in residual(*unknown, start, goal))
+            r, path = (np.asarray(v) for v in shooting.end(*unknown, start, goal))
         except RuntimeError as exc:
             message = f"integration failed: {str(exc).splitlines()[-1]}"
             break
@@ -433,8 +445,20 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
         stalls = stalls + 1 if miss > STALL_RATIO * best[0] else 0
         if miss < best[0]:
             best = (miss, unknown, path)
+        if miss <= bound:
+            ok, message = True, f"terminal miss {miss:.2e}"
+            best = (miss, unknown, path)
+            break
+        if time.perf_counter() > deadline:
+            message, timed_out = LATE_SHOOTING, True
+            break
+        try:
+            Jm = np.asarray(shooting.jacobian(*unknown, start))
+        except RuntimeError as exc:
+            message = f"integration failed: {str(exc).splitlines()[-1]}"
+            break
         step = np.linalg.solve(Jm, -r.ravel())
-        if miss <= bound or (miss <= 100 * bound and abs(step[1]) <= tol * unknown[1]):
+        if miss <= 100 * bound and abs(step[1]) <= tol * unknown[1]:
             ok, message = True, (f"terminal miss {miss:.2e}, next length step "
                                  f"{abs(step[1]) / unknown[1]:.1e} relative")
             best = (miss, unknown, path)
@@ -460,6 +484,30 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
     result.history = history
     result.terminal_miss = miss
     return result
+
+
+def _shooting_for(terrain: Terrain, length: float, points: int) -> _GeodesicShooting:
+    """The shooting's integrations for a path of about ``length``: its largest step from
+    the terrain's feature length, and at least as many samples per feature length as the
+    polar shooting's."""
+    max_step = _max_step(terrain, length)
+    if max_step > 0:
+        points = max(points, min(round(SAMPLES_PER_FEATURE / max_step) + 1,
+                                 MAX_OUTPUT_POINTS))
+    return _geodesic_shooting(terrain, points, max_step)
+
+
+def integrate_geodesic(terrain: Terrain, start: Point, heading: float, length: float, *,
+                       points: int = 401) -> np.ndarray:
+    """The geodesic from ``start`` leaving at ``heading`` (radians from the x axis, in the
+    plane), integrated over arc length ``length`` exactly as :func:`shoot_geodesic`
+    integrates each Newton iterate (same tolerance, steps and samples): the states
+    (x, y, dx/dtau, dy/dtau) for tau = arc length / ``length`` at the samples after the
+    start, shape (4, samples). One plain integration, the unit in which the benchmarks
+    state the geodesic's costs and its time limits' overrun."""
+    terrain.require_inside(*start, "start")
+    return np.asarray(_shooting_for(terrain, length, points).end(
+        heading, length, start, start)[1])
 
 
 def _unit_velocity(terrain: Terrain, point: Point, heading: float) -> np.ndarray:

@@ -37,6 +37,7 @@ from .errors import (
     OptionError,
     SolverFailure,
     deadline_of,
+    fits,
     raise_if_interrupted,
     seconds_left,
 )
@@ -256,8 +257,11 @@ class ShootingRun:
 
     def run(self, lam0: float, sensitivity: bool = True, branch: float = CLOSED_FORM,
             search: bool = False):
+        """One integration (:meth:`ExtremalIntegrator.run`). With sensitivities it is two
+        passes that cannot be interrupted, so it starts only when the time left covers
+        one of them: it ends by the deadline plus one integration."""
         raise_if_interrupted()
-        if time.perf_counter() > self.deadline:
+        if not fits(self.deadline, self.integrator.integration_s if sensitivity else 0.0):
             raise _TimeLimit
         return self.integrator.run(self.problem, lam0, branch=branch, sensitivity=sensitivity,
                                    search=search)

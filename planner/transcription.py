@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .errors import INTERRUPTED, OptionError
+from .errors import INTERRUPTED, OptionError, fits
 
 SCHEMES = ("legendre", "radau")
 
@@ -58,6 +58,14 @@ def ipopt_solver(name: str, nlp: dict, *, tol: float, max_iter: int, verbose: bo
                "ipopt.sb": "yes", "show_eval_warnings": False, **(extra or {}),
                "iteration_callback": stop}
     return ca.nlpsol(name, "ipopt", nlp, options), stop
+
+
+def refinement_fits(deadline: float, last_solve_s: float, intervals: int,
+                    refined_intervals: int) -> bool:
+    """Whether a solve on the refined mesh ends before ``deadline``, expected to cost the
+    last solve's duration scaled by the growth of the mesh (an IPOPT iteration's cost
+    grows with the intervals, and its start-up cannot be stopped)."""
+    return fits(deadline, last_solve_s * refined_intervals / max(intervals, 1))
 
 
 def solve_nlp(solver: ca.Function, x0: np.ndarray, **args) -> tuple[dict, dict]:

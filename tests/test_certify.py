@@ -134,6 +134,16 @@ def test_certify_rejects_a_claim_shorter_than_the_polyline():
     from planner.certify import TIME_LIMIT_UNCERTIFIED
     late = certify(terrain, curve, honest.length, deadline=time.perf_counter() - 1.0)
     assert not late.ok and late.message == TIME_LIMIT_UNCERTIFIED
+    # A certification that cannot be stopped starts only when what the last one on this
+    # terrain cost per sample fits before the deadline: 10 s per sample does not fit in
+    # 100 s; the record is the complete certification's own measurement.
+    cost = terrain.cached(("certification cost",), dict)
+    assert 0 < cost["per_sample_s"] < 1e-2
+    cost["per_sample_s"] = 10.0
+    costly = certify(terrain, curve, honest.length, deadline=time.perf_counter() + 100.0)
+    assert not costly.ok and costly.message == TIME_LIMIT_UNCERTIFIED
+    assert certify(terrain, curve, honest.length, deadline=time.perf_counter() + 1e4).ok
+    assert cost["per_sample_s"] < 1e-2
 
 
 def test_the_reversing_grid_path_is_reported_at_once():

@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from planner.charts import PolarChart
@@ -94,6 +95,32 @@ def test_time_limit_bounds_the_geodesic():
     assert time.perf_counter() - t < 0.02 + 0.3
     assert not result.converged and result.info["time_limit_reached"]
     assert "time limit reached" in result.message and result.status == 3
+
+
+def test_a_refinement_starts_only_when_its_scaled_cost_fits():
+    # The last solve took 0.4 s on 100 intervals: on 200 it is expected to take 0.8 s,
+    # which fits in the second left; on 300, 1.2 s, which does not.
+    from planner.transcription import refinement_fits
+    deadline = time.perf_counter() + 1.0
+    assert refinement_fits(deadline, 0.4, 100, 200)
+    assert not refinement_fits(deadline, 0.4, 100, 300)
+
+
+def test_geodesic_shooting_integrates_nothing_past_its_deadline():
+    from planner.geodesic import LATE_SHOOTING, integrate_geodesic, shoot_geodesic
+    from planner.scenarios import horseshoe
+    terrain, start, goal = horseshoe(), (1.0, 0.0), (15.2, 15.2)
+    result = shoot_geodesic(terrain, start, goal, heading=0.8, length=25.0,
+                            deadline=time.perf_counter() - 1.0)
+    assert not result.converged and result.message == LATE_SHOOTING
+    assert result.history == []
+    # The one integration the benchmarks count in: the path from (heading, length).
+    states = integrate_geodesic(terrain, start, 0.8, 25.0)
+    assert states.shape[0] == 4 and np.all(np.isfinite(states))
+    x, y = np.r_[start[0], states[0]], np.r_[start[1], states[1]]
+    arc = np.sum(np.sqrt(np.diff(x) ** 2 + np.diff(y) ** 2 + np.diff(terrain(x, y)) ** 2))
+    # Unit 3D speed: the length it was given, which its samples' polyline bounds below.
+    assert 25.0 * (1 - 2e-4) < arc <= 25.0 * (1 + 1e-12)
 
 
 def test_the_cli_has_a_default_time_limit_and_reports_it():
