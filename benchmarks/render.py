@@ -191,6 +191,17 @@ def headlines() -> str:
         f"{rows['horseshoe']['warm_s']:.3f} s warm, {rows['horseshoe']['ipopt_iterations']} "
         f"IPOPT iterations in all; haro-1 {rows['haro-1']['first_call_s']:.2f} s on its first "
         f"call, {rows['haro-1']['warm_s']:.3f} s warm.")
+    sweep = _load("speed_sweep")
+    slowest = sweep["slowest"][0]
+    verdict = "converged" if slowest["converged"] == "True" else \
+        f"not converged: {slowest['message'].split(':')[0]}"
+    out.append(
+        f"- `planner sweep --pairs` on horseshoe:bspline (`speed_sweep`, {sweep['date']}): "
+        f"{sweep['pairs']} seeded random world pairs with `--workers {sweep['workers']}` in "
+        f"{sweep['wall_s']:.1f} s end to end, so 200 would take about "
+        f"{sweep['projected_200_pairs_s']:.0f} s; {sweep['converged']} converged, the median "
+        f"pair {sweep['median_solve_s']:.2f} s, the slowest {slowest['solve_time_s']:.1f} s "
+        f"({slowest['integrations']} integrations, {verdict}).")
     pair = _load("jacksboro_pairs")["pairs"][0]
     if "polar_warm_s" in pair:
         out.append(

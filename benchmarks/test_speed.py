@@ -289,3 +289,53 @@ def test_collocation_first_call_and_warm(record):
     record("speed_collocation", {"rows": rows})
     # Issue 13's iteration bar (its timings are the file's, not an assertion).
     assert rows["horseshoe"]["ipopt_iterations"] <= 60
+
+
+#: Issue 13's sweep: world pairs drawn uniformly in [-SWEEP_BOX, SWEEP_BOX]^2 of the
+#: horseshoe DEM, at least SWEEP_SEPARATION apart, seeded.
+SWEEP_BOX, SWEEP_SEPARATION, SWEEP_SEED = 14.0, 5.0, 20261215
+
+
+def _random_pairs(count: int) -> list[tuple[float, float, float, float]]:
+    rng = np.random.default_rng(SWEEP_SEED)
+    pairs = []
+    while len(pairs) < count:
+        a, b = rng.uniform(-SWEEP_BOX, SWEEP_BOX, (2, 2))
+        if math.dist(a, b) >= SWEEP_SEPARATION:
+            pairs.append((*a.round(3), *b.round(3)))
+    return pairs
+
+
+def test_sweep_of_random_pairs_on_the_bspline_dem(record, tmp_path):
+    """``planner sweep --pairs`` as a user runs it (a fresh process, ``--workers 2``) on
+    seeded random world pairs of horseshoe:bspline, end to end; the time of issue 13's
+    200 pairs is projected from it (its goal: two minutes). Each row's own solve time
+    says where the time goes."""
+    import csv
+    import subprocess
+    import sys
+    count = 1 if QUICK else 40
+    pairs_csv, out_csv = tmp_path / "pairs.csv", tmp_path / "out.csv"
+    pairs_csv.write_text("start_x,start_y,goal_x,goal_y\n" + "".join(
+        ",".join(f"{v:.3f}" for v in p) + "\n" for p in _random_pairs(count)))
+    began = time.perf_counter()
+    run = subprocess.run([sys.executable, "-m", "planner", "sweep", "-q", "--terrain",
+                          "horseshoe:bspline", "--pairs", str(pairs_csv), "--workers", "2",
+                          "--csv", str(out_csv)], capture_output=True, text=True)
+    wall = time.perf_counter() - began
+    rows = list(csv.DictReader(out_csv.open()))
+    converged = sum(r["converged"] == "True" for r in rows)
+    # Exit status 1 says some pair did not converge (each row says why).
+    assert run.returncode == (0 if converged == count else 1), run.stderr
+    assert len(rows) == count
+    solve = sorted((float(r["solve_time_s"]), r) for r in rows)
+    slowest = [{k: r[k] for k in ("start_x", "start_y", "goal_x", "goal_y", "converged",
+                                  "integrations", "message")} | {"solve_time_s": t}
+               for t, r in solve[::-1][:5]]
+    record("speed_sweep", {
+        "pairs": count, "workers": 2, "wall_s": wall,
+        "projected_200_pairs_s": wall / count * 200,
+        "converged": converged,
+        "median_solve_s": float(np.median([t for t, _ in solve])),
+        "total_solve_s": float(sum(t for t, _ in solve)),
+        "slowest": slowest})
