@@ -222,6 +222,8 @@ class ShootingRun:
     found: list[SearchedExtremal] = field(default_factory=list)
     info: dict = field(default_factory=dict)
     stop: str = ""
+    #: Newton's outcome per band-scan bracket (:func:`_newton_in_bracket`).
+    bracketed: dict = field(default_factory=dict)
 
     @property
     def miss_tol(self) -> float:
@@ -456,7 +458,7 @@ def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOption
 def _feasible_step(job: ShootingRun, traj: Trajectory, cand: float,
                    halvings: int) -> Trajectory | None:
     """The Newton step from ``traj`` to ``cand`` with its sensitivities, halved until its
-    extremal stays in the band, at most ``halvings`` times (None when it never does).
+    extremal stays in the band, ``halvings`` tries at most (None when none stays).
     Once a step has left the band, each halving is probed first by a plain integration
     at the search tolerance, and integrated with sensitivities only when the probe stays
     in the band: extremals that leave it are the costliest (on a horseshoe DEM pair, 76
@@ -530,8 +532,7 @@ def _solve_winding(job: ShootingRun, turn: float, opts: FastOptions
                        "turn")
     for a, b in sorted(brackets, key=lambda ab: min(abs(ab[0].q_end - target),
                                                     abs(ab[1].q_end - target))):
-        seed = min((a, b), key=lambda t: abs(t.q_end - target))
-        traj, why = _newton(job, job.run(seed.lam0), target, opts, bracket=(a, b))
+        traj, why = _newton_in_bracket(job, a, b, target, opts)
         if not why:
             return traj, "", "scan"
         reasons.append(why)
@@ -546,11 +547,24 @@ def _all_roots(job: ShootingRun, turn: float, opts: FastOptions) -> list[Traject
     found = []
     for a, b in zip(feasible, feasible[1:], strict=False):
         if (a.q_end - target) * (b.q_end - target) < 0:
-            seed = min((a, b), key=lambda t: abs(t.q_end - target))
-            traj, why = _newton(job, job.run(seed.lam0), target, opts, bracket=(a, b))
+            traj, why = _newton_in_bracket(job, a, b, target, opts)
             if not why:
                 found.append(traj)
     return found
+
+
+def _newton_in_bracket(job: ShootingRun, a: Trajectory, b: Trajectory, target: float,
+                       opts: FastOptions) -> tuple[Trajectory, str]:
+    """Newton inside the bracket [a, b] toward q = ``target`` from its end nearer it, once
+    per bracket, target and options: a winding's scan fallback and the second-order search
+    polish the same brackets, to the same outcome (Newton is deterministic), and one that
+    stalls at the integration's accuracy had cost its integrations twice (on one
+    horseshoe DEM pair, 218 of 609)."""
+    key = (target, a.lam0, b.lam0, opts)
+    if key not in job.bracketed:
+        seed = min((a, b), key=lambda t: abs(t.q_end - target))
+        job.bracketed[key] = _newton(job, job.run(seed.lam0), target, opts, bracket=(a, b))
+    return job.bracketed[key]
 
 
 def _edge_brackets(job: ShootingRun, feasible: list[Trajectory], target: float,
@@ -590,17 +604,22 @@ def _second_order_search(job: ShootingRun, opts: FastOptions) -> None:
 
 def _direct_warm_start(job: ShootingRun, opts: FastOptions, direct: DirectSolver) -> None:
     """Newton from the costate of the direct solution of every winding that has no
-    certified extremal, from its straight line."""
+    certified extremal, from its straight line: once per winding (a winding can have
+    failed from two starts, the grid graph's and the predictors')."""
     problem = job.problem
     (_, q0), _ = problem.forward
+    tried: dict[float, tuple] = {}
     for found in [f for f in job.found if f.certified is None and f.start_source != "bound"
                   or f.certified is not None and not f.certified.ok]:
         before = job.integrator.integrations
-        solved = direct(problem, found.turn, None, job.remaining())
+        if found.turn not in tried:
+            solved = direct(problem, found.turn, None, job.remaining())
+            tried[found.turn] = (solved, _newton(
+                job, job.run(problem.first_costate(solved.path)), q0 + found.turn, opts)
+                if solved.converged else (None, ""))
+        solved, (traj, failure) = tried[found.turn]
         job.info["warm_start"] = solved.method
         if solved.converged:
-            traj, failure = _newton(job, job.run(problem.first_costate(solved.path)),
-                                    q0 + found.turn, opts)
             why = f"{found.why}; warm start from {solved.method}: {failure or 'converged'}"
             if not failure:
                 job.add(SearchedExtremal(found.turn, traj, why,
