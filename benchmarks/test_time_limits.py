@@ -35,7 +35,7 @@ HORSESHOE_POINTS = dict(chart_start=(1.0, 0.0), chart_goal=(33.0, math.pi))
 JACKSBORO_POINTS = ((3000.0, 3000.0), (26000.0, 28000.0))
 
 
-def horseshoe_problem(terrain) -> Problem:
+def _horseshoe_problem(terrain) -> Problem:
     return Problem(Formulation(terrain, PolarChart((0.0, 0.0))),
                    HORSESHOE_POINTS["chart_start"], HORSESHOE_POINTS["chart_goal"])
 
@@ -48,7 +48,7 @@ def _cases() -> dict:
         return {"shooting, horseshoe (1,0)->(33,180)":
                 (analytic, lambda limit: planner.plan(analytic, **HORSESHOE_POINTS,
                                                       time_limit=limit),
-                 horseshoe_problem(analytic))}
+                 _horseshoe_problem(analytic))}
     horseshoe = load_terrain("horseshoe:bspline")
     jacksboro = load_terrain("jacksboro")
     chart = PolarChart(auto_pole(*JACKSBORO_POINTS))
@@ -58,11 +58,11 @@ def _cases() -> dict:
         "shooting, horseshoe:bspline (1,0)->(33,180)":
             (horseshoe, lambda limit: planner.plan(horseshoe, **HORSESHOE_POINTS,
                                                    time_limit=limit),
-             horseshoe_problem(horseshoe)),
+             _horseshoe_problem(horseshoe)),
         "global search, horseshoe:bspline (1,0)->(33,180)":
             (horseshoe, lambda limit: planner.plan(horseshoe, **HORSESHOE_POINTS,
                                                    search="global", time_limit=limit),
-             horseshoe_problem(horseshoe)),
+             _horseshoe_problem(horseshoe)),
         "collocation, jacksboro":
             (jacksboro, lambda limit: planner.plan(jacksboro, *JACKSBORO_POINTS,
                                                    method="collocation", time_limit=limit),
