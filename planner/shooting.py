@@ -222,7 +222,7 @@ class ShootingRun:
     found: list[SearchedExtremal] = field(default_factory=list)
     info: dict = field(default_factory=dict)
     stop: str = ""
-    #: Newton's outcome per band-scan bracket (:func:`_newton_in_bracket`).
+    #: Newton's outcome per band-scan bracket (:func:`_bracketed_root`).
     bracketed: dict = field(default_factory=dict)
 
     @property
@@ -532,7 +532,7 @@ def _solve_winding(job: ShootingRun, turn: float, opts: FastOptions
                        "turn")
     for a, b in sorted(brackets, key=lambda ab: min(abs(ab[0].q_end - target),
                                                     abs(ab[1].q_end - target))):
-        traj, why = _newton_in_bracket(job, a, b, target, opts)
+        traj, why = _bracketed_root(job, a, b, target, opts)
         if not why:
             return traj, "", "scan"
         reasons.append(why)
@@ -547,13 +547,13 @@ def _all_roots(job: ShootingRun, turn: float, opts: FastOptions) -> list[Traject
     found = []
     for a, b in zip(feasible, feasible[1:], strict=False):
         if (a.q_end - target) * (b.q_end - target) < 0:
-            traj, why = _newton_in_bracket(job, a, b, target, opts)
+            traj, why = _bracketed_root(job, a, b, target, opts)
             if not why:
                 found.append(traj)
     return found
 
 
-def _newton_in_bracket(job: ShootingRun, a: Trajectory, b: Trajectory, target: float,
+def _bracketed_root(job: ShootingRun, a: Trajectory, b: Trajectory, target: float,
                        opts: FastOptions) -> tuple[Trajectory, str]:
     """Newton inside the bracket [a, b] toward q = ``target`` from its end nearer it, once
     per bracket, target and options: a winding's scan fallback and the second-order search
