@@ -198,8 +198,7 @@ def headlines() -> str:
     out.append(
         f"- `planner sweep --pairs` on horseshoe:bspline (`speed_sweep`, {sweep['date']}): "
         f"{sweep['pairs']} seeded random world pairs with `--workers {sweep['workers']}` in "
-        f"{sweep['wall_s']:.1f} s end to end, so 200 would take about "
-        f"{sweep['projected_200_pairs_s']:.0f} s; {sweep['converged']} converged, the median "
+        f"{sweep['wall_s']:.1f} s end to end; {sweep['converged']} converged, the median "
         f"pair {sweep['median_solve_s']:.2f} s, the slowest {slowest['solve_time_s']:.1f} s "
         f"({slowest['integrations']} integrations, {verdict}).")
     pair = _load("jacksboro_pairs")["pairs"][0]

@@ -13,7 +13,7 @@ from conftest import QUICK
 from planner import baselines
 from planner.charts import PolarChart
 from planner.clairaut import geodesic
-from planner.collocation import CollocationOptions, collocate, collocate_winding
+from planner.collocation import CollocationOptions, collocate, collocation_start
 from planner.integrator import ExtremalIntegrator, IntegratorOptions
 from planner.paper import PaperOptions
 from planner.problem import Formulation, Problem
@@ -45,10 +45,10 @@ def test_shooting_cost_in_forward_integrations(benchmark, record):
     for case in CASES:
         problem = _problem(form, case)
         result = shoot(problem, extremal_integrator=integ,           # warm: built once
-                       direct=collocate_winding)
+                       direct=collocation_start)
         one, _ = _best_time(lambda p=problem, r=result: integ.run(p, r.path.costate[0]), 20)
         solve, result = _best_time(lambda p=problem: shoot(p, extremal_integrator=integ,
-                                                           direct=collocate_winding),
+                                                           direct=collocation_start),
                                    3 if QUICK else 10)
         paper, paper_result = _best_time(
             lambda p=problem: shoot(p, options=PaperOptions(), extremal_integrator=integ), 1)
@@ -66,7 +66,7 @@ def test_shooting_cost_in_forward_integrations(benchmark, record):
                      "one_integration_s": one})
         assert max(e.integrations for e in found) <= 12
     benchmark.pedantic(lambda: shoot(_problem(form, CASES[0]), extremal_integrator=integ,
-                                     direct=collocate_winding),
+                                     direct=collocation_start),
                        rounds=3 if QUICK else 20, iterations=1)
     record("speed_shooting", {"rows": rows})
     assert all(r["integrations_returned_winding"] <= 10 for r in rows)
@@ -146,14 +146,14 @@ def test_scaling_with_bspline_size_and_intervals(record):
         t0 = time.perf_counter()
         spline = sampled_terrain(axis, axis, sample(exact, axis, axis))
         problem = problem_of(spline)
-        shoot(problem, direct=collocate_winding)         # builds the integrators
+        shoot(problem, direct=collocation_start)         # builds the integrators
         build = time.perf_counter() - t0
         # The scaling of the search itself; the value-gradient certificate (forward
         # sensitivities held to the path's tolerance, which knots slow down) apart.
         bare = FastOptions(value_gradient=False)
-        t, r = _best_time(lambda p=problem, o=bare: shoot(p, options=o, direct=collocate_winding),
+        t, r = _best_time(lambda p=problem, o=bare: shoot(p, options=o, direct=collocation_start),
                           4)                                     # min of 4: CI noise
-        checked, _ = _best_time(lambda p=problem: shoot(p, direct=collocate_winding), 1)
+        checked, _ = _best_time(lambda p=problem: shoot(p, direct=collocation_start), 1)
         bspline.append({"samples": n, "time_s": t, "fit_and_build_s": build,
                         "with_value_gradient_check_s": checked, "converged": r.converged})
     colloc = []
@@ -250,8 +250,8 @@ def test_bspline_dem_against_the_analytic_terrain(record):
     for name in ("horseshoe", "horseshoe:bspline"):
         problem = Problem(Formulation(scenario_terrain(name), PolarChart()), (1.0, 0.0),
                           (21.5, math.pi / 4))
-        shoot(problem, direct=collocate_winding)                  # build
-        t, result = _best_time(lambda p=problem: shoot(p, direct=collocate_winding),
+        shoot(problem, direct=collocation_start)                  # build
+        t, result = _best_time(lambda p=problem: shoot(p, direct=collocation_start),
                                2 if QUICK else 5)
         assert result.converged, result.message
         rows[name] = {"time_s": t, "integrations": result.integrations,
@@ -308,13 +308,12 @@ def _random_pairs(count: int) -> list[tuple[float, float, float, float]]:
 
 def test_sweep_of_random_pairs_on_the_bspline_dem(record, tmp_path):
     """``planner sweep --pairs`` as a user runs it (a fresh process, ``--workers 2``) on
-    seeded random world pairs of horseshoe:bspline, end to end; the time of issue 13's
-    200 pairs is projected from it (its goal: two minutes). Each row's own solve time
-    says where the time goes."""
+    issue 13's 200 seeded random world pairs of horseshoe:bspline, end to end (its goal:
+    two minutes). Each row's own solve time says where the time goes."""
     import csv
     import subprocess
     import sys
-    count = 1 if QUICK else 40
+    count = 1 if QUICK else 200
     pairs_csv, out_csv = tmp_path / "pairs.csv", tmp_path / "out.csv"
     pairs_csv.write_text("start_x,start_y,goal_x,goal_y\n" + "".join(
         ",".join(f"{v:.3f}" for v in p) + "\n" for p in _random_pairs(count)))
@@ -334,7 +333,6 @@ def test_sweep_of_random_pairs_on_the_bspline_dem(record, tmp_path):
                for t, r in solve[::-1][:5]]
     record("speed_sweep", {
         "pairs": count, "workers": 2, "wall_s": wall,
-        "projected_200_pairs_s": wall / count * 200,
         "converged": converged,
         "median_solve_s": float(np.median([t for t, _ in solve])),
         "total_solve_s": float(sum(t for t, _ in solve)),

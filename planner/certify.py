@@ -143,6 +143,9 @@ class Certificate:
     band_margin_at: float = math.nan
     restriction_binding: bool = False
     grid_length: float | None = None
+    #: The recomputed length exceeds the grid-graph path's (beyond LENGTH_TIE): a shorter
+    #: path exists.
+    longer_than_grid: bool = False
     extra: dict = field(default_factory=dict)
 
     def checks(self) -> dict:
@@ -389,7 +392,9 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
     cert.smooth = not rough
     cert.ok, cert.message = _verdict(cert, exit_message, first_order, rough, claimed_length,
                                      s_label, tolerance)
-    if grid_length is not None and cert.ok and cert.length > grid_length * (1 + LENGTH_TIE):
+    cert.longer_than_grid = grid_length is not None and \
+        cert.length > grid_length * (1 + LENGTH_TIE)
+    if cert.ok and cert.longer_than_grid:
         cert.message += (f"; longer than the grid-graph path ({grid_length:.9g}): a shorter "
                          f"path exists")
     cost["per_sample_s"] = (time.perf_counter() - began) / curve.t.size

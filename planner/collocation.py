@@ -21,6 +21,7 @@ recomputed one.
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import casadi as ca
@@ -38,9 +39,10 @@ from .certify import (
 from .errors import OptionError, deadline_of, fits, raise_if_interrupted
 from .lattice import InformedStart, informed_start
 from .problem import BINDING_MARGIN, Problem, batch
-from .result import Extremal, PlanPath, PlanResult
+from .result import DirectStart, Extremal, PlanPath, PlanResult
 from .terrain import mapped
 from .transcription import (
+    IPOPT_SOLVED,
     DeadlineStop,
     LagrangeBasis,
     TranscriptionOptions,
@@ -55,6 +57,17 @@ from .transcription import (
 #: multipliers by B_j h and multiplying by dp/du (large where the path climbs a wall
 #: steeply) magnifies that residual.
 COLLOCATION_DH_DU_TOL = 1e-6
+#: The quadrature agreement the warm start's refinement ladder stops at
+#: (:func:`collocation_start`): its costates only have to start Newton in the extremal's
+#: basin. Refined to the collocation's own 1e-10, the ladder of one horseshoe DEM pair
+#: reached 480 intervals and 681 IPOPT iterations in 19 s; on 200 random pairs of that DEM
+#: the plans took 1.9x less time in all, with the same 180 converged.
+COSTATE_START_QUADRATURE = 1e-6
+#: The largest relative disagreement between an unrefined NLP's quadrature and the length
+#: recomputed along its path for the path to count as a basin worth shooting from (the
+#: warm start's and the global search's bent guesses'; forbidden: coarse paths tunnelling
+#: through the walls were 10-85 % off).
+COARSE_QUADRATURE = 1e-2
 
 
 @dataclass(frozen=True)
@@ -240,14 +253,20 @@ class _Collocator:
             return None
         return new_edges, self.interpolate(sol, new_edges)
 
-    def binds(self, sol: _Solution) -> bool:
-        """True when the band margin 1 - lambda^2 / A falls below BINDING_MARGIN at a
-        collocation point."""
+    def band_margin(self, sol: _Solution) -> tuple[float, float]:
+        """The least band margin 1 - lambda^2 / A over the collocation points, and the s
+        where it is."""
         h = np.diff(sol.edges)
         s_c = sol.edges[:-1, None] + h[:, None] * self.nlp(len(h)).basis.tau[None, 1:]
         A = batch(self.problem.formulation.metric, s=s_c.ravel(), q=sol.Qc.ravel(),
                   cp=self.problem.chart.params)["A"]
-        return bool(np.min(1 - sol.lam.ravel() ** 2 / A) < BINDING_MARGIN)
+        margin = 1 - sol.lam.ravel() ** 2 / A
+        k = int(np.argmin(margin))
+        return float(margin[k]), float(s_c.ravel()[k])
+
+    def binds(self, sol: _Solution) -> bool:
+        """True when the band margin falls below BINDING_MARGIN at a collocation point."""
+        return self.band_margin(sol)[0] < BINDING_MARGIN
 
     def interpolate(self, sol: _Solution, edges: np.ndarray) -> tuple:
         """Initial guess on a new mesh from the polynomials of a solution."""
@@ -319,14 +338,76 @@ def _lagrange_weights(nodes: np.ndarray, at: float) -> np.ndarray:
     return np.array([np.prod([(at - m) / (n - m) for m in nodes if m != n]) for n in nodes])
 
 
-def collocate_winding(problem: Problem, turn: float, informed: InformedStart | None,
-                      time_limit: float | None) -> PlanResult:
-    """The collocation of the one winding ``turn``, from ``informed``'s whole grid-graph path
-    when it is given, else from the straight chart line: the direct solver of shooting's
-    warm start (``shoot(problem, direct=collocate_winding)``,
-    as :func:`planner.plan` calls it)."""
-    return collocate(problem, turns=[turn], informed=informed,
-                     grid_guess=informed is not None, time_limit=time_limit)
+def collocation_start(problem: Problem, turn: float, informed: InformedStart | None,
+                      time_limit: float | None) -> Iterator[DirectStart]:
+    """Shooting's warm starts from the collocation of the one winding ``turn``
+    (``shoot(problem, direct=collocation_start)``, as :func:`planner.plan` calls it), from
+    ``informed``'s whole grid-graph path when it is given, else from the straight chart
+    line: lazily, the costate of each mesh of the refinement ladder, which the shooting
+    asks for only while Newton fails from the last one.
+
+    The ladder is the collocation's (:func:`collocate`: 100 uniform intervals first,
+    intervals split where the quadrature disagrees), stopped at COSTATE_START_QUADRATURE. A
+    mesh's costate is given when IPOPT solved the NLP (IPOPT_SOLVED) and the NLP's
+    quadrature agrees with the recomputed length to COARSE_QUADRATURE (a looser one means
+    a path tunnelling through terrain its mesh does not resolve: the next mesh is solved
+    instead). The ladder ends, with a start of no costate that says why, when IPOPT
+    fails, when the chart's restriction binds (a costate on the band edge starts no
+    Newton), when a path from the grid-graph path is longer than it by more than
+    COARSE_QUADRATURE (the NLP has found another extremal, which the grid graph beats:
+    on one horseshoe DEM pair, 72.25 against 23.89, four meshes in 6.5 s; the shooting
+    from the grid path's slope found the 23.24 extremal), when the ladder is done (the
+    quadrature agrees, or after max_refinements) and when the next solve would not fit
+    the time left.
+    No collocation is certified here: the shooting solves the extremal to full accuracy
+    and certifies it.
+    """
+    options = CollocationOptions(quadrature_tol=COSTATE_START_QUADRATURE)
+    job = _Collocator(problem, options, deadline_of(time_limit))
+    (_, q0), _ = problem.forward
+    label = problem.chart.s_label
+    edges = job.initial_mesh(turn)
+    b = job.nlp(len(edges) - 1).basis
+    grid = informed if informed is not None and informed.usable else None
+    guess = _straight_guess(problem, edges, b, turn) if grid is None else \
+        _guess_from_samples(grid.s, grid.q, edges, b)
+    refinements = 0
+    while True:
+        sol = job.solve(edges, guess, q0 + turn)
+        if sol.status not in IPOPT_SOLVED:
+            yield DirectStart("collocation", None, f"IPOPT: {sol.status}", job.iterations)
+            return
+        margin, where = job.band_margin(sol)
+        if margin < BINDING_MARGIN:
+            yield DirectStart("collocation", None, (
+                f"the {label}-monotone restriction binds at {label} = {where:.6g} (band "
+                f"margin {margin:.1e})"), job.iterations)
+            return
+        total = float(np.sum(sol.dense_length))
+        quadrature = abs(total - sol.objective) / total
+        if grid is not None and total > grid.length * (1 + COARSE_QUADRATURE):
+            yield DirectStart("collocation", None, (
+                f"its path on {len(edges) - 1} intervals ({total:.9g}) is longer than the "
+                f"grid-graph path it started from ({grid.length:.9g}): another extremal"),
+                job.iterations)
+            return
+        if quadrature <= COARSE_QUADRATURE:
+            yield DirectStart("collocation", float(sol.lam[0] @ _lagrange_weights(
+                b.tau[1:], 0.0)), f"IPOPT {sol.status} on {len(edges) - 1} intervals",
+                job.iterations)
+        refined = job.refine(sol) if refinements < options.max_refinements else None
+        if refined is None or not refinement_fits(job.deadline, job.last_solve_s,
+                                                  len(edges) - 1, len(refined[0]) - 1):
+            yield DirectStart("collocation", None, (
+                f"no further mesh after {len(edges) - 1} intervals"
+                if quadrature <= COARSE_QUADRATURE else
+                f"the NLP's quadrature disagrees with the recomputed length by "
+                f"{quadrature:.1e} relative on {len(edges) - 1} intervals (quadrature "
+                f"tunnelling)"), job.iterations)
+            return
+        refinements += 1
+        edges, guess = refined
+        b = job.nlp(len(edges) - 1).basis
 
 
 def collocate(problem: Problem, options: CollocationOptions | None = None, *,

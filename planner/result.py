@@ -73,6 +73,19 @@ STATUS = {0: "converged: a certified path", 1: "no certified path (the message s
           2: "the chart's monotonicity restriction binds", 3: "the time limit was reached"}
 
 
+@dataclass(frozen=True)
+class DirectStart:
+    """What a direct solver gives shooting's warm start (``planner.shooting.DirectSolver``)
+    for one winding: the costate of its solution at the first point in increasing s, or
+    None when it has no solution worth starting Newton from, and why (``message``); the
+    method's name and the solver iterations it took."""
+
+    method: str
+    lambda0: float | None
+    message: str
+    iterations: int = 0
+
+
 @dataclass
 class PlanResult:
     """The outcome of a planner run.

@@ -28,13 +28,14 @@ import time
 import numpy as np
 
 from .certify import LENGTH_TIE, same_path, shortest
-from .collocation import CollocationOptions, collocate, collocate_winding
+from .collocation import COARSE_QUADRATURE, CollocationOptions, collocate, collocation_start
 from .errors import deadline_of, seconds_left
 from .integrator import IntegratorOptions
 from .lattice import informed_start
 from .problem import Problem, wrap_angle
 from .result import Extremal, PlanPath, PlanResult
 from .shooting import FastOptions, shoot
+from .transcription import IPOPT_SOLVED
 from .verification import with_value_gradient
 
 #: IPOPT iterations allowed to each bent-guess collocation of the global search.
@@ -42,11 +43,6 @@ GLOBAL_IPOPT_ITERATIONS = 50
 #: Intervals of a bent-guess collocation: it only has to find the basin (unrefined), the
 #: shooting from its costate then solves the extremal to full accuracy.
 GLOBAL_INTERVALS = 30
-#: The largest relative disagreement between a bent guess's coarse quadrature and its
-#: recomputed length for it to count as a basin worth shooting from.
-COARSE_QUADRATURE = 1e-2
-#: IPOPT's return statuses of a solved NLP.
-IPOPT_SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
 def _bent_guesses(problem: Problem, amplitudes: tuple[float, ...]) -> list[PlanPath]:
@@ -83,7 +79,7 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
     # The value-function check costs about 10 integrations: made once, on the winner.
     first = shoot(problem, FastOptions(value_gradient=False), integrator=integrator,
                   informed=informed, time_limit=seconds_left(deadline),
-                  direct=collocate_winding)
+                  direct=collocation_start)
     found: list[tuple[str, PlanResult]] = [("shooting", first)]
     guesses = [(f"bent guess {a:+g}", g) for a, g in
                zip(amplitudes, _bent_guesses(problem, amplitudes), strict=True)]

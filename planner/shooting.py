@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import ClassVar
@@ -60,7 +60,7 @@ from .problem import (
     Problem,
     batch,
 )
-from .result import Extremal, PlanResult
+from .result import DirectStart, Extremal, PlanResult
 
 # ----------------------------------------------------------------------------- options
 
@@ -173,10 +173,13 @@ SHOOTING_DH_DU_TOL = 1e-8
 #: A direct solver of one winding, the source of the warm start's costates:
 #: ``direct(problem, turn, informed, time_limit)`` solves the extremal of that turn from
 #: the whole grid-graph path of ``informed`` when it is given (else from the straight chart
-#: line) within ``time_limit`` seconds (None: no limit). Shooting takes it as an argument
-#: and does not import a direct method: one solver does not call another, the layer above
-#: composes them (:func:`planner.collocation.collocate_winding` is the package's).
-DirectSolver = Callable[[Problem, float, InformedStart | None, float | None], PlanResult]
+#: line) within ``time_limit`` seconds (None: no limit), and returns its initial costate
+#: as a DirectStart (None, and why, when it has none worth starting from). Shooting takes it
+#: as an argument and does not import a direct method: one solver does not call another,
+#: the layer above composes them (:func:`planner.collocation.collocation_start` is the
+#: package's).
+DirectSolver = Callable[[Problem, float, InformedStart | None, float | None],
+                        Iterator[DirectStart]]
 
 
 # ----------------------------------------------------------------------------- fast mode
@@ -405,6 +408,10 @@ def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOption
         miss = traj.q_end - target
         job.iterations += 1
         job.history.append((traj.lam0, miss))
+        if not traj.feasible:
+            # Its "end" is where it stopped (the start itself for a costate outside the
+            # band, which a winding of turn 0 would take for a hit).
+            return traj, f"the start is not a feasible extremal: {traj.reason}"
         if abs(miss) <= opts.tol:
             return traj, ""
         quadratic = quadratic or (abs(miss) <= 0.1 * best and abs(miss) < QUADRATIC_REGION)
@@ -434,10 +441,14 @@ def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOption
         elif quadratic and polish:
             # Inside the region of quadratic convergence: CasADi's rootfinder finishes.
             before = job.iterations
-            polished, ok = job.root(cand, target, opts.tol, max(1, opts.max_iter - k))
+            budget = max(1, opts.max_iter - k)
+            polished, ok = job.root(cand, target, opts.tol, budget)
             if ok:
                 return polished, ""
             left = abs(polished.q_end - target)
+            if job.iterations - before >= budget and k + budget >= opts.max_iter:
+                return polished, (f"no convergence in {opts.max_iter} Newton iterations "
+                                  f"(|miss| = {left:.3g})")
             if polished.feasible and left < QUADRATIC_REGION:
                 # Newton from inside the quadratic region stops short of tol: the
                 # integration's own accuracy (B-spline DEMs, long paths). The safeguarded
@@ -606,29 +617,39 @@ def _direct_warm_start(job: ShootingRun, opts: FastOptions, direct: DirectSolver
     """Newton from the costate of the direct solution of every winding that has no
     certified extremal, from its straight line: once per winding (a winding can have
     failed from two starts, the grid graph's and the predictors')."""
-    problem = job.problem
-    (_, q0), _ = problem.forward
     tried: dict[float, tuple] = {}
     for found in [f for f in job.found if f.certified is None and f.start_source != "bound"
                   or f.certified is not None and not f.certified.ok]:
         before = job.integrator.integrations
         if found.turn not in tried:
-            solved = direct(problem, found.turn, None, job.remaining())
-            tried[found.turn] = (solved, _newton(
-                job, job.run(problem.first_costate(solved.path)), q0 + found.turn, opts)
-                if solved.converged else (None, ""))
-        solved, (traj, failure) = tried[found.turn]
-        job.info["warm_start"] = solved.method
-        if solved.converged:
-            why = f"{found.why}; warm start from {solved.method}: {failure or 'converged'}"
-            if not failure:
-                job.add(SearchedExtremal(found.turn, traj, why,
-                                         job.integrator.integrations - before, solved.method))
-                continue
-        else:
-            why = f"{found.why}; {solved.method} did not converge either ({solved.message})"
+            tried[found.turn] = _warm_newton(job, found.turn, None, opts)
+        traj, failure, method = tried[found.turn]
+        why = f"{found.why}; warm start from {method}: {failure or 'converged'}"
+        if not failure:
+            job.add(SearchedExtremal(found.turn, traj, why,
+                                     job.integrator.integrations - before, method))
+            continue
         found.why = why
         found.integrations += job.integrator.integrations - before
+
+
+def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
+                 opts: FastOptions) -> tuple[Trajectory | None, str, str]:
+    """Newton toward ``turn`` from the direct solver's starts (from ``informed``'s
+    grid-graph path when given), each asked for only when Newton failed from the one
+    before: the extremal and '' when it converges, else None and why not; and the direct
+    method's name."""
+    target = job.problem.forward[0][1] + turn
+    failure, method = "", "direct"
+    for start in job.direct(job.problem, turn, informed, job.remaining()):
+        method = job.info["warm_start"] = start.method
+        if start.lambda0 is None:
+            return None, f"{failure}; {start.message}" if failure else start.message, method
+        traj, why = _newton(job, job.run(start.lambda0), target, opts)
+        if not why:
+            return traj, "", method
+        failure = f"Newton from its costate ({start.message}): {why}"
+    return None, failure or "no start", method
 
 
 def _unique(guesses: list[tuple[float, str]]) -> list[tuple[float, str]]:
@@ -715,7 +736,7 @@ def shoot(problem: Problem, options: ShootingOptions | None = None, *,
         The grid-graph start (fast mode with ``informed``); computed when None.
     direct : DirectSolver, optional
         The direct solver of fast mode's warm starts (``FastOptions.warm_start``), for
-        example :func:`planner.collocation.collocate_winding`; without it, shooting alone.
+        example :func:`planner.collocation.collocation_start`; without it, shooting alone.
 
     Returns
     -------
@@ -782,10 +803,12 @@ def _run_fast(job: ShootingRun, opts: FastOptions) -> None:
 
 
 def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) -> None:
-    """The extremal of the grid-graph path's winding: Newton from the costate of the
+    """The extremal of the grid-graph path's winding: Newton from the costates of the
     direct solution from the whole grid-graph path (``opts.warm_start`` and a direct
-    solver given), else from
-    the costate of the path's initial slope. The collocation goes first: it costs a few
+    solver given), and from the costate of the path's initial slope unless the first
+    gave a certified extremal no longer than the grid-graph path (one longer is another
+    extremal of the winding: on one horseshoe DEM pair 59.06 against the grid graph's
+    32.82, where the slope's was 32.27). The collocation goes first: it costs a few
     integrations' worth, and the initial slope of a lattice path is often too crude for
     Newton (the wrong sign on the horseshoe), whose failing steps near the band edge are
     the most expensive integrations of all."""
@@ -794,15 +817,13 @@ def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) ->
     target = problem.forward[0][1] + turn
     if opts.warm_start and job.direct is not None:
         before = job.integrator.integrations
-        solved = job.direct(problem, turn, informed, job.remaining())
-        job.info["warm_start"] = solved.method
-        if solved.converged:
-            traj, why = _newton(job, job.run(problem.first_costate(solved.path)), target, opts)
-            if not why:
-                job.add(SearchedExtremal(turn, traj, "", job.integrator.integrations - before,
-                                         solved.method))
-                if job.found[-1].certified.ok:
-                    return
+        traj, why, method = _warm_newton(job, turn, informed, opts)
+        if not why:
+            job.add(SearchedExtremal(turn, traj, "", job.integrator.integrations - before,
+                                     method))
+            certified = job.found[-1].certified
+            if certified.ok and not certified.certificate.longer_than_grid:
+                return
     before = job.integrator.integrations
     first = job.run(slope_costate(problem, informed.slope))
     if first.feasible:

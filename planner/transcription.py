@@ -13,6 +13,8 @@ import numpy as np
 from .errors import INTERRUPTED, OptionError, fits
 
 SCHEMES = ("legendre", "radau")
+#: IPOPT's return statuses of a solved NLP.
+IPOPT_SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
 class DeadlineStop(ca.Callback):

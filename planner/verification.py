@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from .collocation import CollocationOptions, collocate, collocate_winding
+from .collocation import CollocationOptions, collocate, collocation_start
 from .errors import deadline_of, seconds_left
 from .integrator import IntegratorOptions, integrator_for, value_gradient_check
 from .problem import Problem
@@ -69,5 +69,5 @@ def cross_check(problem: Problem, *, collocation: CollocationOptions | None = No
                            windings=(problem.winding_of(direct.info["turn"]),),
                            initial_costate=problem.first_costate(direct.path))
     indirect = shoot(problem, fast, integrator=integrator, time_limit=seconds_left(deadline),
-                     direct=collocate_winding)
+                     direct=collocation_start)
     return indirect, direct, compare(problem, indirect, direct)

@@ -11,7 +11,7 @@ from conftest import PAPER_CASES, polar_point
 
 from planner.charts import PolarChart
 from planner.clairaut import geodesic
-from planner.collocation import CollocationOptions, collocate, collocate_winding
+from planner.collocation import CollocationOptions, collocate, collocation_start
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS, horseshoe
 from planner.shooting import FastOptions, shoot
@@ -118,13 +118,15 @@ def test_ipopt_failure_is_not_converged(horseshoe_problem):
 
 
 def test_fast_shooting_falls_back_to_collocation(horseshoe_problem):
-    crippled = FastOptions(max_iter=2, scan_points=2, windings=(0,))
+    # Three Newton iterations from the straight-line predictors are too few, and from
+    # the costate of the warm start's coarse collocation enough.
+    crippled = FastOptions(max_iter=3, scan_points=2, windings=(0,), informed=False)
     # Shooting calls no other solver by itself; the layer above hands it the collocation.
     assert not shoot(horseshoe_problem, crippled).converged
     switched_off = shoot(horseshoe_problem, replace(crippled, warm_start=False),
-                         direct=collocate_winding)
+                         direct=collocation_start)
     assert not switched_off.converged
-    helped = shoot(horseshoe_problem, options=crippled, direct=collocate_winding)
+    helped = shoot(horseshoe_problem, options=crippled, direct=collocation_start)
     assert helped.converged and helped.info["warm_start"] == "collocation"
 
 
@@ -179,3 +181,33 @@ def test_the_mesh_is_refined_until_the_total_length_agrees_and_no_further():
     refined = split_intervals(edges, dense, dense + np.abs(over), 1e-10, 3)
     assert refined is not None and len(refined) > len(edges)
     assert set(edges) <= set(refined)
+
+
+def test_the_warm_start_solves_a_mesh_only_when_asked(horseshoe_problem):
+    terrain = horseshoe()        # a fresh terrain: its cache holds only what is built here
+    problem = Problem(Formulation(terrain, PolarChart()), horseshoe_problem.start,
+                      horseshoe_problem.goal)
+    turn = problem.goal[1] - problem.start[1]
+    starts = collocation_start(problem, turn, None, None)
+    first = next(starts)
+    meshes = [key for key in terrain.built if key[0] == "collocation"]
+    assert [key[2] for key in meshes] == [100]              # one NLP built and solved
+    assert "on 100 intervals" in first.message
+    exact = shoot(problem, FastOptions(windings=(0,))).lambda0
+    assert first.lambda0 == pytest.approx(exact, rel=1e-3)  # Newton's basin, not 1e-10
+    rest = list(starts)                       # the ladder, to its end
+    assert rest[-1].lambda0 is None and rest[-1].message
+    assert all(s.lambda0 is not None for s in rest[:-1])
+
+
+def test_the_warm_start_stops_at_a_path_longer_than_the_grid_graph(horseshoe_problem):
+    from planner.lattice import informed_start
+    grid = informed_start(horseshoe_problem)
+    # The same grid path with a length that any path between the points exceeds: the
+    # collocation from it has found "another extremal", and gives no costate.
+    short = replace(grid, length=0.5 * grid.length)
+    turn = horseshoe_problem.snapped_turn(grid.turn)
+    starts = list(collocation_start(horseshoe_problem, turn, short, None))
+    assert len(starts) == 1 and starts[0].lambda0 is None
+    assert "longer than the grid-graph path" in starts[0].message
+    assert next(collocation_start(horseshoe_problem, turn, grid, None)).lambda0 is not None

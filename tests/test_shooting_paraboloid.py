@@ -11,6 +11,7 @@ from planner.errors import OptionError
 from planner.integrator import ExtremalIntegrator, IntegratorOptions
 from planner.paper import PaperOptions
 from planner.problem import Problem
+from planner.result import DirectStart
 from planner.shooting import FastOptions, shoot
 
 
@@ -173,3 +174,19 @@ def test_sensitivities_in_a_second_pass_leave_the_path_exact(paraboloid_bspline_
     assert np.array_equal(loose.q, plain.q) and np.array_equal(loose.length, plain.length)
     scale = np.max(np.abs(exact.dq_dlam0))
     assert 0 < np.max(np.abs(loose.dq_dlam0 - exact.dq_dlam0)) / scale <= 1e-6
+
+
+def test_a_start_outside_the_band_is_no_hit_on_a_winding_of_no_turn(paraboloid_polar):
+    # (1, 0) -> (21, 0): winding 0 asks for no turn, and an extremal stopped at its first
+    # point "ends" exactly there. Newton once took a direct solver's costate outside the
+    # band for a hit, and certified an all-NaN path ("max |dH/du| = nan").
+    problem = Problem(paraboloid_polar, (1.0, 0.0), (21.0, 0.0))
+
+    def outside(problem, turn, informed, time_limit):
+        yield DirectStart("stub", 10.0, "a costate outside the band (sqrt(A) = sqrt(5))")
+
+    result = shoot(problem, FastOptions(windings=(0,)), direct=outside)
+    assert result.info["warm_start"] == "stub"
+    assert result.converged, result.message                 # from the grid path's slope
+    assert all("nan" not in e.message for e in result.extremals)
+    assert len(result.extremals) == 1
