@@ -145,7 +145,11 @@ class LatticePath:
 def shortest_path(terrain: Terrain, start: Point, goal: Point, *, spacing: float,
                   connectivity: int = 16, box=None) -> LatticePath | None:
     """Dijkstra on the lattice graph of elevation samples (edge weight the 3D chord); None
-    when the goal cannot be reached."""
+    when the goal cannot be reached. The path's end points are the start and the goal
+    themselves: where the two are nearer than half a spacing along an axis they share one
+    lattice line (:meth:`Grid2D.around`), and the lattice's own end node is up to half a
+    spacing from the goal (a path 8e-5 shorter than the straight line between the points
+    had been taken for evidence of a shorter path)."""
     grid = Grid2D.around(terrain, start, goal, spacing, box)
     src, dst = grid.node(*grid.start), grid.node(*grid.goal)
     dist, pred = dijkstra(graph(grid, connectivity), directed=False, indices=src,
@@ -156,7 +160,10 @@ def shortest_path(terrain: Terrain, start: Point, goal: Point, *, spacing: float
     while nodes[-1] != src:
         nodes.append(pred[nodes[-1]])
     x, y, z = grid.world(np.array(nodes[::-1]))
-    return LatticePath(x, y, z, float(dist[dst]), int(grid.z.size), spacing)
+    (x[0], y[0]), (x[-1], y[-1]) = start, goal
+    z[[0, -1]] = terrain(x[[0, -1]], y[[0, -1]])
+    chords = float(np.sum(np.sqrt(np.diff(x) ** 2 + np.diff(y) ** 2 + np.diff(z) ** 2)))
+    return LatticePath(x, y, z, chords, int(grid.z.size), spacing)
 
 
 @dataclass(frozen=True)

@@ -9,11 +9,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from planner.api import plan
 from planner.certify import WorldCurve, certify
 from planner.charts import CartesianChart, PolarChart, auto_pole, make_chart
 from planner.collocation import CollocationOptions, collocate
 from planner.geodesic import plan_geodesic
 from planner.integrator import integrator_for
+from planner.lattice import shortest_path
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS, scenario_terrain
 from planner.shooting import FastOptions, shoot
@@ -155,6 +157,22 @@ def test_the_reversing_grid_path_is_reported_at_once():
         assert result.info["restriction_binding"]
         assert "reverses r" in result.message and "geodesic" in result.message
         assert result.iterations == 0
+
+
+def test_the_grid_path_joins_the_points_themselves():
+    # On flat ground the straight segment is the shortest path. Start and goal 0.046
+    # apart in x, less than half the lattice spacing, share one lattice line: the lattice
+    # path ran straight in y, shorter than the segment, and the certificate said of the
+    # straight extremal "longer than the grid-graph path: a shorter path exists".
+    terrain = from_function(lambda x, y: 0 * x, (-20, 20, -20, 20), name="flat")
+    start, goal = (8.895, 12.561), (8.849, -0.685)
+    found = shortest_path(terrain, start, goal, spacing=math.dist(start, goal) / 100)
+    assert (found.x[0], found.y[0], found.x[-1], found.y[-1]) == (*start, *goal)
+    assert found.surface_length(terrain) >= math.dist(start, goal)
+    result = plan(terrain, start, goal)
+    assert result.converged, result.message
+    assert result.length == pytest.approx(math.dist(start, goal), rel=1e-12)
+    assert "shorter path exists" not in result.message
 
 
 # (offset, half-width, height) in units of (x + 0.3 y) / 20: half-widths from 1/100 of the
