@@ -755,16 +755,19 @@ def shoot(problem: Problem, options: ShootingOptions | None = None, *,
     integ = extremal_integrator or integrator_for(problem.formulation, integrator)
     counted_from = integ.integrations
     options = options.for_problem(problem, integ)
+    # The solve's time counts the grid-graph start and the value-function check (0.08 s
+    # and 0.1 s of a 0.4 s plan on the horseshoe DEM, left out of it before).
+    t_start = time.perf_counter()
     job = ShootingRun(problem, integ, options, dH_du_tol=dH_du_tol,
                       informed=options.informed_start(problem, informed), direct=direct,
                       deadline=deadline)
-    t_start = time.perf_counter()
     try:
         options.run(job)
     except _TimeLimit:
         job.info["time_limit_reached"] = True
-    elapsed = time.perf_counter() - t_start
-    return _assemble(job, integ.integrations - counted_from, elapsed)
+    result = _assemble(job, integ.integrations - counted_from)
+    result.solve_time_s = time.perf_counter() - t_start
+    return result
 
 
 def _run_fast(job: ShootingRun, opts: FastOptions) -> None:
@@ -842,8 +845,9 @@ def _needs_second_order_search(job: ShootingRun) -> bool:
         min(stationary, key=lambda c: c.length).certificate.conjugate_point is not None
 
 
-def _assemble(job: ShootingRun, integrations: float, elapsed: float) -> PlanResult:
-    """The shortest certified extremal, every extremal searched for reported."""
+def _assemble(job: ShootingRun, integrations: float) -> PlanResult:
+    """The shortest certified extremal, every extremal searched for reported (its
+    solve time is the caller's to set)."""
     problem = job.problem
     extremals = [f.extremal() if f.certified is None else f.certified.extremal()
                  for f in job.found]
@@ -853,7 +857,7 @@ def _assemble(job: ShootingRun, integrations: float, elapsed: float) -> PlanResu
     result = PlanResult("shooting", problem.chart.name, job.options.mode, False,
                         "no extremal found: " + why,
                         iterations=job.iterations, integrations=int(round(integrations)),
-                        solve_time_s=elapsed, extremals=extremals, history=job.history,
+                        extremals=extremals, history=job.history,
                         info=job.info)
     if job.informed is not None:
         result.info["grid_length"] = job.informed.length

@@ -2,6 +2,7 @@
 coordinates."""
 
 import math
+import time
 
 import pytest
 
@@ -79,3 +80,18 @@ def test_the_geodesic_reads_its_own_options():
     result = planner.plan(paraboloid(), START, GOAL, formulation="geodesic",
                           geodesic=GeodesicOptions(intervals=40))
     assert result.converged and result.info["collocation_converged"] is not None
+
+
+def test_the_solve_time_is_the_whole_solve():
+    # The default's grid-graph start and its value-function check were once left out of
+    # solve_time_s: 0.08 s and 0.1 s of a 0.4 s plan on the horseshoe DEM.
+    from planner.scenarios import horseshoe
+    terrain = horseshoe()
+    start, goal = (-3.0, 2.0), (6.0, -5.0)
+    planner.plan(terrain, start, goal)                      # builds the integrators
+    began = time.perf_counter()
+    result = planner.plan(terrain, start, goal)
+    wall = time.perf_counter() - began
+    assert result.converged, result.message
+    assert result.info["value_gradient_check"] is not None
+    assert result.solve_time_s >= 0.8 * wall
