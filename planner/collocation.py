@@ -375,26 +375,24 @@ def collocation_start(problem: Problem, turn: float, informed: InformedStart | N
     while True:
         sol = job.solve(edges, guess, q0 + turn)
         if sol.status not in IPOPT_SOLVED:
-            yield DirectStart("collocation", None, f"IPOPT: {sol.status}", job.iterations)
+            yield DirectStart("collocation", None, f"IPOPT: {sol.status}")
             return
         margin, where = job.band_margin(sol)
         if margin < BINDING_MARGIN:
             yield DirectStart("collocation", None, (
                 f"the {label}-monotone restriction binds at {label} = {where:.6g} (band "
-                f"margin {margin:.1e})"), job.iterations)
+                f"margin {margin:.1e})"))
             return
         total = float(np.sum(sol.dense_length))
         quadrature = abs(total - sol.objective) / total
         if grid is not None and total > grid.length * (1 + COARSE_QUADRATURE):
             yield DirectStart("collocation", None, (
                 f"its path on {len(edges) - 1} intervals ({total:.9g}) is longer than the "
-                f"grid-graph path it started from ({grid.length:.9g}): another extremal"),
-                job.iterations)
+                f"grid-graph path it started from ({grid.length:.9g}): another extremal"))
             return
         if quadrature <= COARSE_QUADRATURE:
             yield DirectStart("collocation", float(sol.lam[0] @ _lagrange_weights(
-                b.tau[1:], 0.0)), f"IPOPT {sol.status} on {len(edges) - 1} intervals",
-                job.iterations)
+                b.tau[1:], 0.0)), f"IPOPT {sol.status} on {len(edges) - 1} intervals")
         refined = job.refine(sol) if refinements < options.max_refinements else None
         if refined is None or not refinement_fits(job.deadline, job.last_solve_s,
                                                   len(edges) - 1, len(refined[0]) - 1):
@@ -403,7 +401,7 @@ def collocation_start(problem: Problem, turn: float, informed: InformedStart | N
                 if quadrature <= COARSE_QUADRATURE else
                 f"the NLP's quadrature disagrees with the recomputed length by "
                 f"{quadrature:.1e} relative on {len(edges) - 1} intervals (quadrature "
-                f"tunnelling)"), job.iterations)
+                f"tunnelling)"))
             return
         refinements += 1
         edges, guess = refined

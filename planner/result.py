@@ -76,14 +76,13 @@ STATUS = {0: "converged: a certified path", 1: "no certified path (the message s
 @dataclass(frozen=True)
 class DirectStart:
     """What a direct solver gives shooting's warm start (``planner.shooting.DirectSolver``)
-    for one winding: the costate of its solution at the first point in increasing s, or
-    None when it has no solution worth starting Newton from, and why (``message``); the
-    method's name and the solver iterations it took."""
+    for one winding: the method's name, the costate of its solution at the first point in
+    increasing s, or None when it has no solution worth starting Newton from, and what it
+    solved or why not (``message``)."""
 
     method: str
     lambda0: float | None
     message: str
-    iterations: int = 0
 
 
 @dataclass

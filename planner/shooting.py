@@ -173,11 +173,11 @@ SHOOTING_DH_DU_TOL = 1e-8
 #: A direct solver of one winding, the source of the warm start's costates:
 #: ``direct(problem, turn, informed, time_limit)`` solves the extremal of that turn from
 #: the whole grid-graph path of ``informed`` when it is given (else from the straight chart
-#: line) within ``time_limit`` seconds (None: no limit), and returns its initial costate
-#: as a DirectStart (None, and why, when it has none worth starting from). Shooting takes it
-#: as an argument and does not import a direct method: one solver does not call another,
-#: the layer above composes them (:func:`planner.collocation.collocation_start` is the
-#: package's).
+#: line) within ``time_limit`` seconds (None: no limit), and yields initial costates as
+#: DirectStart records, better ones later (each asked for only when Newton failed from the
+#: last; one without a costate ends them and says why). Shooting takes it as an argument
+#: and does not import a direct method: one solver does not call another, the layer above
+#: composes them (:func:`planner.collocation.collocation_start` is the package's).
 DirectSolver = Callable[[Problem, float, InformedStart | None, float | None],
                         Iterator[DirectStart]]
 
