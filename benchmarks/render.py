@@ -155,7 +155,8 @@ def headlines() -> str:
     out.append(
         f"- Fast shooting on the paraboloid's four figures (`speed_shooting`, "
         f"{shooting['date']}): {_span([x['integrations_returned_winding'] for x in r], 'd')} "
-        f"integrations on the returned winding, the whole solve "
+        f"integrations on the returned winding, {_span([x['integrations'] for x in r], 'd')} "
+        f"in all (every winding), the whole solve "
         f"{_span([x['time_over_one_integration'] for x in r], '.0f')} single-integration "
         f"times; paper mode {_span([x['paper_over_fast_time'] for x in r], '.2g')} times "
         f"fast mode's.")

@@ -59,6 +59,7 @@ def test_shooting_cost_in_forward_integrations(benchmark, record):
                      "integrations_per_winding_found": [e.integrations for e in found],
                      "integrations_returned_winding": min(
                          found, key=lambda e: e.length).integrations,
+                     "integrations": result.integrations,
                      "time_over_one_integration": solve / one,
                      "paper_integrations": paper_result.integrations,
                      "paper_over_fast_time": paper / solve,
@@ -70,6 +71,8 @@ def test_shooting_cost_in_forward_integrations(benchmark, record):
                        rounds=3 if QUICK else 20, iterations=1)
     record("speed_shooting", {"rows": rows})
     assert all(r["integrations_returned_winding"] <= 10 for r in rows)
+    # Issue 13's bar: the whole solve of (1, 0) -> (21.5, 90 deg), every winding included.
+    assert next(r for r in rows if r["case"] == "(1, 0) -> (21.5, 90)")["integrations"] <= 20
 
 
 def test_peers_at_matched_accuracy(record):

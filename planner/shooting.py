@@ -532,6 +532,9 @@ def _solve_winding(job: ShootingRun, turn: float, opts: FastOptions
         reasons.append(why)
     if not scan:
         return None, "; ".join(reasons) or "no predictor is feasible", ""
+    needless = _scan_needless(job, target)
+    if needless:
+        return None, "; ".join([*reasons, needless]), ""
     # Fallback: brackets from a scan of the band.
     feasible = [t for t in job.scan if t.feasible]
     brackets = [(a, b) for a, b in zip(feasible, feasible[1:], strict=False)
@@ -548,6 +551,32 @@ def _solve_winding(job: ShootingRun, turn: float, opts: FastOptions
             return traj, "", "scan"
         reasons.append(why)
     return None, "; ".join(dict.fromkeys(reasons)), ""
+
+
+def _scan_needless(job: ShootingRun, target: float) -> str:
+    """Why the band scan need not look for an extremal toward ``target``, or ''.
+
+    When the band-edge extremal on the target's side ends short of it, an extremal that
+    reaches it must fold back past that edge (none does on a surface of revolution, where
+    the turn is monotone in the costate); and when an extremal already certified is no
+    longer than the grid-graph path, the grid graph, which searches every winding, found
+    no shorter path: an extremal of this winding could beat the certified one only by
+    less than the grid graph's own error. Both together, the scan's 32 integrations and
+    more are not spent (on the paraboloid's unreachable +450 deg winding they were 36 of
+    the plan's 44)."""
+    grid = job.informed.length if job.informed is not None else None
+    if grid is None or not job.problem.chart.period:
+        return ""
+    confirmed = [c.length for c in job.certified
+                 if c.ok and not c.certificate.longer_than_grid]
+    edges = [e for e in (_edge_short_of(job, side, target) for side in (-1.0, 1.0))
+             if e is not None]
+    if not confirmed or not edges:
+        return ""
+    return (f"not scanned: the band-edge extremal on its side ends at q = "
+            f"{edges[0].q_end:.6g}, short of the target {target:.6g}, and the certified "
+            f"{min(confirmed):.9g} is no longer than the grid-graph path ({grid:.9g}), "
+            f"which searches every winding")
 
 
 def _all_roots(job: ShootingRun, turn: float, opts: FastOptions) -> list[Trajectory]:
@@ -781,7 +810,10 @@ def _run_fast(job: ShootingRun, opts: FastOptions) -> None:
         job.stop = (f"{informed.reversal}; the {problem.chart.name} chart cannot represent "
                     f"it (plan with the geodesic formulation)")
         return
-    if informed is not None and informed.usable:
+    # A start found elsewhere (``initial_costate``, the global search's bent guesses) or
+    # ``informed`` off: the grid graph's path, when given, only says how long it is.
+    if informed is not None and informed.usable and opts.informed and \
+            opts.initial_costate is None:
         _grid_start(job, informed, opts)
     for turn in problem.turns(opts.windings):
         why = pruned(problem, turn, job.certified)

@@ -62,17 +62,25 @@ def test_figure16_returns_the_clockwise_extremal(paraboloid_polar):
 def test_unreachable_winding_costs_no_crawl_to_the_band_edge(paraboloid_polar):
     """From r = 1 no r-monotone geodesic turns 450 degrees by r = 21.5 (|c| < 1 bounds it).
     The band-edge extremals' turns are Clairaut's for c at the band's edge; Newton stops
-    as soon as it heads for the edge that falls short, and the band scan finds no
-    bracket: the winding costs at most 40 integrations (88 when Newton crawled toward the
-    edge and the edge march followed the scan), the whole solve at most 50 (100)."""
+    as soon as it heads for the edge that falls short. With the grid-graph path no shorter
+    than the certified 90 degree extremal, the band is not scanned either: issue 13's 20
+    integrations for the whole solve (44 with the scan, 100 when Newton crawled toward the
+    edge and the edge march followed the scan). Without the grid graph the scan runs, and
+    finds no bracket."""
     start, goal = polar_point((1, 0)), polar_point((21.5, 90))
-    result = shoot(Problem(paraboloid_polar, start, goal))
+    problem = Problem(paraboloid_polar, start, goal)
+    result = shoot(problem)
     turns = {round(math.degrees(e.turn)): e for e in result.extremals}
     assert not turns[450].converged and math.isnan(turns[450].length)
     assert "Newton heads for the band edge" in turns[450].message
-    assert "no initial costate of the band scan or at its edges" in turns[450].message
-    assert turns[450].integrations <= 40 and result.integrations <= 50
+    assert "not scanned" in turns[450].message and "grid-graph path" in turns[450].message
+    assert turns[450].integrations <= 6 and result.integrations <= 20
     assert turns[-270].converged and turns[90].converged
+    alone = shoot(problem, FastOptions(informed=False))
+    scanned = {round(math.degrees(e.turn)): e for e in alone.extremals}[450]
+    assert "no initial costate of the band scan or at its edges" in scanned.message
+    assert scanned.integrations <= 40 and alone.integrations <= 50
+    assert alone.length == pytest.approx(result.length, rel=1e-12)
     with pytest.raises(ValueError):
         geodesic(paraboloid_slope, 1, 21.5, math.radians(450))
     # The band edge: |lambda0| = sqrt(A) (1 - 1e-9) = c with A = r^2 at r = 1.
@@ -190,3 +198,17 @@ def test_a_start_outside_the_band_is_no_hit_on_a_winding_of_no_turn(paraboloid_p
     assert result.converged, result.message                 # from the grid path's slope
     assert all("nan" not in e.message for e in result.extremals)
     assert len(result.extremals) == 1
+
+
+def test_a_start_found_elsewhere_skips_the_grid_start(paraboloid_polar):
+    # The global search shoots from each bent guess's costate with the grid graph's path
+    # given only for its length: the grid start (collocation, slope, Newton) once ran again
+    # for every bent guess, on the winding the first shoot had already solved.
+    from planner.lattice import informed_start
+    problem = Problem(paraboloid_polar, polar_point((1, 0)), polar_point((21.5, 45)))
+    grid = informed_start(problem)
+    bent = FastOptions(windings=(-1,), initial_costate=0.3, initial_source="bent",
+                       informed=False, scan=False, value_gradient=False, warm_start=False)
+    result = shoot(problem, bent, informed=grid)
+    assert [round(math.degrees(e.turn)) for e in result.extremals] == [-315]
+    assert result.info["grid_length"] == grid.length
