@@ -253,6 +253,22 @@ class _Collocator:
             return None
         return new_edges, self.interpolate(sol, new_edges)
 
+    def next_mesh(self, sol: _Solution, refinements: int) -> tuple[np.ndarray, tuple] | None:
+        """The refinement ladder's next mesh and guess after ``sol``, its ``refinements``-th
+        solve; None when the ladder ends: after max_refinements, when nothing needs
+        refining (:meth:`refine`), or when the next solve would not end before the
+        deadline (``time_limit_reached`` is then set)."""
+        if refinements >= self.options.max_refinements:
+            return None
+        refined = self.refine(sol)
+        if refined is None:
+            return None
+        if not refinement_fits(self.deadline, self.last_solve_s, len(sol.edges) - 1,
+                               len(refined[0]) - 1):
+            self.time_limit_reached = True
+            return None
+        return refined
+
     def band_margin(self, sol: _Solution) -> tuple[float, float]:
         """The least band margin 1 - lambda^2 / A over the collocation points, and the s
         where it is."""
@@ -393,9 +409,8 @@ def collocation_start(problem: Problem, turn: float, informed: InformedStart | N
         if quadrature <= COARSE_QUADRATURE:
             yield DirectStart("collocation", float(sol.lam[0] @ _lagrange_weights(
                 b.tau[1:], 0.0)), f"IPOPT {sol.status} on {len(edges) - 1} intervals")
-        refined = job.refine(sol) if refinements < options.max_refinements else None
-        if refined is None or not refinement_fits(job.deadline, job.last_solve_s,
-                                                  len(edges) - 1, len(refined[0]) - 1):
+        refined = job.next_mesh(sol, refinements)
+        if refined is None:
             yield DirectStart("collocation", None, (
                 f"no further mesh after {len(edges) - 1} intervals"
                 if quadrature <= COARSE_QUADRATURE else
@@ -487,14 +502,7 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
                                     start_source=source))
             continue
         refinements = 0
-        while sol.success and refinements < options.max_refinements:
-            refined = job.refine(sol)
-            if refined is None:
-                break
-            if not refinement_fits(job.deadline, job.last_solve_s, len(sol.edges) - 1,
-                                   len(refined[0]) - 1):
-                job.time_limit_reached = True
-                break
+        while sol.success and (refined := job.next_mesh(sol, refinements)) is not None:
             refinements += 1
             sol = job.solve(refined[0], refined[1], q0 + turn)
         solved.append(_certified(problem, job, turn, source, sol, refinements, dH_du_tol,

@@ -157,9 +157,16 @@ class FastOptions(ShootingOptions):
     def terminal_tol(self) -> float:
         return self.tol
 
+    @property
+    def grid_start(self) -> bool:
+        """Whether the grid-graph path starts a winding (:func:`_grid_start`): with
+        ``informed`` on, unless a start found elsewhere replaces the predictors (then a
+        grid-graph path given only says how long it is)."""
+        return self.informed and self.initial_costate is None
+
     def informed_start(self, problem: Problem,
                        given: InformedStart | None) -> InformedStart | None:
-        if given is not None or not self.informed or self.initial_costate is not None:
+        if given is not None or not self.grid_start:
             return given
         return informed_start(problem)
 
@@ -594,7 +601,7 @@ def _all_roots(job: ShootingRun, turn: float, opts: FastOptions) -> list[Traject
 
 
 def _bracketed_root(job: ShootingRun, a: Trajectory, b: Trajectory, target: float,
-                       opts: FastOptions) -> tuple[Trajectory, str]:
+                    opts: FastOptions) -> tuple[Trajectory, str]:
     """Newton inside the bracket [a, b] toward q = ``target`` from its end nearer it, once
     per bracket, target and options: a winding's scan fallback and the second-order search
     polish the same brackets, to the same outcome (Newton is deterministic), and one that
@@ -810,10 +817,7 @@ def _run_fast(job: ShootingRun, opts: FastOptions) -> None:
         job.stop = (f"{informed.reversal}; the {problem.chart.name} chart cannot represent "
                     f"it (plan with the geodesic formulation)")
         return
-    # A start found elsewhere (``initial_costate``, the global search's bent guesses) or
-    # ``informed`` off: the grid graph's path, when given, only says how long it is.
-    if informed is not None and informed.usable and opts.informed and \
-            opts.initial_costate is None:
+    if informed is not None and informed.usable and opts.grid_start:
         _grid_start(job, informed, opts)
     for turn in problem.turns(opts.windings):
         why = pruned(problem, turn, job.certified)
