@@ -147,7 +147,8 @@ class _NewtonResidual(ca.Callback):
     miss are differentiable. Every evaluation is recorded (the Newton history) and counted
     as one integration; an initial costate outside the band is NaN without integrating,
     and so is every evaluation past ``deadline`` (``time.perf_counter()``) or after Ctrl-C,
-    which ends the rootfinder within the integration under way."""
+    which ends the rootfinder within the integration under way. ``tol`` is the
+    rootfinder's abstol: a miss within it needs no Jacobian (:class:`_NewtonJacobian`)."""
 
     def __init__(self, integ: ExtremalIntegrator, steps: int, max_step: float) -> None:
         ca.Callback.__init__(self)
@@ -155,6 +156,7 @@ class _NewtonResidual(ca.Callback):
         self.columns = integ.function(False, steps, max_step).size2_out(0)
         self.records: list[tuple[float, float]] = []
         self.deadline = math.inf
+        self.tol = 0.0
         self.construct("newton_residual", {"is_diff_in": [True, False],
                                            "is_diff_out": [True, False]})
 
@@ -215,7 +217,11 @@ class _NewtonResidual(ca.Callback):
 
 class _NewtonJacobian(ca.Callback):
     """d miss / d lambda0 of :class:`_NewtonResidual` by the variational pass (the other
-    blocks are structurally zero: par and the states are declared non-differentiable)."""
+    blocks are structurally zero: par and the states are declared non-differentiable).
+    CasADi's Newton evaluates the Jacobian with the residual at every iterate, the last
+    included, and tests the residual after; at a miss within the residual's ``tol`` the
+    iterate is the root and its Jacobian is never read, so its sensitivity pass is not
+    made (one of a converged polish's integrations, one in three on the horseshoe)."""
 
     def __init__(self, residual: _NewtonResidual, name: str, inames, onames) -> None:
         ca.Callback.__init__(self)
@@ -245,7 +251,8 @@ class _NewtonJacobian(ca.Callback):
     def eval(self, arg):
         slope = math.nan
         r = self.residual
-        begin = r.start(arg, True)
+        miss = float(arg[2])            # the residual at this iterate, its nominal output
+        begin = None if abs(miss) <= r.tol else r.start(arg, True)
         if begin is not None:
             r.integ.integrations += 1
             try:
@@ -531,7 +538,7 @@ class ExtremalIntegrator:
         solver = self.newton(problem, tol, max_iter)
         residual = self.newton_residual(problem)
         residual.records.clear()
-        residual.deadline = deadline
+        residual.deadline, residual.tol = deadline, tol
         par = [s0, q0, s1, target, *problem.chart.params, branch]
         try:
             root, states = solver(lam0, par)

@@ -9,6 +9,7 @@ import pytest
 from planner.charts import PolarChart
 from planner.clairaut import geodesic
 from planner.errors import SolverFailure
+from planner.integrator import integrator_for
 from planner.paper import PaperOptions
 from planner.problem import Formulation, Problem
 from planner.scenarios import scenario_terrain
@@ -73,7 +74,8 @@ def test_every_shooting_result_reports_its_value_gradient_check(name, start, goa
     result = shoot(_problem(scenario_terrain(name), start, goal))
     assert result.converged, result.message
     assert result.info["value_gradient_check"] <= bar
-    assert result.info["rootfinder_iterations"] >= 1
+    # On the paraboloid Clairaut's predictor ends on the goal: no Newton iteration at all.
+    assert result.info.get("rootfinder_iterations", 0) >= (name != "paraboloid")
 
 
 @pytest.mark.parametrize("start, goal, counts", [
@@ -87,7 +89,22 @@ def test_paper_mode_counts_on_the_figures_are_those_of_the_hand_written_newton(
     assert result.converged, result.message
     outer, newton = counts
     assert (result.info["outer_iterations"], result.info["newton_iterations"]) == counts
-    assert result.integrations == outer + 2 * newton
+    # A Newton iteration integrates the path and its sensitivity, but not at the root,
+    # whose Jacobian is never read.
+    assert result.integrations == outer + 2 * newton - 1
+
+
+def test_the_rootfinder_integrates_no_sensitivity_at_the_root():
+    problem = _problem(paraboloid(), (1, 0), (21.5, 45))
+    integ = integrator_for(problem.formulation)
+    target = problem.forward[0][1] + math.radians(45)
+    exact = -geodesic(lambda r: 2 * r, 1.0, 21.5, math.radians(45)).c  # Clairaut's
+    root, _, ok = integ.solve_root(problem, exact + 1e-6, target, tol=1e-10, max_iter=10)
+    assert ok
+    counted = integ.integrations
+    again, records, ok = integ.solve_root(problem, root.lam0, target, tol=1e-10, max_iter=10)
+    assert ok and len(records) == 1 and again.lam0 == root.lam0
+    assert integ.integrations - counted == 1        # the residual only
 
 
 def test_paper_mode_newton_is_the_rootfinder():

@@ -112,8 +112,9 @@ def test_paper_mode_converges_and_counts(case, paraboloid_polar):
     outer, newton = result.info["outer_iterations"], result.info["newton_iterations"]
     assert outer >= 1 and 1 <= newton <= 100
     assert result.iterations == outer + newton
-    # One plain integration per bracketing step, two (with sensitivities) per Newton step.
-    assert result.integrations == outer + 2 * newton
+    # One plain integration per bracketing step, two (with sensitivities) per Newton step
+    # but the last, at the root, whose Jacobian is never read.
+    assert result.integrations == outer + 2 * newton - 1
     assert result.info["max_abs_quadratic_residual"] < 1e-9
     # The paper's table 5 picks the shorter direction on every paper case.
     fast = shoot(Problem(paraboloid_polar, start, goal))
