@@ -19,7 +19,7 @@ import numpy as np
 
 from .charts import Chart
 from .errors import InfeasibleProblem
-from .terrain import Terrain, mapped
+from .terrain import Terrain, evaluate, mapped
 
 #: An extremal whose band margin falls below this anywhere is reported infeasible.
 BAND_EDGE = 1e-10
@@ -196,9 +196,11 @@ def batch(function: ca.Function, **inputs) -> dict[str, np.ndarray]:
     scalar = {k for k in inputs if function.numel_in(k) == 1 and np.ndim(inputs[k]) == 1}
     n = max((np.size(inputs[k]) for k in scalar), default=1)
     mapped_fn = mapped(function, n)
-    args = {k: np.asarray(v, float)[None, :] if k in scalar else v for k, v in inputs.items()}
-    out = mapped_fn.call(args)
-    return {k: out[k].full().ravel() for k in out}
+    if set(inputs) != set(mapped_fn.name_in()):
+        raise KeyError(f"{function.name()} takes {mapped_fn.name_in()}, given {sorted(inputs)}")
+    out = evaluate(mapped_fn, *(inputs[name] for name in mapped_fn.name_in()))
+    return {name: values.ravel() for name, values in zip(mapped_fn.name_out(), out,
+                                                         strict=True)}
 
 
 @dataclass(frozen=True)

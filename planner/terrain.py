@@ -48,6 +48,45 @@ def mapped(function: ca.Function, n: int) -> ca.Function:
     return sizes[n]
 
 
+def evaluate(function: ca.Function, *args) -> list[np.ndarray]:
+    """``function`` at numeric arguments, its outputs as numpy arrays of their shapes
+    (size1, size2), evaluated through a ``casadi.FunctionBuffer`` straight from and into
+    numpy memory: a call through DM and ``full()`` had spent about as long converting
+    as evaluating (a 5000-point map of the terrain's derivatives, say). An argument with
+    fewer elements than its input is repeated, as CasADi's call repeats a mapped
+    function's single-call argument; outputs with structural zeros are filled in."""
+    buffer, run = function.buffer()
+    held = []
+    for i, arg in enumerate(args):
+        data = np.asarray(arg, float).ravel(order="F")
+        need = function.numel_in(i)
+        if data.size != need:
+            if not data.size or need % data.size:
+                raise ValueError(f"argument {i} of {function.name()} has {data.size} "
+                                 f"elements, its input {need}")
+            data = np.tile(data, need // data.size)
+        data = np.ascontiguousarray(data)
+        held.append(data)
+        buffer.set_arg(i, memoryview(data))
+    nonzeros = []
+    for i in range(function.n_out()):
+        nonzeros.append(np.empty(function.nnz_out(i)))
+        buffer.set_res(i, memoryview(nonzeros[-1]))
+    run()
+    if buffer.ret():
+        raise RuntimeError(f"evaluation of {function.name()} failed")
+    out = []
+    for i, values in enumerate(nonzeros):
+        sparsity = function.sparsity_out(i)
+        rows, cols = sparsity.size1(), sparsity.size2()
+        if not sparsity.is_dense():
+            dense = np.zeros(rows * cols)
+            dense[np.asarray(sparsity.find(), int)] = values
+            values = dense
+        out.append(values.reshape(cols, rows).T)
+    return out
+
+
 @dataclass(frozen=True)
 class Grid:
     """Samples ``z[j, i]`` = elevation at (x[i], y[j]); x and y strictly increasing;
@@ -161,8 +200,8 @@ class Terrain:
     def __call__(self, x, y) -> np.ndarray:
         """Elevation at arrays of points (broadcast), as a numpy array."""
         x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
-        flat = mapped(self.function, x.size)(x.ravel()[None, :], y.ravel()[None, :])
-        return flat.full().reshape(x.shape)
+        flat, = evaluate(mapped(self.function, x.size), x.ravel(), y.ravel())
+        return flat.reshape(x.shape)
 
     @cached_property
     def _gradient(self) -> ca.Function:
@@ -174,7 +213,7 @@ class Terrain:
     def gradient(self, x, y) -> np.ndarray:
         """(df/dx, df/dy) at arrays of points, shape (..., 2), by automatic differentiation."""
         x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
-        out = mapped(self._gradient, x.size)(x.ravel()[None, :], y.ravel()[None, :]).full()
+        out, = evaluate(mapped(self._gradient, x.size), x.ravel(), y.ravel())
         return out.reshape(*x.shape, 2)
 
     @cached_property
@@ -191,8 +230,8 @@ class Terrain:
         """z, the gradient (n, 2) and the Hessian (f_xx, f_xy, f_yy) (n, 3) at 1-D arrays of
         points, by automatic differentiation."""
         x, y = np.asarray(x, float).ravel(), np.asarray(y, float).ravel()
-        z, g, h = mapped(self._derivatives, x.size)(x[None, :], y[None, :])
-        return z.full().ravel(), g.full().T, h.full().T
+        z, g, h = evaluate(mapped(self._derivatives, x.size), x, y)
+        return z.ravel(), g.T, h.T
 
     def contains(self, x, y, *, tol: float = 0.0) -> np.ndarray:
         """True where (x, y) lies inside the domain (closed rectangle, widened by ``tol``)."""

@@ -10,6 +10,7 @@ from planner.readers import grid_terrain, load_terrain, read_grid, write_asc
 from planner.terrain import (
     Grid,
     bspline_terrain,
+    evaluate,
     fit_bspline,
     from_function,
     paraboloid,
@@ -181,3 +182,21 @@ def test_geotiff_round_trip(tmp_path):
     (tmp_path / "bad.tif").write_bytes(b"II*\x00 not a tiff")
     with pytest.raises(TerrainError):
         read_grid(tmp_path / "bad.tif")
+
+
+def test_evaluate_gives_what_a_call_gives():
+    """The buffer evaluation against CasADi's own call: a structural zero filled in, a
+    (2, 1) output in its shape, the single-call argument of a map repeated; an argument
+    of the wrong size is an error, not a silent misread."""
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    f = ca.Function("f", [x, y], [x * y, ca.vertcat(ca.sin(x), y),
+                                  ca.SX(ca.Sparsity.triplet(2, 1, [1], [0]), x)])
+    mapped = f.map(5)
+    xs = np.linspace(0.1, 2, 5)
+    got = evaluate(mapped, xs, 0.5)
+    expected = [np.asarray(v) for v in mapped(xs[None, :], 0.5)]
+    assert not mapped.sparsity_out(2).is_dense()
+    for g, e in zip(got, expected, strict=True):
+        assert g.shape == e.shape and np.array_equal(g, e)
+    with pytest.raises(ValueError, match="elements"):
+        evaluate(mapped, xs[:3], 0.5)
