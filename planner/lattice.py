@@ -90,29 +90,31 @@ class Grid2D:
 
 
 def graph(grid: Grid2D, connectivity: int, blocked: np.ndarray | None = None):
+    """The lattice's edges (each once, weight the 3D chord) as a CSR matrix; edges touching
+    a ``blocked`` node are left out. Each stencil offset pairs two rectangular blocks of
+    the lattice (slices, not index masks: half the time)."""
     if connectivity not in STENCILS:
         raise OptionError(f"connectivity must be 8 or 16, got {connectivity}")
     ny, nx = grid.z.shape
-    jj, ii = np.mgrid[0:ny, 0:nx]
+    index = np.arange(nx * ny).reshape(ny, nx)
     rows, cols, weights = [], [], []
     for di, dj in STENCILS[connectivity]:
-        j2, i2 = jj + dj, ii + di
-        ok = (j2 >= 0) & (j2 < ny) & (i2 >= 0) & (i2 < nx)
-        a, b = jj[ok], ii[ok]
-        c, d = j2[ok], i2[ok]
-        w = np.sqrt((grid.x[d] - grid.x[b]) ** 2 + (grid.y[c] - grid.y[a]) ** 2
-                    + (grid.z[c, d] - grid.z[a, b]) ** 2)
+        # (j, i) -> (j + dj, i + di) for every pair inside the lattice (di >= 0).
+        ja, jb = slice(max(0, -dj), ny - max(0, dj)), slice(max(0, dj), ny - max(0, -dj))
+        ia, ib = slice(0, nx - di), slice(di, nx)
+        dx = (grid.x[ib] - grid.x[ia])[None, :]
+        dy = (grid.y[jb] - grid.y[ja])[:, None]
+        w = np.sqrt(dx**2 + dy**2 + (grid.z[jb, ib] - grid.z[ja, ia]) ** 2)
+        a, b = index[ja, ia], index[jb, ib]
         if blocked is not None:
-            keep = ~(blocked[a, b] | blocked[c, d])
-            a, b, c, d, w = a[keep], b[keep], c[keep], d[keep], w[keep]
-        rows.append(a * nx + b)
-        cols.append(c * nx + d)
-        weights.append(w)
+            keep = ~(blocked[ja, ia] | blocked[jb, ib])
+            a, b, w = a[keep], b[keep], w[keep]
+        rows.append(a.ravel())
+        cols.append(b.ravel())
+        weights.append(w.ravel())
     r, c, w = (np.concatenate(v) for v in (rows, cols, weights))
     n = nx * ny
     return coo_matrix((w, (r, c)), shape=(n, n)).tocsr()
-
-
 
 
 @dataclass(frozen=True)
