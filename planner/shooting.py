@@ -359,9 +359,15 @@ def _predictors(problem: Problem, turn: float) -> list[tuple[float, str]]:
     form = problem.formulation
     (s0, q0), (s1, _) = problem.forward
     cp = problem.chart.params
-    nodes, weights = _GAUSS_64
-    s = s0 + (nodes + 1) / 2 * (s1 - s0)
-    q = q0 + (nodes + 1) / 2 * turn
+    nodes, gauss_weights = _GAUSS_64
+    # s = s0 + (s1 - s0) (1 - cos(pi u)) / 2 clusters the nodes at both ends, where the
+    # integrand of a costate near the band edge has its 1/sqrt singularity: the cosine's
+    # derivative cancels it (Gauss-Legendre in s had missed by up to 2e-5 rad on the
+    # paraboloid's other windings).
+    u = (nodes + 1) / 2
+    s = s0 + (1 - np.cos(np.pi * u)) / 2 * (s1 - s0)
+    weights = gauss_weights * np.pi / 2 * np.sin(np.pi * u)
+    q = q0 + (s - s0) / (s1 - s0) * turn
     metric = batch(form.metric, s=s, q=q, cp=cp)
     A, B, C = metric["A"], metric["B"], metric["C"]
     D = A * C - B**2
@@ -527,11 +533,12 @@ def _solve_winding(job: ShootingRun, turn: float, opts: FastOptions
     scan = opts.scan
     guesses = [(opts.initial_costate, opts.initial_source)] \
         if opts.initial_costate is not None else _unique(_predictors(job.problem, turn))
-    starts = [(t, source) for t, source in ((job.run(lam), source) for lam, source in guesses)
-              if t.feasible]
+    starts = _plain_starts(job, guesses, target, opts.tol)
     reasons = []
     if starts:
         first, source = min(starts, key=lambda ts: abs(ts[0].q_end - target))
+        if abs(first.q_end - target) > opts.tol:
+            first = job.run(first.lam0)         # with the sensitivity Newton steps by
         traj, why = _newton(job, first, target, opts,
                             halvings=STEP_HALVINGS if scan else STEP_HALVINGS_FROM_ELSEWHERE)
         if not why:
@@ -558,6 +565,23 @@ def _solve_winding(job: ShootingRun, turn: float, opts: FastOptions
             return traj, "", "scan"
         reasons.append(why)
     return None, "; ".join(dict.fromkeys(reasons)), ""
+
+
+def _plain_starts(job: ShootingRun, guesses: list[tuple[float, str]], target: float,
+                  tol: float) -> list[tuple[Trajectory, str]]:
+    """The feasible extremals of the initial costates ``guesses`` (value, source), by plain
+    integrations (the one Newton starts from is integrated again with its sensitivity),
+    up to the first that ends within ``tol`` of ``target``: Clairaut's predictor is
+    exact on a surface of revolution, and its extremal needs neither a sensitivity nor
+    the other predictor (on the paraboloid each winding had cost four integrations)."""
+    starts = []
+    for lam, source in guesses:
+        traj = job.run(lam, sensitivity=False)
+        if traj.feasible:
+            starts.append((traj, source))
+            if abs(traj.q_end - target) <= tol:
+                break
+    return starts
 
 
 def _scan_needless(job: ShootingRun, target: float) -> str:
@@ -842,7 +866,8 @@ def _run_fast(job: ShootingRun, opts: FastOptions) -> None:
 
 
 def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) -> None:
-    """The extremal of the grid-graph path's winding: Newton from the costates of the
+    """The extremal of the grid-graph path's winding: Clairaut's predictor where it is
+    exact (:func:`_exact_predictor`), else Newton from the costates of the
     direct solution from the whole grid-graph path (``opts.warm_start`` and a direct
     solver given), and from the costate of the path's initial slope unless the first
     gave a certified extremal no longer than the grid-graph path (one longer is another
@@ -854,6 +879,8 @@ def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) ->
     problem = job.problem
     turn = problem.snapped_turn(informed.turn)
     target = problem.forward[0][1] + turn
+    if _exact_predictor(job, turn, opts):
+        return
     if opts.warm_start and job.direct is not None:
         before = job.integrator.integrations
         traj, why, method = _warm_newton(job, turn, informed, opts)
@@ -870,6 +897,46 @@ def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) ->
         if not why:
             job.add(SearchedExtremal(turn, traj, "", job.integrator.integrations - before,
                                      "grid"))
+
+
+def _exact_predictor(job: ShootingRun, turn: float, opts: FastOptions) -> bool:
+    """Whether Clairaut's predictor of the grid-graph path's winding, on a metric free of q
+    (:func:`_metric_free_of_q`; elsewhere it is not tried), ends on the goal with no
+    Newton step (one plain integration) and certifies no longer than the grid-graph
+    path: then it is the winding's extremal (on a surface of revolution the only
+    r-monotone geodesic with its turn) and the direct warm start is not solved (on the
+    paraboloid the collocation had been a quarter of the plan)."""
+    problem = job.problem
+    if not _metric_free_of_q(problem):
+        return False
+    target = problem.forward[0][1] + turn
+    before = job.integrator.integrations
+    clairaut = [g for g in _predictors(problem, turn) if g[1] == "clairaut"]
+    hits = [t for t, _ in _plain_starts(job, clairaut, target, opts.tol)
+            if abs(t.q_end - target) <= opts.tol]
+    if not hits:
+        return False
+    job.add(SearchedExtremal(turn, hits[0], "", job.integrator.integrations - before,
+                             "clairaut"))
+    certified = job.found[-1].certified
+    return certified.ok and not certified.certificate.longer_than_grid
+
+
+def _metric_free_of_q(problem: Problem) -> bool:
+    """Whether the chart's metric (A, B, C) is the same at three angles a third of a turn
+    apart, to rounding, at 16 radii between the ends: a surface of revolution about the
+    chart's origin, where Clairaut's predictor is exact (a sampled test: what it admits is
+    still integrated and certified). False in a chart without a period."""
+    period = problem.chart.period
+    if not period:
+        return False
+    (s0, q0), (s1, _) = problem.forward
+    s = np.repeat(np.linspace(s0, s1, 16), 3)
+    q = q0 + np.tile([0.0, period / 3, 2 * period / 3], 16)
+    metric = batch(problem.formulation.metric, s=s, q=q, cp=problem.chart.params)
+    values = np.stack([metric[k].reshape(16, 3) for k in ("A", "B", "C")])
+    spread = np.ptp(values, axis=2)
+    return bool(np.all(spread <= 1e-12 * (1 + np.abs(values).max(axis=2))))
 
 
 def _needs_second_order_search(job: ShootingRun) -> bool:

@@ -185,11 +185,16 @@ def test_jit_gives_the_same_extremal_caches_it_and_falls_back_without_a_compiler
     from planner.integrator import integrator_for
     monkeypatch.setenv("PLANNER_CACHE_DIR", str(tmp_path / "jit"))
     jit = IntegratorOptions(jit=True)
+    # Newton from a costate off the root, so that the sensitivities' right-hand side is
+    # compiled too (Clairaut's predictor is exact on the paraboloid: no Newton at all);
+    # without the value-function check, which loads that library once more (jit_cached
+    # says what the last load did).
+    newton = FastOptions(initial_costate=-0.1, windings=(0,), value_gradient=False)
     lengths = []
     for build in ("compiled", "cached"):            # a new formulation: new CasADi graphs
         form = Formulation(paraboloid(), PolarChart())
         problem = Problem(form, (1.0, 0.0), (21.5, math.radians(45)))
-        compiled = shoot(problem, integrator=jit)
+        compiled = shoot(problem, newton, integrator=jit)
         integ = integrator_for(form, jit)
         assert integ.jit_active and integ.jit_cached == (build == "cached")
         lengths.append(compiled.length)
@@ -212,10 +217,11 @@ def test_jit_gives_the_same_extremal_caches_it_and_falls_back_without_a_compiler
     script = ("import math; from planner.charts import PolarChart; "
               "from planner.problem import Formulation, Problem; "
               "from planner.integrator import IntegratorOptions, integrator_for; "
-              "from planner.shooting import shoot; "
+              "from planner.shooting import FastOptions, shoot; "
               "from planner.terrain import paraboloid; "
               "f = Formulation(paraboloid(), PolarChart()); o = IntegratorOptions(jit=True); "
-              "r = shoot(Problem(f, (1.0, 0.0), (21.5, math.radians(45))), integrator=o); "
+              "r = shoot(Problem(f, (1.0, 0.0), (21.5, math.radians(45))), "
+              "FastOptions(initial_costate=-0.1, windings=(0,)), integrator=o); "
               "i = integrator_for(f, o); print(i.jit_active, i.jit_cached, repr(r.length))")
     import subprocess
     import sys

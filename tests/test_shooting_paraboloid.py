@@ -6,12 +6,15 @@ import numpy as np
 import pytest
 from conftest import PAPER_CASES, polar_point
 
+from planner.charts import PolarChart
 from planner.clairaut import geodesic, geodesic_of_constant
+from planner.collocation import collocation_start
 from planner.errors import OptionError
 from planner.integrator import ExtremalIntegrator, IntegratorOptions
 from planner.paper import PaperOptions
-from planner.problem import Problem
+from planner.problem import Formulation, Problem
 from planner.result import DirectStart
+from planner.scenarios import scenario_terrain
 from planner.shooting import FastOptions, shoot
 
 
@@ -48,6 +51,38 @@ def test_fast_mode_matches_clairaut(case, terrain, paraboloid_polar, paraboloid_
         assert e.integrations <= 12          # forward-integration equivalents per winding
     assert abs(result.path.x[-1] - goal[0] * math.cos(goal[1])) < 1e-8
     assert abs(result.path.y[-1] - goal[0] * math.sin(goal[1])) < 1e-8
+
+
+def _recording(asked: list):
+    """The collocation warm start, recording the windings it is asked for."""
+    def direct(problem, turn, informed, time_limit):
+        asked.append(turn)
+        yield from collocation_start(problem, turn, informed, time_limit)
+    return direct
+
+
+@pytest.mark.parametrize("case", PAPER_CASES, ids=lambda c: f"{c[0]}->{c[1]}")
+def test_on_a_surface_of_revolution_each_extremal_is_one_plain_integration(
+        case, paraboloid_polar):
+    """Clairaut's predictor is exact where the metric is free of theta: every winding
+    that has an r-monotone geodesic hits its goal from it with one plain integration,
+    and the grid-graph winding asks the direct solver for no warm start."""
+    asked = []
+    start, goal = (polar_point(p) for p in case)
+    result = shoot(Problem(paraboloid_polar, start, goal), direct=_recording(asked))
+    check_against_clairaut(result, start, goal)
+    found = [e for e in result.extremals if e.converged]
+    assert found and not asked
+    assert all(e.integrations == 1 and e.start_source == "clairaut" for e in found)
+
+
+def test_where_the_metric_depends_on_theta_the_grid_winding_is_warm_started():
+    asked = []
+    form = Formulation(scenario_terrain("horseshoe"), PolarChart())
+    result = shoot(Problem(form, polar_point((1, 0)), polar_point((21.5, 45))),
+                   direct=_recording(asked))
+    assert result.converged and asked
+    assert result.info["start_source"] == "collocation"
 
 
 def test_figure16_returns_the_clockwise_extremal(paraboloid_polar):
@@ -185,14 +220,16 @@ def test_sensitivities_in_a_second_pass_leave_the_path_exact(paraboloid_bspline_
     assert 0 < np.max(np.abs(loose.dq_dlam0 - exact.dq_dlam0)) / scale <= 1e-6
 
 
-def test_a_start_outside_the_band_is_no_hit_on_a_winding_of_no_turn(paraboloid_polar):
+def test_a_start_outside_the_band_is_no_hit_on_a_winding_of_no_turn():
     # (1, 0) -> (21, 0): winding 0 asks for no turn, and an extremal stopped at its first
     # point "ends" exactly there. Newton once took a direct solver's costate outside the
-    # band for a hit, and certified an all-NaN path ("max |dH/du| = nan").
-    problem = Problem(paraboloid_polar, (1.0, 0.0), (21.0, 0.0))
+    # band for a hit, and certified an all-NaN path ("max |dH/du| = nan"). On the
+    # horseshoe, whose metric depends on theta, the grid start asks the direct solver.
+    form = Formulation(scenario_terrain("horseshoe"), PolarChart())
+    problem = Problem(form, (1.0, 0.0), (21.0, 0.0))
 
     def outside(problem, turn, informed, time_limit):
-        yield DirectStart("stub", 10.0, "a costate outside the band (sqrt(A) = sqrt(5))")
+        yield DirectStart("stub", 10.0, "a costate outside the band (sqrt(A) = 1)")
 
     result = shoot(problem, FastOptions(windings=(0,)), direct=outside)
     assert result.info["warm_start"] == "stub"
