@@ -63,7 +63,7 @@ def _jacksboro_problem():
 
 def test_time_limit_bounds_collocation_the_global_search_and_both():
     # Unlimited, each takes more than twice its limit on Jacksboro (the global search's
-    # default plan alone about 1.4 s, so it has certified nothing at 0.5 s). Each stops
+    # default plan alone about 0.5 s, so it has certified nothing at 0.2 s). Each stops
     # within the limit plus the integration or IPOPT iteration under way (one integration
     # on this DEM: 0.4 s) and says so.
     from planner.collocation import collocate
@@ -71,7 +71,7 @@ def test_time_limit_bounds_collocation_the_global_search_and_both():
     from planner.verification import cross_check
     problem = _jacksboro_problem()
     runs = {"collocation": (0.5, lambda: collocate(problem, time_limit=0.5)),
-            "global": (0.5, lambda: plan_global(problem, time_limit=0.5)),
+            "global": (0.2, lambda: plan_global(problem, time_limit=0.2)),
             "both": (0.5, lambda: cross_check(problem, time_limit=0.5)[0])}
     for name, (limit, run) in runs.items():
         t = time.perf_counter()
