@@ -11,8 +11,8 @@ D = A C - B^2, valid while |lambda| < sqrt(A) (see docs/method.md).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import cached_property
 
 import casadi as ca
 import numpy as np
@@ -35,6 +35,27 @@ BINDING_MARGIN = 1e-6
 CLOSED_FORM, UPPER_ROOT, LOWER_ROOT = 0.0, 1.0, -1.0
 
 
+class _shared:
+    """A :class:`Formulation`'s symbolic quantity, built once per terrain and chart kind
+    and shared by every Formulation of them (kept on the terrain, dropped with it):
+    :func:`planner.plan` makes a Formulation per call, whose functions, and their maps
+    (:func:`planner.terrain.mapped`), had been built anew on every plan."""
+
+    def __init__(self, build: Callable) -> None:
+        self.build, self.__doc__ = build, build.__doc__
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, formulation: Formulation | None, owner: type | None = None):
+        if formulation is None:
+            return self
+        store = formulation.terrain.cached(("formulation", formulation.chart.name), dict)
+        if self.name not in store:
+            store[self.name] = self.build(formulation)
+        return store[self.name]
+
+
 @dataclass(eq=False)
 class Formulation:
     """Running cost, Hamiltonian, control law and costate equation for ``terrain`` in ``chart``.
@@ -51,7 +72,7 @@ class Formulation:
         self.sym = ca.SX if self.terrain.function.is_a("SXFunction") else ca.MX
 
     # -- symbols and the expressions every function is made of ------------------------
-    @cached_property
+    @_shared
     def _symbols(self) -> dict:
         S = self.sym
         s, q, p, lam, branch = (S.sym(n) for n in ("s", "q", "p", "lam", "branch"))
@@ -87,37 +108,37 @@ class Formulation:
                            inputs, [o if isinstance(o, str) else f"out{i}"
                                     for i, o in enumerate(outputs)])
 
-    @cached_property
+    @_shared
     def running_cost(self) -> ca.Function:
         """L(s, q, p, cp): arc length of the surface per unit s."""
         return self._function("running_cost", ["s", "q", "p", "cp"], ["L"])
 
-    @cached_property
+    @_shared
     def metric(self) -> ca.Function:
         """(A, B, C)(s, q, cp): the surface metric coefficients g_qq, g_sq, g_ss."""
         return self._function("metric", ["s", "q", "cp"], ["A", "B", "C"])
 
-    @cached_property
+    @_shared
     def hamiltonian(self) -> ca.Function:
         """H(s, q, p, lam, cp) = L + lam p."""
         e = self._symbols
         return self._function("hamiltonian", ["s", "q", "p", "lam", "cp"],
                               [e["L"] + e["lam"] * e["p"]])
 
-    @cached_property
+    @_shared
     def control(self) -> ca.Function:
         """p(s, q, lam, cp, branch): the stationary control; ``branch`` 0 is the closed-form
         sign-consistent root, +1/-1 the upper/lower root of the paper's quadratic."""
         return self._function("control", ["s", "q", "lam", "cp", "branch"], ["p_law"])
 
-    @cached_property
+    @_shared
     def costate_rate(self) -> ca.Function:
         """dlambda/ds(s, q, p, cp) = -dH/dq at fixed p."""
         e = self._symbols
         return self._function("costate_rate", ["s", "q", "p", "cp"],
                               [-ca.jacobian(e["L"], e["q"])])
 
-    @cached_property
+    @_shared
     def extremal_rhs(self) -> ca.Function:
         """Right-hand side along an extremal: (dq/ds, dlambda/ds, L, band margin) as functions
         of (s, q, lam, cp, branch), the control law substituted."""
@@ -129,7 +150,7 @@ class Formulation:
              self.running_cost(e["s"], e["q"], p, e["cp"]), e["margin"]],
             ["s", "q", "lam", "cp", "branch"], ["dq", "dlam", "L", "margin"])
 
-    @cached_property
+    @_shared
     def stationarity(self) -> ca.Function:
         """dH/du(s, q, p, lam, cp): the derivative of H with respect to the heading u, as the
         paper reports it; (dL/dp + lam) dp/du."""
@@ -140,7 +161,7 @@ class Formulation:
         return ca.Function("stationarity", [s, q, p, lam, cp], [dH_du],
                            ["s", "q", "p", "lam", "cp"], ["dH_du"])
 
-    @cached_property
+    @_shared
     def legendre_clebsch(self) -> ca.Function:
         """H_uu(s, q, p, lam, cp): the second derivative of H in the heading u at the heading
         of slope p (the Legendre-Clebsch condition asks H_uu > 0)."""
@@ -156,7 +177,7 @@ class Formulation:
         return ca.Function("legendre_clebsch", [s, q, p, lam, cp], [H_uu],
                            ["s", "q", "p", "lam", "cp"], ["H_uu"])
 
-    @cached_property
+    @_shared
     def world_point(self) -> ca.Function:
         """(x, y, z, heading u)(s, q, p, cp): where a chart point lies and which way a path
         of slope p through it heads."""
@@ -166,7 +187,7 @@ class Formulation:
                            [e["x"], e["y"], e["z"], self.chart.heading(s, q, p)],
                            ["s", "q", "p", "cp"], ["x", "y", "z", "u"])
 
-    @cached_property
+    @_shared
     def path_quantities(self) -> ca.Function:
         """Everything reported per path point, from (s, q, lam, cp, branch): world x, y, z,
         control p, heading u, dH/du, the paper quadratic's residual, the band margin."""

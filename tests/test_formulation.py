@@ -9,7 +9,7 @@ import pytest
 from planner.charts import CartesianChart, PolarChart
 from planner.paper import table5_root
 from planner.problem import CLOSED_FORM, LOWER_ROOT, UPPER_ROOT, Formulation
-from planner.terrain import from_function
+from planner.terrain import from_function, paraboloid
 
 
 # f(x, y) = sin(x) cos(y) + 0.1 x^2 y, with its partial derivatives by hand.
@@ -91,3 +91,14 @@ def test_outside_the_band_there_is_no_stationary_control():
 ])
 def test_table5_root_selection(start, goal, expected):
     assert table5_root(math.radians(start), math.radians(goal)) == expected
+
+
+def test_formulations_of_one_terrain_and_chart_share_their_functions():
+    # planner.plan makes a Formulation per call; its functions (and their maps) had been
+    # built anew on every plan.
+    terrain = paraboloid()
+    first, second = Formulation(terrain, PolarChart()), Formulation(terrain, PolarChart((1, 2)))
+    assert first.metric is second.metric and first.path_quantities is second.path_quantities
+    assert Formulation(terrain, CartesianChart()).metric is not first.metric
+    assert Formulation(paraboloid(), PolarChart()).metric is not first.metric
+
