@@ -312,6 +312,24 @@ class Problem:
         dz = np.ptp(terrain(ends[:, 0], ends[:, 1]))
         return math.hypot(plane, float(dz))
 
+    def metric_free_of_q(self) -> bool:
+        """Whether the chart's metric (A, B, C) is the same at three angles a third of a
+        turn apart, to rounding, at 16 radii between the ends: a surface of revolution
+        about the chart's pole. There the r-monotone geodesic of each turn is unique
+        (Clairaut: the turn is monotone in the constant) and Clairaut's predictor is
+        exact. A sampled test: what it admits is still integrated and certified. False
+        in a chart without a period."""
+        period = self.chart.period
+        if not period:
+            return False
+        (s0, q0), (s1, _) = self.forward
+        s = np.repeat(np.linspace(s0, s1, 16), 3)
+        q = q0 + np.tile([0.0, period / 3, 2 * period / 3], 16)
+        metric = batch(self.formulation.metric, s=s, q=q, cp=self.chart.params)
+        values = np.stack([metric[k].reshape(16, 3) for k in ("A", "B", "C")])
+        spread = np.ptp(values, axis=2)
+        return bool(np.all(spread <= 1e-12 * (1 + np.abs(values).max(axis=2))))
+
     def turns(self, windings: tuple[int, ...]) -> list[float]:
         """The change in q to match, per winding: wrapped to (-pi, pi], plus 2 pi k (polar);
         the plain difference for charts without a period."""

@@ -16,7 +16,9 @@ point), returning the shortest and reporting every extremal found:
    GLOBAL_IPOPT_ITERATIONS (a bent guess that needs more is crawling along the band edge;
    forbidden: 19 s of 20 went to two such guesses; the solved ones take 10-25). It is shot
    from only when IPOPT solved it, its quadrature is sound (COARSE_QUADRATURE) and it is
-   not an extremal already certified (:func:`planner.certify.same_path`).
+   not an extremal already certified (:func:`planner.certify.same_path`). On a metric
+   free of q (:meth:`Problem.metric_free_of_q`), where the geodesic of each turn is unique,
+   they are not solved once the default has certified winding 0's.
 
 Only the winner gets the value-function check (about 10 integrations' worth).
 """
@@ -85,7 +87,12 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
                zip(amplitudes, _bent_guesses(problem, amplitudes), strict=True)]
     iterations, integrations = first.iterations, first.integrations
     binding = [first.message] if first.info.get("restriction_binding") else []
+    unique = _unique_geodesic_found(problem, first)
     for label, guess in guesses if not binding else []:
+        if unique:
+            found.append((label, PlanResult("collocation", problem.chart.name, "global",
+                                            False, f"not solved: {unique}")))
+            continue
         if time.perf_counter() > deadline:
             found.append((label, PlanResult("collocation", problem.chart.name, "global",
                                             False, "not solved: the time limit was reached",
@@ -118,6 +125,21 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
         found.append((f"{label} -> collocation -> shooting", warm))
     return _best(problem, found, informed.length, iterations, integrations,
                  time.perf_counter() - t0, binding, deadline)
+
+
+def _unique_geodesic_found(problem: Problem, first: PlanResult) -> str:
+    """Why the bent guesses (all of winding 0) can find nothing new, or '': on a metric
+    free of q the r-monotone geodesic of a turn is unique, and the default certified
+    winding 0's (on the paraboloid the bent guesses' collocations had been two thirds
+    of the search, only to find it again)."""
+    base = problem.turns((0,))[0]
+    if not problem.metric_free_of_q() or not any(
+            e.converged and abs(e.turn - base) <= 1e-12 * max(1.0, abs(base))
+            for e in first.extremals):
+        return ""
+    return ("the metric is free of the angle (a surface of revolution about the pole), "
+            "where the r-monotone geodesic of each turn is unique, and the default "
+            "certified that of winding 0")
 
 
 def _best(problem: Problem, found, grid_length: float | None, iterations: int,

@@ -901,13 +901,13 @@ def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) ->
 
 def _exact_predictor(job: ShootingRun, turn: float, opts: FastOptions) -> bool:
     """Whether Clairaut's predictor of the grid-graph path's winding, on a metric free of q
-    (:func:`_metric_free_of_q`; elsewhere it is not tried), ends on the goal with no
+    (:meth:`Problem.metric_free_of_q`; elsewhere it is not tried), ends on the goal with no
     Newton step (one plain integration) and certifies no longer than the grid-graph
     path: then it is the winding's extremal (on a surface of revolution the only
     r-monotone geodesic with its turn) and the direct warm start is not solved (on the
     paraboloid the collocation had been a quarter of the plan)."""
     problem = job.problem
-    if not _metric_free_of_q(problem):
+    if not problem.metric_free_of_q():
         return False
     target = problem.forward[0][1] + turn
     before = job.integrator.integrations
@@ -920,23 +920,6 @@ def _exact_predictor(job: ShootingRun, turn: float, opts: FastOptions) -> bool:
                              "clairaut"))
     certified = job.found[-1].certified
     return certified.ok and not certified.certificate.longer_than_grid
-
-
-def _metric_free_of_q(problem: Problem) -> bool:
-    """Whether the chart's metric (A, B, C) is the same at three angles a third of a turn
-    apart, to rounding, at 16 radii between the ends: a surface of revolution about the
-    chart's origin, where Clairaut's predictor is exact (a sampled test: what it admits is
-    still integrated and certified). False in a chart without a period."""
-    period = problem.chart.period
-    if not period:
-        return False
-    (s0, q0), (s1, _) = problem.forward
-    s = np.repeat(np.linspace(s0, s1, 16), 3)
-    q = q0 + np.tile([0.0, period / 3, 2 * period / 3], 16)
-    metric = batch(problem.formulation.metric, s=s, q=q, cp=problem.chart.params)
-    values = np.stack([metric[k].reshape(16, 3) for k in ("A", "B", "C")])
-    spread = np.ptp(values, axis=2)
-    return bool(np.all(spread <= 1e-12 * (1 + np.abs(values).max(axis=2))))
 
 
 def _needs_second_order_search(job: ShootingRun) -> bool:

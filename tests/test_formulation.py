@@ -8,7 +8,7 @@ import pytest
 
 from planner.charts import CartesianChart, PolarChart
 from planner.paper import table5_root
-from planner.problem import CLOSED_FORM, LOWER_ROOT, UPPER_ROOT, Formulation
+from planner.problem import CLOSED_FORM, LOWER_ROOT, UPPER_ROOT, Formulation, Problem
 from planner.terrain import from_function, paraboloid
 
 
@@ -102,3 +102,11 @@ def test_formulations_of_one_terrain_and_chart_share_their_functions():
     assert Formulation(terrain, CartesianChart()).metric is not first.metric
     assert Formulation(paraboloid(), PolarChart()).metric is not first.metric
 
+
+def test_a_metric_free_of_the_angle_is_a_surface_of_revolution_about_the_pole():
+    def problem(terrain, chart):
+        return Problem(Formulation(terrain, chart), (2.0, 0.1), (9.0, 2.0))
+    assert problem(paraboloid(), PolarChart()).metric_free_of_q()
+    assert not problem(paraboloid(), PolarChart((1.0, 2.0))).metric_free_of_q()
+    assert not problem(from_function(f, (-12, 12, -12, 12)), PolarChart()).metric_free_of_q()
+    assert not problem(paraboloid(), CartesianChart()).metric_free_of_q()

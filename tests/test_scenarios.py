@@ -142,3 +142,22 @@ def test_mesh_geodesic_bounds_and_grid_bias(name):
     bias = [(g - optimal.length) / optimal.length for g in grid]
     assert all(b > 1e-6 for b in bias)                   # the stencil limits directions
     assert bias[1] > 0.3 * bias[0]                       # and refinement does not remove it
+
+
+def test_the_global_search_bends_no_guess_where_each_turn_has_one_geodesic(monkeypatch):
+    """On the paraboloid about its axis the r-monotone geodesic of a turn is unique
+    (Clairaut), and the default certified winding 0's: the bent guesses, all of winding
+    0, are reported and not solved. On the horseshoe they are solved."""
+    import planner.search as search
+    solved = []
+
+    def recording(problem, *args, **kwargs):
+        solved.append(problem)
+        return collocate(problem, *args, **kwargs)
+
+    monkeypatch.setattr(search, "collocate", recording)
+    result = plan_global(problem_of("paraboloid"))
+    assert result.converged and not solved
+    assert result.info["candidates"] == 5
+    assert result.length == pytest.approx(shoot(problem_of("paraboloid")).length, rel=1e-12)
+    assert plan_global(problem_of("horseshoe")).converged and len(solved) == 4
