@@ -14,7 +14,7 @@ point), returning the shortest and reporting every extremal found:
    classes. Each collocation only has to find a basin: GLOBAL_INTERVALS intervals, no
    refinement (the shooting then solves the extremal to full accuracy), at most
    GLOBAL_IPOPT_ITERATIONS (a bent guess that needs more is crawling along the band edge;
-   forbidden: 19 s of 20 went to two such guesses; the solved ones take 10-25). It is shot
+   forbidden: 19 s of 20 went to two such guesses; the solved ones take 6-27). It is shot
    from only when IPOPT solved it, its quadrature is sound (COARSE_QUADRATURE) and it is
    not an extremal already certified (:func:`planner.certify.same_path`). On a metric
    free of q (:meth:`Problem.metric_free_of_q`), where the geodesic of each turn is unique,
@@ -40,8 +40,10 @@ from .shooting import FastOptions, shoot
 from .transcription import IPOPT_SOLVED
 from .verification import with_value_gradient
 
-#: IPOPT iterations allowed to each bent-guess collocation of the global search.
-GLOBAL_IPOPT_ITERATIONS = 50
+#: IPOPT iterations allowed to each bent-guess collocation of the global search. On the 13
+#: comparison cases the solved ones take 6 to 27; the two that ran out of 50 (horseshoe 20,
+#: forbidden's variant) had been a third of the search's time there.
+GLOBAL_IPOPT_ITERATIONS = 30
 #: Intervals of a bent-guess collocation: it only has to find the basin (unrefined), the
 #: shooting from its costate then solves the extremal to full accuracy.
 GLOBAL_INTERVALS = 30
