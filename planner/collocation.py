@@ -20,6 +20,7 @@ recomputed one.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -284,6 +285,14 @@ class _Collocator:
         """True when the band margin falls below BINDING_MARGIN at a collocation point."""
         return self.band_margin(sol)[0] < BINDING_MARGIN
 
+    def binding(self, sol: _Solution) -> str:
+        """Where the chart's restriction binds (the band margin below BINDING_MARGIN at a
+        collocation point), or ''."""
+        margin, where = self.band_margin(sol)
+        label = self.problem.chart.s_label
+        return (f"the {label}-monotone restriction binds at {label} = {where:.6g} (band "
+                f"margin {margin:.1e})") if margin < BINDING_MARGIN else ""
+
     def interpolate(self, sol: _Solution, edges: np.ndarray) -> tuple:
         """Initial guess on a new mesh from the polynomials of a solution."""
         b = self.nlp(len(sol.edges) - 1).basis
@@ -381,7 +390,6 @@ def collocation_start(problem: Problem, turn: float, informed: InformedStart | N
     options = CollocationOptions(quadrature_tol=COSTATE_START_QUADRATURE)
     job = _Collocator(problem, options, deadline_of(time_limit))
     (_, q0), _ = problem.forward
-    label = problem.chart.s_label
     edges = job.initial_mesh(turn)
     b = job.nlp(len(edges) - 1).basis
     grid = informed if informed is not None and informed.usable else None
@@ -393,11 +401,9 @@ def collocation_start(problem: Problem, turn: float, informed: InformedStart | N
         if sol.status not in IPOPT_SOLVED:
             yield DirectStart("collocation", None, f"IPOPT: {sol.status}")
             return
-        margin, where = job.band_margin(sol)
-        if margin < BINDING_MARGIN:
-            yield DirectStart("collocation", None, (
-                f"the {label}-monotone restriction binds at {label} = {where:.6g} (band "
-                f"margin {margin:.1e})"))
+        binding = job.binding(sol)
+        if binding:
+            yield DirectStart("collocation", None, binding)
             return
         total = float(np.sum(sol.dense_length))
         quadrature = abs(total - sol.objective) / total
@@ -421,6 +427,48 @@ def collocation_start(problem: Problem, turn: float, informed: InformedStart | N
         refinements += 1
         edges, guess = refined
         b = job.nlp(len(edges) - 1).basis
+
+
+@dataclass(frozen=True)
+class Basin:
+    """An unrefined collocation from a guess, not certified: where the guess leads, for a
+    shooting to solve and certify (the global search's bent guesses). ``s`` and ``q`` its
+    path in increasing s, ``lambda0`` the costate at its first point, ``turn`` its change
+    of q, ``status`` IPOPT's, ``quadrature_rel_error`` the NLP's quadrature against the
+    length recomputed along the path, ``binding`` '' or where the chart's restriction
+    binds, ``iterations`` IPOPT's."""
+
+    s: np.ndarray
+    q: np.ndarray
+    lambda0: float
+    turn: float
+    status: str
+    quadrature_rel_error: float
+    binding: str
+    iterations: int
+
+
+def collocation_basin(problem: Problem, options: CollocationOptions, guess: PlanPath,
+                      time_limit: float | None = None) -> Basin:
+    """One solve of the NLP on ``options``' first mesh from ``guess``, as :class:`Basin`.
+    Nothing is refined or certified: certifying each bent guess's collocation had been a
+    fifth of its cost, for a path that only says where the shooting starts. A solve that
+    would not fit the time left is not started (status says so)."""
+    job = _Collocator(problem, options, deadline_of(time_limit))
+    s, q = (guess.s[::-1], guess.state[::-1]) if problem.reversed else \
+        (guess.s, guess.state)
+    turn = float(q[-1] - q[0])
+    if time.perf_counter() > job.deadline:
+        return Basin(s, q, math.nan, turn, "not solved: the time limit was reached",
+                     math.nan, "", 0)
+    edges = job.initial_mesh(turn)
+    b = job.nlp(len(edges) - 1).basis
+    sol = job.solve(edges, _guess_from_samples(s, q, edges, b), problem.forward[0][1] + turn)
+    total = float(np.sum(sol.dense_length))
+    dense = np.linspace(edges[0], edges[-1], 4 * len(edges))
+    return Basin(dense, _evaluate(sol, b, dense)[0],
+                 float(sol.lam[0] @ _lagrange_weights(b.tau[1:], 0.0)), turn, sol.status,
+                 abs(total - sol.objective) / total, job.binding(sol), job.iterations)
 
 
 def collocate(problem: Problem, options: CollocationOptions | None = None, *,

@@ -30,7 +30,12 @@ import time
 import numpy as np
 
 from .certify import LENGTH_TIE, same_path, shortest
-from .collocation import COARSE_QUADRATURE, CollocationOptions, collocate, collocation_start
+from .collocation import (
+    COARSE_QUADRATURE,
+    CollocationOptions,
+    collocation_basin,
+    collocation_start,
+)
 from .errors import deadline_of, seconds_left
 from .integrator import IntegratorOptions
 from .lattice import informed_start
@@ -100,24 +105,21 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
                                             False, "not solved: the time limit was reached",
                                             info={"time_limit_reached": True})))
             continue
-        direct = collocate(problem, collocation, guess=guess, informed=informed,
-                           time_limit=seconds_left(deadline))
-        iterations += direct.iterations
-        if direct.info.get("restriction_binding"):
-            binding.append(f"{label} -> collocation: {direct.message}")
+        basin = collocation_basin(problem, collocation, guess, seconds_left(deadline))
+        iterations += basin.iterations
+        if basin.binding:
+            binding.append(f"{label} -> collocation: {basin.binding}")
         # Shot from only when IPOPT solved it (from a stopped iterate, horseshoe (3, 0) ->
         # (22.5, 315), Newton spent 38 integrations leaving the band) and its quadrature
         # agrees with the recomputed length to COARSE_QUADRATURE (forbidden: coarse paths
         # tunnelling through the walls, 10-85 % off, each shot to the same extremal).
-        if direct.path is None or not np.isfinite(direct.lambda0) or \
-                direct.info.get("ipopt_status") not in IPOPT_SOLVED or \
-                not direct.info.get("quadrature_rel_error", np.inf) <= COARSE_QUADRATURE:
+        if basin.status not in IPOPT_SOLVED or not np.isfinite(basin.lambda0) or \
+                not basin.quadrature_rel_error <= COARSE_QUADRATURE:
             continue
-        if any(same_path(problem, direct.path.s, direct.path.state, r.path)
-               for _, r in found if r.converged):
+        if any(same_path(problem, basin.s, basin.q, r.path) for _, r in found if r.converged):
             continue
-        warm = shoot(problem, FastOptions(windings=(problem.winding_of(direct.info["turn"]),),
-                                          initial_costate=problem.first_costate(direct.path),
+        warm = shoot(problem, FastOptions(windings=(problem.winding_of(basin.turn),),
+                                          initial_costate=basin.lambda0,
                                           initial_source="bent", informed=False, scan=False,
                                           value_gradient=False, warm_start=False),
                      integrator=integrator, informed=informed,
