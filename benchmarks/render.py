@@ -152,10 +152,12 @@ def headlines() -> str:
         f"integrations against {rows['horseshoe']['integrations']}.")
     shooting = _load("speed_shooting")
     r = shooting["rows"]
+    returned = [x["integrations_returned_winding"] for x in r]
     out.append(
         f"- Fast shooting on the paraboloid's four figures (`speed_shooting`, "
-        f"{shooting['date']}): {_span([x['integrations_returned_winding'] for x in r], 'd')} "
-        f"integrations on the returned winding, {_span([x['integrations'] for x in r], 'd')} "
+        f"{shooting['date']}): {_span(returned, 'd')} "
+        f"integration{'' if max(returned) == 1 else 's'} on the returned winding, "
+        f"{_span([x['integrations'] for x in r], 'd')} "
         f"in all (every winding), the whole solve "
         f"{_span([x['time_over_one_integration'] for x in r], '.0f')} single-integration "
         f"times; paper mode {_span([x['paper_over_fast_time'] for x in r], '.2g')} times "
