@@ -160,6 +160,25 @@ class _Solution:
     success: bool
     iterations: int
 
+    @property
+    def length(self) -> float:
+        """The length recomputed along the path."""
+        return float(np.sum(self.dense_length))
+
+    @property
+    def quadrature_rel_error(self) -> float:
+        """The NLP's quadrature of the length against the recomputed one, relative."""
+        return abs(self.length - self.objective) / self.length
+
+    def first_costate(self, basis: LagrangeBasis) -> float:
+        """The costate at the first mesh point, from the first interval's polynomial."""
+        return float(self.lam[0] @ _lagrange_weights(basis.tau[1:], 0.0))
+
+
+def _forward(problem: Problem, path: PlanPath) -> tuple[np.ndarray, np.ndarray]:
+    """A reported path's samples (s, q) in increasing s."""
+    return (path.s[::-1], path.state[::-1]) if problem.reversed else (path.s, path.state)
+
 
 class _Collocator:
     """Solves one problem by collocation: caches transcriptions by N, refines meshes."""
@@ -351,7 +370,7 @@ def _candidate(problem: Problem, sol: _Solution, b: LagrangeBasis, turn: float,
     if problem.reversed:
         along = along[-1] - along
     miss = abs(sol.Qm[-1] - (problem.forward[0][1] + turn))
-    return ChartCandidate(turn, s, q, slope, lam, float(np.sum(sol.dense_length)), miss,
+    return ChartCandidate(turn, s, q, slope, lam, sol.length, miss,
                           source, control=is_colloc, p_left=slope_left,
                           extra={"collocation_point": is_colloc.astype(float),
                                  "polyline_length": along})
@@ -405,16 +424,15 @@ def collocation_start(problem: Problem, turn: float, informed: InformedStart | N
         if binding:
             yield DirectStart("collocation", None, binding)
             return
-        total = float(np.sum(sol.dense_length))
-        quadrature = abs(total - sol.objective) / total
+        total, quadrature = sol.length, sol.quadrature_rel_error
         if grid is not None and total > grid.length * (1 + COARSE_QUADRATURE):
             yield DirectStart("collocation", None, (
                 f"its path on {len(edges) - 1} intervals ({total:.9g}) is longer than the "
                 f"grid-graph path it started from ({grid.length:.9g}): another extremal"))
             return
         if quadrature <= COARSE_QUADRATURE:
-            yield DirectStart("collocation", float(sol.lam[0] @ _lagrange_weights(
-                b.tau[1:], 0.0)), f"IPOPT {sol.status} on {len(edges) - 1} intervals")
+            yield DirectStart("collocation", sol.first_costate(b),
+                              f"IPOPT {sol.status} on {len(edges) - 1} intervals")
         refined = job.next_mesh(sol, refinements)
         if refined is None:
             yield DirectStart("collocation", None, (
@@ -455,8 +473,7 @@ def collocation_basin(problem: Problem, options: CollocationOptions, guess: Plan
     fifth of its cost, for a path that only says where the shooting starts. A solve that
     would not fit the time left is not started (status says so)."""
     job = _Collocator(problem, options, deadline_of(time_limit))
-    s, q = (guess.s[::-1], guess.state[::-1]) if problem.reversed else \
-        (guess.s, guess.state)
+    s, q = _forward(problem, guess)
     turn = float(q[-1] - q[0])
     if time.perf_counter() > job.deadline:
         return Basin(s, q, math.nan, turn, "not solved: the time limit was reached",
@@ -464,11 +481,9 @@ def collocation_basin(problem: Problem, options: CollocationOptions, guess: Plan
     edges = job.initial_mesh(turn)
     b = job.nlp(len(edges) - 1).basis
     sol = job.solve(edges, _guess_from_samples(s, q, edges, b), problem.forward[0][1] + turn)
-    total = float(np.sum(sol.dense_length))
     dense = np.linspace(edges[0], edges[-1], 4 * len(edges))
-    return Basin(dense, _evaluate(sol, b, dense)[0],
-                 float(sol.lam[0] @ _lagrange_weights(b.tau[1:], 0.0)), turn, sol.status,
-                 abs(total - sol.objective) / total, job.binding(sol), job.iterations)
+    return Basin(dense, _evaluate(sol, b, dense)[0], sol.first_costate(b), turn, sol.status,
+                 sol.quadrature_rel_error, job.binding(sol), job.iterations)
 
 
 def collocate(problem: Problem, options: CollocationOptions | None = None, *,
@@ -510,8 +525,7 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
     t_start = time.perf_counter()
     starts: list[tuple[float, str, tuple[np.ndarray, np.ndarray] | None]] = []
     if guess is not None:
-        s, q = (guess.s[::-1], guess.state[::-1]) if problem.reversed else \
-            (guess.s, guess.state)
+        s, q = _forward(problem, guess)
         starts.append((float(q[-1] - q[0]), "guess", (s, q)))
     elif turns is not None and grid_guess and informed is not None and informed.usable:
         starts += [(turn, "grid", (informed.s, informed.q)) for turn in turns]
@@ -609,7 +623,7 @@ def _certified(problem: Problem, job: _Collocator, turn: float, source: str, sol
                refinements: int, dH_du_tol: float, grid_length: float | None) -> _Solved:
     """A solution certified (:mod:`planner.certify`), the quadrature check first."""
     cand = _candidate(problem, sol, job.nlp(len(sol.edges) - 1).basis, turn, source)
-    quad_err = abs(cand.length - sol.objective) / cand.length
+    quad_err = sol.quadrature_rel_error
     failure = ""
     if quad_err > job.options.quadrature_tol:
         failure = (f"the NLP's quadrature disagrees with the recomputed path length by "

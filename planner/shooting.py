@@ -884,12 +884,9 @@ def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) ->
     if opts.warm_start and job.direct is not None:
         before = job.integrator.integrations
         traj, why, method = _warm_newton(job, turn, informed, opts)
-        if not why:
-            job.add(SearchedExtremal(turn, traj, "", job.integrator.integrations - before,
-                                     method))
-            certified = job.found[-1].certified
-            if certified.ok and not certified.certificate.longer_than_grid:
-                return
+        if not why and _add_confirmed(job, SearchedExtremal(
+                turn, traj, "", job.integrator.integrations - before, method)):
+            return
     before = job.integrator.integrations
     first = job.run(slope_costate(problem, informed.slope))
     if first.feasible:
@@ -914,10 +911,14 @@ def _exact_predictor(job: ShootingRun, turn: float, opts: FastOptions) -> bool:
     clairaut = [g for g in _predictors(problem, turn) if g[1] == "clairaut"]
     hits = [t for t, _ in _plain_starts(job, clairaut, target, opts.tol)
             if abs(t.q_end - target) <= opts.tol]
-    if not hits:
-        return False
-    job.add(SearchedExtremal(turn, hits[0], "", job.integrator.integrations - before,
-                             "clairaut"))
+    return bool(hits) and _add_confirmed(job, SearchedExtremal(
+        turn, hits[0], "", job.integrator.integrations - before, "clairaut"))
+
+
+def _add_confirmed(job: ShootingRun, found: SearchedExtremal) -> bool:
+    """Record and certify ``found``; whether it certified no longer than the grid-graph
+    path (the grid start's winding needs no other start then)."""
+    job.add(found)
     certified = job.found[-1].certified
     return certified.ok and not certified.certificate.longer_than_grid
 
