@@ -28,7 +28,7 @@ except PackageNotFoundError:          # run from a source tree that was never in
 
 #: The package's modules, by layer (see the README): each an attribute of ``planner``.
 SUBMODULES = ("terrain", "charts", "problem", "errors", "result", "compiled", "clairaut",
-              "integrator", "lattice", "shooting", "paper", "transcription",
+              "integrator", "lattice", "shooting", "paper", "transcription", "ritz",
               "collocation", "geodesic",
               "certify", "search", "verification", "api",
               "scenarios", "baselines", "sensitivity", "sweeps", "compare",

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from . import ritz
 from .certify import (
     PATH_MATCH,
     CertifiedPath,
@@ -173,6 +174,20 @@ class _Solution:
     def first_costate(self, basis: LagrangeBasis) -> float:
         """The costate at the first mesh point, from the first interval's polynomial."""
         return float(self.lam[0] @ _lagrange_weights(basis.tau[1:], 0.0))
+
+
+def _ritz_refusal(problem: Problem, found: ritz.RitzSolution, grid: InformedStart) -> str:
+    """Why the Ritz solution starts no Newton ('' when it does): the collocation's own
+    guards (:func:`collocation_start`) on its quadrature, its length against the grid-graph
+    path's and the band."""
+    if not found.converged:
+        return found.message
+    if found.quadrature_rel_error > COARSE_QUADRATURE:
+        return f"its quadrature disagrees by {found.quadrature_rel_error:.1e}"
+    if found.length > grid.length * (1 + COARSE_QUADRATURE):
+        return "longer than the grid-graph path"
+    margin = found.band_margin(problem)
+    return f"band margin {margin:.1e}" if margin < BINDING_MARGIN else ""
 
 
 def _forward(problem: Problem, path: PlanPath) -> tuple[np.ndarray, np.ndarray]:
@@ -390,6 +405,11 @@ def collocation_start(problem: Problem, turn: float, informed: InformedStart | N
     line: lazily, the costate of each mesh of the refinement ladder, which the shooting
     asks for only while Newton fails from the last one.
 
+    From a grid-graph path the first start is the Ritz method's (:func:`planner.ritz.solve`
+    on RITZ_ELEMENTS cubic elements: a fifth to a half of IPOPT's time on the collocation's
+    first mesh, with a costate as close), unless it fails the guards below (then the ladder
+    starts at once).
+
     The ladder is the collocation's (:func:`collocate`: 100 uniform intervals first,
     intervals split where the quadrature disagrees), stopped at COSTATE_START_QUADRATURE. A
     mesh's costate is given when IPOPT solved the NLP (IPOPT_SOLVED) and the NLP's
@@ -409,9 +429,15 @@ def collocation_start(problem: Problem, turn: float, informed: InformedStart | N
     options = CollocationOptions(quadrature_tol=COSTATE_START_QUADRATURE)
     job = _Collocator(problem, options, deadline_of(time_limit))
     (_, q0), _ = problem.forward
+    grid = informed if informed is not None and informed.usable else None
+    if grid is not None:
+        found = ritz.solve(problem, q0 + turn, grid.s, grid.q, deadline=job.deadline)
+        if not _ritz_refusal(problem, found, grid):
+            yield DirectStart("ritz", found.lambda0, (
+                f"Newton on {len(found.s) - 1} cubic elements, {found.iterations} "
+                f"iterations"))
     edges = job.initial_mesh(turn)
     b = job.nlp(len(edges) - 1).basis
-    grid = informed if informed is not None and informed.usable else None
     guess = _straight_guess(problem, edges, b, turn) if grid is None else \
         _guess_from_samples(grid.s, grid.q, edges, b)
     refinements = 0

@@ -114,6 +114,18 @@ class Formulation:
         return self._function("running_cost", ["s", "q", "p", "cp"], ["L"])
 
     @_shared
+    def running_cost_derivatives(self) -> ca.Function:
+        """L(s, q, p, cp) and its first and second derivatives in (q, p): what the Ritz
+        method's Newton assembles J's gradient and Hessian from (:mod:`planner.ritz`)."""
+        e = self._symbols
+        L, q, p = e["L"], e["q"], e["p"]
+        L_q, L_p = ca.jacobian(L, q), ca.jacobian(L, p)
+        return ca.Function("running_cost_derivatives", [e[n] for n in ("s", "q", "p", "cp")],
+                           [L, L_q, L_p, ca.jacobian(L_q, q), ca.jacobian(L_q, p),
+                            ca.jacobian(L_p, p)], ["s", "q", "p", "cp"],
+                           ["L", "L_q", "L_p", "L_qq", "L_qp", "L_pp"])
+
+    @_shared
     def metric(self) -> ca.Function:
         """(A, B, C)(s, q, cp): the surface metric coefficients g_qq, g_sq, g_ss."""
         return self._function("metric", ["s", "q", "cp"], ["A", "B", "C"])

@@ -60,8 +60,8 @@ def test_every_module_is_an_attribute_of_planner():
 #: own layer and those below. ``certify`` sits right above the core: it is the one
 #: certification every solver calls on the paths it builds.
 LAYERS = [CORE, {"certify"},
-          {"integrator", "lattice", "shooting", "paper", "transcription", "collocation",
-           "geodesic"},
+          {"integrator", "lattice", "shooting", "paper", "transcription", "ritz",
+           "collocation", "geodesic"},
           {"search", "verification", "api"},
           {"scenarios", "baselines", "sensitivity", "sweeps", "compare"},
           {"readers", "plotting", "output", "cli"}]

@@ -31,8 +31,11 @@ def test_adaptive_cartesian_finds_the_meridian(meridian_problem):
     assert np.max(np.abs(result.path.state - result.path.s)) < 1e-5
     exact = quad(lambda rho: math.sqrt(1 + 4 * rho**2), 0, 20 * math.sqrt(2), epsabs=0,
                  epsrel=1e-13)[0]
-    # The length error is first order in the terminal miss (dL/dy_f = -lambda_f ~ 40).
-    assert abs(result.length - exact) / exact < 1e-7
+    # The length error is first order in the terminal miss (dL/dy_f = -lambda_f ~ 40): as
+    # large as the tolerance lets it be, whatever the start.
+    first_order = abs(result.path.costate[-1]) * result.terminal_miss
+    assert abs(result.length - exact) <= 1.05 * first_order + 1e-12 * exact
+    assert result.terminal_miss <= 1e-5
     assert result.lambda0 == pytest.approx(-1 / math.sqrt(2), abs=1e-6)
 
 

@@ -82,7 +82,7 @@ def test_where_the_metric_depends_on_theta_the_grid_winding_is_warm_started():
     result = shoot(Problem(form, polar_point((1, 0)), polar_point((21.5, 45))),
                    direct=_recording(asked))
     assert result.converged and asked
-    assert result.info["start_source"] == "collocation"
+    assert result.info["start_source"] == "ritz"
 
 
 def test_figure16_returns_the_clockwise_extremal(paraboloid_polar):

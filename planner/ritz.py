@@ -1,0 +1,296 @@
+"""A Ritz method for the chart problem: the cheapest direct solution of one winding, and
+the first start :func:`planner.collocation.collocation_start` gives shooting.
+
+q(s) is a C^1 piecewise cubic Hermite on N uniform elements of s: its nodal values and
+slopes are the unknowns, the two end values are fixed. The length J is the sum over the
+elements of a GAUSS_POINTS-point Gauss rule of L(s, q, q'). Newton's method minimises J
+on its exact Hessian. L and its first and second derivatives in (q, p) come from CasADi's
+automatic differentiation at the Gauss points
+(:attr:`planner.problem.Formulation.running_cost_derivatives`). J's Hessian couples only
+the unknowns of neighbouring nodes, so it is assembled in banded form and factored by
+Cholesky (``scipy.linalg.solveh_banded``); where it is not positive definite the step is
+regularised, and every step is damped until J decreases (Armijo).
+
+There is no constraint and no multiplier. The unknowns are 2N, where the collocation has
+(2d + 1) N and as many equality constraints, and there is no interior-point machinery.
+
+The costate at the first point is the derivative of the optimal length in the first
+point's q (dL*/dq_first = lambda, docs/method.md). At the discrete optimum, by the
+envelope theorem, it is the derivative of J in the fixed first nodal value: exact
+automatic differentiation of the discrete problem, no finite difference.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import LinAlgError, solveh_banded
+
+from .errors import raise_if_interrupted
+from .problem import Problem, batch
+
+#: Elements of the Ritz mesh: at 100 the costate misses the goal by 5e-8 rad on the
+#: horseshoe (the collocation's 100 intervals: 1e-8).
+RITZ_ELEMENTS = 100
+#: Gauss points per element of the rule J is minimised with, and of the finer rule its
+#: length is checked against (a coarse rule tunnels through terrain it does not resolve).
+GAUSS_POINTS = 4
+CHECK_GAUSS_POINTS = 12
+#: Newton's iteration limit, and its stop: the Newton decrement g' H^-1 g below
+#: DECREMENT_TOL times J (the length is then stationary to far below what the shooting
+#: needs from a start).
+MAX_NEWTON = 25
+DECREMENT_TOL = 1e-20
+#: Armijo's sufficient decrease, and the most halvings of a step; a step whose predicted
+#: decrease is below ROUNDING_DECREASE of J is taken whole (J's rounding would reject it,
+#: and halving it had cost forbidden's variant 19 iterations of 2x progress each).
+ARMIJO = 1e-4
+MAX_HALVINGS = 30
+ROUNDING_DECREASE = 1e-12
+
+
+def _gauss(points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss nodes and weights on [0, 1]."""
+    nodes, weights = np.polynomial.legendre.leggauss(points)
+    return (nodes + 1) / 2, weights / 2
+
+
+def _hermite(t: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """On an element of width h in t, q and dq/dt at the points ``t`` (in [0, 1]) as
+    weights of the element's (q_left, P_left, q_right, P_right), P = dq/dt: (4, G) each."""
+    value = np.array([2 * t**3 - 3 * t**2 + 1, h * (t**3 - 2 * t**2 + t),
+                      -2 * t**3 + 3 * t**2, h * (t**3 - t**2)])
+    slope = np.array([(6 * t**2 - 6 * t) / h, 3 * t**2 - 4 * t + 1,
+                      (-6 * t**2 + 6 * t) / h, 3 * t**2 - 2 * t])
+    return value, slope
+
+
+@dataclass
+class RitzSolution:
+    """The Ritz solution of one winding: the nodes ``s`` (increasing), q and dq/ds there,
+    the costate at the first node, J (``length``) and J by the finer rule along the same
+    cubic (``checked_length``), Newton's iterations, and ``message``: '' when Newton
+    converged, else why not."""
+
+    s: np.ndarray
+    q: np.ndarray
+    slope: np.ndarray
+    lambda0: float
+    length: float
+    checked_length: float
+    iterations: int
+    message: str
+
+    @property
+    def converged(self) -> bool:
+        return not self.message
+
+    @property
+    def quadrature_rel_error(self) -> float:
+        """J against the finer rule's length, relative."""
+        return abs(self.length - self.checked_length) / self.checked_length
+
+    def band_margin(self, problem: Problem) -> float:
+        """The least band margin 1 - lambda^2 / A over the nodes, lambda = -dL/dp there
+        (the first node's the envelope costate)."""
+        form, cp = problem.formulation, problem.chart.params
+        d = batch(form.running_cost_derivatives, s=self.s, q=self.q, p=self.slope, cp=cp)
+        lam = -d["L_p"]
+        lam[0] = self.lambda0
+        A = batch(form.metric, s=self.s, q=self.q, cp=cp)["A"]
+        return float(np.min(1 - lam**2 / A))
+
+
+class _Element:
+    """What every element of a uniform mesh of ``elements`` shares, in t = (s - s0) /
+    (s1 - s0): the Hermite weights at the Gauss points, and where each element's four
+    unknowns sit among the 2N (-1 for the fixed end values)."""
+
+    def __init__(self, elements: int) -> None:
+        self.N = N = elements
+        self.h = 1.0 / N
+        self.t, self.w = _gauss(GAUSS_POINTS)
+        self.value, self.slope = _hermite(self.t, self.h)
+        # Unknowns in node order: P_0, then (q_k, P_k) for k = 1 .. N - 1, then P_N, so
+        # that an element's four lie within 3 of each other (a band of 3).
+        k = np.arange(N)
+        q_index = np.where(k == 0, -1, 2 * k - 1)
+        q_next = np.where(k + 1 == N, -1, 2 * k + 1)
+        self.index = np.column_stack([q_index, 2 * k, q_next, 2 * k + 2])      # (N, 4)
+        self.index[-1, 3] = 2 * N - 1
+        # Where each element's gradient and upper Hessian entries go: flat positions in
+        # the gradient and in the banded Hessian (4 rows of 2N, 3 superdiagonals).
+        free = self.index >= 0
+        self.grad_from, self.grad_to = np.nonzero(free.ravel())[0], self.index[free]
+        i, j = np.broadcast_arrays(self.index[:, :, None], self.index[:, None, :])
+        upper = ((i >= 0) & (j >= 0) & (i <= j)).reshape(N, 16)
+        self.hess_from = np.nonzero(upper.ravel())[0]
+        self.hess_to = ((3 + i - j) * 2 * N + j).reshape(N, 16)[upper]
+
+    def unknowns(self, Q: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """The 2N unknowns of nodal values Q and slopes P (dq/dt)."""
+        x = np.empty(2 * self.N)
+        x[0], x[-1] = P[0], P[-1]
+        x[1:-1:2], x[2:-1:2] = Q[1:-1], P[1:-1]
+        return x
+
+    def nodal(self, x: np.ndarray, q_first: float, q_last: float) -> tuple[np.ndarray, ...]:
+        """(Q, P) at the nodes from the unknowns."""
+        Q = np.r_[q_first, x[1:-1:2], q_last]
+        P = np.r_[x[0], x[2:-1:2], x[-1]]
+        return Q, P
+
+    def local(self, Q: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """Each element's (q_left, P_left, q_right, P_right): (N, 4)."""
+        return np.column_stack([Q[:-1], P[:-1], Q[1:], P[1:]])
+
+
+class RitzFunctional:
+    """J, the Gauss rule of the length over ``elements`` uniform cubic Hermite elements,
+    as a function of the 2N unknowns (nodal slopes and inner nodal values, in node order),
+    for one problem and the winding whose last q is ``q_goal``; with its gradient and
+    banded Hessian (:meth:`derivatives`)."""
+
+    def __init__(self, problem: Problem, q_goal: float, elements: int) -> None:
+        self.problem = problem
+        (self.s0, self.q0), (self.s1, _) = problem.forward
+        self.q1 = q_goal
+        self.span = self.s1 - self.s0
+        self.mesh = m = _Element(elements)
+        self.s_gauss = self.s0 + self.span * (np.arange(m.N)[:, None] + m.t[None, :]) * m.h
+        self.weights = self.span * m.h * m.w[None, :]                          # (1, G)
+
+    def length(self, x: np.ndarray) -> float:
+        m = self.mesh
+        U = m.local(*m.nodal(x, self.q0, self.q1))
+        L = batch(self.problem.formulation.running_cost, s=self.s_gauss.ravel(),
+                  q=(U @ m.value).ravel(), p=(U @ m.slope).ravel() / self.span,
+                  cp=self.problem.chart.params)["L"]
+        return float(np.sum(L.reshape(m.N, -1) * self.weights))
+
+    def derivatives(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, float]:
+        """J, its gradient, its Hessian (upper banded form, 3 superdiagonals) and its
+        derivative in the fixed first value q_first (the costate at the first point)."""
+        m, span = self.mesh, self.span
+        U = m.local(*m.nodal(x, self.q0, self.q1))
+        d = batch(self.problem.formulation.running_cost_derivatives, s=self.s_gauss.ravel(),
+                  q=(U @ m.value).ravel(), p=(U @ m.slope).ravel() / span,
+                  cp=self.problem.chart.params)
+        W = self.weights
+        L, L_q, L_p, L_qq, L_qp, L_pp = (W * d[k].reshape(m.N, -1) for k in (
+            "L", "L_q", "L_p", "L_qq", "L_qp", "L_pp"))
+        V, S = m.value, m.slope / span              # d q / d unknown, d p / d unknown
+        grad_local = L_q @ V.T + L_p @ S.T                                     # (N, 4)
+        hess_local = (L_qq @ _outer(V, V) + L_qp @ (_outer(V, S) + _outer(S, V))
+                      + L_pp @ _outer(S, S))                                   # (N, 16)
+        n = 2 * m.N
+        grad = np.bincount(m.grad_to, grad_local.ravel()[m.grad_from], n)
+        band = np.bincount(m.hess_to, hess_local.ravel()[m.hess_from], 4 * n).reshape(4, n)
+        return float(np.sum(L)), grad, band, float(grad_local[0, 0])
+
+
+def _outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(G, 16): a[i, g] b[j, g] at (g, 4 i + j)."""
+    return (a[:, None, :] * b[None, :, :]).reshape(16, -1).T
+
+
+def _newton_step(band: np.ndarray, grad: np.ndarray) -> np.ndarray:
+    """-H^-1 g by banded Cholesky, H shifted toward positive definite where it is not."""
+    shift = 0.0
+    scale = float(np.max(np.abs(band[-1]))) or 1.0
+    for _ in range(12):
+        shifted = band.copy()
+        shifted[-1] += shift
+        try:
+            return solveh_banded(shifted, -grad)
+        except LinAlgError:
+            shift = max(10 * shift, 1e-8 * scale)
+    return -grad / scale
+
+
+def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndarray, *,
+          elements: int = RITZ_ELEMENTS, deadline: float = math.inf) -> RitzSolution:
+    """The Ritz solution from q(s) = q_goal's winding, from the guess q_guess(s_guess)
+    (increasing s; the grid-graph path), by damped Newton.
+
+    Parameters
+    ----------
+    problem : Problem
+    q_goal : float
+        q at the last point in increasing s (the goal's q plus the winding's turn).
+    s_guess, q_guess : arrays
+        The initial path, sampled in increasing s.
+    elements : int
+        N, the uniform elements of s.
+    deadline : float
+        ``time.perf_counter()`` past which no further iteration starts (the solution then
+        says it did not converge).
+
+    Returns
+    -------
+    RitzSolution
+        ``message`` says why Newton did not converge, when it did not.
+    """
+    functional = RitzFunctional(problem, q_goal, elements)
+    m = functional.mesh
+    nodes = np.linspace(functional.s0, functional.s1, m.N + 1)
+    Q = np.interp(nodes, s_guess, q_guess)
+    Q[0], Q[-1] = functional.q0, q_goal
+    P = np.interp(nodes, s_guess, np.gradient(q_guess, s_guess)) * functional.span
+    x = m.unknowns(Q, P)
+    message = f"no convergence in {MAX_NEWTON} Newton iterations"
+    J, grad, band, lambda0 = functional.derivatives(x)
+    iterations = 1
+    while True:
+        if not (math.isfinite(J) and np.all(np.isfinite(grad))):
+            message = "non-finite length or gradient"
+            break
+        step = _newton_step(band, grad)
+        decrement = -float(grad @ step)
+        if decrement <= DECREMENT_TOL * J:
+            message = ""
+            break
+        if iterations >= MAX_NEWTON:
+            break
+        raise_if_interrupted()
+        if time.perf_counter() > deadline:
+            message = "time limit reached"
+            break
+        if decrement < 0:                   # not a descent direction: steepest descent
+            step, decrement = -grad, float(grad @ grad)
+        # The full step's derivatives are the next iteration's when it is accepted (it
+        # nearly always is); a rejected one is halved on J alone.
+        trial = functional.derivatives(x + step)
+        a = 1.0
+        # Below ROUNDING_DECREASE of J the decrease cannot be measured: Newton's full step.
+        if decrement > ROUNDING_DECREASE * J and not trial[0] <= J - ARMIJO * decrement:
+            for _ in range(MAX_HALVINGS):
+                a /= 2
+                if functional.length(x + a * step) <= J - ARMIJO * a * decrement:
+                    break
+            else:
+                message = "the line search found no decrease"
+                break
+            trial = functional.derivatives(x + a * step)
+        x = x + a * step
+        J, grad, band, lambda0 = trial
+        iterations += 1
+    Q, P = m.nodal(x, functional.q0, q_goal)
+    return RitzSolution(nodes, Q, P / functional.span, lambda0, J,
+                        _checked_length(functional, x), iterations, message)
+
+
+def _checked_length(functional: RitzFunctional, x: np.ndarray) -> float:
+    """The length of the same cubic by CHECK_GAUSS_POINTS per element."""
+    m, span = functional.mesh, functional.span
+    t, w = _gauss(CHECK_GAUSS_POINTS)
+    value, slope = _hermite(t, m.h)
+    U = m.local(*m.nodal(x, functional.q0, functional.q1))
+    s = functional.s0 + span * (np.arange(m.N)[:, None] + t[None, :]) * m.h
+    L = batch(functional.problem.formulation.running_cost, s=s.ravel(),
+              q=(U @ value).ravel(), p=(U @ slope).ravel() / span,
+              cp=functional.problem.chart.params)["L"]
+    return float(np.sum(L.reshape(m.N, -1) * (span * m.h * w[None, :])))

@@ -1,0 +1,91 @@
+"""The Ritz method (planner.ritz): against Clairaut's exact geodesic, its derivatives
+against differences of its own length, and as the default's warm start."""
+
+import math
+
+import numpy as np
+import pytest
+
+from planner import ritz
+from planner.api import plan
+from planner.charts import PolarChart
+from planner.clairaut import geodesic
+from planner.collocation import collocate
+from planner.lattice import informed_start
+from planner.problem import BINDING_MARGIN, Formulation, Problem
+from planner.scenarios import scenario_terrain
+from planner.terrain import paraboloid
+
+
+def _straight(problem: Problem, q_goal: float) -> tuple[np.ndarray, np.ndarray]:
+    (s0, q0), (s1, _) = problem.forward
+    s = np.linspace(s0, s1, 50)
+    return s, q0 + (q_goal - q0) * (s - s0) / (s1 - s0)
+
+
+def test_the_ritz_solution_converges_to_clairauts_geodesic():
+    # On the paraboloid the costate is Clairaut's constant -c and the length is exact.
+    turn = math.radians(45)
+    problem = Problem(Formulation(paraboloid(), PolarChart()), (1.0, 0.0), (21.5, turn))
+    exact = geodesic(lambda r: 2 * r, 1.0, 21.5, turn)
+    errors = []
+    for elements in (50, 100):
+        found = ritz.solve(problem, turn, *_straight(problem, turn), elements=elements)
+        assert found.converged, found.message
+        errors.append((abs(found.lambda0 + exact.c),
+                       abs(found.length - exact.length) / exact.length))
+    (lam50, len50), (lam100, len100) = errors
+    assert lam100 < 1e-8 and len100 < 1e-11
+    # Fourth order at least (measured: about h^5 in both).
+    assert lam50 / lam100 > 16 and len50 / len100 > 16
+
+
+def test_the_newton_derivatives_are_those_of_the_discrete_length():
+    # The banded gradient and Hessian assembled from CasADi's derivatives of L, against
+    # central differences of J itself (only here, to check the assembly: the method
+    # never differences anything).
+    problem = Problem(Formulation(scenario_terrain("horseshoe"), PolarChart()), (1.0, 0.0),
+                      (21.5, math.pi / 4))
+    functional = ritz.RitzFunctional(problem, math.pi / 4, elements=6)
+    rng = np.random.default_rng(3)
+    x = rng.normal(0.3, 0.2, 12)
+    _, grad, band, _ = functional.derivatives(x)
+    hessian = np.zeros((12, 12))
+    for k in range(4):                              # upper band: band[3 + i - j, j]
+        for j in range(3 - k, 12):
+            hessian[j - 3 + k, j] = hessian[j, j - 3 + k] = band[k, j]
+    h = 1e-6
+    for i in range(12):
+        e = np.zeros(12)
+        e[i] = h
+        diff = (functional.length(x + e) - functional.length(x - e)) / (2 * h)
+        assert grad[i] == pytest.approx(diff, rel=1e-6, abs=1e-8)
+        column = (functional.derivatives(x + e)[1] - functional.derivatives(x - e)[1]) / (2 * h)
+        np.testing.assert_allclose(hessian[:, i], column, rtol=1e-5, atol=1e-6)
+    assert np.count_nonzero(np.triu(hessian, 4)) == 0           # a band of 3
+
+
+def test_the_default_starts_newton_from_the_ritz_costate():
+    terrain = scenario_terrain("horseshoe")
+    result = plan(terrain, chart_start=(1.0, 0.0), chart_goal=(21.5, math.pi / 4))
+    assert result.converged, result.message
+    assert result.info["warm_start"] == "ritz" and result.info["start_source"] == "ritz"
+    direct = collocate(Problem(Formulation(terrain, PolarChart()), (1.0, 0.0),
+                               (21.5, math.pi / 4)))
+    assert direct.converged
+    assert result.length == pytest.approx(direct.length, rel=1e-9)
+
+
+def test_a_ritz_solution_on_the_band_edge_hands_over_to_the_collocation():
+    # Forbidden's variant: the shortest path leaves the start nearly tangent to the
+    # circle r = 5, and the Ritz costate lies just outside the band there.
+    terrain = scenario_terrain("forbidden")
+    start, goal = (5.0, math.radians(45)), (31.0, math.radians(100))
+    problem = Problem(Formulation(terrain, PolarChart()), start, goal)
+    grid = informed_start(problem)
+    found = ritz.solve(problem, problem.forward[0][1] + problem.snapped_turn(grid.turn),
+                       grid.s, grid.q)
+    assert found.band_margin(problem) < BINDING_MARGIN
+    result = plan(terrain, chart_start=start, chart_goal=goal)
+    assert result.converged, result.message
+    assert result.info["warm_start"] == "collocation"
