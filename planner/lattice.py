@@ -22,7 +22,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from .errors import OptionError
 from .problem import Problem
-from .terrain import Point, Terrain
+from .terrain import Point, Terrain, sample
 
 #: Lattice spacing of the informed start: the start-goal distance over this.
 INFORMED_RESOLUTION = 100
@@ -77,8 +77,7 @@ class Grid2D:
             axis = min(a, b) + h * np.arange(-k_lo, n + k_hi + 1)
             axes.append(axis)
             index.append((int(np.argmin(np.abs(axis - a))), int(np.argmin(np.abs(axis - b)))))
-        xx, yy = np.meshgrid(*axes)
-        z = terrain(xx, yy)
+        z = sample(terrain, *axes)
         return cls(axes[0], axes[1], z, (index[1][0], index[0][0]), (index[1][1], index[0][1]))
 
     def node(self, j: int, i: int) -> int:

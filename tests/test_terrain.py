@@ -55,6 +55,27 @@ def test_casadi_bspline_equals_scipy_evaluation(knot_spacing):
     assert np.allclose(grad[:, 0], reference(pts, nu=(1, 0)), rtol=1e-12, atol=1e-12)
 
 
+def test_a_bspline_grid_is_sampled_from_its_fit_as_scipy_evaluates_it():
+    # The grid graph's elevations: tensor-product design matrices of the fit, against
+    # scipy's NdBSpline and the CasADi polynomial point by point; a terrain without a fit
+    # (the spline plus a mobility map) is sampled point by point.
+    x, y, z = _bumpy_samples()
+    fit = fit_bspline(x, y, z, knot_spacing=2)
+    terrain = bspline_terrain(fit)
+    assert terrain.fit is fit
+    gx, gy = np.linspace(x[0], x[-1], 57), np.linspace(y[0], y[-1], 23)
+    grid = sample(terrain, gx, gy)
+    xx, yy = np.meshgrid(gx, gy)
+    reference = NdBSpline((fit.tx, fit.ty), fit.c, fit.degree)
+    scale = np.max(np.abs(z))
+    assert grid.shape == (23, 57)
+    assert np.max(np.abs(grid - reference(np.stack([xx, yy], -1)))) <= 1e-13 * scale
+    assert np.max(np.abs(grid - terrain(xx, yy))) <= 1e-12 * scale
+    hill = with_mobility(terrain, lambda a, b: ca.exp(-(a**2 + b**2)), 10.0)
+    assert hill.fit is None
+    assert np.array_equal(sample(hill, gx, gy), hill(xx, yy))
+
+
 def test_bspline_derivatives_never_differentiate_the_cell_lookup():
     """The surface's third derivatives contain one call (the cell lookup) and no
     derivative of it: the polynomial alone is differentiated."""
