@@ -58,7 +58,8 @@ def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None
     shooting : FastOptions or planner.paper.PaperOptions, optional
         The shooting strategy and its settings (fast mode by default).
     integrator, collocation, geodesic : options dataclasses; defaults when None
-        (``geodesic`` for the geodesic formulation's collocation).
+        (``collocation`` for ``method="collocation"``, ``geodesic`` for the geodesic
+        formulation's collocation).
     time_limit : float, optional
         Seconds the solve may take (about: the integration or IPOPT iteration under way
         when it passes finishes); the result says when it was reached, and carries it as
@@ -102,8 +103,7 @@ def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None
         result = with_value_gradient(problem, collocate(problem, collocation,
                                                         time_limit=time_limit), deadline)
     elif search == "global":
-        result = plan_global(problem, collocation=collocation, integrator=integrator,
-                             time_limit=time_limit)
+        result = plan_global(problem, integrator=integrator, time_limit=time_limit)
     else:
         result = shoot(problem, shooting, integrator=integrator, time_limit=time_limit,
                        direct=collocation_start)

@@ -20,7 +20,6 @@ recomputed one.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -178,16 +177,13 @@ class _Solution:
 
 def _ritz_refusal(problem: Problem, found: ritz.RitzSolution, grid: InformedStart) -> str:
     """Why the Ritz solution starts no Newton ('' when it does): the collocation's own
-    guards (:func:`collocation_start`) on its quadrature, its length against the grid-graph
-    path's and the band."""
-    if not found.converged:
-        return found.message
-    if found.quadrature_rel_error > COARSE_QUADRATURE:
-        return f"its quadrature disagrees by {found.quadrature_rel_error:.1e}"
+    guards (:func:`collocation_start`) on its quadrature, the band and its length against
+    the grid-graph path's."""
+    if found.unsound(COARSE_QUADRATURE):
+        return found.unsound(COARSE_QUADRATURE)
     if found.length > grid.length * (1 + COARSE_QUADRATURE):
-        return "longer than the grid-graph path"
-    margin = found.band_margin(problem)
-    return f"band margin {margin:.1e}" if margin < BINDING_MARGIN else ""
+        return "Ritz: longer than the grid-graph path"
+    return found.binding(problem)
 
 
 def _forward(problem: Problem, path: PlanPath) -> tuple[np.ndarray, np.ndarray]:
@@ -471,45 +467,6 @@ def collocation_start(problem: Problem, turn: float, informed: InformedStart | N
         refinements += 1
         edges, guess = refined
         b = job.nlp(len(edges) - 1).basis
-
-
-@dataclass(frozen=True)
-class Basin:
-    """An unrefined collocation from a guess, not certified: where the guess leads, for a
-    shooting to solve and certify (the global search's bent guesses). ``s`` and ``q`` its
-    path in increasing s, ``lambda0`` the costate at its first point, ``turn`` its change
-    of q, ``status`` IPOPT's, ``quadrature_rel_error`` the NLP's quadrature against the
-    length recomputed along the path, ``binding`` '' or where the chart's restriction
-    binds, ``iterations`` IPOPT's."""
-
-    s: np.ndarray
-    q: np.ndarray
-    lambda0: float
-    turn: float
-    status: str
-    quadrature_rel_error: float
-    binding: str
-    iterations: int
-
-
-def collocation_basin(problem: Problem, options: CollocationOptions, guess: PlanPath,
-                      time_limit: float | None = None) -> Basin:
-    """One solve of the NLP on ``options``' first mesh from ``guess``, as :class:`Basin`.
-    Nothing is refined or certified: certifying each bent guess's collocation had been a
-    fifth of its cost, for a path that only says where the shooting starts. A solve that
-    would not fit the time left is not started (status says so)."""
-    job = _Collocator(problem, options, deadline_of(time_limit))
-    s, q = _forward(problem, guess)
-    turn = float(q[-1] - q[0])
-    if time.perf_counter() > job.deadline:
-        return Basin(s, q, math.nan, turn, "not solved: the time limit was reached",
-                     math.nan, "", 0)
-    edges = job.initial_mesh(turn)
-    b = job.nlp(len(edges) - 1).basis
-    sol = job.solve(edges, _guess_from_samples(s, q, edges, b), problem.forward[0][1] + turn)
-    dense = np.linspace(edges[0], edges[-1], 4 * len(edges))
-    return Basin(dense, _evaluate(sol, b, dense)[0], sol.first_costate(b), turn, sol.status,
-                 sol.quadrature_rel_error, job.binding(sol), job.iterations)
 
 
 def collocate(problem: Problem, options: CollocationOptions | None = None, *,

@@ -30,7 +30,7 @@ import numpy as np
 from scipy.linalg import LinAlgError, solveh_banded
 
 from .errors import raise_if_interrupted
-from .problem import Problem, batch
+from .problem import BINDING_MARGIN, Problem, batch
 
 #: Elements of the Ritz mesh: at 100 the costate misses the goal by 5e-8 rad on the
 #: horseshoe (the collocation's 100 intervals: 1e-8).
@@ -93,15 +93,36 @@ class RitzSolution:
         """J against the finer rule's length, relative."""
         return abs(self.length - self.checked_length) / self.checked_length
 
-    def band_margin(self, problem: Problem) -> float:
+    def band_margin(self, problem: Problem) -> tuple[float, float]:
         """The least band margin 1 - lambda^2 / A over the nodes, lambda = -dL/dp there
-        (the first node's the envelope costate)."""
+        (the first node's the envelope costate), and the s where it is."""
         form, cp = problem.formulation, problem.chart.params
         d = batch(form.running_cost_derivatives, s=self.s, q=self.q, p=self.slope, cp=cp)
         lam = -d["L_p"]
         lam[0] = self.lambda0
-        A = batch(form.metric, s=self.s, q=self.q, cp=cp)["A"]
-        return float(np.min(1 - lam**2 / A))
+        margin = 1 - lam**2 / batch(form.metric, s=self.s, q=self.q, cp=cp)["A"]
+        k = int(np.argmin(margin))
+        return float(margin[k]), float(self.s[k])
+
+    def binding(self, problem: Problem) -> str:
+        """Where the chart's restriction binds (the band margin below BINDING_MARGIN at a
+        node), or ''."""
+        margin, where = self.band_margin(problem)
+        label = problem.chart.s_label
+        return (f"the {label}-monotone restriction binds at {label} = {where:.6g} (band "
+                f"margin {margin:.1e})") if margin < BINDING_MARGIN else ""
+
+    def unsound(self, quadrature_tol: float) -> str:
+        """Why this solution is no basin to start Newton in, or '': Newton did not
+        converge, or its Gauss rule disagrees with the finer one by more than
+        ``quadrature_tol`` (a path tunnelling through terrain its elements do not
+        resolve)."""
+        if not self.converged:
+            return f"Ritz: {self.message}"
+        if self.quadrature_rel_error > quadrature_tol:
+            return (f"Ritz: its quadrature disagrees with the finer rule by "
+                    f"{self.quadrature_rel_error:.1e} relative (tunnelling)")
+        return ""
 
 
 class _Element:
@@ -222,7 +243,8 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
     q_goal : float
         q at the last point in increasing s (the goal's q plus the winding's turn).
     s_guess, q_guess : arrays
-        The initial path, sampled in increasing s.
+        The initial path, sampled in increasing s, shifted to start at the first point's
+        q (a guess may be one turn off it).
     elements : int
         N, the uniform elements of s.
     deadline : float
@@ -237,7 +259,7 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
     functional = RitzFunctional(problem, q_goal, elements)
     m = functional.mesh
     nodes = np.linspace(functional.s0, functional.s1, m.N + 1)
-    Q = np.interp(nodes, s_guess, q_guess)
+    Q = np.interp(nodes, s_guess, q_guess) + functional.q0 - q_guess[0]
     Q[0], Q[-1] = functional.q0, q_goal
     P = np.interp(nodes, s_guess, np.gradient(q_guess, s_guess)) * functional.span
     x = m.unknowns(Q, P)

@@ -9,16 +9,16 @@ point), returning the shortest and reporting every extremal found:
 1. the default fast shooting: every winding, and the grid-graph shortest path
    (:mod:`planner.lattice`) mapped to the chart, through the collocation warm-started
    from it (its own band scan when the shortest has a conjugate point);
-2. collocations from the straight chart line bent sideways (a sine bump of several
-   amplitudes, both ways), each followed by shooting from its costate: other homotopy
-   classes. Each collocation only has to find a basin: GLOBAL_INTERVALS intervals, no
-   refinement (the shooting then solves the extremal to full accuracy), at most
-   GLOBAL_IPOPT_ITERATIONS (a bent guess that needs more is crawling along the band edge;
-   forbidden: 19 s of 20 went to two such guesses; the solved ones take 6-27). It is shot
-   from only when IPOPT solved it, its quadrature is sound (COARSE_QUADRATURE) and it is
-   not an extremal already certified (:func:`planner.certify.same_path`). On a metric
-   free of q (:meth:`Problem.metric_free_of_q`), where the geodesic of each turn is unique,
-   they are not solved once the default has certified winding 0's.
+2. Ritz solutions (:mod:`planner.ritz`) from the straight chart line bent sideways (a
+   sine bump of several amplitudes, both ways), each followed by shooting from its
+   costate: other homotopy classes. Each only has to find a basin: GLOBAL_ELEMENTS
+   elements (the shooting then solves the extremal to full accuracy). It is shot from
+   only when its Newton converged, its quadrature is sound (COARSE_QUADRATURE), the
+   chart's restriction does not bind along it and it is not an extremal already certified
+   (:func:`planner.certify.same_path`). (They had been collocations by IPOPT on 30
+   intervals: on the 13 cases the same extremals found, the search 1.2-1.6x faster.) On a
+   metric free of q (:meth:`Problem.metric_free_of_q`), where the geodesic of each turn is
+   unique, they are not solved once the default has certified winding 0's.
 
 Only the winner gets the value-function check (about 10 integrations' worth).
 """
@@ -29,47 +29,43 @@ import time
 
 import numpy as np
 
+from . import ritz
 from .certify import LENGTH_TIE, same_path, shortest
-from .collocation import (
-    COARSE_QUADRATURE,
-    CollocationOptions,
-    collocation_basin,
-    collocation_start,
-)
+from .collocation import COARSE_QUADRATURE, collocation_start
 from .errors import deadline_of, seconds_left
 from .integrator import IntegratorOptions
 from .lattice import informed_start
 from .problem import Problem, wrap_angle
-from .result import Extremal, PlanPath, PlanResult
+from .result import Extremal, PlanResult
 from .shooting import FastOptions, shoot
-from .transcription import IPOPT_SOLVED
 from .verification import with_value_gradient
 
-#: IPOPT iterations allowed to each bent-guess collocation of the global search. On the 13
-#: comparison cases the solved ones take 6 to 27; the two that ran out of 50 (horseshoe 20,
-#: forbidden's variant) had been a third of the search's time there.
-GLOBAL_IPOPT_ITERATIONS = 30
-#: Intervals of a bent-guess collocation: it only has to find the basin (unrefined), the
-#: shooting from its costate then solves the extremal to full accuracy.
-GLOBAL_INTERVALS = 30
+#: Elements of a bent guess's Ritz solution: it only has to find the basin, the shooting
+#: from its costate then solves the extremal to full accuracy.
+GLOBAL_ELEMENTS = 30
 
 
-def _bent_guesses(problem: Problem, amplitudes: tuple[float, ...]) -> list[PlanPath]:
-    """The straight chart line of winding 0 plus a * sin(pi t), t in [0, 1]."""
+def _bent_guesses(problem: Problem,
+                  amplitudes: tuple[float, ...]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The straight chart line of winding 0 plus a * sin(pi t), t in [0, 1], as (s, q) in
+    increasing s."""
     (s0, q0), (s1, q1) = problem.start, problem.goal
     turn = float(wrap_angle(q1 - q0)) if problem.chart.period else q1 - q0
     t = np.linspace(0, 1, 201)
     s = s0 + t * (s1 - s0)
-    out = []
-    for a in amplitudes:
-        q = q0 + turn * t + a * np.sin(np.pi * t)
-        nan = np.full(s.shape, np.nan)
-        out.append(PlanPath(s, q, nan, nan, nan, nan, nan, nan))
-    return out
+    order = slice(None, None, -1) if problem.reversed else slice(None)
+    return [(s[order], (q0 + turn * t + a * np.sin(np.pi * t))[order]) for a in amplitudes]
+
+
+def basin_of(problem: Problem, guess: tuple[np.ndarray, np.ndarray],
+           deadline: float) -> ritz.RitzSolution:
+    """The Ritz solution from a bent guess: where it leads, for the shooting to solve."""
+    s, q = guess
+    return ritz.solve(problem, problem.forward[0][1] + q[-1] - q[0], s, q,
+                      elements=GLOBAL_ELEMENTS, deadline=deadline)
 
 
 def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3, 0.3, 0.6),
-                collocation: CollocationOptions | None = None,
                 integrator: IntegratorOptions | None = None,
                 time_limit: float | None = None) -> PlanResult:
     """The shortest certified extremal over several globally informed starts.
@@ -80,10 +76,6 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
     """
     t0 = time.perf_counter()
     deadline = deadline_of(time_limit)
-
-    collocation = collocation or CollocationOptions(
-        intervals=GLOBAL_INTERVALS, mesh="steep", max_iter=GLOBAL_IPOPT_ITERATIONS,
-        max_refinements=0)
     informed = informed_start(problem)
     # The value-function check costs about 10 integrations: made once, on the winner.
     first = shoot(problem, FastOptions(value_gradient=False), integrator=integrator,
@@ -105,20 +97,23 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
                                             False, "not solved: the time limit was reached",
                                             info={"time_limit_reached": True})))
             continue
-        basin = collocation_basin(problem, collocation, guess, seconds_left(deadline))
+        basin = basin_of(problem, guess, deadline)
         iterations += basin.iterations
-        if basin.binding:
-            binding.append(f"{label} -> collocation: {basin.binding}")
-        # Shot from only when IPOPT solved it (from a stopped iterate, horseshoe (3, 0) ->
-        # (22.5, 315), Newton spent 38 integrations leaving the band) and its quadrature
-        # agrees with the recomputed length to COARSE_QUADRATURE (forbidden: coarse paths
-        # tunnelling through the walls, 10-85 % off, each shot to the same extremal).
-        if basin.status not in IPOPT_SOLVED or not np.isfinite(basin.lambda0) or \
-                not basin.quadrature_rel_error <= COARSE_QUADRATURE:
+        # Shot from only when Newton converged (from a stopped IPOPT iterate, horseshoe
+        # (3, 0) -> (22.5, 315), the shooting had spent 38 integrations leaving the band),
+        # its quadrature agrees with the finer rule's to COARSE_QUADRATURE (forbidden:
+        # coarse paths tunnelling through the walls, 10-85 % off, each shot to the same
+        # extremal) and its costates are off the band edge.
+        if basin.unsound(COARSE_QUADRATURE):
+            continue
+        bound_by = basin.binding(problem)
+        if bound_by:
+            binding.append(f"{label} -> Ritz: {bound_by}")
             continue
         if any(same_path(problem, basin.s, basin.q, r.path) for _, r in found if r.converged):
             continue
-        warm = shoot(problem, FastOptions(windings=(problem.winding_of(basin.turn),),
+        turn = float(basin.q[-1] - basin.q[0])
+        warm = shoot(problem, FastOptions(windings=(problem.winding_of(turn),),
                                           initial_costate=basin.lambda0,
                                           initial_source="bent", informed=False, scan=False,
                                           value_gradient=False, warm_start=False),
@@ -126,7 +121,7 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
                      time_limit=seconds_left(deadline))
         iterations += warm.iterations
         integrations += warm.integrations
-        found.append((f"{label} -> collocation -> shooting", warm))
+        found.append((f"{label} -> Ritz -> shooting", warm))
     return _best(problem, found, informed.length, iterations, integrations,
                  time.perf_counter() - t0, binding, deadline)
 

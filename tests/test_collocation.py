@@ -14,7 +14,6 @@ from planner.clairaut import geodesic
 from planner.collocation import (
     CollocationOptions,
     collocate,
-    collocation_basin,
     collocation_start,
 )
 from planner.problem import Formulation, Problem
@@ -218,23 +217,3 @@ def test_the_warm_start_stops_at_a_path_longer_than_the_grid_graph(horseshoe_pro
     assert next(collocation_start(horseshoe_problem, turn, grid, None)).lambda0 is not None
 
 
-def test_a_basin_is_the_collocation_of_its_guess_uncertified():
-    """collocation_basin solves what collocate solves from the same guess on the same
-    first mesh (the global search's bent guesses), without refining or certifying it."""
-    problem = Problem(Formulation(horseshoe(), PolarChart()), polar_point((1, 0)),
-                      polar_point((21.5, 45)))
-    options = CollocationOptions(intervals=30, mesh="steep", max_iter=30, max_refinements=0)
-    guess = collocate(problem, options).path
-    solved = collocate(problem, options, guess=guess)
-    basin = collocation_basin(problem, options, guess)
-    assert basin.status == solved.info["ipopt_status"] and basin.binding == ""
-    assert basin.iterations == solved.iterations
-    assert basin.lambda0 == pytest.approx(problem.first_costate(solved.path), abs=1e-12)
-    assert basin.turn == pytest.approx(solved.info["turn"], abs=1e-12)
-    assert basin.quadrature_rel_error == pytest.approx(solved.info["quadrature_rel_error"],
-                                                       rel=1e-9)
-    # The same piecewise polynomial, sampled elsewhere (linear interpolation between).
-    along = np.interp(basin.s, solved.path.s, solved.path.state)
-    assert np.max(np.abs(basin.q - along)) < 1e-2
-    assert basin.q[0] == pytest.approx(problem.start[1], abs=1e-12)
-    assert basin.q[-1] == pytest.approx(problem.start[1] + basin.turn, abs=1e-9)

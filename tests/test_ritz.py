@@ -85,7 +85,8 @@ def test_a_ritz_solution_on_the_band_edge_hands_over_to_the_collocation():
     grid = informed_start(problem)
     found = ritz.solve(problem, problem.forward[0][1] + problem.snapped_turn(grid.turn),
                        grid.s, grid.q)
-    assert found.band_margin(problem) < BINDING_MARGIN
+    assert found.band_margin(problem)[0] < BINDING_MARGIN
+    assert "restriction binds" in found.binding(problem)
     result = plan(terrain, chart_start=start, chart_goal=goal)
     assert result.converged, result.message
     assert result.info["warm_start"] == "collocation"

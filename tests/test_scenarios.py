@@ -7,7 +7,7 @@ import pytest
 
 from planner import baselines
 from planner.charts import PolarChart
-from planner.collocation import collocate, collocation_basin
+from planner.collocation import collocate
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS, forbidden_mobility, scenario_terrain
 from planner.search import plan_global
@@ -151,11 +151,13 @@ def test_the_global_search_bends_no_guess_where_each_turn_has_one_geodesic(monke
     import planner.search as search
     solved = []
 
+    basin = search.basin_of
+
     def recording(problem, *args, **kwargs):
         solved.append(problem)
-        return collocation_basin(problem, *args, **kwargs)
+        return basin(problem, *args, **kwargs)
 
-    monkeypatch.setattr(search, "collocation_basin", recording)
+    monkeypatch.setattr(search, "basin_of", recording)
     result = plan_global(problem_of("paraboloid"))
     assert result.converged and not solved
     assert result.info["candidates"] == 5
