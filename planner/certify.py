@@ -198,12 +198,18 @@ class _Pieces:
 
 
 def _speed(terrain: Terrain, pieces: _Pieces):
+    """|d(x, y, z)/dt|, dz/dt, the gradient and the Hessian at the pieces' Gauss points."""
     z, grad, hess = terrain.derivatives(pieces.x, pieces.y)
     shape = pieces.x.shape
     gx, gy = grad[:, 0].reshape(shape), grad[:, 1].reshape(shape)
-    dz = gx * pieces.vx + gy * pieces.vy
-    speed = np.sqrt(pieces.vx**2 + pieces.vy**2 + dz**2)
+    speed, dz = _speed_of(pieces, gx, gy)
     return speed, dz, (gx, gy), tuple(h.reshape(shape) for h in hess.T)
+
+
+def _speed_of(pieces: _Pieces, gx: np.ndarray, gy: np.ndarray) -> tuple[np.ndarray, ...]:
+    """|d(x, y, z)/dt| and dz/dt at the pieces' Gauss points from the gradient there."""
+    dz = gx * pieces.vx + gy * pieces.vy
+    return np.sqrt(pieces.vx**2 + pieces.vy**2 + dz**2), dz
 
 
 def _ftc_mismatch(pieces: _Pieces, z_change: np.ndarray, grad_change: np.ndarray,
@@ -222,12 +228,13 @@ def _ftc_mismatch(pieces: _Pieces, z_change: np.ndarray, grad_change: np.ndarray
     return z_err, z_scale, g_err, g_scale
 
 
-def _rough_piece(terrain: Terrain, curve: WorldCurve, pieces: _Pieces, dz, hess) -> str:
+def _rough_piece(terrain: Terrain, curve: WorldCurve, pieces: _Pieces, dz, hess,
+                 z_ends: np.ndarray, grad_ends: np.ndarray) -> str:
     """Where the terrain is not smooth along the path (a jump or a kink), or ''. A piece
     whose fundamental theorem of calculus fails is a suspect; it is rough when the
     mismatch persists on its SMOOTH_SUBDIVISIONS sub-pieces (every suspect at once, one
-    evaluation of the terrain)."""
-    z_ends, grad_ends, _ = terrain.derivatives(curve.x, curve.y)
+    evaluation of the terrain). ``z_ends`` and ``grad_ends`` are f and its gradient at
+    the samples."""
     z_err, z_scale, g_err, g_scale = _ftc_mismatch(pieces, np.diff(z_ends),
                                                    np.diff(grad_ends, axis=0), dz, hess)
     z_floor = 1e-12 * (1 + np.abs(z_ends).max())
@@ -354,7 +361,7 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
     speed, dz, grad, hess = _speed(terrain, pieces)
     seg3d = np.sum(pieces.weights * speed, axis=1)
     cert.length = float(seg3d.sum())
-    z = terrain(curve.x, curve.y)
+    z, grad_samples, _ = terrain.derivatives(curve.x, curve.y)
     cert.polyline_length = float(np.sum(np.sqrt(np.diff(curve.x) ** 2 + np.diff(curve.y) ** 2
                                                 + np.diff(z) ** 2)))
     cert.length_rel_diff = abs(claimed_length - cert.length) / cert.length
@@ -365,8 +372,10 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
     if curve.t.size >= 5:
         every_other = np.r_[0:curve.t.size - 1:2, curve.t.size - 1]
         coarse = _Pieces.of(curve.subset(every_other))
+        grad_coarse = terrain.gradient(coarse.x, coarse.y)
+        speed_coarse, _ = _speed_of(coarse, grad_coarse[..., 0], grad_coarse[..., 1])
         cert.extra["length_interpolation_error"] = float(abs(
-            np.sum(coarse.weights * _speed(terrain, coarse)[0]) - cert.length) / cert.length)
+            np.sum(coarse.weights * speed_coarse) - cert.length) / cert.length)
     tolerance = max(LENGTH_CHECK_TOL, cert.extra.get("length_interpolation_error", 0.0))
     if tolerance > RESOLUTION_CAP:
         first_order = first_order or (
@@ -388,7 +397,7 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
         cert.conjugate_point = float(np.interp(t_gauss.ravel()[step], curve.t, where))
     if time.perf_counter() > deadline:
         return late
-    rough = _rough_piece(terrain, curve, pieces, dz, hess)
+    rough = _rough_piece(terrain, curve, pieces, dz, hess, z, grad_samples)
     cert.smooth = not rough
     cert.ok, cert.message = _verdict(cert, exit_message, first_order, rough, claimed_length,
                                      s_label, tolerance)
@@ -507,9 +516,8 @@ def certify_chart(problem: Problem, cand: ChartCandidate, *, miss_tol: float,
     world = batch(form.world_point, s=cand.s, q=cand.q, p=cand.p, cp=cp)
     sc, qc, pc, lc = (a[has_control] for a in (cand.s, cand.q, cand.p, cand.lam))
     dH = np.full(cand.s.shape, np.nan)
-    dH[has_control] = batch(form.stationarity, s=sc, q=qc, p=pc, lam=lc, cp=cp)["dH_du"]
-    H_uu = batch(form.legendre_clebsch, s=sc, q=qc, p=pc, lam=lc, cp=cp)["H_uu"]
-    A = batch(form.metric, s=sc, q=qc, cp=cp)["A"]
+    checks = batch(form.chart_checks, s=sc, q=qc, p=pc, lam=lc, cp=cp)
+    dH[has_control], H_uu, A = checks["dH_du"], checks["H_uu"], checks["A"]
     margin = 1 - lc**2 / A
     k = int(np.argmin(margin))
     max_dH = float(np.nanmax(np.abs(dH))) if np.any(has_control) else math.nan

@@ -474,28 +474,38 @@ class ExtremalIntegrator:
         return self.cached(("residual", steps, max_step), build)
 
     def end_derivatives(self, problem: Problem) -> ca.Function:
-        """E(q0, lam0, p) -> (x_last, d_x_last, rate_first, rate_last): the state x = (q,
-        lambda, length) at s_last of the extremal from q(s_first) = q0 and
-        lambda(s_first) = lam0, its
-        derivatives in (q_first, lam0) (CasADi's forward sensitivities through the
-        integrator, two directions, outside CVODES' error test as for the rootfinder),
-        and dx/ds at the two ends; p as :meth:`run` passes it. What the value-function
-        check differentiates the optimal length by (:func:`value_gradient_check`)."""
+        """E(q0, lam0, p, q_last, lam_last) -> (d_x_last, rate_first, rate_last): the
+        derivatives of the state x = (q, lambda, length) at s_last of the extremal from
+        q(s_first) = q0 and lambda(s_first) = lam0 in (q_first, lam0) (CasADi's forward
+        sensitivities through the integrator, two directions, outside CVODES' error test
+        as for the rootfinder), and dx/ds at the first point and at the last, whose state
+        (q_last, lam_last) the caller has from the extremal itself; p as :meth:`run`
+        passes it. What the value-function check differentiates the optimal length by
+        (:func:`value_gradient_check`). The forward derivative integrates the path again
+        with its sensitivities and reads none of the nominal outputs it is handed (zeros
+        here): computed as the Jacobian of the integrator's output, it had integrated the
+        path a further time first."""
         max_step, steps = self._grid(problem)
 
         def build() -> ca.Function:
             integrate = self._build(False, steps, max_step, differentiable=True)
             tau, X, P, ode = self._dae(False)
             rate = ca.Function("rate", [tau, X, P], [ode[:3] / P[1]])
-            q0, lam0, p = ca.MX.sym("q0"), ca.MX.sym("lam0"), ca.MX.sym("p", 5)
+            q0, lam0, q1, lam1 = (ca.MX.sym(n) for n in ("q0", "lam0", "q_last", "lam_last"))
+            p = ca.MX.sym("p", 5)
             x0 = ca.vertcat(q0, lam0, 0, 0)
-            xs = integrate(x0=x0, p=p)["xf"]
-            x_last = xs[:3, -1]
+            forward = integrate.forward(2)
+            seeds = {name: ca.MX.zeros(forward.sparsity_in(name))
+                     for name in forward.name_in()}
+            seeds.update(x0=x0, p=p, fwd_x0=ca.DM([[1, 0], [0, 1], [0, 0], [0, 0]]))
+            sens = forward(**seeds)["fwd_xf"]              # the two directions side by side
+            points = integrate.size2_out("xf")
+            d_x_last = ca.horzcat(sens[:3, points - 1], sens[:3, 2 * points - 1])
             return ca.Function(
-                "end_derivatives", [q0, lam0, p],
-                [x_last, ca.jacobian(x_last, ca.vertcat(q0, lam0)), rate(0, x0, p),
-                 rate(1, xs[:, -1], p)],
-                ["q0", "lam0", "p"], ["x_last", "d_x_last", "rate_first", "rate_last"])
+                "end_derivatives", [q0, lam0, p, q1, lam1],
+                [d_x_last, rate(0, x0, p), rate(1, ca.vertcat(q1, lam1, 0, 0), p)],
+                ["q0", "lam0", "p", "q_last", "lam_last"],
+                ["d_x_last", "rate_first", "rate_last"])
 
         return self.cached(("end_derivatives", steps, max_step), build)
 
@@ -677,7 +687,7 @@ VALUE_CHECK_INTEGRATIONS = 40
 
 def value_gradient_check(problem: Problem, integ: ExtremalIntegrator, path, turn: float,
                          tol: float, branch: float = CLOSED_FORM,
-                         deadline: float = math.inf) -> float | None:
+                         deadline: float = math.inf, integrated: bool = False) -> float | None:
     """The largest difference between the derivatives of the optimal length with respect
     to the start and the goal (by the implicit function theorem on the terminal condition,
     see :func:`_value_gradient_error`) and what the costate and the Hamiltonian at the two
@@ -688,7 +698,9 @@ def value_gradient_check(problem: Problem, integ: ExtremalIntegrator, path, turn
     control law at lambda = 0 exactly, a meridian), or when the check would not end before
     ``deadline`` (``time.perf_counter()``): it cannot be stopped once started, so it starts
     only when the time left covers its last duration on this integrator, or the first time
-    VALUE_CHECK_INTEGRATIONS integrations (one is made to time them if none was)."""
+    VALUE_CHECK_INTEGRATIONS integrations (one is made to time them if none was).
+    ``integrated``: ``path`` is the extremal integrated from its own first costate (a
+    shooting's), whose end state the check takes instead of integrating it again."""
     cost = integ.value_check_s
     if not cost and math.isfinite(deadline):
         if not integ.integration_s:
@@ -699,7 +711,8 @@ def value_gradient_check(problem: Problem, integ: ExtremalIntegrator, path, turn
     began = time.perf_counter()
     try:
         with np.errstate(invalid="ignore", divide="ignore"):
-            error = _value_gradient_error(problem, integ, path, turn, tol, branch)
+            error = _value_gradient_error(problem, integ, path, turn, tol, branch,
+                                          integrated)
         return error if math.isfinite(error) else None
     except RuntimeError:
         return None
@@ -708,29 +721,35 @@ def value_gradient_check(problem: Problem, integ: ExtremalIntegrator, path, turn
 
 
 def _value_gradient_error(problem: Problem, integ: ExtremalIntegrator, path, turn: float,
-                          tol: float, branch: float) -> float:
+                          tol: float, branch: float, integrated: bool) -> float:
     """The implicit function theorem on the terminal condition F = q(s_last) - target = 0
     of the extremal from lambda(s_first), with x = (q, lambda, length):
     d lambda0 / d e = -(dF/de) / (dF/d lambda0) and dL*/de = dL/de + dL/d lambda0 *
     d lambda0 / d e for each end coordinate e. d x_last / d(q_first, lambda0) are CasADi's
     forward sensitivities (two directions); the ends' s enter through the flow itself,
     d x_last / d s_last = f(s_last) and d x_last / d s_first = -(d x_last / d x_first)
-    f(s_first). Solved again by the rootfinder first when ``path``'s own costate misses
-    the goal by more than ``tol`` (a collocation's)."""
+    f(s_first). Unless ``path`` is ``integrated`` (the extremal from its own first
+    costate at the path's tolerance), that extremal is integrated first, and solved
+    again by the rootfinder when it misses the goal by more than ``tol`` (a
+    collocation's costate)."""
     first, last = (0, -1) if not problem.reversed else (-1, 0)
     (s0, q0), (s1, _) = problem.forward
     target = q0 + turn
     p = flow_parameters(problem, branch)
     lam_first = float(path.costate[first])
-    ends = integ.end_derivatives(problem)
     with stderr_silenced():
-        out = ends(q0=q0, lam0=lam_first, p=p)
-        if not abs(float(out["x_last"][0]) - target) <= tol:
-            root, _, solved = integ.solve_root(problem, lam_first, target, tol=tol,
-                                               max_iter=50, branch=branch)
-            if not solved:
-                return math.nan
-            out = ends(q0=q0, lam0=root.lam0, p=p)
+        if integrated:
+            lam0, end = lam_first, (float(path.state[last]), float(path.costate[last]))
+        else:
+            traj = integ.run(problem, lam_first, branch=branch)
+            if not (traj.feasible and abs(traj.q_end - target) <= tol):
+                traj, _, solved = integ.solve_root(problem, lam_first, target, tol=tol,
+                                                   max_iter=50, branch=branch)
+                if not solved:
+                    return math.nan
+            lam0, end = traj.lam0, (float(traj.q[-1]), float(traj.lam[-1]))
+        out = integ.end_derivatives(problem)(q0=q0, lam0=lam0, p=p, q_last=end[0],
+                                             lam_last=end[1])
     sens = np.asarray(out["d_x_last"])              # rows q, lambda, length; (q0, lambda0)
     rate_first = np.asarray(out["rate_first"]).ravel()
     rate_last = np.asarray(out["rate_last"]).ravel()

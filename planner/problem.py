@@ -190,6 +190,18 @@ class Formulation:
                            ["s", "q", "p", "lam", "cp"], ["H_uu"])
 
     @_shared
+    def chart_checks(self) -> ca.Function:
+        """(dH/du, H_uu, A)(s, q, p, lam, cp): what the certificate checks at a chart path's
+        samples (stationarity, Legendre-Clebsch and the band's metric), in one
+        evaluation: they share the metric and its derivatives."""
+        e = self._symbols
+        s, q, p, lam, cp = e["s"], e["q"], e["p"], e["lam"], e["cp"]
+        return ca.Function("chart_checks", [s, q, p, lam, cp],
+                           [self.stationarity(s, q, p, lam, cp),
+                            self.legendre_clebsch(s, q, p, lam, cp), e["A"]],
+                           ["s", "q", "p", "lam", "cp"], ["dH_du", "H_uu", "A"])
+
+    @_shared
     def world_point(self) -> ca.Function:
         """(x, y, z, heading u)(s, q, p, cp): where a chart point lies and which way a path
         of slope p through it heads."""

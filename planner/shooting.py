@@ -964,7 +964,7 @@ def _assemble(job: ShootingRun, integrations: float) -> PlanResult:
         if cert.ok and job.options.value_gradient:
             result.info["value_gradient_check"] = value_gradient_check(
                 job.problem, job.integrator, chosen.path, cand.turn, job.miss_tol,
-                cand.branch, deadline=job.deadline)
+                cand.branch, deadline=job.deadline, integrated=True)
     return result
 
 

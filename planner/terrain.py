@@ -208,7 +208,8 @@ class Terrain:
 
     @cached_property
     def _gradient(self) -> ca.Function:
-        xs, ys = ca.MX.sym("x"), ca.MX.sym("y")
+        sym = _symbol_of(self.function)         # SX where it can: half MX's time
+        xs, ys = sym.sym("x"), sym.sym("y")
         z = self.function(xs, ys)
         return ca.Function("grad", [xs, ys], [ca.horzcat(ca.jacobian(z, xs),
                                                          ca.jacobian(z, ys))])

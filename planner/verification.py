@@ -48,7 +48,8 @@ def with_value_gradient(problem: Problem, result: PlanResult,
     if result.converged and result.path is not None:
         check = value_gradient_check(problem, integrator_for(problem.formulation),
                                      result.path, result.info["turn"], 1e-10,
-                                     deadline=deadline)
+                                     deadline=deadline,
+                                     integrated=result.method == "shooting")
     result.info["value_gradient_check"] = check
     return result
 
