@@ -272,9 +272,13 @@ def _conjugate_point(arc_steps: np.ndarray, curvature: np.ndarray) -> int | None
     """The first step after which the Jacobi field has vanished again, or None.
 
     J'' + K J = 0 in arc length, J(0) = 0, J'(0) = 1, propagated exactly through steps of
-    arc length ``arc_steps`` on which K is held at ``curvature`` (the Gauss points of the
-    length rule, each standing for its weight's share of the arc): a second-order
-    (Magnus) integrator whose transfer matrices are rotations or boosts."""
+    arc length ``arc_steps`` on which K is held at ``curvature`` (both (pieces, G): the
+    Gauss points of the length rule, each standing for its weight's share of the arc;
+    steps are counted row by row): a second-order (Magnus) integrator whose transfer
+    matrices are rotations or boosts. Each piece's transfer matrix is the product of its
+    G steps' (at once for every piece), the field is carried across the pieces one by
+    one, and then through the steps of every piece at once: half the time of a loop over
+    every step on a 1025-sample path."""
     h, K = arc_steps, curvature
     root = np.sqrt(np.abs(K))
     wh = root * h
@@ -282,13 +286,24 @@ def _conjugate_point(arc_steps: np.ndarray, curvature: np.ndarray) -> int | None
         cos = np.where(K > 0, np.cos(wh), np.cosh(wh))
         sinc = np.where(wh > 1e-8, np.where(K > 0, np.sin(wh), np.sinh(wh)) / root, h)
         msin = np.where(K > 0, -root * np.sin(wh), root * np.sinh(wh))
+    # (J, J') <- [[cos, sinc], [msin, cos]] (J, J') per step; a piece's product:
+    a, b, c, d = cos[:, 0], sinc[:, 0], msin[:, 0], cos[:, 0]
+    for g in range(1, h.shape[1]):
+        a, b, c, d = (cos[:, g] * a + sinc[:, g] * c, cos[:, g] * b + sinc[:, g] * d,
+                      msin[:, g] * a + cos[:, g] * c, msin[:, g] * b + cos[:, g] * d)
+    J_first, dJ_first = np.empty(h.shape[0]), np.empty(h.shape[0])
     J, dJ = 0.0, 1.0
-    for k, (c, sn, ms) in enumerate(zip(cos.tolist(), sinc.tolist(), msin.tolist(),
-                                        strict=True)):
-        J, dJ = c * J + sn * dJ, ms * J + c * dJ
-        if J <= 0.0 and k > 0:
-            return k
-    return None
+    for k, (pa, pb, pc, pd) in enumerate(zip(a.tolist(), b.tolist(), c.tolist(), d.tolist(),
+                                             strict=True)):
+        J_first[k], dJ_first[k] = J, dJ
+        J, dJ = pa * J + pb * dJ, pc * J + pd * dJ
+    fields = np.empty(h.shape)
+    J, dJ = J_first, dJ_first
+    for g in range(h.shape[1]):
+        J, dJ = cos[:, g] * J + sinc[:, g] * dJ, msin[:, g] * J + cos[:, g] * dJ
+        fields[:, g] = J
+    vanished = np.nonzero(fields.ravel()[1:] <= 0.0)[0]
+    return int(vanished[0]) + 1 if vanished.size else None
 
 
 # ----------------------------------------------------------------------- the verdict
@@ -390,7 +405,7 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
     if time.perf_counter() > deadline:
         return late
     K = (fxx * fyy - fxy**2) / (1 + gx**2 + gy**2) ** 2
-    step = _conjugate_point((pieces.weights * speed).ravel(), K.ravel())
+    step = _conjugate_point(pieces.weights * speed, K)
     if step is not None:
         t_gauss = curve.t[:-1, None] + np.diff(curve.t)[:, None] * (_GAUSS[0][None, :] + 1) / 2
         where = report_at if report_at is not None else np.r_[0.0, np.cumsum(seg3d)]

@@ -66,6 +66,8 @@ def test_the_implicit_derivative_matches_independent_solves():
 
 @pytest.mark.parametrize("name, start, goal, bar", [
     ("paraboloid", (1, 0), (21.5, 90), 1e-8), ("horseshoe", (1, 0), (21.5, 45), 1e-8),
+    # Solved in reverse (the goal has the smaller r): the path's ends swap.
+    ("horseshoe", (21.5, 45), (1, 0), 1e-8),
     ("haro-1", (5, 0), (45, 0), 1e-8), ("haro-3", (5, 0), (45, 0), 1e-8),
     # Next to 100-high mobility walls; with reverse-mode (adjoint) derivatives this was
     # 1.2e-7 (shooting.FORWARD_DERIVATIVES).
