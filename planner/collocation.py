@@ -431,7 +431,7 @@ def collocation_start(problem: Problem, turn: float, informed: InformedStart | N
         if not _ritz_refusal(problem, found, grid):
             yield DirectStart("ritz", found.lambda0, (
                 f"Newton on {len(found.s) - 1} cubic elements, {found.iterations} "
-                f"iterations"))
+                f"iterations"), found.end_slope)
     edges = job.initial_mesh(turn)
     b = job.nlp(len(edges) - 1).basis
     guess = _straight_guess(problem, edges, b, turn) if grid is None else \

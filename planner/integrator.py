@@ -157,6 +157,8 @@ class _NewtonResidual(ca.Callback):
         self.records: list[tuple[float, float]] = []
         self.deadline = math.inf
         self.tol = 0.0
+        #: A Jacobian to take at every iterate instead of integrating one (NaN: none).
+        self.fixed_slope = math.nan
         self.construct("newton_residual", {"is_diff_in": [True, False],
                                            "is_diff_out": [True, False]})
 
@@ -249,8 +251,10 @@ class _NewtonJacobian(ca.Callback):
         return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity(rows, (1, 7, 1, 7)[i])
 
     def eval(self, arg):
-        slope = math.nan
         r = self.residual
+        if math.isfinite(r.fixed_slope):
+            return [ca.DM(r.fixed_slope)] + [ca.DM(self.get_sparsity_out(i)) for i in (1, 2, 3)]
+        slope = math.nan
         miss = float(arg[2])            # the residual at this iterate, its nominal output
         begin = None if abs(miss) <= r.tol else r.start(arg, True)
         if begin is not None:
@@ -536,19 +540,23 @@ class ExtremalIntegrator:
                            lambda: _NewtonResidual(self, steps, max_step))
 
     def solve_root(self, problem: Problem, lam0: float, target: float, *, tol: float,
-                   max_iter: int, branch: float = CLOSED_FORM, deadline: float = math.inf
+                   max_iter: int, branch: float = CLOSED_FORM, deadline: float = math.inf,
+                   slope: float | None = None
                    ) -> tuple[Trajectory, list[tuple[float, float]], bool]:
         """Newton by ``casadi.rootfinder`` from ``lam0`` toward q(s_last) = ``target``: the
         trajectory at its last iterate, every evaluation's (lambda0, miss), and whether it
         met ``tol``. An iteration costs a plain integration and a sensitivity pass, as one
         of :meth:`run` with sensitivities; the path at the root is its auxiliary output.
         Past ``deadline`` (``time.perf_counter()``) no integration starts: the rootfinder
-        fails."""
+        fails. With ``slope`` every iteration takes it as d miss / d lambda0 (a chord, or
+        simplified Newton: one plain integration an iteration, converging linearly at the
+        slope's relative error)."""
         (s0, q0), (s1, _) = problem.forward
         solver = self.newton(problem, tol, max_iter)
         residual = self.newton_residual(problem)
         residual.records.clear()
         residual.deadline, residual.tol = deadline, tol
+        residual.fixed_slope = math.nan if slope is None else slope
         par = [s0, q0, s1, target, *problem.chart.params, branch]
         try:
             root, states = solver(lam0, par)

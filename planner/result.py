@@ -78,11 +78,14 @@ class DirectStart:
     """What a direct solver gives shooting's warm start (``planner.shooting.DirectSolver``)
     for one winding: the method's name, the costate of its solution at the first point in
     increasing s, or None when it has no solution worth starting Newton from, and what it
-    solved or why not (``message``)."""
+    solved or why not (``message``); ``end_slope``, when the method has it, d q_last /
+    d lambda0 of its solution (the implicit function theorem on its discrete optimality),
+    which Newton from the costate takes as its Jacobian instead of integrating one."""
 
     method: str
     lambda0: float | None
     message: str
+    end_slope: float | None = None
 
 
 @dataclass

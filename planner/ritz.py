@@ -72,8 +72,8 @@ def _hermite(t: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
 class RitzSolution:
     """The Ritz solution of one winding: the nodes ``s`` (increasing), q and dq/ds there,
     the costate at the first node, J (``length``) and J by the finer rule along the same
-    cubic (``checked_length``), Newton's iterations, and ``message``: '' when Newton
-    converged, else why not."""
+    cubic (``checked_length``), Newton's iterations, ``message``: '' when Newton
+    converged, else why not, and ``end_slope``."""
 
     s: np.ndarray
     q: np.ndarray
@@ -83,6 +83,9 @@ class RitzSolution:
     checked_length: float
     iterations: int
     message: str
+    #: d q_last / d lambda0 at the discrete optimum (:meth:`RitzFunctional.end_slope`);
+    #: NaN when Newton did not converge.
+    end_slope: float
 
     @property
     def converged(self) -> bool:
@@ -169,6 +172,20 @@ class _Element:
         return np.column_stack([Q[:-1], P[:-1], Q[1:], P[1:]])
 
 
+@dataclass
+class RitzDerivatives:
+    """J at a point, its gradient, its Hessian (upper banded form, 3 superdiagonals, for
+    ``scipy.linalg.solveh_banded``), its derivative in the fixed first value q_first (the
+    costate at the first point at an optimum), and each element's 4 x 4 Hessian in its
+    (q_left, P_left, q_right, P_right), flattened (N, 16), the fixed values' included."""
+
+    length: float
+    gradient: np.ndarray
+    band: np.ndarray
+    lambda0: float
+    element_hessians: np.ndarray
+
+
 class RitzFunctional:
     """J, the Gauss rule of the length over ``elements`` uniform cubic Hermite elements,
     as a function of the 2N unknowns (nodal slopes and inner nodal values, in node order),
@@ -192,9 +209,8 @@ class RitzFunctional:
                   cp=self.problem.chart.params)["L"]
         return float(np.sum(L.reshape(m.N, -1) * self.weights))
 
-    def derivatives(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, float]:
-        """J, its gradient, its Hessian (upper banded form, 3 superdiagonals) and its
-        derivative in the fixed first value q_first (the costate at the first point)."""
+    def derivatives(self, x: np.ndarray) -> RitzDerivatives:
+        """J and its derivatives at the unknowns ``x``."""
         m, span = self.mesh, self.span
         U = m.local(*m.nodal(x, self.q0, self.q1))
         d = batch(self.problem.formulation.running_cost_derivatives, s=self.s_gauss.ravel(),
@@ -210,7 +226,23 @@ class RitzFunctional:
         n = 2 * m.N
         grad = np.bincount(m.grad_to, grad_local.ravel()[m.grad_from], n)
         band = np.bincount(m.hess_to, hess_local.ravel()[m.hess_from], 4 * n).reshape(4, n)
-        return float(np.sum(L)), grad, band, float(grad_local[0, 0])
+        return RitzDerivatives(float(np.sum(L)), grad, band, float(grad_local[0, 0]),
+                               hess_local)
+
+    def end_slope(self, at: RitzDerivatives) -> float:
+        """d q_last / d lambda0 of the discrete optimum ``at``: 1 / (d lambda0 / d q_last)
+        by the implicit function theorem on its stationarity g(x, q_last) = 0, dx/dq_last
+        = -H^-1 dg/dq_last (one more banded solve), lambda0 = dJ/dq_first."""
+        m, H = self.mesh, at.element_hessians
+        first, last = m.index[0], m.index[-1]
+        rhs = np.zeros(2 * m.N)
+        for u in (0, 1, 3):                       # q_last is the last element's third
+            if last[u] >= 0:
+                rhs[last[u]] += H[-1, 4 * u + 2]
+        dx = _newton_step(at.band, rhs)
+        dlam = (H[0, 2] if m.N == 1 else 0.0) + sum(
+            H[0, u] * dx[first[u]] for u in (1, 2, 3) if first[u] >= 0)
+        return 1.0 / dlam if dlam else math.nan
 
 
 def _outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -264,13 +296,14 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
     P = np.interp(nodes, s_guess, np.gradient(q_guess, s_guess)) * functional.span
     x = m.unknowns(Q, P)
     message = f"no convergence in {MAX_NEWTON} Newton iterations"
-    J, grad, band, lambda0 = functional.derivatives(x)
+    at = functional.derivatives(x)
     iterations = 1
     while True:
+        J, grad = at.length, at.gradient
         if not (math.isfinite(J) and np.all(np.isfinite(grad))):
             message = "non-finite length or gradient"
             break
-        step = _newton_step(band, grad)
+        step = _newton_step(at.band, grad)
         decrement = -float(grad @ step)
         if decrement <= DECREMENT_TOL * J:
             message = ""
@@ -288,7 +321,8 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
         trial = functional.derivatives(x + step)
         a = 1.0
         # Below ROUNDING_DECREASE of J the decrease cannot be measured: Newton's full step.
-        if decrement > ROUNDING_DECREASE * J and not trial[0] <= J - ARMIJO * decrement:
+        if decrement > ROUNDING_DECREASE * J and \
+                not trial.length <= J - ARMIJO * decrement:
             for _ in range(MAX_HALVINGS):
                 a /= 2
                 if functional.length(x + a * step) <= J - ARMIJO * a * decrement:
@@ -298,11 +332,12 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
                 break
             trial = functional.derivatives(x + a * step)
         x = x + a * step
-        J, grad, band, lambda0 = trial
+        at = trial
         iterations += 1
     Q, P = m.nodal(x, functional.q0, q_goal)
-    return RitzSolution(nodes, Q, P / functional.span, lambda0, J,
-                        _checked_length(functional, x), iterations, message)
+    return RitzSolution(nodes, Q, P / functional.span, at.lambda0, at.length,
+                        _checked_length(functional, x), iterations, message,
+                        functional.end_slope(at) if not message else math.nan)
 
 
 def _checked_length(functional: RitzFunctional, x: np.ndarray) -> float:

@@ -279,15 +279,17 @@ class ShootingRun:
                                    search=search)
 
     def root(self, lam0: float, target: float, tol: float, max_iter: int,
-             branch: float = CLOSED_FORM) -> tuple[Trajectory, bool]:
-        """Newton by ``casadi.rootfinder`` (:meth:`ExtremalIntegrator.solve_root`) from
-        ``lam0``, its iterations and last iterate recorded."""
+             branch: float = CLOSED_FORM, slope: float | None = None
+             ) -> tuple[Trajectory, bool]:
+        """Newton by ``casadi.rootfinder`` (:meth:`ExtremalIntegrator.solve_root`, with
+        ``slope`` its fixed Jacobian) from ``lam0``, its iterations and last iterate
+        recorded."""
         raise_if_interrupted()
         if time.perf_counter() > self.deadline:
             raise _TimeLimit
         traj, iterates, ok = self.integrator.solve_root(
             self.problem, lam0, target, tol=tol, max_iter=max_iter, branch=branch,
-            deadline=self.deadline)
+            deadline=self.deadline, slope=slope)
         self.iterations += len(iterates)
         self.info["rootfinder_iterations"] = self.info.get("rootfinder_iterations", 0) + \
             len(iterates)
@@ -705,11 +707,35 @@ def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
         method = job.info["warm_start"] = start.method
         if start.lambda0 is None:
             return None, f"{failure}; {start.message}" if failure else start.message, method
-        traj, why = _newton(job, job.run(start.lambda0), target, opts)
+        traj, why = _from_direct_start(job, start, target, opts)
         if not why:
             return traj, "", method
         failure = f"Newton from its costate ({start.message}): {why}"
     return None, failure or "no start", method
+
+
+#: The most chord iterations from a direct start's own slope (:func:`_from_direct_start`):
+#: a slope 2 % off (horseshoe 19's Ritz start) gains a factor 50 an iteration.
+CHORD_ITERATIONS = 6
+
+
+def _from_direct_start(job: ShootingRun, start: DirectStart, target: float,
+                       opts: FastOptions) -> tuple[Trajectory, str]:
+    """Newton from a direct solution's costate. With the solution's own d q_last /
+    d lambda0 (``start.end_slope``) the rootfinder takes it as its Jacobian: a chord, one
+    plain integration an iteration and no sensitivity pass (on the horseshoe 2
+    integrations against 3, on its DEM 4 against 5). Where that does not converge in
+    CHORD_ITERATIONS, safeguarded Newton on the integrated sensitivities
+    (:func:`_newton`), from the chord's last iterate when it lies in the quadratic region
+    (QUADRATIC_REGION), else from the costate."""
+    slope, begin = start.end_slope, start.lambda0
+    if slope is not None and math.isfinite(slope) and slope != 0:
+        traj, ok = job.root(begin, target, opts.tol, CHORD_ITERATIONS, slope=slope)
+        if ok:
+            return traj, ""
+        if traj.feasible and abs(traj.q_end - target) < QUADRATIC_REGION:
+            begin = traj.lam0
+    return _newton(job, job.run(begin), target, opts)
 
 
 def _unique(guesses: list[tuple[float, str]]) -> list[tuple[float, str]]:

@@ -1,5 +1,6 @@
 """The Ritz method (planner.ritz): against Clairaut's exact geodesic, its derivatives
-against differences of its own length, and as the default's warm start."""
+against differences of its own length and its end slope against CVODES' sensitivities,
+and as the default's warm start, its chord steps included."""
 
 import math
 
@@ -10,10 +11,13 @@ from planner import ritz
 from planner.api import plan
 from planner.charts import PolarChart
 from planner.clairaut import geodesic
-from planner.collocation import collocate
+from planner.collocation import collocate, collocation_start
+from planner.integrator import integrator_for
 from planner.lattice import informed_start
 from planner.problem import BINDING_MARGIN, Formulation, Problem
+from planner.result import DirectStart
 from planner.scenarios import scenario_terrain
+from planner.shooting import shoot
 from planner.terrain import paraboloid
 
 
@@ -49,7 +53,8 @@ def test_the_newton_derivatives_are_those_of_the_discrete_length():
     functional = ritz.RitzFunctional(problem, math.pi / 4, elements=6)
     rng = np.random.default_rng(3)
     x = rng.normal(0.3, 0.2, 12)
-    _, grad, band, _ = functional.derivatives(x)
+    at = functional.derivatives(x)
+    grad, band = at.gradient, at.band
     hessian = np.zeros((12, 12))
     for k in range(4):                              # upper band: band[3 + i - j, j]
         for j in range(3 - k, 12):
@@ -60,7 +65,8 @@ def test_the_newton_derivatives_are_those_of_the_discrete_length():
         e[i] = h
         diff = (functional.length(x + e) - functional.length(x - e)) / (2 * h)
         assert grad[i] == pytest.approx(diff, rel=1e-6, abs=1e-8)
-        column = (functional.derivatives(x + e)[1] - functional.derivatives(x - e)[1]) / (2 * h)
+        column = (functional.derivatives(x + e).gradient
+                  - functional.derivatives(x - e).gradient) / (2 * h)
         np.testing.assert_allclose(hessian[:, i], column, rtol=1e-5, atol=1e-6)
     assert np.count_nonzero(np.triu(hessian, 4)) == 0           # a band of 3
 
@@ -90,3 +96,43 @@ def test_a_ritz_solution_on_the_band_edge_hands_over_to_the_collocation():
     result = plan(terrain, chart_start=start, chart_goal=goal)
     assert result.converged, result.message
     assert result.info["warm_start"] == "collocation"
+
+
+def test_the_ritz_end_slope_is_the_integrated_sensitivity():
+    # d q_last / d lambda0 by the implicit function theorem on the discrete optimum,
+    # against CVODES' variational equations along the extremal from its costate.
+    problem = Problem(Formulation(scenario_terrain("horseshoe"), PolarChart()), (1.0, 0.0),
+                      (21.5, math.pi / 4))
+    grid = informed_start(problem)
+    found = ritz.solve(problem, math.pi / 4, grid.s, grid.q)
+    integrated = integrator_for(problem.formulation).run(problem, found.lambda0,
+                                                         sensitivity=True)
+    assert found.end_slope == pytest.approx(integrated.dq_dlam0[-1], rel=1e-5)
+
+
+def test_chord_steps_from_the_ritz_slope_integrate_no_sensitivity():
+    # The horseshoe's grid winding: one plain integration at the Ritz costate, one after
+    # a chord step, no sensitivity pass; its other windings are pruned by their bounds.
+    terrain = scenario_terrain("horseshoe")
+    result = plan(terrain, chart_start=(1.0, 0.0), chart_goal=(21.5, math.pi / 4))
+    assert result.converged and result.integrations == 2
+    assert result.info["rootfinder_iterations"] == 2
+
+
+@pytest.mark.parametrize("wrong", [10.0, -1.0])
+def test_a_wrong_end_slope_costs_integrations_not_the_answer(wrong):
+    # A slope ten times too large (the chord crawls) or of the wrong sign (it runs away):
+    # Newton on the integrated sensitivities takes over and finds the same extremal.
+    terrain = scenario_terrain("horseshoe")
+    problem = Problem(Formulation(terrain, PolarChart()), (1.0, 0.0), (21.5, math.pi / 4))
+
+    def misled(problem, turn, informed, time_limit):
+        for start in collocation_start(problem, turn, informed, time_limit):
+            slope = None if start.end_slope is None else start.end_slope * wrong
+            yield DirectStart(start.method, start.lambda0, start.message, slope)
+
+    result = shoot(problem, direct=misled)
+    reference = plan(terrain, chart_start=(1.0, 0.0), chart_goal=(21.5, math.pi / 4))
+    assert result.converged, result.message
+    assert result.length == pytest.approx(reference.length, rel=1e-10)
+    assert result.integrations > reference.integrations
