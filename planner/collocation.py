@@ -427,7 +427,8 @@ def collocation_start(problem: Problem, turn: float, informed: InformedStart | N
     (_, q0), _ = problem.forward
     grid = informed if informed is not None and informed.usable else None
     if grid is not None:
-        found = ritz.solve(problem, q0 + turn, grid.s, grid.q, deadline=job.deadline)
+        found = ritz.solve(problem, q0 + turn, grid.s, grid.q, knot_lines=True,
+                           deadline=job.deadline)
         if not _ritz_refusal(problem, found, grid):
             yield DirectStart("ritz", found.lambda0, (
                 f"Newton on {len(found.s) - 1} cubic elements, {found.iterations} "

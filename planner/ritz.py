@@ -58,13 +58,17 @@ def _gauss(points: int) -> tuple[np.ndarray, np.ndarray]:
     return (nodes + 1) / 2, weights / 2
 
 
-def _hermite(t: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """On an element of width h in t, q and dq/dt at the points ``t`` (in [0, 1]) as
-    weights of the element's (q_left, P_left, q_right, P_right), P = dq/dt: (4, G) each."""
-    value = np.array([2 * t**3 - 3 * t**2 + 1, h * (t**3 - 2 * t**2 + t),
-                      -2 * t**3 + 3 * t**2, h * (t**3 - t**2)])
-    slope = np.array([(6 * t**2 - 6 * t) / h, 3 * t**2 - 4 * t + 1,
-                      (-6 * t**2 + 6 * t) / h, 3 * t**2 - 2 * t])
+def _hermite(t: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """On elements of widths h (N,) in the global t, q and dq/dt at the local points ``t``
+    (G, in [0, 1]) as weights of each element's (q_left, P_left, q_right, P_right),
+    P = dq/dt: (N, 4, G) each."""
+    h = np.asarray(h, float)[:, None, None]
+    t = t[None, None, :]
+    one = np.ones_like(h)
+    value = np.concatenate([one * (2 * t**3 - 3 * t**2 + 1), h * (t**3 - 2 * t**2 + t),
+                            one * (-2 * t**3 + 3 * t**2), h * (t**3 - t**2)], axis=1)
+    slope = np.concatenate([(6 * t**2 - 6 * t) / h, one * (3 * t**2 - 4 * t + 1),
+                            (-6 * t**2 + 6 * t) / h, one * (3 * t**2 - 2 * t)], axis=1)
     return value, slope
 
 
@@ -129,13 +133,14 @@ class RitzSolution:
 
 
 class _Element:
-    """What every element of a uniform mesh of ``elements`` shares, in t = (s - s0) /
-    (s1 - s0): the Hermite weights at the Gauss points, and where each element's four
-    unknowns sit among the 2N (-1 for the fixed end values)."""
+    """The elements of a mesh with nodes ``edges`` in t = (s - s0) / (s1 - s0), from 0 to
+    1: their Hermite weights at the Gauss points, and where each element's four unknowns
+    sit among the 2N (-1 for the fixed end values)."""
 
-    def __init__(self, elements: int) -> None:
-        self.N = N = elements
-        self.h = 1.0 / N
+    def __init__(self, edges: np.ndarray) -> None:
+        self.edges = edges
+        self.N = N = edges.size - 1
+        self.h = np.diff(edges)
         self.t, self.w = _gauss(GAUSS_POINTS)
         self.value, self.slope = _hermite(self.t, self.h)
         # Unknowns in node order: P_0, then (q_k, P_k) for k = 1 .. N - 1, then P_N, so
@@ -171,6 +176,10 @@ class _Element:
         """Each element's (q_left, P_left, q_right, P_right): (N, 4)."""
         return np.column_stack([Q[:-1], P[:-1], Q[1:], P[1:]])
 
+    def points(self, t: np.ndarray) -> np.ndarray:
+        """The global t of the local points ``t`` of every element: (N, G)."""
+        return self.edges[:-1, None] + self.h[:, None] * t[None, :]
+
 
 @dataclass
 class RitzDerivatives:
@@ -187,42 +196,56 @@ class RitzDerivatives:
 
 
 class RitzFunctional:
-    """J, the Gauss rule of the length over ``elements`` uniform cubic Hermite elements,
-    as a function of the 2N unknowns (nodal slopes and inner nodal values, in node order),
-    for one problem and the winding whose last q is ``q_goal``; with its gradient and
-    banded Hessian (:meth:`derivatives`)."""
+    """J, the Gauss rule of the length over cubic Hermite elements (``elements`` uniform
+    ones, or those between the nodes ``edges`` in s), as a function of the 2N unknowns
+    (nodal slopes and inner nodal values, in node order), for one problem and the winding
+    whose last q is ``q_goal``; with its gradient and banded Hessian
+    (:meth:`derivatives`)."""
 
-    def __init__(self, problem: Problem, q_goal: float, elements: int) -> None:
+    def __init__(self, problem: Problem, q_goal: float, elements: int = RITZ_ELEMENTS,
+                 edges: np.ndarray | None = None) -> None:
         self.problem = problem
         (self.s0, self.q0), (self.s1, _) = problem.forward
         self.q1 = q_goal
         self.span = self.s1 - self.s0
-        self.mesh = m = _Element(elements)
-        self.s_gauss = self.s0 + self.span * (np.arange(m.N)[:, None] + m.t[None, :]) * m.h
-        self.weights = self.span * m.h * m.w[None, :]                          # (1, G)
+        t_edges = np.linspace(0, 1, elements + 1) if edges is None else \
+            (np.asarray(edges, float) - self.s0) / self.span
+        self.mesh = m = _Element(t_edges)
+        self.s_gauss = self.s0 + self.span * m.points(m.t)
+        self.weights = self.span * m.h[:, None] * m.w[None, :]                 # (N, G)
+        # d q / d unknown and d p / d unknown at the Gauss points, and the products of
+        # pairs of them that J's element Hessians weigh by L_qq, L_qp and L_pp: (N, G, 16).
+        V, S = m.value, m.slope / self.span
+        def outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            return np.einsum("nig,njg->ngij", a, b).reshape(m.N, -1, 16)
+        self.dq, self.dp = V, S
+        self.pairs = (outer(V, V), outer(V, S) + outer(S, V), outer(S, S))
 
-    def length(self, x: np.ndarray) -> float:
+    def _at_gauss(self, x: np.ndarray, function) -> dict:
+        """``function`` (of s, q, p, cp) at the Gauss points of the cubic of ``x``."""
         m = self.mesh
         U = m.local(*m.nodal(x, self.q0, self.q1))
-        L = batch(self.problem.formulation.running_cost, s=self.s_gauss.ravel(),
-                  q=(U @ m.value).ravel(), p=(U @ m.slope).ravel() / self.span,
-                  cp=self.problem.chart.params)["L"]
-        return float(np.sum(L.reshape(m.N, -1) * self.weights))
+        return batch(function, s=self.s_gauss.ravel(),
+                     q=np.einsum("nu,nug->ng", U, m.value).ravel(),
+                     p=np.einsum("nu,nug->ng", U, m.slope).ravel() / self.span,
+                     cp=self.problem.chart.params)
+
+    def length(self, x: np.ndarray) -> float:
+        L = self._at_gauss(x, self.problem.formulation.running_cost)["L"]
+        return float(np.sum(L.reshape(self.mesh.N, -1) * self.weights))
 
     def derivatives(self, x: np.ndarray) -> RitzDerivatives:
         """J and its derivatives at the unknowns ``x``."""
-        m, span = self.mesh, self.span
-        U = m.local(*m.nodal(x, self.q0, self.q1))
-        d = batch(self.problem.formulation.running_cost_derivatives, s=self.s_gauss.ravel(),
-                  q=(U @ m.value).ravel(), p=(U @ m.slope).ravel() / span,
-                  cp=self.problem.chart.params)
+        m = self.mesh
+        d = self._at_gauss(x, self.problem.formulation.running_cost_derivatives)
         W = self.weights
         L, L_q, L_p, L_qq, L_qp, L_pp = (W * d[k].reshape(m.N, -1) for k in (
             "L", "L_q", "L_p", "L_qq", "L_qp", "L_pp"))
-        V, S = m.value, m.slope / span              # d q / d unknown, d p / d unknown
-        grad_local = L_q @ V.T + L_p @ S.T                                     # (N, 4)
-        hess_local = (L_qq @ _outer(V, V) + L_qp @ (_outer(V, S) + _outer(S, V))
-                      + L_pp @ _outer(S, S))                                   # (N, 16)
+        grad_local = (np.einsum("ng,nug->nu", L_q, self.dq)
+                      + np.einsum("ng,nug->nu", L_p, self.dp))                  # (N, 4)
+        qq, qp, pp = self.pairs
+        hess_local = (np.einsum("ng,ngk->nk", L_qq, qq) + np.einsum("ng,ngk->nk", L_qp, qp)
+                      + np.einsum("ng,ngk->nk", L_pp, pp))                       # (N, 16)
         n = 2 * m.N
         grad = np.bincount(m.grad_to, grad_local.ravel()[m.grad_from], n)
         band = np.bincount(m.hess_to, hess_local.ravel()[m.hess_from], 4 * n).reshape(4, n)
@@ -245,11 +268,6 @@ class RitzFunctional:
         return 1.0 / dlam if dlam else math.nan
 
 
-def _outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(G, 16): a[i, g] b[j, g] at (g, 4 i + j)."""
-    return (a[:, None, :] * b[None, :, :]).reshape(16, -1).T
-
-
 def _newton_step(band: np.ndarray, grad: np.ndarray) -> np.ndarray:
     """-H^-1 g by banded Cholesky, H shifted toward positive definite where it is not."""
     shift = 0.0
@@ -265,7 +283,8 @@ def _newton_step(band: np.ndarray, grad: np.ndarray) -> np.ndarray:
 
 
 def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndarray, *,
-          elements: int = RITZ_ELEMENTS, deadline: float = math.inf) -> RitzSolution:
+          elements: int = RITZ_ELEMENTS, edges: np.ndarray | None = None,
+          knot_lines: bool = False, deadline: float = math.inf) -> RitzSolution:
     """The Ritz solution from q(s) = q_goal's winding, from the guess q_guess(s_guess)
     (increasing s; the grid-graph path), by damped Newton.
 
@@ -279,6 +298,12 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
         q (a guess may be one turn off it).
     elements : int
         N, the uniform elements of s.
+    edges : array, optional
+        The elements' nodes in s instead, from the first point's to the last's.
+    knot_lines : bool
+        On a B-spline terrain, solve again from the solution with nodes on the knot lines
+        it crosses (:func:`on_knot_lines`; the horseshoe DEM's costate misses the goal by
+        6e-8 rad after it, 6e-5 before); the iterations count both solves.
     deadline : float
         ``time.perf_counter()`` past which no further iteration starts (the solution then
         says it did not converge).
@@ -288,9 +313,21 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
     RitzSolution
         ``message`` says why Newton did not converge, when it did not.
     """
-    functional = RitzFunctional(problem, q_goal, elements)
+    found = _solve(problem, q_goal, s_guess, q_guess, elements, edges, deadline)
+    aligned = on_knot_lines(problem, found) if knot_lines and found.converged else None
+    if aligned is None:
+        return found
+    again = _solve(problem, q_goal, found.s, found.q, elements, aligned, deadline)
+    again.iterations += found.iterations
+    return again
+
+
+def _solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndarray,
+           elements: int, edges: np.ndarray | None, deadline: float) -> RitzSolution:
+    """:func:`solve` on one mesh."""
+    functional = RitzFunctional(problem, q_goal, elements, edges)
     m = functional.mesh
-    nodes = np.linspace(functional.s0, functional.s1, m.N + 1)
+    nodes = functional.s0 + functional.span * m.edges
     Q = np.interp(nodes, s_guess, q_guess) + functional.q0 - q_guess[0]
     Q[0], Q[-1] = functional.q0, q_goal
     P = np.interp(nodes, s_guess, np.gradient(q_guess, s_guess)) * functional.span
@@ -346,8 +383,53 @@ def _checked_length(functional: RitzFunctional, x: np.ndarray) -> float:
     t, w = _gauss(CHECK_GAUSS_POINTS)
     value, slope = _hermite(t, m.h)
     U = m.local(*m.nodal(x, functional.q0, functional.q1))
-    s = functional.s0 + span * (np.arange(m.N)[:, None] + t[None, :]) * m.h
-    L = batch(functional.problem.formulation.running_cost, s=s.ravel(),
-              q=(U @ value).ravel(), p=(U @ slope).ravel() / span,
+    L = batch(functional.problem.formulation.running_cost,
+              s=(functional.s0 + span * m.points(t)).ravel(),
+              q=np.einsum("nu,nug->ng", U, value).ravel(),
+              p=np.einsum("nu,nug->ng", U, slope).ravel() / span,
               cp=functional.problem.chart.params)["L"]
-    return float(np.sum(L.reshape(m.N, -1) * (span * m.h * w[None, :])))
+    return float(np.sum(L.reshape(m.N, -1) * (span * m.h[:, None] * w[None, :])))
+
+
+def on_knot_lines(problem: Problem, found: RitzSolution,
+                  samples: int = 16) -> np.ndarray | None:
+    """Nodes for solving again with every knot line of a B-spline terrain that ``found``
+    crosses on an element boundary (None on a terrain without a fit): its nodes, each
+    within a quarter element of a crossing moved onto it, and the other crossings
+    added. Across a knot line the bicubic's third derivatives jump, and an element that
+    straddles one is a cubic across a kink of the path's third derivative: the costate
+    of 100 uniform elements on the horseshoe DEM misses the goal by 6e-5 rad, where on
+    the analytic terrain by 5e-8. Crossings are located on ``samples`` points an element
+    of the solution's cubic, linearly between them."""
+    fit = problem.formulation.terrain.fit
+    if fit is None:
+        return None
+    t = np.linspace(0, 1, samples, endpoint=False)
+    h = np.diff(found.s)
+    value, _ = _hermite(t, h)                   # in s: the nodal slopes are dq/ds
+    U = np.column_stack([found.q[:-1], found.slope[:-1], found.q[1:], found.slope[1:]])
+    s = np.r_[(found.s[:-1, None] + h[:, None] * t[None, :]).ravel(), found.s[-1]]
+    q = np.r_[np.einsum("nu,nug->ng", U, value).ravel(), found.q[-1]]
+    crossings = []
+    for coordinate, knots in zip(problem.chart.to_world(s, q), (fit.tx, fit.ty),
+                                 strict=True):
+        lines = np.unique(knots)[1:-1]
+        cell = np.searchsorted(lines, coordinate)
+        for k in np.nonzero(np.diff(cell))[0]:
+            a, b = coordinate[k], coordinate[k + 1]
+            for line in lines[min(cell[k], cell[k + 1]):max(cell[k], cell[k + 1])]:
+                crossings.append(s[k] + (line - a) / (b - a) * (s[k + 1] - s[k]))
+    if not crossings:
+        return None
+    nodes, near = found.s.copy(), 0.25 * np.mean(h)
+    taken = np.zeros(nodes.size, bool)
+    taken[[0, -1]] = True
+    extra = []
+    for crossing in np.unique(crossings):         # each node moves onto one crossing
+        k = int(np.argmin(np.abs(found.s - crossing)))
+        if not taken[k] and abs(found.s[k] - crossing) < near:
+            nodes[k], taken[k] = crossing, True
+        else:
+            extra.append(crossing)
+    edges = np.unique(np.r_[nodes, extra])
+    return edges[np.r_[True, np.diff(edges) > 1e-3 * np.mean(h)]]

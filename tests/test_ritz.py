@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.interpolate import CubicHermiteSpline
 
 from planner import ritz
 from planner.api import plan
@@ -136,3 +137,40 @@ def test_a_wrong_end_slope_costs_integrations_not_the_answer(wrong):
     assert result.converged, result.message
     assert result.length == pytest.approx(reference.length, rel=1e-10)
     assert result.integrations > reference.integrations
+
+
+def test_nodes_on_the_knot_lines_restore_the_costate_on_a_bspline_dem():
+    # Elements that straddle a knot line are cubics across a jump of the path's third
+    # derivative: the costate is three orders less accurate than on the analytic
+    # terrain until the nodes sit on the lines the path crosses.
+    terrain = scenario_terrain("horseshoe:bspline")
+    problem = Problem(Formulation(terrain, PolarChart()), (1.0, 0.0), (21.5, math.pi / 4))
+    grid = informed_start(problem)
+    target = math.pi / 4
+    integ = integrator_for(problem.formulation)
+    uniform = ritz.solve(problem, target, grid.s, grid.q)
+    aligned = ritz.solve(problem, target, grid.s, grid.q, knot_lines=True)
+    assert uniform.converged and aligned.converged
+    assert len(aligned.s) > len(uniform.s)
+    miss = {name: abs(integ.run(problem, found.lambda0).q_end - target)
+            for name, found in (("uniform", uniform), ("aligned", aligned))}
+    assert miss["uniform"] > 1e-5 and miss["aligned"] < 1e-6
+    # Every crossing of a knot line by the aligned path (its cubic Hermite, by scipy) is
+    # within 2e-3 of the mean element of a node.
+    tx, ty = np.unique(terrain.fit.tx)[1:-1], np.unique(terrain.fit.ty)[1:-1]
+    s = np.linspace(aligned.s[0], aligned.s[-1], 200001)
+    x, y = problem.chart.to_world(s, CubicHermiteSpline(aligned.s, aligned.q,
+                                                        aligned.slope)(s))
+    crossed = np.nonzero((np.diff(np.searchsorted(tx, x)) != 0)
+                         | (np.diff(np.searchsorted(ty, y)) != 0))[0]
+    assert crossed.size > 20
+    gap = np.min(np.abs(s[crossed][:, None] - aligned.s[None, :]), axis=1)
+    assert np.max(gap) < 2e-3 * np.mean(np.diff(aligned.s)) + (s[1] - s[0])
+
+
+def test_the_dem_costs_no_more_integrations_than_the_analytic_horseshoe():
+    # Issue 13's bar: horseshoe:bspline at the analytic horseshoe's integrations or fewer.
+    counts = {name: plan(scenario_terrain(name), chart_start=(1.0, 0.0),
+                         chart_goal=(21.5, math.pi / 4)).integrations
+              for name in ("horseshoe", "horseshoe:bspline")}
+    assert counts["horseshoe:bspline"] <= counts["horseshoe"]
