@@ -264,11 +264,12 @@ def test_bspline_dem_against_the_analytic_terrain(record):
     # The fit's own error, not the planner's, separates the two lengths.
     assert rows["horseshoe:bspline"]["length"] == pytest.approx(rows["horseshoe"]["length"],
                                                                 rel=1e-4)
-    assert rows["horseshoe:bspline"]["integrations"] <= rows["horseshoe"]["integrations"] + 4
-    # 105x before the spline became an SX call, 5.6-7.3x as one casadi.bspline call per
-    # derivative; as its piecewise polynomial 2.6-3.4x (the knots' kinks still cost CVODES
-    # 2.5x the steps, and the value-function check its sensitivities).
-    assert ratio <= 5
+    # Issue 13's bars: the analytic terrain's integrations or fewer (the Ritz start on the
+    # knot lines), and within 3x its time (105x before the spline became an SX call,
+    # 5.6-7.3x as one casadi.bspline call per derivative, 2.6-3.4x as its piecewise
+    # polynomial with the collocation start); the quick run's one timing gets slack.
+    assert rows["horseshoe:bspline"]["integrations"] <= rows["horseshoe"]["integrations"]
+    assert ratio <= (5 if QUICK else 3)
 
 
 def test_collocation_first_call_and_warm(record):
