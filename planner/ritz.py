@@ -1,8 +1,9 @@
 """A Ritz method for the chart problem: the cheapest direct solution of one winding, and
 the first start :func:`planner.collocation.collocation_start` gives shooting.
 
-q(s) is a C^1 piecewise cubic Hermite on N uniform elements of s: its nodal values and
-slopes are the unknowns, the two end values are fixed. The length J is the sum over the
+q(s) is a C^1 piecewise cubic Hermite on N elements of s (uniform, or with nodes on the
+knot lines of a B-spline terrain: :func:`on_knot_lines`): its nodal values and slopes are
+the unknowns, the two end values are fixed. The length J is the sum over the
 elements of a GAUSS_POINTS-point Gauss rule of L(s, q, q'). Newton's method minimises J
 on its exact Hessian. L and its first and second derivatives in (q, p) come from CasADi's
 automatic differentiation at the Gauss points
@@ -303,7 +304,8 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
     knot_lines : bool
         On a B-spline terrain, solve again from the solution with nodes on the knot lines
         it crosses (:func:`on_knot_lines`; the horseshoe DEM's costate misses the goal by
-        6e-8 rad after it, 6e-5 before); the iterations count both solves.
+        6e-8 rad after it, 6e-5 before); the iterations count both solves, and where the
+        second does not converge the first is returned.
     deadline : float
         ``time.perf_counter()`` past which no further iteration starts (the solution then
         says it did not converge).
@@ -319,7 +321,7 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
         return found
     again = _solve(problem, q_goal, found.s, found.q, elements, aligned, deadline)
     again.iterations += found.iterations
-    return again
+    return again if again.converged else found
 
 
 def _solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndarray,
