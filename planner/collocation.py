@@ -427,7 +427,7 @@ def collocation_start(problem: Problem, turn: float, informed: InformedStart | N
     (_, q0), _ = problem.forward
     grid = informed if informed is not None and informed.usable else None
     if grid is not None:
-        found = ritz.solve(problem, q0 + turn, grid.s, grid.q, knot_lines=True,
+        found = ritz.solve(problem, q0 + turn, grid.s, grid.q, refine=True,
                            deadline=job.deadline)
         if not _ritz_refusal(problem, found, grid):
             yield DirectStart("ritz", found.lambda0, (

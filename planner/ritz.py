@@ -101,14 +101,18 @@ class RitzSolution:
         """J against the finer rule's length, relative."""
         return abs(self.length - self.checked_length) / self.checked_length
 
-    def band_margin(self, problem: Problem) -> tuple[float, float]:
-        """The least band margin 1 - lambda^2 / A over the nodes, lambda = -dL/dp there
-        (the first node's the envelope costate), and the s where it is."""
+    def band_margins(self, problem: Problem) -> np.ndarray:
+        """The band margin 1 - lambda^2 / A at the nodes, lambda = -dL/dp there (the first
+        node's the envelope costate)."""
         form, cp = problem.formulation, problem.chart.params
         d = batch(form.running_cost_derivatives, s=self.s, q=self.q, p=self.slope, cp=cp)
         lam = -d["L_p"]
         lam[0] = self.lambda0
-        margin = 1 - lam**2 / batch(form.metric, s=self.s, q=self.q, cp=cp)["A"]
+        return 1 - lam**2 / batch(form.metric, s=self.s, q=self.q, cp=cp)["A"]
+
+    def band_margin(self, problem: Problem) -> tuple[float, float]:
+        """The least band margin over the nodes, and the s where it is."""
+        margin = self.band_margins(problem)
         k = int(np.argmin(margin))
         return float(margin[k]), float(self.s[k])
 
@@ -285,7 +289,7 @@ def _newton_step(band: np.ndarray, grad: np.ndarray) -> np.ndarray:
 
 def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndarray, *,
           elements: int = RITZ_ELEMENTS, edges: np.ndarray | None = None,
-          knot_lines: bool = False, deadline: float = math.inf) -> RitzSolution:
+          refine: bool = False, deadline: float = math.inf) -> RitzSolution:
     """The Ritz solution from q(s) = q_goal's winding, from the guess q_guess(s_guess)
     (increasing s; the grid-graph path), by damped Newton.
 
@@ -301,11 +305,13 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
         N, the uniform elements of s.
     edges : array, optional
         The elements' nodes in s instead, from the first point's to the last's.
-    knot_lines : bool
-        On a B-spline terrain, solve again from the solution with nodes on the knot lines
-        it crosses (:func:`on_knot_lines`; the horseshoe DEM's costate misses the goal by
-        6e-8 rad after it, 6e-5 before); the iterations count both solves, and where the
-        second does not converge the first is returned.
+    refine : bool
+        Solve again from the solution where uniform elements cannot follow the path: on
+        a B-spline terrain with nodes on the knot lines it crosses (:func:`on_knot_lines`;
+        the horseshoe DEM's costate misses the goal by 6e-8 rad after it, 6e-5 before),
+        and where its costate lies on the band edge with the elements there split
+        (:func:`at_the_band_edge`). The iterations count every solve; a solve that does
+        not converge leaves the one before.
     deadline : float
         ``time.perf_counter()`` past which no further iteration starts (the solution then
         says it did not converge).
@@ -316,12 +322,13 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
         ``message`` says why Newton did not converge, when it did not.
     """
     found = _solve(problem, q_goal, s_guess, q_guess, elements, edges, deadline)
-    aligned = on_knot_lines(problem, found) if knot_lines and found.converged else None
-    if aligned is None:
-        return found
-    again = _solve(problem, q_goal, found.s, found.q, elements, aligned, deadline)
-    again.iterations += found.iterations
-    return again if again.converged else found
+    for nodes_for in (on_knot_lines, at_the_band_edge) if refine else ():
+        refined = nodes_for(problem, found) if found.converged else None
+        if refined is not None:
+            again = _solve(problem, q_goal, found.s, found.q, elements, refined, deadline)
+            again.iterations += found.iterations
+            found = again if again.converged else found
+    return found
 
 
 def _solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndarray,
@@ -435,3 +442,27 @@ def on_knot_lines(problem: Problem, found: RitzSolution,
             extra.append(crossing)
     edges = np.unique(np.r_[nodes, extra])
     return edges[np.r_[True, np.diff(edges) > 1e-3 * np.mean(h)]]
+
+
+#: Nodes whose band margin is below this lie near the band edge (:func:`at_the_band_edge`),
+#: and the elements about them are split EDGE_SPLIT-fold.
+NEAR_EDGE_MARGIN = 0.05
+EDGE_SPLIT = 16
+
+
+def at_the_band_edge(problem: Problem, found: RitzSolution) -> np.ndarray | None:
+    """Nodes for solving again when ``found``'s costate lies on the band edge (its band
+    margin below BINDING_MARGIN somewhere; None otherwise): every element with a node
+    whose margin is below NEAR_EDGE_MARGIN split EDGE_SPLIT-fold. There the path turns
+    tangent to a level line of s and its slope grows without bound, which uniform cubics
+    do not follow: on forbidden's variant, whose path leaves r = 5 nearly tangent to it,
+    the costate of 100 uniform elements lies outside the band, that of 115 elements
+    misses the goal by 6e-4 rad (the collocation's first mesh: 0.19)."""
+    margins = found.band_margins(problem)
+    if np.min(margins) >= BINDING_MARGIN:
+        return None
+    near = margins < NEAR_EDGE_MARGIN
+    split = near[:-1] | near[1:]
+    pieces = [np.linspace(a, b, EDGE_SPLIT + 1)[:-1] if cut else [a]
+              for a, b, cut in zip(found.s[:-1], found.s[1:], split, strict=True)]
+    return np.r_[np.concatenate(pieces), found.s[-1]]

@@ -83,21 +83,31 @@ def test_the_default_starts_newton_from_the_ritz_costate():
     assert result.length == pytest.approx(direct.length, rel=1e-9)
 
 
-def test_a_ritz_solution_on_the_band_edge_hands_over_to_the_collocation():
+def test_a_ritz_costate_on_the_band_edge_is_solved_again_with_elements_split_there(
+        monkeypatch):
     # Forbidden's variant: the shortest path leaves the start nearly tangent to the
-    # circle r = 5, and the Ritz costate lies just outside the band there.
+    # circle r = 5. The costate of uniform elements lies just outside the band there; with
+    # the elements about the start split, inside it and within 1e-4 of the extremal's.
     terrain = scenario_terrain("forbidden")
     start, goal = (5.0, math.radians(45)), (31.0, math.radians(100))
     problem = Problem(Formulation(terrain, PolarChart()), start, goal)
     grid = informed_start(problem)
-    found = ritz.solve(problem, problem.forward[0][1] + problem.snapped_turn(grid.turn),
-                       grid.s, grid.q)
-    assert found.band_margin(problem)[0] < BINDING_MARGIN
-    assert "restriction binds" in found.binding(problem)
+    target = problem.forward[0][1] + problem.snapped_turn(grid.turn)
+    uniform = ritz.solve(problem, target, grid.s, grid.q)
+    assert uniform.band_margin(problem)[0] < BINDING_MARGIN
+    assert "restriction binds" in uniform.binding(problem)
+    refined = ritz.solve(problem, target, grid.s, grid.q, refine=True)
+    assert refined.converged and not refined.binding(problem)
+    assert len(refined.s) > len(uniform.s)
     result = plan(terrain, chart_start=start, chart_goal=goal)
     assert result.converged, result.message
-    assert result.info["warm_start"] == "collocation"
-
+    assert result.info["warm_start"] == "ritz"
+    assert refined.lambda0 == pytest.approx(result.lambda0, abs=1e-4)
+    # Without the split the Ritz start is refused and the collocation's ladder takes over.
+    monkeypatch.setattr(ritz, "at_the_band_edge", lambda problem, found: None)
+    handed = plan(terrain, chart_start=start, chart_goal=goal)
+    assert handed.converged and handed.info["warm_start"] == "collocation"
+    assert handed.length == pytest.approx(result.length, rel=1e-9)
 
 def test_the_ritz_end_slope_is_the_integrated_sensitivity():
     # d q_last / d lambda0 by the implicit function theorem on the discrete optimum,
@@ -149,7 +159,7 @@ def test_nodes_on_the_knot_lines_restore_the_costate_on_a_bspline_dem():
     target = math.pi / 4
     integ = integrator_for(problem.formulation)
     uniform = ritz.solve(problem, target, grid.s, grid.q)
-    aligned = ritz.solve(problem, target, grid.s, grid.q, knot_lines=True)
+    aligned = ritz.solve(problem, target, grid.s, grid.q, refine=True)
     assert uniform.converged and aligned.converged
     assert len(aligned.s) > len(uniform.s)
     miss = {name: abs(integ.run(problem, found.lambda0).q_end - target)
