@@ -179,8 +179,9 @@ def _ritz_refusal(problem: Problem, found: ritz.RitzSolution, grid: InformedStar
     """Why the Ritz solution starts no Newton ('' when it does): the collocation's own
     guards (:func:`collocation_start`) on its quadrature, the band and its length against
     the grid-graph path's."""
-    if found.unsound(COARSE_QUADRATURE):
-        return found.unsound(COARSE_QUADRATURE)
+    unsound = found.unsound(COARSE_QUADRATURE)
+    if unsound:
+        return unsound
     if found.length > grid.length * (1 + COARSE_QUADRATURE):
         return "Ritz: longer than the grid-graph path"
     return found.binding(problem)
@@ -402,9 +403,10 @@ def collocation_start(problem: Problem, turn: float, informed: InformedStart | N
     asks for only while Newton fails from the last one.
 
     From a grid-graph path the first start is the Ritz method's (:func:`planner.ritz.solve`
-    on RITZ_ELEMENTS cubic elements: a fifth to a half of IPOPT's time on the collocation's
-    first mesh, with a costate as close), unless it fails the guards below (then the ladder
-    starts at once).
+    on RITZ_ELEMENTS cubic elements, refined on a B-spline's knot lines and at the band
+    edge: a fifth to a half of IPOPT's time on the collocation's first mesh, with a
+    costate as close, and its d q_last / d lambda0 for Newton's Jacobian), unless it fails
+    the guards below (then the ladder starts at once).
 
     The ladder is the collocation's (:func:`collocate`: 100 uniform intervals first,
     intervals split where the quadrature disagrees), stopped at COSTATE_START_QUADRATURE. A

@@ -7,8 +7,8 @@ candidate by shooting (first order: terminal miss and dH/du; second order: no co
 point), returning the shortest and reporting every extremal found:
 
 1. the default fast shooting: every winding, and the grid-graph shortest path
-   (:mod:`planner.lattice`) mapped to the chart, through the collocation warm-started
-   from it (its own band scan when the shortest has a conjugate point);
+   (:mod:`planner.lattice`) mapped to the chart, through the Ritz and collocation warm
+   starts from it (its own band scan when the shortest has a conjugate point);
 2. Ritz solutions (:mod:`planner.ritz`) from the straight chart line bent sideways (a
    sine bump of several amplitudes, both ways), each followed by shooting from its
    costate: other homotopy classes. Each only has to find a basin: GLOBAL_ELEMENTS
@@ -58,7 +58,7 @@ def _bent_guesses(problem: Problem,
 
 
 def basin_of(problem: Problem, guess: tuple[np.ndarray, np.ndarray],
-           deadline: float) -> ritz.RitzSolution:
+             deadline: float) -> ritz.RitzSolution:
     """The Ritz solution from a bent guess: where it leads, for the shooting to solve."""
     s, q = guess
     return ritz.solve(problem, problem.forward[0][1] + q[-1] - q[0], s, q,

@@ -723,8 +723,9 @@ def _from_direct_start(job: ShootingRun, start: DirectStart, target: float,
                        opts: FastOptions) -> tuple[Trajectory, str]:
     """Newton from a direct solution's costate. With the solution's own d q_last /
     d lambda0 (``start.end_slope``) the rootfinder takes it as its Jacobian: a chord, one
-    plain integration an iteration and no sensitivity pass (on the horseshoe 2
-    integrations against 3, on its DEM 4 against 5). Where that does not converge in
+    plain integration an iteration and no sensitivity pass (the horseshoe and its DEM in 2
+    integrations, where Newton from the collocation's costate had taken 3 and 5). Where
+    that does not converge in
     CHORD_ITERATIONS, safeguarded Newton on the integrated sensitivities
     (:func:`_newton`), from the chord's last iterate when it lies in the quadratic region
     (QUADRATIC_REGION), else from the costate."""
