@@ -120,19 +120,22 @@ def _interrupted_after(args: list[str], seconds: float, cwd, within: float) -> s
 
 
 def test_ctrl_c_during_ipopt_stops_at_once_and_writes_nothing(tmp_path):
-    # Jacksboro collocation runs 3-7 s; SIGINT 2.5 s in lands in IPOPT (or an
-    # integration). It used to be absorbed as a solver error: the run went on and wrote
-    # its JSON.
+    # Jacksboro collocation on 3000 intervals runs 6-7 s, about 4 of them in IPOPT; SIGINT
+    # 2.5 s in lands there (on the default 100 intervals the whole run now ends within 3
+    # s, and the signal had come after it). It used to be absorbed as a solver error: the
+    # run went on and wrote its JSON.
     out = tmp_path / "out.json"
     stdout = _interrupted_after(["plan", "--terrain", "jacksboro", "--start-xy", "3000,3000",
                                  "--goal-xy", "26000,28000", "--method", "collocation",
-                                 "--json", str(out)], 2.5, tmp_path, within=1.5)
+                                 "--intervals", "3000", "--json", str(out)], 2.5, tmp_path,
+                                within=1.5)
     assert not out.exists() and stdout == ""
 
 
 def test_ctrl_c_stops_a_sweep_on_workers_at_once(tmp_path):
-    # Pairs around the horseshoe:bspline ring take 10-30 s each. SIGINT to the parent
-    # alone used to wait for the tasks under way (21 s); the workers now stop with it.
+    # Pairs around the horseshoe:bspline ring take 1-14 s (the sweep 15 s with 2 workers).
+    # SIGINT to the parent alone used to wait for the tasks under way (21 s); the workers
+    # now stop with it.
     pairs = tmp_path / "pairs.csv"
     pairs.write_text("start_r,start_theta_deg,goal_r,goal_theta_deg\n"
                      "1,0,33,180\n1,0,30,170\n1,0,28,160\n")
