@@ -137,7 +137,7 @@ class RitzSolution:
         return ""
 
 
-class _Element:
+class _Mesh:
     """The elements of a mesh with nodes ``edges`` in t = (s - s0) / (s1 - s0), from 0 to
     1: their Hermite weights at the Gauss points, and where each element's four unknowns
     sit among the 2N (-1 for the fixed end values)."""
@@ -215,7 +215,7 @@ class RitzFunctional:
         self.span = self.s1 - self.s0
         t_edges = np.linspace(0, 1, elements + 1) if edges is None else \
             (np.asarray(edges, float) - self.s0) / self.span
-        self.mesh = m = _Element(t_edges)
+        self.mesh = m = _Mesh(t_edges)
         self.s_gauss = self.s0 + self.span * m.points(m.t)
         self.weights = self.span * m.h[:, None] * m.w[None, :]                 # (N, G)
         # d q / d unknown and d p / d unknown at the Gauss points, and the products of
