@@ -226,18 +226,32 @@ class RitzFunctional:
         self.dq, self.dp = V, S
         self.pairs = (outer(V, V), outer(V, S) + outer(S, V), outer(S, S))
 
-    def _at_gauss(self, x: np.ndarray, function) -> dict:
-        """``function`` (of s, q, p, cp) at the Gauss points of the cubic of ``x``."""
+    def _along(self, x: np.ndarray, function, s: np.ndarray, value: np.ndarray,
+               slope: np.ndarray) -> dict:
+        """``function`` (of s, q, p, cp) along the cubic of ``x`` at the points ``s``
+        (N, G) of each element, whose Hermite weights are ``value`` and ``slope``."""
         m = self.mesh
         U = m.local(*m.nodal(x, self.q0, self.q1))
-        return batch(function, s=self.s_gauss.ravel(),
-                     q=np.einsum("nu,nug->ng", U, m.value).ravel(),
-                     p=np.einsum("nu,nug->ng", U, m.slope).ravel() / self.span,
+        return batch(function, s=s.ravel(), q=np.einsum("nu,nug->ng", U, value).ravel(),
+                     p=np.einsum("nu,nug->ng", U, slope).ravel() / self.span,
                      cp=self.problem.chart.params)
+
+    def _at_gauss(self, x: np.ndarray, function) -> dict:
+        """``function`` at the Gauss points of J's rule."""
+        m = self.mesh
+        return self._along(x, function, self.s_gauss, m.value, m.slope)
 
     def length(self, x: np.ndarray) -> float:
         L = self._at_gauss(x, self.problem.formulation.running_cost)["L"]
         return float(np.sum(L.reshape(self.mesh.N, -1) * self.weights))
+
+    def checked_length(self, x: np.ndarray) -> float:
+        """The length of the same cubic by CHECK_GAUSS_POINTS per element."""
+        m, span = self.mesh, self.span
+        t, w = _gauss(CHECK_GAUSS_POINTS)
+        L = self._along(x, self.problem.formulation.running_cost,
+                        self.s0 + span * m.points(t), *_hermite(t, m.h))["L"]
+        return float(np.sum(L.reshape(m.N, -1) * (span * m.h[:, None] * w[None, :])))
 
     def derivatives(self, x: np.ndarray) -> RitzDerivatives:
         """J and its derivatives at the unknowns ``x``."""
@@ -382,22 +396,8 @@ def _solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.nda
         iterations += 1
     Q, P = m.nodal(x, functional.q0, q_goal)
     return RitzSolution(nodes, Q, P / functional.span, at.lambda0, at.length,
-                        _checked_length(functional, x), iterations, message,
+                        functional.checked_length(x), iterations, message,
                         functional.end_slope(at) if not message else math.nan)
-
-
-def _checked_length(functional: RitzFunctional, x: np.ndarray) -> float:
-    """The length of the same cubic by CHECK_GAUSS_POINTS per element."""
-    m, span = functional.mesh, functional.span
-    t, w = _gauss(CHECK_GAUSS_POINTS)
-    value, slope = _hermite(t, m.h)
-    U = m.local(*m.nodal(x, functional.q0, functional.q1))
-    L = batch(functional.problem.formulation.running_cost,
-              s=(functional.s0 + span * m.points(t)).ravel(),
-              q=np.einsum("nu,nug->ng", U, value).ravel(),
-              p=np.einsum("nu,nug->ng", U, slope).ravel() / span,
-              cp=functional.problem.chart.params)["L"]
-    return float(np.sum(L.reshape(m.N, -1) * (span * m.h[:, None] * w[None, :])))
 
 
 def on_knot_lines(problem: Problem, found: RitzSolution,
