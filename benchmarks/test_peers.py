@@ -27,7 +27,7 @@ from scipy.integrate import solve_bvp
 from planner.api import plan
 from planner.charts import PolarChart
 from planner.clairaut import geodesic as clairaut_geodesic
-from planner.collocation import collocation_start
+from planner.collocation import direct_starts
 from planner.compare import all_cases
 from planner.geodesic import plan_geodesic
 from planner.lattice import INFORMED_RESOLUTION, shortest_path
@@ -138,7 +138,7 @@ def _case_row(name: str, case) -> dict:
     if ours.converged:
         bare = FastOptions(windings=(problem.winding_of(ours.info["turn"]),),
                            value_gradient=False)
-        _, bare_s = warm_timing(lambda: shoot(problem, options=bare, direct=collocation_start))
+        _, bare_s = warm_timing(lambda: shoot(problem, options=bare, direct=direct_starts))
     row = {"scenario": name, "figure": case.figure, "reference_m": reference,
            "planner_s": ours_s, "planner_one_winding_s": bare_s, "grid_path_s": lattice_s,
            "planner_converged": bool(ours.converged),

@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 from planner import baselines
 from planner.api import plan
 from planner.charts import auto_pole, make_chart
-from planner.collocation import collocation_start
+from planner.collocation import direct_starts
 from planner.geodesic import plan_geodesic
 from planner.problem import Formulation, Problem
 from planner.scenarios import coast_mountains, jacksboro
@@ -49,7 +49,7 @@ def test_real_dem(record, name):
     chart = make_chart("polar", auto_pole(start, goal))
     problem = Problem(Formulation(terrain, chart), chart.to_chart(*start),
                       chart.to_chart(*goal))
-    fast, fast_s = _timed(lambda: shoot(problem, direct=collocation_start))
+    fast, fast_s = _timed(lambda: shoot(problem, direct=direct_starts))
     rows = {"grid_graph": (grid.length, grid_s), "geodesic": (geo.length, geo_s),
             "polar_fast": (fast.length, fast_s)}
     if not QUICK:

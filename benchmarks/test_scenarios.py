@@ -9,7 +9,7 @@ from conftest import QUICK
 
 from planner import baselines
 from planner.charts import PolarChart
-from planner.collocation import collocation_start
+from planner.collocation import direct_starts
 from planner.compare import all_cases
 from planner.geodesic import plan_geodesic
 from planner.problem import Formulation, Problem
@@ -27,7 +27,7 @@ def test_scenario_against_mesh_geodesic(name, case, record):
     start = tuple(float(v) for v in problem.chart.to_world(*problem.start))
     goal = tuple(float(v) for v in problem.chart.to_world(*problem.goal))
     span = math.dist(start, goal)
-    polar = shoot(problem, direct=collocation_start)
+    polar = shoot(problem, direct=direct_starts)
     geo = plan_geodesic(terrain, start, goal)
     spacings = [span / n for n in ((50, 100) if QUICK else (100, 200, 400))]
     mesh = [baselines.mesh_geodesic(terrain, start, goal, spacing=h).length for h in spacings]

@@ -13,7 +13,7 @@ from conftest import QUICK
 from planner import baselines
 from planner.charts import PolarChart
 from planner.clairaut import geodesic
-from planner.collocation import CollocationOptions, collocate, collocation_start
+from planner.collocation import CollocationOptions, collocate, direct_starts
 from planner.integrator import ExtremalIntegrator, IntegratorOptions
 from planner.paper import PaperOptions
 from planner.problem import Formulation, Problem
@@ -45,10 +45,10 @@ def test_shooting_cost_in_forward_integrations(benchmark, record):
     for case in CASES:
         problem = _problem(form, case)
         result = shoot(problem, extremal_integrator=integ,           # warm: built once
-                       direct=collocation_start)
+                       direct=direct_starts)
         one, _ = _best_time(lambda p=problem, r=result: integ.run(p, r.path.costate[0]), 20)
         solve, result = _best_time(lambda p=problem: shoot(p, extremal_integrator=integ,
-                                                           direct=collocation_start),
+                                                           direct=direct_starts),
                                    3 if QUICK else 10)
         paper, paper_result = _best_time(
             lambda p=problem: shoot(p, options=PaperOptions(), extremal_integrator=integ), 1)
@@ -67,7 +67,7 @@ def test_shooting_cost_in_forward_integrations(benchmark, record):
                      "one_integration_s": one})
         assert max(e.integrations for e in found) <= 12
     benchmark.pedantic(lambda: shoot(_problem(form, CASES[0]), extremal_integrator=integ,
-                                     direct=collocation_start),
+                                     direct=direct_starts),
                        rounds=3 if QUICK else 20, iterations=1)
     record("speed_shooting", {"rows": rows})
     assert all(r["integrations_returned_winding"] <= 10 for r in rows)
@@ -149,14 +149,14 @@ def test_scaling_with_bspline_size_and_intervals(record):
         t0 = time.perf_counter()
         spline = sampled_terrain(axis, axis, sample(exact, axis, axis))
         problem = problem_of(spline)
-        shoot(problem, direct=collocation_start)         # builds the integrators
+        shoot(problem, direct=direct_starts)         # builds the integrators
         build = time.perf_counter() - t0
         # The scaling of the search itself; the value-gradient certificate (forward
         # sensitivities held to the path's tolerance, which knots slow down) apart.
         bare = FastOptions(value_gradient=False)
-        t, r = _best_time(lambda p=problem, o=bare: shoot(p, options=o, direct=collocation_start),
+        t, r = _best_time(lambda p=problem, o=bare: shoot(p, options=o, direct=direct_starts),
                           4)                                     # min of 4: CI noise
-        checked, _ = _best_time(lambda p=problem: shoot(p, direct=collocation_start), 1)
+        checked, _ = _best_time(lambda p=problem: shoot(p, direct=direct_starts), 1)
         bspline.append({"samples": n, "time_s": t, "fit_and_build_s": build,
                         "with_value_gradient_check_s": checked, "converged": r.converged})
     colloc = []
@@ -253,8 +253,8 @@ def test_bspline_dem_against_the_analytic_terrain(record):
     for name in ("horseshoe", "horseshoe:bspline"):
         problem = Problem(Formulation(scenario_terrain(name), PolarChart()), (1.0, 0.0),
                           (21.5, math.pi / 4))
-        shoot(problem, direct=collocation_start)                  # build
-        t, result = _best_time(lambda p=problem: shoot(p, direct=collocation_start),
+        shoot(problem, direct=direct_starts)                  # build
+        t, result = _best_time(lambda p=problem: shoot(p, direct=direct_starts),
                                2 if QUICK else 5)
         assert result.converged, result.message
         rows[name] = {"time_s": t, "integrations": result.integrations,

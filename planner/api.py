@@ -4,7 +4,7 @@ and solve it with the method, formulation and search asked for."""
 from __future__ import annotations
 
 from .charts import auto_pole, make_chart
-from .collocation import CollocationOptions, collocate, collocation_start
+from .collocation import CollocationOptions, collocate, direct_starts
 from .errors import OptionError, deadline_of
 from .geodesic import GeodesicOptions, plan_geodesic
 from .integrator import IntegratorOptions
@@ -106,7 +106,7 @@ def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None
         result = plan_global(problem, integrator=integrator, time_limit=time_limit)
     else:
         result = shoot(problem, shooting, integrator=integrator, time_limit=time_limit,
-                       direct=collocation_start)
+                       direct=direct_starts)
     return _described(result, terrain, time_limit)
 
 

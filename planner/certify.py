@@ -532,8 +532,7 @@ def certify_chart(problem: Problem, cand: ChartCandidate, *, miss_tol: float,
     sc, qc, pc, lc = (a[has_control] for a in (cand.s, cand.q, cand.p, cand.lam))
     dH = np.full(cand.s.shape, np.nan)
     checks = batch(form.chart_checks, s=sc, q=qc, p=pc, lam=lc, cp=cp)
-    dH[has_control], H_uu, A = checks["dH_du"], checks["H_uu"], checks["A"]
-    margin = 1 - lc**2 / A
+    dH[has_control], H_uu, margin = checks["dH_du"], checks["H_uu"], checks["margin"]
     k = int(np.argmin(margin))
     max_dH = float(np.nanmax(np.abs(dH))) if np.any(has_control) else math.nan
     if not first_order:

@@ -59,7 +59,7 @@ from .transcription import (
 #: steeply) magnifies that residual.
 COLLOCATION_DH_DU_TOL = 1e-6
 #: The quadrature agreement the warm start's refinement ladder stops at
-#: (:func:`collocation_start`): its costates only have to start Newton in the extremal's
+#: (:func:`direct_starts`): its costates only have to start Newton in the extremal's
 #: basin. Refined to the collocation's own 1e-10, the ladder of one horseshoe DEM pair
 #: reached 480 intervals and 681 IPOPT iterations in 19 s; on 200 random pairs of that DEM
 #: the plans took 1.9x less time in all, with the same 180 converged.
@@ -177,7 +177,7 @@ class _Solution:
 
 def _ritz_refusal(problem: Problem, found: ritz.RitzSolution, grid: InformedStart) -> str:
     """Why the Ritz solution starts no Newton ('' when it does): the collocation's own
-    guards (:func:`collocation_start`) on its quadrature, the band and its length against
+    guards (:func:`direct_starts`) on its quadrature, the band and its length against
     the grid-graph path's."""
     unsound = found.unsound(COARSE_QUADRATURE)
     if unsound:
@@ -306,9 +306,8 @@ class _Collocator:
         where it is."""
         h = np.diff(sol.edges)
         s_c = sol.edges[:-1, None] + h[:, None] * self.nlp(len(h)).basis.tau[None, 1:]
-        A = batch(self.problem.formulation.metric, s=s_c.ravel(), q=sol.Qc.ravel(),
-                  cp=self.problem.chart.params)["A"]
-        margin = 1 - sol.lam.ravel() ** 2 / A
+        margin = batch(self.problem.formulation.band_margin, s=s_c.ravel(), q=sol.Qc.ravel(),
+                       lam=sol.lam.ravel(), cp=self.problem.chart.params)["margin"]
         k = int(np.argmin(margin))
         return float(margin[k]), float(s_c.ravel()[k])
 
@@ -394,13 +393,15 @@ def _lagrange_weights(nodes: np.ndarray, at: float) -> np.ndarray:
     return np.array([np.prod([(at - m) / (n - m) for m in nodes if m != n]) for n in nodes])
 
 
-def collocation_start(problem: Problem, turn: float, informed: InformedStart | None,
-                      time_limit: float | None) -> Iterator[DirectStart]:
-    """Shooting's warm starts from the collocation of the one winding ``turn``
-    (``shoot(problem, direct=collocation_start)``, as :func:`planner.plan` calls it), from
+def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
+                  time_limit: float | None) -> Iterator[DirectStart]:
+    """Shooting's warm starts from direct solutions of the one winding ``turn``
+    (``shoot(problem, direct=direct_starts)``, as :func:`planner.plan` calls it), from
     ``informed``'s whole grid-graph path when it is given, else from the straight chart
-    line: lazily, the costate of each mesh of the refinement ladder, which the shooting
-    asks for only while Newton fails from the last one.
+    line: lazily, the Ritz solution's costate and then that of each mesh of the
+    collocation's refinement ladder, which the shooting asks for only while Newton fails
+    from the last one. The first collocation start's message also says why there was no
+    Ritz start, or that Newton failed from it.
 
     From a grid-graph path the first start is the Ritz method's (:func:`planner.ritz.solve`
     on RITZ_ELEMENTS cubic elements, refined on a B-spline's knot lines and at the band
@@ -428,13 +429,17 @@ def collocation_start(problem: Problem, turn: float, informed: InformedStart | N
     job = _Collocator(problem, options, deadline_of(time_limit))
     (_, q0), _ = problem.forward
     grid = informed if informed is not None and informed.usable else None
+    refused = ""
     if grid is not None:
         found = ritz.solve(problem, q0 + turn, grid.s, grid.q, refine=True,
                            deadline=job.deadline)
-        if not _ritz_refusal(problem, found, grid):
+        refusal = _ritz_refusal(problem, found, grid)
+        refused = f"no Ritz start ({refusal})" if refusal else ""
+        if not refused:
             yield DirectStart("ritz", found.lambda0, (
                 f"Newton on {len(found.s) - 1} cubic elements, {found.iterations} "
                 f"iterations"), found.end_slope)
+            refused = "Newton failed from the Ritz start"
     edges = job.initial_mesh(turn)
     b = job.nlp(len(edges) - 1).basis
     guess = _straight_guess(problem, edges, b, turn) if grid is None else \
@@ -456,8 +461,9 @@ def collocation_start(problem: Problem, turn: float, informed: InformedStart | N
                 f"grid-graph path it started from ({grid.length:.9g}): another extremal"))
             return
         if quadrature <= COARSE_QUADRATURE:
-            yield DirectStart("collocation", sol.first_costate(b),
-                              f"IPOPT {sol.status} on {len(edges) - 1} intervals")
+            yield DirectStart("collocation", sol.first_costate(b), "; ".join(filter(None, (
+                f"IPOPT {sol.status} on {len(edges) - 1} intervals", refused))))
+            refused = ""
         refined = job.next_mesh(sol, refinements)
         if refined is None:
             yield DirectStart("collocation", None, (

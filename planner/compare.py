@@ -19,7 +19,7 @@ import numpy as np
 
 from . import baselines
 from .charts import PolarChart
-from .collocation import collocate, collocation_start
+from .collocation import collocate, direct_starts
 from .geodesic import plan_geodesic
 from .paper import PaperOptions
 from .problem import Formulation, Problem
@@ -74,7 +74,7 @@ class CaseReport:
 
 def _planners(quick: bool) -> dict[str, Callable[[Problem], PlanResult]]:
     return {
-        "shooting-fast": lambda p: shoot(p, direct=collocation_start),
+        "shooting-fast": lambda p: shoot(p, direct=direct_starts),
         "shooting-paper": lambda p: shoot(p, PaperOptions(), time_limit=20 if quick else 120),
         "collocation": lambda p: collocate(p),
         "global": lambda p: plan_global(p, amplitudes=() if quick else (-0.6, -0.3, 0.3, 0.6)),

@@ -191,15 +191,22 @@ class Formulation:
 
     @_shared
     def chart_checks(self) -> ca.Function:
-        """(dH/du, H_uu, A)(s, q, p, lam, cp): what the certificate checks at a chart path's
-        samples (stationarity, Legendre-Clebsch and the band's metric), in one
+        """(dH/du, H_uu, band margin)(s, q, p, lam, cp): what the certificate checks at a
+        chart path's samples (stationarity, Legendre-Clebsch and the band), in one
         evaluation: they share the metric and its derivatives."""
         e = self._symbols
         s, q, p, lam, cp = e["s"], e["q"], e["p"], e["lam"], e["cp"]
         return ca.Function("chart_checks", [s, q, p, lam, cp],
                            [self.stationarity(s, q, p, lam, cp),
-                            self.legendre_clebsch(s, q, p, lam, cp), e["A"]],
-                           ["s", "q", "p", "lam", "cp"], ["dH_du", "H_uu", "A"])
+                            self.legendre_clebsch(s, q, p, lam, cp), e["margin"]],
+                           ["s", "q", "p", "lam", "cp"], ["dH_du", "H_uu", "margin"])
+
+    @_shared
+    def band_margin(self) -> ca.Function:
+        """1 - lambda^2 / A (s, q, lam, cp): how far a costate lies inside the feasible band
+        |lambda| < sqrt(A), where the chart's restriction binds as it nears 0 (the path
+        turns tangent to a level line of s)."""
+        return self._function("band_margin", ["s", "q", "lam", "cp"], ["margin"])
 
     @_shared
     def world_point(self) -> ca.Function:

@@ -1,5 +1,5 @@
 """A Ritz method for the chart problem: the cheapest direct solution of one winding, and
-the first start :func:`planner.collocation.collocation_start` gives shooting.
+the first start :func:`planner.collocation.direct_starts` gives shooting.
 
 q(s) is a C^1 piecewise cubic Hermite on N elements of s (uniform, or with nodes on the
 knot lines of a B-spline terrain: :func:`on_knot_lines`): its nodal values and slopes are
@@ -108,7 +108,7 @@ class RitzSolution:
         d = batch(form.running_cost_derivatives, s=self.s, q=self.q, p=self.slope, cp=cp)
         lam = -d["L_p"]
         lam[0] = self.lambda0
-        return 1 - lam**2 / batch(form.metric, s=self.s, q=self.q, cp=cp)["A"]
+        return batch(form.band_margin, s=self.s, q=self.q, lam=lam, cp=cp)["margin"]
 
     def band_margin(self, problem: Problem) -> tuple[float, float]:
         """The least band margin over the nodes, and the s where it is."""

@@ -31,7 +31,7 @@ import numpy as np
 
 from . import ritz
 from .certify import LENGTH_TIE, same_path, shortest
-from .collocation import COARSE_QUADRATURE, collocation_start
+from .collocation import COARSE_QUADRATURE, direct_starts
 from .errors import deadline_of, seconds_left
 from .integrator import IntegratorOptions
 from .lattice import informed_start
@@ -80,7 +80,7 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
     # The value-function check costs about 10 integrations: made once, on the winner.
     first = shoot(problem, FastOptions(value_gradient=False), integrator=integrator,
                   informed=informed, time_limit=seconds_left(deadline),
-                  direct=collocation_start)
+                  direct=direct_starts)
     found: list[tuple[str, PlanResult]] = [("shooting", first)]
     guesses = [(f"bent guess {a:+g}", g) for a, g in
                zip(amplitudes, _bent_guesses(problem, amplitudes), strict=True)]

@@ -13,7 +13,7 @@ import casadi as ca
 import numpy as np
 
 from .charts import make_chart
-from .collocation import collocation_start
+from .collocation import direct_starts
 from .errors import OptionError
 from .integrator import (
     IntegratorOptions,
@@ -164,7 +164,7 @@ def costate_curve(terrain, starts: Iterable[tuple[float, float]], goal: tuple[fl
     status = ["unreached"] * n
     first = Problem(form, starts[0], goal)
     result = shoot(first, FastOptions(tol=tol), integrator=integrator,
-                   direct=collocation_start)
+                   direct=direct_starts)
     if not result.converged:
         return CostateCurve(r, *out.values(), status,
                             end=f"no extremal at r_s = {r[0]:g}: {result.message}")
@@ -253,7 +253,7 @@ def start_sweep(terrain, starts: Iterable[tuple[float, float]], goal: tuple[floa
     form = Formulation(terrain, make_chart("polar"))
     rows = []
     for start in starts:
-        result = shoot(Problem(form, start, goal), options, direct=collocation_start)
+        result = shoot(Problem(form, start, goal), options, direct=direct_starts)
         rows.append({"r_s": start[0], "theta_s": start[1], "lambda0": result.lambda0,
                      "length": result.length, "converged": result.converged,
                      "iterations": result.iterations, "integrations": result.integrations,

@@ -184,7 +184,7 @@ SHOOTING_DH_DU_TOL = 1e-8
 #: DirectStart records, better ones later (each asked for only when Newton failed from the
 #: last; one without a costate ends them and says why). Shooting takes it as an argument
 #: and does not import a direct method: one solver does not call another, the layer above
-#: composes them (:func:`planner.collocation.collocation_start` is the package's).
+#: composes them (:func:`planner.collocation.direct_starts` is the package's).
 DirectSolver = Callable[[Problem, float, InformedStart | None, float | None],
                         Iterator[DirectStart]]
 
@@ -705,6 +705,7 @@ def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
     failure, method = "", "direct"
     for start in job.direct(job.problem, turn, informed, job.remaining()):
         method = job.info["warm_start"] = start.method
+        job.info["warm_start_message"] = start.message
         if start.lambda0 is None:
             return None, f"{failure}; {start.message}" if failure else start.message, method
         traj, why = _from_direct_start(job, start, target, opts)
@@ -823,7 +824,7 @@ def shoot(problem: Problem, options: ShootingOptions | None = None, *,
         The grid-graph start (fast mode with ``informed``); computed when None.
     direct : DirectSolver, optional
         The direct solver of fast mode's warm starts (``FastOptions.warm_start``), for
-        example :func:`planner.collocation.collocation_start`; without it, shooting alone.
+        example :func:`planner.collocation.direct_starts`; without it, shooting alone.
 
     Returns
     -------

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from .collocation import CollocationOptions, collocate, collocation_start
+from .collocation import CollocationOptions, collocate, direct_starts
 from .errors import deadline_of, seconds_left
 from .integrator import IntegratorOptions, integrator_for, value_gradient_check
 from .problem import Problem
@@ -70,5 +70,5 @@ def cross_check(problem: Problem, *, collocation: CollocationOptions | None = No
                            windings=(problem.winding_of(direct.info["turn"]),),
                            initial_costate=problem.first_costate(direct.path))
     indirect = shoot(problem, fast, integrator=integrator, time_limit=seconds_left(deadline),
-                     direct=collocation_start)
+                     direct=direct_starts)
     return indirect, direct, compare(problem, indirect, direct)

@@ -8,7 +8,7 @@ import pytest
 from scipy.integrate import quad
 
 from planner.charts import CartesianChart, PolarChart
-from planner.collocation import collocation_start
+from planner.collocation import direct_starts
 from planner.integrator import IntegratorOptions
 from planner.problem import Formulation, Problem
 from planner.shooting import FastOptions, shoot
@@ -26,7 +26,7 @@ def test_adaptive_cartesian_finds_the_meridian(meridian_problem):
     # the terminal tolerance is set to what the chart allows here: 1e-5 in y (a tolerance
     # relative to Problem.q_unit, the largest end-point coordinate, 20).
     result = shoot(meridian_problem, options=FastOptions(tol=1e-5 / meridian_problem.q_unit),
-                   direct=collocation_start)
+                   direct=direct_starts)
     assert result.converged, result.message
     assert np.max(np.abs(result.path.state - result.path.s)) < 1e-5
     exact = quad(lambda rho: math.sqrt(1 + 4 * rho**2), 0, 20 * math.sqrt(2), epsabs=0,

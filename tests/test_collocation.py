@@ -14,7 +14,7 @@ from planner.clairaut import geodesic
 from planner.collocation import (
     CollocationOptions,
     collocate,
-    collocation_start,
+    direct_starts,
 )
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS, horseshoe
@@ -128,9 +128,9 @@ def test_fast_shooting_falls_back_to_collocation(horseshoe_problem):
     # Shooting calls no other solver by itself; the layer above hands it the collocation.
     assert not shoot(horseshoe_problem, crippled).converged
     switched_off = shoot(horseshoe_problem, replace(crippled, warm_start=False),
-                         direct=collocation_start)
+                         direct=direct_starts)
     assert not switched_off.converged
-    helped = shoot(horseshoe_problem, options=crippled, direct=collocation_start)
+    helped = shoot(horseshoe_problem, options=crippled, direct=direct_starts)
     assert helped.converged and helped.info["warm_start"] == "collocation"
 
 
@@ -192,7 +192,7 @@ def test_the_warm_start_solves_a_mesh_only_when_asked(horseshoe_problem):
     problem = Problem(Formulation(terrain, PolarChart()), horseshoe_problem.start,
                       horseshoe_problem.goal)
     turn = problem.goal[1] - problem.start[1]
-    starts = collocation_start(problem, turn, None, None)
+    starts = direct_starts(problem, turn, None, None)
     first = next(starts)
     meshes = [key for key in terrain.built if key[0] == "collocation"]
     assert [key[2] for key in meshes] == [100]              # one NLP built and solved
@@ -211,9 +211,9 @@ def test_the_warm_start_stops_at_a_path_longer_than_the_grid_graph(horseshoe_pro
     # collocation from it has found "another extremal", and gives no costate.
     short = replace(grid, length=0.5 * grid.length)
     turn = horseshoe_problem.snapped_turn(grid.turn)
-    starts = list(collocation_start(horseshoe_problem, turn, short, None))
+    starts = list(direct_starts(horseshoe_problem, turn, short, None))
     assert len(starts) == 1 and starts[0].lambda0 is None
     assert "longer than the grid-graph path" in starts[0].message
-    assert next(collocation_start(horseshoe_problem, turn, grid, None)).lambda0 is not None
+    assert next(direct_starts(horseshoe_problem, turn, grid, None)).lambda0 is not None
 
 

@@ -12,7 +12,7 @@ from planner import ritz
 from planner.api import plan
 from planner.charts import PolarChart
 from planner.clairaut import geodesic
-from planner.collocation import collocate, collocation_start
+from planner.collocation import collocate, direct_starts
 from planner.integrator import integrator_for
 from planner.lattice import informed_start
 from planner.problem import BINDING_MARGIN, Formulation, Problem
@@ -108,6 +108,10 @@ def test_a_ritz_costate_on_the_band_edge_is_solved_again_with_elements_split_the
     handed = plan(terrain, chart_start=start, chart_goal=goal)
     assert handed.converged and handed.info["warm_start"] == "collocation"
     assert handed.length == pytest.approx(result.length, rel=1e-9)
+    # The result says why: the refusal's reason rides on the collocation start's message.
+    assert "no Ritz start (the r-monotone restriction binds at r = " in \
+        handed.info["warm_start_message"]
+    assert result.info["warm_start_message"].startswith("Newton on ")
 
 def test_the_ritz_end_slope_is_the_integrated_sensitivity():
     # d q_last / d lambda0 by the implicit function theorem on the discrete optimum,
@@ -138,7 +142,7 @@ def test_a_wrong_end_slope_costs_integrations_not_the_answer(wrong):
     problem = Problem(Formulation(terrain, PolarChart()), (1.0, 0.0), (21.5, math.pi / 4))
 
     def misled(problem, turn, informed, time_limit):
-        for start in collocation_start(problem, turn, informed, time_limit):
+        for start in direct_starts(problem, turn, informed, time_limit):
             slope = None if start.end_slope is None else start.end_slope * wrong
             yield DirectStart(start.method, start.lambda0, start.message, slope)
 

@@ -8,7 +8,7 @@ from conftest import PAPER_CASES, polar_point
 
 from planner.charts import PolarChart
 from planner.clairaut import geodesic, geodesic_of_constant
-from planner.collocation import collocation_start
+from planner.collocation import direct_starts
 from planner.errors import OptionError
 from planner.integrator import ExtremalIntegrator, IntegratorOptions
 from planner.paper import PaperOptions
@@ -57,7 +57,7 @@ def _recording(asked: list):
     """The collocation warm start, recording the windings it is asked for."""
     def direct(problem, turn, informed, time_limit):
         asked.append(turn)
-        yield from collocation_start(problem, turn, informed, time_limit)
+        yield from direct_starts(problem, turn, informed, time_limit)
     return direct
 
 
