@@ -452,7 +452,7 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
             return
         binding = job.binding(sol)
         if binding:
-            yield DirectStart("collocation", None, binding)
+            yield DirectStart("collocation", None, binding, binding=True)
             return
         total, quadrature = sol.length, sol.quadrature_rel_error
         if grid is not None and total > grid.length * (1 + COARSE_QUADRATURE):

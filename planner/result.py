@@ -80,12 +80,15 @@ class DirectStart:
     increasing s, or None when it has no solution worth starting Newton from, and what it
     solved or why not (``message``); ``end_slope``, when the method has it, d q_last /
     d lambda0 of its solution (the implicit function theorem on its discrete optimality),
-    which Newton from the costate takes as its Jacobian instead of integrating one."""
+    which Newton from the costate takes as its Jacobian instead of integrating one;
+    ``binding``: there is no costate because the solution's lies on the band edge (the
+    chart's restriction binds where the message says)."""
 
     method: str
     lambda0: float | None
     message: str
     end_slope: float | None = None
+    binding: bool = False
 
 
 @dataclass

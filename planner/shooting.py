@@ -232,6 +232,9 @@ class ShootingRun:
     found: list[SearchedExtremal] = field(default_factory=list)
     info: dict = field(default_factory=dict)
     stop: str = ""
+    #: Where the direct solution from the grid-graph path found the chart's restriction
+    #: binding ('' when it did not, or was not asked).
+    binding: str = ""
     #: Newton's outcome per band-scan bracket (:func:`_bracketed_root`).
     bracketed: dict = field(default_factory=dict)
 
@@ -707,6 +710,8 @@ def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
         method = job.info["warm_start"] = start.method
         job.info["warm_start_message"] = start.message
         if start.lambda0 is None:
+            if start.binding and informed is not None:
+                job.binding = start.message
             return None, f"{failure}; {start.message}" if failure else start.message, method
         traj, why = _from_direct_start(job, start, target, opts)
         if not why:
@@ -883,13 +888,20 @@ def _run_fast(job: ShootingRun, opts: FastOptions) -> None:
         if any(f.turn == turn and f.certified is not None and f.certified.ok
                for f in job.found):
             continue
+        # Nor one whose direct solution from the grid-graph path binds (:func:`_grid_start`).
+        if job.binding and any(f.turn == turn for f in job.found):
+            continue
         before = integ.integrations
         traj, why, source = _solve_winding(job, turn, opts)
         job.add(SearchedExtremal(turn, traj, why, integ.integrations - before, source))
     if _needs_second_order_search(job):
         _second_order_search(job, opts)
         job.info["second_order_search"] = True
-    if opts.warm_start and job.direct is not None and not any(c.ok for c in job.certified):
+    # Where the grid-graph path's winding binds, the straight lines' direct solutions could
+    # only find other windings' extremals, which the grid graph says are longer (5.4 s of
+    # IPOPT on one paraboloid pair, for none).
+    if opts.warm_start and job.direct is not None and not job.binding and \
+            not any(c.ok for c in job.certified):
         _direct_warm_start(job, opts, job.direct)
 
 
@@ -914,6 +926,12 @@ def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) ->
         traj, why, method = _warm_newton(job, turn, informed, opts)
         if not why and _add_confirmed(job, SearchedExtremal(
                 turn, traj, "", job.integrator.integrations - before, method)):
+            return
+        if job.binding:
+            # Its r-monotone optimum lies on the band edge: no interior extremal to find,
+            # and Newton near the edge had spent 180 integrations on one paraboloid pair.
+            job.add(SearchedExtremal(turn, None, why, job.integrator.integrations - before,
+                                     method))
             return
     before = job.integrator.integrations
     first = job.run(slope_costate(problem, informed.slope))
@@ -967,6 +985,11 @@ def _assemble(job: ShootingRun, integrations: float) -> PlanResult:
     extremals = [f.extremal() if f.certified is None else f.certified.extremal()
                  for f in job.found]
     why = job.stop or "; ".join(e.message for e in extremals)
+    if job.binding and not any(c.ok for c in job.certified):
+        job.info["restriction_binding"] = True
+        why = (f"{job.binding} on the grid-graph path's winding, so the shortest path is "
+               f"not {problem.chart.s_label}-monotone there: the {problem.chart.name} chart "
+               f"cannot represent it (plan with the geodesic formulation); {why}")
     if job.info.get("time_limit_reached"):
         why = f"time limit reached before an extremal converged; {why}".rstrip("; ")
     result = PlanResult("shooting", problem.chart.name, job.options.mode, False,

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from planner import baselines
-from planner.charts import PolarChart
+from planner.api import plan
+from planner.charts import PolarChart, auto_pole
 from planner.collocation import collocate
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS, forbidden_mobility, scenario_terrain
@@ -121,6 +122,28 @@ def test_forbidden_paper_case_binds_the_polar_restriction():
     assert not result.converged and result.path is None
     assert result.info["restriction_binding"]
     assert "binds" in result.message
+
+
+def test_a_restriction_binding_below_the_lattice_spacing_is_reported_as_binding():
+    # World points on the paraboloid whose geodesic overshoots the goal's r about the
+    # automatic pole by 0.18, far less than a lattice spacing, so the grid-graph path does
+    # not reverse r. The direct solution from it binds at the band edge: the default says
+    # the restriction binds (status 2) instead of failing after 6.5 s of Newton near the
+    # edge and of straight-line collocations of every winding.
+    terrain = scenario_terrain("paraboloid")
+    start, goal = (43.0, 11.7), (-12.6, 1.1)
+    result = plan(terrain, start, goal)
+    assert not result.converged and result.status == 2
+    assert result.info["restriction_binding"]
+    assert "the r-monotone restriction binds at r = " in result.message
+    assert "plan with the geodesic formulation" in result.message
+    assert not any("warm start from" in e.message for e in result.extremals)
+    assert result.integrations < 200                       # 323 before
+    geodesic = plan(terrain, start, goal, formulation="geodesic")
+    assert geodesic.converged, geodesic.message
+    pole = auto_pole(start, goal)
+    r = np.hypot(geodesic.path.x - pole[0], geodesic.path.y - pole[1])
+    assert r.max() > r[-1] + 0.1                           # not r-monotone indeed
 
 
 @pytest.mark.parametrize("name", ["paraboloid", "horseshoe", "haro-2"])
