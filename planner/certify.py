@@ -153,7 +153,8 @@ class Certificate:
         out = {"length_check": self.length, "polyline_length": self.polyline_length,
                "length_check_rel_diff": self.length_rel_diff, "smooth": self.smooth,
                "legendre_clebsch_min": self.legendre_clebsch_min,
-               "conjugate_point": self.conjugate_point, "grid_length": self.grid_length}
+               "conjugate_point": self.conjugate_point, "grid_length": self.grid_length,
+               "longer_than_grid": self.longer_than_grid}
         if math.isfinite(self.min_band_margin):
             out.update(min_band_margin=self.min_band_margin,
                        restriction_binding=self.restriction_binding,

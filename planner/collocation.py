@@ -43,6 +43,7 @@ from .problem import BINDING_MARGIN, Problem, batch
 from .result import DirectStart, Extremal, PlanPath, PlanResult
 from .terrain import mapped
 from .transcription import (
+    COARSE_QUADRATURE,
     IPOPT_SOLVED,
     DeadlineStop,
     LagrangeBasis,
@@ -64,11 +65,6 @@ COLLOCATION_DH_DU_TOL = 1e-6
 #: reached 480 intervals and 681 IPOPT iterations in 19 s; on 200 random pairs of that DEM
 #: the plans took 1.9x less time in all, with the same 180 converged.
 COSTATE_START_QUADRATURE = 1e-6
-#: The largest relative disagreement between an unrefined NLP's quadrature and the length
-#: recomputed along its path for the path to count as a basin worth shooting from (the
-#: warm start's and the global search's bent guesses'; forbidden: coarse paths tunnelling
-#: through the walls were 10-85 % off).
-COARSE_QUADRATURE = 1e-2
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,7 @@ from .lattice import INFORMED_RESOLUTION, shortest_path
 from .result import PlanPath, PlanResult
 from .terrain import Point, Terrain, mapped
 from .transcription import (
+    COARSE_QUADRATURE,
     LagrangeBasis,
     TranscriptionOptions,
     ipopt_solver,
@@ -217,12 +218,20 @@ class _GeodesicCollocation:
     refinements: int = 0
     #: Whether the deadline stopped a solve from starting.
     stopped: bool = False
+    #: Why the solves were abandoned after the energy NLP, or '' (see :meth:`start`).
+    tunnelling: str = ""
 
     @classmethod
     def start(cls, terrain: Terrain, start: Point, goal: Point, o: TranscriptionOptions,
-              guess, grid_length: float | None, deadline: float) -> _GeodesicCollocation:
+              guess, grid_length: float | None, deadline: float,
+              abandon_tunnelling: bool = False) -> _GeodesicCollocation:
         """The energy NLP, then the length NLP from it, on the initial mesh (the points
-        checked by the caller)."""
+        checked by the caller). ``abandon_tunnelling``: not the length NLP when the energy
+        NLP's quadrature disagrees with the recomputed length by more than
+        COARSE_QUADRATURE (``tunnelling`` then says by how much): its path crosses terrain
+        its collocation points do not see, and the length NLP from it had taken 630 IPOPT
+        iterations to fail (on 60 pairs of six terrains that converge the disagreement is
+        at most 4e-6)."""
         began = time.perf_counter()
         origin, distance = np.asarray(start, float), math.dist(start, goal)
         edges = np.linspace(0, 1, o.intervals + 1)
@@ -231,6 +240,10 @@ class _GeodesicCollocation:
                                         energy=True, deadline=deadline)
         job = cls(terrain, o, origin, distance, goal, deadline, grid_length, began, first,
                   first.iterations)
+        if abandon_tunnelling and first.success and first.quad_err > COARSE_QUADRATURE:
+            job.tunnelling = (f"the energy NLP's path tunnels: its quadrature disagrees "
+                              f"with the recomputed length by {first.quad_err:.1e}")
+            return job
         if not fits(deadline, first.seconds):    # no solve that cannot end before it
             job.stopped = True
             return job
@@ -547,18 +560,64 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     ``guess`` is the collocation's initial polyline (x, y); by default the 16-connected
     grid-graph shortest path at 1/INFORMED_RESOLUTION (1/100) of the start-goal distance
     (the straight segment where the grid graph finds none), whose surface length is also
-    the results' ``grid_length``. ``time_limit`` (seconds) bounds both solves.
+    the results' ``grid_length``. When the result from the grid-graph path does not
+    converge, or is longer than it, everything is solved again from that path smoothed
+    (:meth:`planner.lattice.LatticePath.smoothed`): the better of the two is returned, with
+    the iterations and time of both, and ``info["start_source"]`` says which (``grid`` or
+    ``smoothed grid``). Neither start is better everywhere: beside the horseshoe's ring
+    ridge the NLP from the lattice's corners had crossed the ridge between collocation
+    points and failed after 630 IPOPT iterations, and on another pair the smoothed path
+    leads to a geodesic 6 % longer. ``time_limit`` (seconds) bounds every solve.
     """
     _require_points(terrain, start, goal)
     deadline = deadline_of(time_limit)
     lattice = shortest_path(terrain, start, goal,
                             spacing=math.dist(start, goal) / INFORMED_RESOLUTION)
     grid_length = None if lattice is None else lattice.surface_length(terrain)
-    if guess is None and lattice is not None:
-        guess = (lattice.x, lattice.y)
     o = options or GeodesicOptions()
-    job = _GeodesicCollocation.start(terrain, start, goal, o, guess, grid_length, deadline)
+    if guess is not None or lattice is None:
+        return _plan_from(terrain, start, goal, o, guess, grid_length, deadline)
+    first = _plan_from(terrain, start, goal, o, (lattice.x, lattice.y), grid_length, deadline,
+                       abandon_tunnelling=True)
+    first.info["start_source"] = "grid"
+    if _stands(first) or time.perf_counter() > deadline:
+        return first
+    second = _plan_from(terrain, start, goal, o, lattice.smoothed(), grid_length, deadline)
+    second.info["start_source"] = "smoothed grid"
+    chosen, other = (second, first) if _better(second, first) else (first, second)
+    chosen.iterations += other.iterations
+    chosen.solve_time_s += other.solve_time_s
+    if not chosen.converged:
+        chosen.message += f"; from the {other.info['start_source']} path: {other.message}"
+    return chosen
+
+
+def _stands(result: PlanResult) -> bool:
+    """Converged and no longer than the grid-graph path."""
+    return result.converged and not result.info.get("longer_than_grid")
+
+
+def _better(a: PlanResult, b: PlanResult) -> bool:
+    """Whether ``a`` is the better result: one that stands, else one converged, the shorter
+    of two alike."""
+    rank_a, rank_b = ((_stands(r), r.converged) for r in (a, b))
+    if rank_a != rank_b:
+        return rank_a > rank_b
+    return a.converged and a.length < b.length
+
+
+def _plan_from(terrain: Terrain, start: Point, goal: Point, o: TranscriptionOptions, guess,
+               grid_length: float | None, deadline: float,
+               abandon_tunnelling: bool = False) -> PlanResult:
+    """:func:`plan_geodesic` from the polyline ``guess`` (the straight segment if None);
+    ``abandon_tunnelling`` as :meth:`_GeodesicCollocation.start`."""
+    job = _GeodesicCollocation.start(terrain, start, goal, o, guess, grid_length, deadline,
+                                     abandon_tunnelling)
     loose = max(o.quadrature_tol, WARM_START_QUADRATURE)
+    if job.tunnelling:
+        abandoned = job.result(loose)
+        abandoned.message = f"{job.tunnelling}; {abandoned.message}"
+        return abandoned
     job.refine(loose)
     direct = job.result(loose)
     indirect = _shoot_from(terrain, start, goal, direct, grid_length, deadline)

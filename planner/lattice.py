@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import make_lsq_spline
+from scipy.interpolate import BSpline, make_lsq_spline
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
@@ -128,6 +128,21 @@ class LatticePath:
     nodes: int
     spacing: float
 
+    def smoothed(self) -> tuple[np.ndarray, np.ndarray]:
+        """The path's (x, y) as their least-squares cubic spline in the plane's arc length
+        (:func:`smoothing_spline`), sampled 8 times per node, its ends the start and goal;
+        the nodes themselves when they are too few for a cubic. A direct solver started on
+        the lattice's corners starts far from consistent: the geodesic's NLP from them had
+        crossed the horseshoe's ring ridge (66 iterations to a 66.9 path where the
+        lattice's is 40.38), and from the spline it takes 22 to the geodesic."""
+        if self.x.size < 4:
+            return self.x, self.y
+        arc = np.r_[0, np.cumsum(np.hypot(np.diff(self.x), np.diff(self.y)))]
+        t = np.linspace(0, arc[-1], 8 * self.x.size)
+        xy = smoothing_spline(arc, np.column_stack([self.x, self.y]), pin_ends=True)(t)
+        xy[[0, -1]] = (self.x[0], self.y[0]), (self.x[-1], self.y[-1])
+        return xy[:, 0], xy[:, 1]
+
     def surface_length(self, terrain: Terrain) -> float:
         """The length of the path on the surface that runs straight in the plane between
         the lattice nodes (z = f along it): a real path, so an upper bound of the shortest
@@ -141,6 +156,23 @@ class LatticePath:
         dz = grad[..., 0] * dx[:, None] + grad[..., 1] * dy[:, None]
         speed = np.sqrt(dx[:, None] ** 2 + dy[:, None] ** 2 + dz**2)
         return float(np.sum(speed * weights[None, :] / 2))
+
+
+#: The weight of the end nodes in a smoothing spline that passes through them.
+PINNED_WEIGHT = 1e6
+
+
+def smoothing_spline(t: np.ndarray, values: np.ndarray, pin_ends: bool = False) -> BSpline:
+    """The least-squares cubic spline of ``values`` (along the first axis) at the increasing
+    ``t`` of a lattice path's nodes, a knot every SMOOTHING_NODES nodes: the path without
+    its stencil's zigzag; ``pin_ends``: through the first and last nodes (to 1e-6 of their
+    residual, PINNED_WEIGHT), so that the ends need no correction that kinks it."""
+    inner = t[SMOOTHING_NODES:-SMOOTHING_NODES:SMOOTHING_NODES]
+    weights = np.ones(t.size)
+    if pin_ends:
+        weights[[0, -1]] = PINNED_WEIGHT
+    return make_lsq_spline(t, values, np.r_[[t[0]] * 4, inner, [t[-1]] * 4], k=3,
+                           w=weights)
 
 
 def shortest_path(terrain: Terrain, start: Point, goal: Point, *, spacing: float,
@@ -221,8 +253,7 @@ def informed_start(problem: Problem, resolution: int = INFORMED_RESOLUTION) -> I
     s, q = s[keep], q[keep]
     if s.size < 5:
         return InformedStart(found, length, reversal="the grid-graph path has too few points")
-    inner = s[SMOOTHING_NODES:-SMOOTHING_NODES:SMOOTHING_NODES]
-    spline = make_lsq_spline(s, q, np.r_[[s[0]] * 4, inner, [s[-1]] * 4], k=3)
+    spline = smoothing_spline(s, q)
     grid_s = np.linspace(s0, s1, 201)
     # Rounded so that the start, and so the solvers' results to the last digit, do not
     # depend on the summation order of the fit (BLAS threads differ between processes).

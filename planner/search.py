@@ -31,13 +31,14 @@ import numpy as np
 
 from . import ritz
 from .certify import LENGTH_TIE, same_path, shortest
-from .collocation import COARSE_QUADRATURE, direct_starts
+from .collocation import direct_starts
 from .errors import deadline_of, seconds_left
 from .integrator import IntegratorOptions
 from .lattice import informed_start
 from .problem import Problem, wrap_angle
 from .result import Extremal, PlanResult
 from .shooting import FastOptions, shoot
+from .transcription import COARSE_QUADRATURE
 from .verification import with_value_gradient
 
 #: Elements of a bent guess's Ritz solution: it only has to find the basin, the shooting

@@ -15,6 +15,11 @@ from .errors import INTERRUPTED, OptionError, fits
 SCHEMES = ("legendre", "radau")
 #: IPOPT's return statuses of a solved NLP.
 IPOPT_SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+#: The largest relative disagreement between an unrefined NLP's quadrature and the length
+#: recomputed along its path for the path to count as a basin worth shooting from (the
+#: warm start's and the global search's bent guesses', the geodesic's energy NLP's;
+#: forbidden: coarse paths tunnelling through the walls were 10-85 % off).
+COARSE_QUADRATURE = 1e-2
 
 
 class DeadlineStop(ca.Callback):

@@ -7,10 +7,12 @@ import numpy as np
 import pytest
 
 from planner import baselines
+from planner.api import plan
 from planner.charts import PolarChart, auto_pole
 from planner.clairaut import geodesic
 from planner.cli import main
 from planner.geodesic import collocate_geodesic, plan_geodesic, shoot_geodesic
+from planner.lattice import shortest_path
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS, scenario_terrain
 from planner.shooting import FastOptions, shoot
@@ -202,6 +204,46 @@ def test_geodesic_from_a_rough_grid_path_around_a_steep_bowl():
     assert result.converged, result.message
     ref = geodesic(lambda r: 2 * r, r0, r1, turn).length
     assert abs(result.length - ref) / ref <= 1e-9
+
+
+def test_geodesic_starts_again_from_the_smoothed_grid_path_beside_the_horseshoe_ridge():
+    # The grid-graph path runs along the ring ridge's outer flank. From its corners the
+    # energy NLP crosses the ridge between collocation points (its quadrature 0.38 off),
+    # and the plan had failed after 630 IPOPT iterations; that solve is abandoned, and from
+    # the path's least-squares spline it is the polar default's path, found independently.
+    terrain = scenario_terrain("horseshoe")
+    start, goal = (28.7, 7.8), (-8.4, 0.7)
+    result = plan_geodesic(terrain, start, goal)
+    assert result.converged, result.message
+    assert result.info["start_source"] == "smoothed grid"
+    assert result.iterations < 300                  # both starts' IPOPT and Newton
+    polar = plan(terrain, start, goal)
+    assert polar.converged
+    assert result.length == pytest.approx(polar.length, rel=1e-9)
+    # Where the lattice's own path leads to a geodesic no longer than it, that is kept.
+    kept = plan_geodesic(terrain, (1.0, 0.0), (15.2, 15.2))
+    assert kept.converged and kept.info["start_source"] == "grid"
+
+
+def test_a_smoothed_lattice_path_keeps_its_ends_and_loses_its_zigzag():
+    terrain = scenario_terrain("horseshoe")
+    start, goal = (28.7, 7.8), (-8.4, 0.7)
+    lattice = shortest_path(terrain, start, goal, spacing=math.dist(start, goal) / 100)
+    x, y = lattice.smoothed()
+    assert (x[0], y[0]) == start and (x[-1], y[-1]) == goal
+    heading = np.unwrap(np.arctan2(np.diff(y), np.diff(x)))
+    raw = np.unwrap(np.arctan2(np.diff(lattice.y), np.diff(lattice.x)))
+    # The stencil turns by up to 45 deg at a node; the spline by a fraction of a degree
+    # a sample.
+    assert np.max(np.abs(np.diff(raw))) > math.radians(15)
+    assert np.max(np.abs(np.diff(heading))) < math.radians(5)
+    # and it stays within half a lattice spacing of the lattice's polyline
+    a = np.column_stack([lattice.x[:-1], lattice.y[:-1]])
+    d = np.column_stack([np.diff(lattice.x), np.diff(lattice.y)])
+    p = np.column_stack([x, y])[:, None, :]
+    u = np.clip(np.sum((p - a) * d, axis=2) / np.sum(d * d, axis=1), 0, 1)
+    gap = np.min(np.linalg.norm(p - a - u[..., None] * d, axis=2), axis=1)
+    assert np.max(gap) < 0.5 * lattice.spacing
 
 
 def test_coast_mountains_dem_in_metres():
