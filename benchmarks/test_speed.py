@@ -167,11 +167,14 @@ def test_scaling_with_bspline_size_and_intervals(record):
         colloc.append({"intervals": N, "time_s": t, "iterations": r.iterations})
     record("scaling", {"bspline": bspline, "collocation": colloc})
     assert all(b["converged"] for b in bspline)
-    # Local support keeps one evaluation's cost flat; what grows is the number of steps, the
-    # path crossing more knots (where the bicubic's third derivatives jump). Held: at most
-    # half as fast as the samples per axis (measured 64 -> 1024: 3 to 4x, for 16x).
+    # Local support keeps one evaluation's cost flat; what grows is the number of steps and
+    # of the Ritz start's nodes, the path crossing more knots (where the bicubic's third
+    # derivatives jump). Held: at most half as fast as the samples per axis (measured
+    # 64 -> 1024: 3 to 4x, for 16x); over the quick run's 64 -> 256 (2.0 to 2.2x of
+    # 0.06 s, for 4x) at most 3/4 as fast, which a cost per evaluation that grew with the
+    # table (4x) would still fail.
     grow = sizes[-1] / sizes[0]
-    assert bspline[-1]["time_s"] < bspline[0]["time_s"] * grow / 2
+    assert bspline[-1]["time_s"] < bspline[0]["time_s"] * grow * (0.75 if QUICK else 0.5)
 
 
 def test_jit_speedup(record, tmp_path, monkeypatch):
