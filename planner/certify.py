@@ -148,6 +148,15 @@ class Certificate:
     longer_than_grid: bool = False
     extra: dict = field(default_factory=dict)
 
+    def as_answer(self) -> tuple[bool, str]:
+        """``converged`` and the message of a result that returns this path. A certified
+        path longer than the grid-graph path is no answer: a shorter path exists (the grid
+        graph's own, a real path on the surface), though the path stays a certified
+        extremal of its winding in ``extremals``."""
+        if self.ok and self.longer_than_grid:
+            return False, f"a shorter path exists: {self.message.removeprefix('converged: ')}"
+        return self.ok, self.message
+
     def checks(self) -> dict:
         """The figures for a result's ``info`` (JSON)."""
         out = {"length_check": self.length, "polyline_length": self.polyline_length,
@@ -420,8 +429,7 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
     cert.longer_than_grid = grid_length is not None and \
         cert.length > grid_length * (1 + LENGTH_TIE)
     if cert.ok and cert.longer_than_grid:
-        cert.message += (f"; longer than the grid-graph path ({grid_length:.9g}): a shorter "
-                         f"path exists")
+        cert.message += f"; longer than the grid-graph path ({grid_length:.9g})"
     cost["per_sample_s"] = (time.perf_counter() - began) / curve.t.size
     return cert
 

@@ -641,10 +641,12 @@ def _assemble(problem: Problem, job: _Collocator, solved: list[_Solved],
     chosen = best([c.certified for c in solved])
     record = next(c for c in solved if c.certified is chosen)
     sol, cert, cand = record.solution, chosen.certificate, chosen.candidate
-    message = cert.message if cert.ok or not limit else f"time limit reached: {cert.message}"
+    converged, message = cert.as_answer()
+    if not converged and limit:
+        message = f"time limit reached: {message}"
     return PlanResult(
-        "collocation", problem.chart.name, options.scheme, cert.ok, message,
-        length=cand.length if cert.ok else float("nan"),
+        "collocation", problem.chart.name, options.scheme, converged, message,
+        length=cand.length if converged else float("nan"),
         lambda0=float(chosen.path.costate[0]), max_abs_dH_du=chosen.max_abs_dH_du,
         terminal_miss=cand.terminal_miss, iterations=job.iterations, integrations=0,
         solve_time_s=elapsed,

@@ -85,8 +85,9 @@ def _result(terrain: Terrain, method: str, mode: str, curve: WorldCurve, failure
         cert.message = f"converged: {message}, " + cert.message.removeprefix("converged: ")
     elif not failure and not math.isfinite(length):
         cert.message = message
-    return PlanResult(method, "geodesic", mode, cert.ok, cert.message,
-                      length=length if cert.ok else math.nan, iterations=iterations,
+    converged, verdict = cert.as_answer()
+    return PlanResult(method, "geodesic", mode, converged, verdict,
+                      length=length if converged else math.nan, iterations=iterations,
                       solve_time_s=elapsed, path=path,
                       info={**info, "candidate_length": length, **cert.checks()})
 
@@ -561,10 +562,11 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     grid-graph shortest path at 1/INFORMED_RESOLUTION (1/100) of the start-goal distance
     (the straight segment where the grid graph finds none), whose surface length is also
     the results' ``grid_length``. When the result from the grid-graph path does not
-    converge, or is longer than it, everything is solved again from that path smoothed
-    (:meth:`planner.lattice.LatticePath.smoothed`): the better of the two is returned, with
-    the iterations and time of both, and ``info["start_source"]`` says which (``grid`` or
-    ``smoothed grid``). Neither start is better everywhere: beside the horseshoe's ring
+    converge (a path longer than the grid-graph path does not either: a shorter one
+    exists), everything is solved again from that path smoothed
+    (:meth:`planner.lattice.LatticePath.smoothed`): that result when it converges, else the
+    first, with the iterations and time of both, and ``info["start_source"]`` says which
+    (``grid`` or ``smoothed grid``). Neither start is better everywhere: beside the horseshoe's ring
     ridge the NLP from the lattice's corners had crossed the ridge between collocation
     points and failed after 630 IPOPT iterations, and on another pair the smoothed path
     leads to a geodesic 6 % longer. ``time_limit`` (seconds) bounds every solve.
@@ -580,30 +582,16 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     first = _plan_from(terrain, start, goal, o, (lattice.x, lattice.y), grid_length, deadline,
                        abandon_tunnelling=True)
     first.info["start_source"] = "grid"
-    if _stands(first) or time.perf_counter() > deadline:
+    if first.converged or time.perf_counter() > deadline:
         return first
     second = _plan_from(terrain, start, goal, o, lattice.smoothed(), grid_length, deadline)
     second.info["start_source"] = "smoothed grid"
-    chosen, other = (second, first) if _better(second, first) else (first, second)
+    chosen, other = (second, first) if second.converged else (first, second)
     chosen.iterations += other.iterations
     chosen.solve_time_s += other.solve_time_s
     if not chosen.converged:
         chosen.message += f"; from the {other.info['start_source']} path: {other.message}"
     return chosen
-
-
-def _stands(result: PlanResult) -> bool:
-    """Converged and no longer than the grid-graph path."""
-    return result.converged and not result.info.get("longer_than_grid")
-
-
-def _better(a: PlanResult, b: PlanResult) -> bool:
-    """Whether ``a`` is the better result: one that stands, else one converged, the shorter
-    of two alike."""
-    rank_a, rank_b = ((_stands(r), r.converged) for r in (a, b))
-    if rank_a != rank_b:
-        return rank_a > rank_b
-    return a.converged and a.length < b.length
 
 
 def _plan_from(terrain: Terrain, start: Point, goal: Point, o: TranscriptionOptions, guess,

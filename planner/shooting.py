@@ -1002,8 +1002,8 @@ def _assemble(job: ShootingRun, integrations: float) -> PlanResult:
     chosen = best(job.certified)
     if chosen is not None:
         cert, cand = chosen.certificate, chosen.candidate
-        result.converged, result.message = cert.ok, cert.message
-        result.length = cand.length if cert.ok else math.nan
+        result.converged, result.message = cert.as_answer()
+        result.length = cand.length if result.converged else math.nan
         result.path, result.terminal_miss = chosen.path, cand.terminal_miss
         result.lambda0 = float(chosen.path.costate[0])
         result.max_abs_dH_du = chosen.max_abs_dH_du
@@ -1012,7 +1012,7 @@ def _assemble(job: ShootingRun, integrations: float) -> PlanResult:
         if cand.branch != CLOSED_FORM:
             result.info["max_abs_quadratic_residual"] = float(np.max(np.abs(
                 chosen.path.extra["quadratic_residual"])))
-        if cert.ok and job.options.value_gradient:
+        if result.converged and job.options.value_gradient:
             result.info["value_gradient_check"] = value_gradient_check(
                 job.problem, job.integrator, chosen.path, cand.turn, job.miss_tol,
                 cand.branch, deadline=job.deadline, integrated=True)

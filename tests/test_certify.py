@@ -175,6 +175,25 @@ def test_the_grid_path_joins_the_points_themselves():
     assert "shorter path exists" not in result.message
 
 
+def test_a_certified_path_longer_than_the_grid_graph_path_is_not_the_answer():
+    # From the smoothed grid-graph path the geodesic's NLP finds another geodesic of this
+    # horseshoe pair, 29.5997, a certified extremal but longer than the grid-graph path
+    # (28.7100, a real path on the surface): converged = true had been said of it, with
+    # "a shorter path exists" in the message. From the grid-graph path itself: 27.9318.
+    terrain = scenario_terrain("horseshoe")
+    start, goal = (-9.0, -7.5), (8.5, 9.0)
+    lattice = shortest_path(terrain, start, goal, spacing=math.dist(start, goal) / 100)
+    longer = plan_geodesic(terrain, start, goal, guess=lattice.smoothed())
+    assert not longer.converged and longer.status == 1 and math.isnan(longer.length)
+    assert longer.message.startswith("a shorter path exists: ")
+    assert longer.info["longer_than_grid"]
+    assert longer.info["length_check"] > 1.03 * longer.info["grid_length"]
+    best = plan_geodesic(terrain, start, goal)
+    assert best.converged and not best.info["longer_than_grid"]
+    assert best.length < best.info["grid_length"]
+    assert best.length == pytest.approx(plan(terrain, start, goal).length, rel=1e-9)
+
+
 # (offset, half-width, height) in units of (x + 0.3 y) / 20: half-widths from 1/100 of the
 # 40-wide domain up.
 ridge = st.tuples(st.floats(-0.8, 0.8), st.floats(0.02, 0.1), st.floats(1.0, 20.0))
