@@ -985,11 +985,14 @@ def _assemble(job: ShootingRun, integrations: float) -> PlanResult:
     extremals = [f.extremal() if f.certified is None else f.certified.extremal()
                  for f in job.found]
     why = job.stop or "; ".join(e.message for e in extremals)
-    if job.binding and not any(c.ok for c in job.certified):
-        job.info["restriction_binding"] = True
-        why = (f"{job.binding} on the grid-graph path's winding, so the shortest path is "
-               f"not {problem.chart.s_label}-monotone there: the {problem.chart.name} chart "
-               f"cannot represent it (plan with the geodesic formulation); {why}")
+    # With no certified path, the grid-graph winding's binding is the reason (status 2),
+    # whatever else failed.
+    binds = bool(job.binding) and not any(c.ok for c in job.certified)
+    note = (f"{job.binding} on the grid-graph path's winding, so the shortest path is not "
+            f"{problem.chart.s_label}-monotone there: the {problem.chart.name} chart cannot "
+            f"represent it (plan with the geodesic formulation)") if binds else ""
+    if note:
+        why = f"{note}; {why}"
     if job.info.get("time_limit_reached"):
         why = f"time limit reached before an extremal converged; {why}".rstrip("; ")
     result = PlanResult("shooting", problem.chart.name, job.options.mode, False,
@@ -1016,6 +1019,10 @@ def _assemble(job: ShootingRun, integrations: float) -> PlanResult:
             result.info["value_gradient_check"] = value_gradient_check(
                 job.problem, job.integrator, chosen.path, cand.turn, job.miss_tol,
                 cand.branch, deadline=job.deadline, integrated=True)
+        if note:
+            result.message = f"{note}; {result.message}"
+    if binds:
+        result.info["restriction_binding"] = True
     return result
 
 
