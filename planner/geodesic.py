@@ -566,10 +566,11 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     exists), everything is solved again from that path smoothed
     (:meth:`planner.lattice.LatticePath.smoothed`): that result when it converges, else the
     first, with the iterations and time of both, and ``info["start_source"]`` says which
-    (``grid`` or ``smoothed grid``). Neither start is better everywhere: beside the horseshoe's ring
-    ridge the NLP from the lattice's corners had crossed the ridge between collocation
-    points and failed after 630 IPOPT iterations, and on another pair the smoothed path
-    leads to a geodesic 6 % longer. ``time_limit`` (seconds) bounds every solve.
+    (``grid`` or ``smoothed grid``). Neither start is better everywhere: beside the
+    horseshoe's ring ridge the NLP from the lattice's corners had crossed the ridge between
+    collocation points and failed after 630 IPOPT iterations, and on another pair the
+    smoothed path leads to a geodesic 6 % longer. ``time_limit`` (seconds) bounds every
+    solve.
     """
     _require_points(terrain, start, goal)
     deadline = deadline_of(time_limit)

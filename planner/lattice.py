@@ -135,11 +135,13 @@ class LatticePath:
         the lattice's corners starts far from consistent: the geodesic's NLP from them had
         crossed the horseshoe's ring ridge (66 iterations to a 66.9 path where the
         lattice's is 40.38), and from the spline it takes 22 to the geodesic."""
-        if self.x.size < 4:
-            return self.x, self.y
         arc = np.r_[0, np.cumsum(np.hypot(np.diff(self.x), np.diff(self.y)))]
+        keep = np.r_[True, np.diff(arc) > 0]       # an end point on its lattice node
+        if np.count_nonzero(keep) < 4:
+            return self.x, self.y
         t = np.linspace(0, arc[-1], 8 * self.x.size)
-        xy = smoothing_spline(arc, np.column_stack([self.x, self.y]), pin_ends=True)(t)
+        xy = smoothing_spline(arc[keep], np.column_stack([self.x, self.y])[keep],
+                              pin_ends=True)(t)
         xy[[0, -1]] = (self.x[0], self.y[0]), (self.x[-1], self.y[-1])
         return xy[:, 0], xy[:, 1]
 
