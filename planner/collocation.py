@@ -425,17 +425,29 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
     job = _Collocator(problem, options, deadline_of(time_limit))
     (_, q0), _ = problem.forward
     grid = informed if informed is not None and informed.usable else None
-    refused = ""
+    refused = ritz_binding = ""
     if grid is not None:
         found = ritz.solve(problem, q0 + turn, grid.s, grid.q, refine=True,
                            deadline=job.deadline)
         refusal = _ritz_refusal(problem, found, grid)
         refused = f"no Ritz start ({refusal})" if refusal else ""
+        if refusal and not found.unsound(COARSE_QUADRATURE):
+            ritz_binding = found.binding(problem)
         if not refused:
             yield DirectStart("ritz", found.lambda0, (
                 f"Newton on {len(found.s) - 1} cubic elements, {found.iterations} "
                 f"iterations"), found.end_slope)
             refused = "Newton failed from the Ritz start"
+
+    def ended(why: str) -> DirectStart:
+        """The ladder's last start, of no costate: binding when the collocation's own
+        costate binds (``why`` says where), or when the Ritz solution's did after its
+        band-edge splits and the collocation gave no costate either (on one horseshoe pair
+        its path went to another extremal, 36.8 against the grid path's 27.2)."""
+        if ritz_binding:
+            return DirectStart("collocation", None, f"{ritz_binding} (the Ritz solution); "
+                               f"{why}", binding=True)
+        return DirectStart("collocation", None, why)
     edges = job.initial_mesh(turn)
     b = job.nlp(len(edges) - 1).basis
     guess = _straight_guess(problem, edges, b, turn) if grid is None else \
@@ -444,7 +456,7 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
     while True:
         sol = job.solve(edges, guess, q0 + turn)
         if sol.status not in IPOPT_SOLVED:
-            yield DirectStart("collocation", None, f"IPOPT: {sol.status}")
+            yield ended(f"IPOPT: {sol.status}")
             return
         binding = job.binding(sol)
         if binding:
@@ -452,22 +464,22 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
             return
         total, quadrature = sol.length, sol.quadrature_rel_error
         if grid is not None and total > grid.length * (1 + COARSE_QUADRATURE):
-            yield DirectStart("collocation", None, (
+            yield ended(
                 f"its path on {len(edges) - 1} intervals ({total:.9g}) is longer than the "
-                f"grid-graph path it started from ({grid.length:.9g}): another extremal"))
+                f"grid-graph path it started from ({grid.length:.9g}): another extremal")
             return
         if quadrature <= COARSE_QUADRATURE:
             yield DirectStart("collocation", sol.first_costate(b), "; ".join(filter(None, (
                 f"IPOPT {sol.status} on {len(edges) - 1} intervals", refused))))
-            refused = ""
+            refused = ritz_binding = ""
         refined = job.next_mesh(sol, refinements)
         if refined is None:
-            yield DirectStart("collocation", None, (
+            yield ended(
                 f"no further mesh after {len(edges) - 1} intervals"
                 if quadrature <= COARSE_QUADRATURE else
                 f"the NLP's quadrature disagrees with the recomputed length by "
                 f"{quadrature:.1e} relative on {len(edges) - 1} intervals (quadrature "
-                f"tunnelling)"))
+                f"tunnelling)")
             return
         refinements += 1
         edges, guess = refined

@@ -91,6 +91,9 @@ class RitzSolution:
     #: d q_last / d lambda0 at the discrete optimum (:meth:`RitzFunctional.end_slope`);
     #: NaN when Newton did not converge.
     end_slope: float
+    #: The least band margin fell EDGE_DROP-fold with each of EDGE_REFINEMENTS splits about
+    #: its node (:func:`_toward_the_edge`): an optimum on the edge, whatever its last margin.
+    to_the_edge: bool = False
 
     @property
     def converged(self) -> bool:
@@ -118,11 +121,13 @@ class RitzSolution:
 
     def binding(self, problem: Problem) -> str:
         """Where the chart's restriction binds (the band margin below BINDING_MARGIN at a
-        node), or ''."""
+        node, or falling to it with every split: ``to_the_edge``), or ''."""
         margin, where = self.band_margin(problem)
         label = problem.chart.s_label
+        falling = ", falling with every split there" if self.to_the_edge else ""
         return (f"the {label}-monotone restriction binds at {label} = {where:.6g} (band "
-                f"margin {margin:.1e})") if margin < BINDING_MARGIN else ""
+                f"margin {margin:.1e}{falling})") \
+            if margin < BINDING_MARGIN or self.to_the_edge else ""
 
     def unsound(self, quadrature_tol: float) -> str:
         """Why this solution is no basin to start Newton in, or '': Newton did not
@@ -324,8 +329,9 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
         a B-spline terrain with nodes on the knot lines it crosses (:func:`on_knot_lines`;
         the horseshoe DEM's costate misses the goal by 6e-8 rad after it, 6e-5 before),
         and where its costate lies on the band edge with the elements there split
-        (:func:`at_the_band_edge`). The iterations count every solve; a solve that does
-        not converge leaves the one before.
+        (:func:`at_the_band_edge`); and a least margin below EDGE_SUSPECT_MARGIN is tested
+        for an optimum on the edge (:func:`_toward_the_edge`). The iterations count every
+        solve that is kept; a solve that does not converge leaves the one before.
     deadline : float
         ``time.perf_counter()`` past which no further iteration starts (the solution then
         says it did not converge).
@@ -336,13 +342,47 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
         ``message`` says why Newton did not converge, when it did not.
     """
     found = _solve(problem, q_goal, s_guess, q_guess, elements, edges, deadline)
-    for nodes_for in (on_knot_lines, at_the_band_edge) if refine else ():
-        refined = nodes_for(problem, found) if found.converged else None
-        if refined is not None:
-            again = _solve(problem, q_goal, found.s, found.q, elements, refined, deadline)
-            again.iterations += found.iterations
-            found = again if again.converged else found
-    return found
+    if not refine:
+        return found
+    found = _again(problem, q_goal, found, elements, on_knot_lines, deadline)
+    found = _again(problem, q_goal, found, elements, at_the_band_edge, deadline)
+    return _toward_the_edge(problem, q_goal, found, elements, deadline)
+
+
+def _toward_the_edge(problem: Problem, q_goal: float, found: RitzSolution, elements: int,
+                     deadline: float) -> RitzSolution:
+    """``found``, or where its least band margin is below EDGE_SUSPECT_MARGIN (and above
+    BINDING_MARGIN) and falls EDGE_DROP-fold with each of EDGE_REFINEMENTS splits of the
+    elements about its node (:func:`about_the_least_margin`), the last split solution,
+    ``to_the_edge``: an optimum on the band edge. Otherwise the splits are only a test and
+    ``found`` is returned as it was: near-edge interior extremals (margins of 3e-3 and
+    5e-3 on two random pairs) start Newton as well as before from it."""
+    trial, margin = found, found.band_margin(problem)[0]
+    if not BINDING_MARGIN <= margin < EDGE_SUSPECT_MARGIN:
+        return found
+    for _ in range(EDGE_REFINEMENTS):
+        again = _again(problem, q_goal, trial, elements, about_the_least_margin, deadline)
+        split_margin = again.band_margin(problem)[0]
+        if again is trial or not split_margin < margin / EDGE_DROP:
+            return found
+        trial, margin = again, split_margin
+        if margin < BINDING_MARGIN:
+            return trial
+    trial.to_the_edge = True
+    return trial
+
+
+def _again(problem: Problem, q_goal: float, found: RitzSolution, elements: int,
+           nodes_for, deadline: float) -> RitzSolution:
+    """``found`` solved again from itself on the nodes ``nodes_for(problem, found)`` when it
+    converged and they are given; ``found`` itself when not, or when that solve does not
+    converge."""
+    edges = nodes_for(problem, found) if found.converged else None
+    if edges is None:
+        return found
+    again = _solve(problem, q_goal, found.s, found.q, elements, edges, deadline)
+    again.iterations += found.iterations
+    return again if again.converged else found
 
 
 def _solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndarray,
@@ -447,7 +487,13 @@ def on_knot_lines(problem: Problem, found: RitzSolution,
 #: Nodes whose band margin is below this lie near the band edge (:func:`at_the_band_edge`),
 #: and the elements about them are split EDGE_SPLIT-fold.
 NEAR_EDGE_MARGIN = 0.05
+#: A least band margin below this is tested for an optimum on the band edge
+#: (:func:`_toward_the_edge`): EDGE_REFINEMENTS splits about its node, each of which must
+#: lower it EDGE_DROP-fold (one binding horseshoe pair: 5.2e-3, 1.4e-4, 1.3e-6).
+EDGE_SUSPECT_MARGIN = 5e-2
 EDGE_SPLIT = 16
+EDGE_REFINEMENTS = 2
+EDGE_DROP = 10.0
 
 
 def at_the_band_edge(problem: Problem, found: RitzSolution) -> np.ndarray | None:
@@ -461,8 +507,23 @@ def at_the_band_edge(problem: Problem, found: RitzSolution) -> np.ndarray | None
     margins = found.band_margins(problem)
     if np.min(margins) >= BINDING_MARGIN:
         return None
-    near = margins < NEAR_EDGE_MARGIN
-    split = near[:-1] | near[1:]
+    return _split(found.s, margins < NEAR_EDGE_MARGIN)
+
+
+def about_the_least_margin(problem: Problem, found: RitzSolution) -> np.ndarray:
+    """Nodes with the elements about ``found``'s node of least band margin and its two
+    neighbours split EDGE_SPLIT-fold (the least node's own two elements alone: the
+    horseshoe DEM pair's Ritz Newton did not converge in MAX_NEWTON iterations)."""
+    k = int(np.argmin(found.band_margins(problem)))
+    at = np.zeros(found.s.size, bool)
+    at[max(k - 1, 0):k + 2] = True
+    return _split(found.s, at)
+
+
+def _split(s: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The nodes ``s`` with every element that has a node flagged in ``at`` split
+    EDGE_SPLIT-fold."""
+    split = at[:-1] | at[1:]
     pieces = [np.linspace(a, b, EDGE_SPLIT + 1)[:-1] if cut else [a]
-              for a, b, cut in zip(found.s[:-1], found.s[1:], split, strict=True)]
-    return np.r_[np.concatenate(pieces), found.s[-1]]
+              for a, b, cut in zip(s[:-1], s[1:], split, strict=True)]
+    return np.r_[np.concatenate(pieces), s[-1]]

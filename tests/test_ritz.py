@@ -10,7 +10,7 @@ from scipy.interpolate import CubicHermiteSpline
 
 from planner import ritz
 from planner.api import plan
-from planner.charts import PolarChart
+from planner.charts import PolarChart, auto_pole
 from planner.clairaut import geodesic
 from planner.collocation import collocate, direct_starts
 from planner.integrator import integrator_for
@@ -112,6 +112,49 @@ def test_a_ritz_costate_on_the_band_edge_is_solved_again_with_elements_split_the
     assert "no Ritz start (the r-monotone restriction binds at r = " in \
         handed.info["warm_start_message"]
     assert result.info["warm_start_message"].startswith("Newton on ")
+
+def test_a_ritz_margin_that_falls_with_every_split_is_an_optimum_on_the_band_edge():
+    # A horseshoe pair from the ring ridge's flank into the ring: the geodesic arrives at
+    # the goal tangent to the circle r = 16.09 about the automatic pole (it overshoots it
+    # by 9e-4), so the r-monotone optimum lies on the band edge there. Uniform elements
+    # keep its margin at 5.2e-3, each split about that node lowers it 10-fold and more;
+    # the default said "no extremal found" after 2.3 s and 343 integrations of Newton
+    # near the edge.
+    terrain = scenario_terrain("horseshoe")
+    start, goal = (-2.433, 5.518), (-2.417, -2.529)
+    pole = auto_pole(start, goal)
+    problem = Problem(Formulation(terrain, PolarChart(pole)),
+                      *(tuple(float(v) for v in PolarChart(pole).to_chart(*p))
+                        for p in (start, goal)))
+    grid = informed_start(problem)
+    target = problem.forward[0][1] + problem.snapped_turn(grid.turn)
+    uniform = ritz.solve(problem, target, grid.s, grid.q)
+    assert 1e-3 < uniform.band_margin(problem)[0] < 1e-2 and not uniform.binding(problem)
+    refined = ritz.solve(problem, target, grid.s, grid.q, refine=True)
+    assert refined.to_the_edge and refined.band_margin(problem)[0] < 1e-5
+    assert "restriction binds at r = 16.094" in refined.binding(problem)
+    result = plan(terrain, start, goal)
+    assert not result.converged and result.status == 2
+    assert "falling with every split there" in result.message
+    assert result.integrations < 100
+    geodesic_path = plan(terrain, start, goal, formulation="geodesic").path
+    r = np.hypot(geodesic_path.x - pole[0], geodesic_path.y - pole[1])
+    assert r.max() > r[-1] + 5e-4                          # not r-monotone indeed
+
+
+def test_an_interior_extremal_near_the_band_edge_keeps_its_start():
+    # Forbidden's pair with a least Ritz margin of 5e-3 at an interior extremal: the
+    # splits about it do not lower the margin 10-fold, and the uniform solution starts
+    # Newton as before (5 integrations; split everywhere near the edge it had taken 37).
+    terrain = scenario_terrain("forbidden")
+    start, goal = (2.7647301341302457, 9.75115539169135), (12.330304879557136,
+                                                           14.978341918074719)
+    result = plan(terrain, start, goal)
+    assert result.converged, result.message
+    assert 1e-3 < result.info["min_band_margin"] < 1e-2
+    assert result.info["warm_start_message"] == "Newton on 100 cubic elements, 8 iterations"
+    assert result.integrations <= 5
+
 
 def test_the_ritz_end_slope_is_the_integrated_sensitivity():
     # d q_last / d lambda0 by the implicit function theorem on the discrete optimum,
