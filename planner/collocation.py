@@ -431,7 +431,10 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
                            deadline=job.deadline)
         refusal = _ritz_refusal(problem, found, grid)
         refused = f"no Ritz start ({refusal})" if refusal else ""
-        if refusal and not found.unsound(COARSE_QUADRATURE):
+        # Only a margin seen falling to the edge as the elements were split: one below
+        # BINDING_MARGIN alone may be the elements' (forbidden's variant; on one horseshoe
+        # DEM pair the shooting from the grid path's slope then converged).
+        if refusal and found.to_the_edge:
             ritz_binding = found.binding(problem)
         if not refused:
             yield DirectStart("ritz", found.lambda0, (
@@ -440,10 +443,10 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
             refused = "Newton failed from the Ritz start"
 
     def ended(why: str) -> DirectStart:
-        """The ladder's last start, of no costate: binding when the collocation's own
-        costate binds (``why`` says where), or when the Ritz solution's did after its
-        band-edge splits and the collocation gave no costate either (on one horseshoe pair
-        its path went to another extremal, 36.8 against the grid path's 27.2)."""
+        """The ladder's last start, of no costate: binding when the Ritz solution's margin
+        fell to the band edge as its elements were split (``to_the_edge``) and the
+        collocation gave no costate either (on one horseshoe pair its path went to another
+        extremal, 36.8 against the grid path's 27.2)."""
         if ritz_binding:
             return DirectStart("collocation", None, f"{ritz_binding} (the Ritz solution); "
                                f"{why}", binding=True)

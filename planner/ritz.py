@@ -91,8 +91,9 @@ class RitzSolution:
     #: d q_last / d lambda0 at the discrete optimum (:meth:`RitzFunctional.end_slope`);
     #: NaN when Newton did not converge.
     end_slope: float
-    #: The least band margin fell EDGE_DROP-fold with each of EDGE_REFINEMENTS splits about
-    #: its node (:func:`_toward_the_edge`): an optimum on the edge, whatever its last margin.
+    #: The least band margin fell EDGE_DROP-fold with each split about its node, through
+    #: EDGE_REFINEMENTS splits or to BINDING_MARGIN (:func:`_toward_the_edge`): an optimum
+    #: on the edge, whatever its last margin.
     to_the_edge: bool = False
 
     @property
@@ -353,10 +354,11 @@ def _toward_the_edge(problem: Problem, q_goal: float, found: RitzSolution, eleme
                      deadline: float) -> RitzSolution:
     """``found``, or where its least band margin is below EDGE_SUSPECT_MARGIN (and above
     BINDING_MARGIN) and falls EDGE_DROP-fold with each of EDGE_REFINEMENTS splits of the
-    elements about its node (:func:`about_the_least_margin`), the last split solution,
-    ``to_the_edge``: an optimum on the band edge. Otherwise the splits are only a test and
-    ``found`` is returned as it was: near-edge interior extremals (margins of 3e-3 and
-    5e-3 on two random pairs) start Newton as well as before from it."""
+    elements about its node (:func:`about_the_least_margin`), or until it is below
+    BINDING_MARGIN, the last split solution, ``to_the_edge``: an optimum on the band
+    edge. Otherwise the splits are only a test and ``found`` is returned as it was:
+    near-edge interior extremals (margins of 3e-3 and 5e-3 on two random pairs) start
+    Newton as well as before from it."""
     trial, margin = found, found.band_margin(problem)[0]
     if not BINDING_MARGIN <= margin < EDGE_SUSPECT_MARGIN:
         return found
@@ -367,7 +369,7 @@ def _toward_the_edge(problem: Problem, q_goal: float, found: RitzSolution, eleme
             return found
         trial, margin = again, split_margin
         if margin < BINDING_MARGIN:
-            return trial
+            break
     trial.to_the_edge = True
     return trial
 
