@@ -599,8 +599,7 @@ def _stopped(problem: Problem, options: CollocationOptions, informed: InformedSt
     """The result when the grid-graph path shows that the chart cannot represent the
     shortest path."""
     return PlanResult("collocation", problem.chart.name, options.scheme, False,
-                      f"{informed.reversal}; the {problem.chart.name} chart cannot represent "
-                      f"it (plan with the geodesic formulation)", solve_time_s=elapsed,
+                      problem.cannot_represent(informed.reversal), solve_time_s=elapsed,
                       info={"restriction_binding": True, "grid_length": informed.length})
 
 

@@ -343,6 +343,12 @@ class Problem:
         dz = np.ptp(terrain(ends[:, 0], ends[:, 1]))
         return math.hypot(plane, float(dz))
 
+    def cannot_represent(self, why: str) -> str:
+        """The message of a result whose chart's restriction binds: ``why`` the shortest
+        path is not monotone in s, and what to plan it with instead."""
+        return (f"{why}; the {self.chart.name} chart cannot represent it (plan with the "
+                f"geodesic formulation)")
+
     def metric_free_of_q(self) -> bool:
         """Whether the chart's metric (A, B, C) is the same at three angles a third of a
         turn apart, to rounding, at 16 radii between the ends: a surface of revolution

@@ -364,8 +364,10 @@ def _toward_the_edge(problem: Problem, q_goal: float, found: RitzSolution, eleme
         return found
     for _ in range(EDGE_REFINEMENTS):
         again = _again(problem, q_goal, trial, elements, about_the_least_margin, deadline)
+        if again is trial:
+            return found
         split_margin = again.band_margin(problem)[0]
-        if again is trial or not split_margin < margin / EDGE_DROP:
+        if not split_margin < margin / EDGE_DROP:
             return found
         trial, margin = again, split_margin
         if margin < BINDING_MARGIN:

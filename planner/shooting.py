@@ -871,8 +871,7 @@ def _run_fast(job: ShootingRun, opts: FastOptions) -> None:
     problem, integ, informed = job.problem, job.integrator, job.informed
     if informed is not None and informed.lattice is not None and informed.reversal:
         job.info["restriction_binding"] = True
-        job.stop = (f"{informed.reversal}; the {problem.chart.name} chart cannot represent "
-                    f"it (plan with the geodesic formulation)")
+        job.stop = problem.cannot_represent(informed.reversal)
         return
     if informed is not None and informed.usable and opts.grid_start:
         _grid_start(job, informed, opts)
@@ -988,9 +987,9 @@ def _assemble(job: ShootingRun, integrations: float) -> PlanResult:
     # With no certified path, the grid-graph winding's binding is the reason (status 2),
     # whatever else failed.
     binds = bool(job.binding) and not any(c.ok for c in job.certified)
-    note = (f"{job.binding} on the grid-graph path's winding, so the shortest path is not "
-            f"{problem.chart.s_label}-monotone there: the {problem.chart.name} chart cannot "
-            f"represent it (plan with the geodesic formulation)") if binds else ""
+    note = problem.cannot_represent(
+        f"{job.binding} on the grid-graph path's winding, so the shortest path is not "
+        f"{problem.chart.s_label}-monotone there") if binds else ""
     if note:
         why = f"{note}; {why}"
     if job.info.get("time_limit_reached"):
