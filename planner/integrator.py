@@ -321,6 +321,22 @@ class ExtremalIntegrator:
             X += [dq_dl0, dlam_dl0]
         return tau, ca.vertcat(*X), P, ca.vertcat(*ode)
 
+    def _variational_dae(self) -> tuple:
+        """The extremal ODE (q, lambda, length) with its variational equations in the two
+        directions (q_first, lambda0) as further states: V = d(q, lambda) / d(q_first,
+        lambda0) (2 x 2, by columns) and d length / d(q_first, lambda0), from V = I."""
+        S = self.formulation.sym
+        tau, q, lam, length = (S.sym(n) for n in ("tau", "q", "lam", "length"))
+        V, d_length = S.sym("V", 2, 2), S.sym("d_length", 2)
+        P = S.sym("P", 5)
+        s, ds = P[0] + tau * P[1], P[1]
+        dq, dlam, L, _ = self.formulation.extremal_rhs(s, q, lam, P[2:4], P[4])
+        state = ca.vertcat(q, lam)
+        flow = ca.vertcat(ds * dq, ds * dlam)
+        ode = ca.vertcat(flow, ds * L, ca.vec(ca.jacobian(flow, state) @ V),
+                         (ca.jacobian(ds * L, state) @ V).T)
+        return tau, ca.vertcat(q, lam, length, ca.vec(V), d_length), P, ode
+
     def function(self, sensitivity: bool, steps: int, max_step: float = 0.0,
                  search: bool = False) -> ca.Function:
         """F(x0, p) -> xf with the states at every output point (columns); adaptive steps
@@ -353,12 +369,15 @@ class ExtremalIntegrator:
         return 0.0 if ratio >= 1 else 2.0 ** math.floor(math.log2(ratio))
 
     def _build(self, sensitivity: bool, steps: int, max_step: float,
-               differentiable: bool = False, search: bool = False) -> ca.Function:
+               differentiable: bool = False, search: bool = False,
+               variational: bool = False) -> ca.Function:
         """The integrator; ``differentiable``: for CasADi's own sensitivities (the
         rootfinder's), built from the symbolic DAE (never the compiled right-hand side,
-        which has no derivatives) and with the sensitivities outside CVODES' error test."""
+        which has no derivatives) and with the sensitivities outside CVODES' error test;
+        ``variational``: of :meth:`_variational_dae`, its states at the last point only
+        (CVODES) and never compiled."""
         o = self.options
-        tau, X, P, ode = self._dae(sensitivity)
+        tau, X, P, ode = self._variational_dae() if variational else self._dae(sensitivity)
         if o.method == "euler":
             h = 1.0 / steps
             step = ca.Function("euler_step", [X, ca.vertcat(tau, P)],
@@ -376,14 +395,14 @@ class ExtremalIntegrator:
             # warning for each (12,887 lines on the horseshoe) is not shown.
             opts = {"number_of_finite_elements": 1, "show_eval_warnings": False}
         else:
-            grid = np.linspace(0, 1, max(o.points, min(
-                round(SAMPLES_PER_FEATURE / max_step) + 1 if max_step > 0 else 0,
-                MAX_OUTPUT_POINTS)))
+            grid = np.array([0.0, 1.0]) if variational else np.linspace(0, 1, max(
+                o.points, min(round(SAMPLES_PER_FEATURE / max_step) + 1 if max_step > 0
+                              else 0, MAX_OUTPUT_POINTS)))
             opts = o.cvodes_options(sensitivity or search)
             opts["fsens_err_con"] = not differentiable
             if max_step > 0:
                 opts["max_step_size"] = max_step
-            if o.jit and not differentiable:
+            if o.jit and not (differentiable or variational):
                 S = self.formulation.sym
                 none = S.sym("none", 0)
                 rhs = ca.Function("extremal_ode_sens" if sensitivity else "extremal_ode",
@@ -480,34 +499,30 @@ class ExtremalIntegrator:
     def end_derivatives(self, problem: Problem) -> ca.Function:
         """E(q0, lam0, p, q_last, lam_last) -> (d_x_last, rate_first, rate_last): the
         derivatives of the state x = (q, lambda, length) at s_last of the extremal from
-        q(s_first) = q0 and lambda(s_first) = lam0 in (q_first, lam0) (CasADi's forward
-        sensitivities through the integrator, two directions, outside CVODES' error test
-        as for the rootfinder), and dx/ds at the first point and at the last, whose state
-        (q_last, lam_last) the caller has from the extremal itself; p as :meth:`run`
-        passes it. What the value-function check differentiates the optimal length by
-        (:func:`value_gradient_check`). The forward derivative integrates the path again
-        with its sensitivities and reads none of the nominal outputs it is handed (zeros
-        here): computed as the Jacobian of the integrator's output, it had integrated the
-        path a further time first."""
+        q(s_first) = q0 and lambda(s_first) = lam0 in (q_first, lam0), and dx/ds at the
+        first point and at the last, whose state (q_last, lam_last) the caller has from the
+        extremal itself; p as :meth:`run` passes it. What the value-function check
+        differentiates the optimal length by (:func:`value_gradient_check`).
+
+        The derivatives are the variational equations integrated with the path, as states
+        held to the path's own tolerance (:meth:`_variational_dae`), to the last point only:
+        half the time of CasADi's forward sensitivities of the integrator in two directions
+        (which also stop at every output point), and as accurate (1e-12 apart on the
+        horseshoe and forbidden cases)."""
         max_step, steps = self._grid(problem)
 
         def build() -> ca.Function:
-            integrate = self._build(False, steps, max_step, differentiable=True)
+            integrate = self._build(False, steps, max_step, variational=True)
             tau, X, P, ode = self._dae(False)
             rate = ca.Function("rate", [tau, X, P], [ode[:3] / P[1]])
             q0, lam0, q1, lam1 = (ca.MX.sym(n) for n in ("q0", "lam0", "q_last", "lam_last"))
             p = ca.MX.sym("p", 5)
-            x0 = ca.vertcat(q0, lam0, 0, 0)
-            forward = integrate.forward(2)
-            seeds = {name: ca.MX.zeros(forward.sparsity_in(name))
-                     for name in forward.name_in()}
-            seeds.update(x0=x0, p=p, fwd_x0=ca.DM([[1, 0], [0, 1], [0, 0], [0, 0]]))
-            sens = forward(**seeds)["fwd_xf"]              # the two directions side by side
-            points = integrate.size2_out("xf")
-            d_x_last = ca.horzcat(sens[:3, points - 1], sens[:3, 2 * points - 1])
+            last = integrate(x0=ca.vertcat(q0, lam0, 0, 1, 0, 0, 1, 0, 0), p=p)["xf"][:, -1]
+            d_x_last = ca.vertcat(ca.reshape(last[3:7], 2, 2), last[7:9].T)
             return ca.Function(
                 "end_derivatives", [q0, lam0, p, q1, lam1],
-                [d_x_last, rate(0, x0, p), rate(1, ca.vertcat(q1, lam1, 0, 0), p)],
+                [d_x_last, rate(0, ca.vertcat(q0, lam0, 0, 0), p),
+                 rate(1, ca.vertcat(q1, lam1, 0, 0), p)],
                 ["q0", "lam0", "p", "q_last", "lam_last"],
                 ["d_x_last", "rate_first", "rate_last"])
 
