@@ -31,6 +31,11 @@ UNBOUNDED: Domain = (-np.inf, np.inf, -np.inf, np.inf)
 FEATURE_FRACTION = 1 / 200
 
 
+#: Options of the CasADi Functions evaluated along paths: common subexpressions eliminated
+#: across their outputs, which CasADi does not do by default (the Ritz method's L and
+#: derivatives: 765 -> 463 instructions on the horseshoe, 2.1 -> 1.4 ms at 400 points).
+EVALUATION_OPTIONS = {"cse": True}
+
 #: Mapped sizes kept per function (the oldest goes first).
 MAPPED_SIZES = 64
 _MAPPED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -212,7 +217,8 @@ class Terrain:
         xs, ys = sym.sym("x"), sym.sym("y")
         z = self.function(xs, ys)
         return ca.Function("grad", [xs, ys], [ca.horzcat(ca.jacobian(z, xs),
-                                                         ca.jacobian(z, ys))])
+                                                         ca.jacobian(z, ys))],
+                           EVALUATION_OPTIONS)
 
     def gradient(self, x, y) -> np.ndarray:
         """(df/dx, df/dy) at arrays of points, shape (..., 2), by automatic differentiation."""
@@ -228,7 +234,8 @@ class Terrain:
         grad = ca.gradient(z, ca.vertcat(xs, ys))
         hess = ca.jacobian(grad, ca.vertcat(xs, ys))
         return ca.Function("derivatives", [xs, ys],
-                           [z, grad, ca.vertcat(hess[0, 0], hess[0, 1], hess[1, 1])])
+                           [z, grad, ca.vertcat(hess[0, 0], hess[0, 1], hess[1, 1])],
+                           EVALUATION_OPTIONS)
 
     def derivatives(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, ...]:
         """z, the gradient (n, 2) and the Hessian (f_xx, f_xy, f_yy) (n, 3) at 1-D arrays of
