@@ -149,7 +149,7 @@ class LatticePath:
         """The length of the path on the surface that runs straight in the plane between
         the lattice nodes (z = f along it): a real path, so an upper bound of the shortest
         one, where the chords' length is not (chords cut under a convex surface)."""
-        nodes, weights = np.polynomial.legendre.leggauss(8)
+        nodes, weights = _SURFACE_GAUSS
         t = (nodes + 1) / 2
         dx, dy = np.diff(self.x), np.diff(self.y)
         px = self.x[:-1, None] + dx[:, None] * t[None, :]
@@ -159,6 +159,9 @@ class LatticePath:
         speed = np.sqrt(dx[:, None] ** 2 + dy[:, None] ** 2 + dz**2)
         return float(np.sum(speed * weights[None, :] / 2))
 
+
+#: The Gauss rule of :meth:`LatticePath.surface_length` on each segment.
+_SURFACE_GAUSS = np.polynomial.legendre.leggauss(8)
 
 #: The weight of the end nodes in a smoothing spline that passes through them.
 PINNED_WEIGHT = 1e6

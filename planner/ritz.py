@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 from scipy.linalg import LinAlgError, solveh_banded
@@ -53,10 +54,15 @@ MAX_HALVINGS = 30
 ROUNDING_DECREASE = 1e-12
 
 
+@cache
 def _gauss(points: int) -> tuple[np.ndarray, np.ndarray]:
-    """Gauss nodes and weights on [0, 1]."""
+    """Gauss nodes and weights on [0, 1] (read-only; numpy's leggauss takes 0.5 ms, three
+    times a plan)."""
     nodes, weights = np.polynomial.legendre.leggauss(points)
-    return (nodes + 1) / 2, weights / 2
+    out = (nodes + 1) / 2, weights / 2
+    for a in out:
+        a.setflags(write=False)
+    return out
 
 
 def _hermite(t: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
