@@ -214,6 +214,16 @@ class SearchedExtremal:
                         round(self.integrations), None, self.start_source)
 
 
+#: A rootfinder stopped with its least terminal miss within this factor of its tolerance
+#: has met the integration's own accuracy (ShootingRun.root), and is solved again on an
+#: integrator FINER_TOLERANCE tighter, unless that would be below FINEST_TOLERANCE. One
+#: near-band-edge forbidden pair's miss is noise of 4e-10 rad at CVODES' 1e-13 and 6e-11
+#: at 1e-14, about the shooting's 1e-10: Newton had met it by chance, or not.
+NOISE_BAND = 100.0
+FINER_TOLERANCE = 0.1
+FINEST_TOLERANCE = 1e-14
+
+
 @dataclass
 class ShootingRun:
     """One shooting run, whatever its strategy: the problem, the integrator, the options
@@ -286,20 +296,49 @@ class ShootingRun:
              ) -> tuple[Trajectory, bool]:
         """Newton by ``casadi.rootfinder`` (:meth:`ExtremalIntegrator.solve_root`, with
         ``slope`` its fixed Jacobian) from ``lam0``, its iterations and last iterate
-        recorded."""
+        recorded. One that stops with its least |miss| within NOISE_BAND of ``tol`` has
+        met the integration's own accuracy: it is solved again from that iterate on the
+        integrator FINER_TOLERANCE tighter (:attr:`finer_integrator`), whose
+        integrations count as the run's."""
         raise_if_interrupted()
         if time.perf_counter() > self.deadline:
             raise _TimeLimit
         traj, iterates, ok = self.integrator.solve_root(
             self.problem, lam0, target, tol=tol, max_iter=max_iter, branch=branch,
             deadline=self.deadline, slope=slope)
+        self._record(iterates, branch)
+        closest = min(iterates, key=lambda it: abs(it[1]), default=None)
+        if ok or closest is None or not abs(closest[1]) <= NOISE_BAND * tol:
+            return traj, ok
+        finer = self.finer_integrator
+        if finer is None:
+            return traj, ok
+        before = finer.integrations
+        again, iterates, ok = finer.solve_root(
+            self.problem, closest[0], target, tol=tol, max_iter=max_iter, branch=branch,
+            deadline=self.deadline, slope=slope)
+        self.integrator.integrations += finer.integrations - before
+        self._record(iterates, branch)
+        return (again, True) if ok else (traj, False)
+
+    def _record(self, iterates: list[tuple[float, float]], branch: float) -> None:
         self.iterations += len(iterates)
         self.info["rootfinder_iterations"] = self.info.get("rootfinder_iterations", 0) + \
             len(iterates)
         # History in the mode's own terms: the paper's lambda and its miss, target - q_end.
         self.history += [self.options.history_entry(lam, miss, branch)
                          for lam, miss in iterates]
-        return traj, ok
+
+    @cached_property
+    def finer_integrator(self) -> ExtremalIntegrator | None:
+        """The run's integrator with CVODES' tolerances FINER_TOLERANCE tighter (None for
+        the fixed-step methods, and below FINEST_TOLERANCE)."""
+        o = self.integrator.options
+        if o.method != "cvodes" or min(o.abstol, o.reltol) * FINER_TOLERANCE < \
+                FINEST_TOLERANCE:
+            return None
+        return integrator_for(self.problem.formulation, replace(
+            o, abstol=o.abstol * FINER_TOLERANCE, reltol=o.reltol * FINER_TOLERANCE))
 
     @cached_property
     def band(self) -> float:

@@ -145,10 +145,12 @@ def test_a_ritz_margin_that_falls_with_every_split_is_an_optimum_on_the_band_edg
 def test_an_interior_extremal_near_the_band_edge_keeps_its_start():
     # Forbidden's pair with a least Ritz margin of 5e-3 at an interior extremal: the
     # splits about it do not lower the margin 10-fold, and the uniform solution starts
-    # Newton as before (split everywhere near the edge it had taken 37 integrations). How
-    # many Newton then takes depends on the CPU: this extremal's terminal miss is noisy
-    # to 4e-10 rad at CVODES' 1e-13, four times the shooting's tolerance (5 integrations
-    # where the test was written, the chord meeting it; 17 on an AMD EPYC).
+    # Newton as before (split everywhere near the edge it had taken 37 integrations). This
+    # extremal's terminal miss is noise of 4e-10 rad at CVODES' 1e-13, four times the
+    # shooting's tolerance: where the chord from the Ritz costate stops short of it, it
+    # is solved again on the integrator ten times tighter (ShootingRun.root: 9
+    # integrations on an AMD EPYC, where Newton had then met the tolerance by chance
+    # after 17; 5 where the test was written, the chord meeting it).
     terrain = scenario_terrain("forbidden")
     start, goal = (2.7647301341302457, 9.75115539169135), (12.330304879557136,
                                                            14.978341918074719)
@@ -156,7 +158,7 @@ def test_an_interior_extremal_near_the_band_edge_keeps_its_start():
     assert result.converged, result.message
     assert 1e-3 < result.info["min_band_margin"] < 1e-2
     assert result.info["warm_start_message"] == "Newton on 100 cubic elements, 8 iterations"
-    assert result.integrations <= 20
+    assert result.integrations <= 10
 
 
 def test_the_ritz_end_slope_is_the_integrated_sensitivity():
