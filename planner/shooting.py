@@ -299,16 +299,21 @@ class ShootingRun:
         recorded. One that stops with its least |miss| within NOISE_BAND of ``tol`` has
         met the integration's own accuracy: it is solved again from that iterate on the
         integrator FINER_TOLERANCE tighter (:attr:`finer_integrator`), whose
-        integrations count as the run's."""
+        integrations count as the run's, when the time left covers as long again."""
         raise_if_interrupted()
         if time.perf_counter() > self.deadline:
             raise _TimeLimit
+        began = time.perf_counter()
         traj, iterates, ok = self.integrator.solve_root(
             self.problem, lam0, target, tol=tol, max_iter=max_iter, branch=branch,
             deadline=self.deadline, slope=slope)
         self._record(iterates, branch)
         closest = min(iterates, key=lambda it: abs(it[1]), default=None)
-        if ok or closest is None or not abs(closest[1]) <= NOISE_BAND * tol:
+        # Only when the time left covers as long again (the deadline may have stopped
+        # it, and the finer integrator's first build is not interrupted: under a limit
+        # it had ended a horseshoe DEM plan 0.15 s late).
+        if ok or closest is None or not abs(closest[1]) <= NOISE_BAND * tol or \
+                not fits(self.deadline, time.perf_counter() - began):
             return traj, ok
         finer = self.finer_integrator
         if finer is None:
