@@ -34,7 +34,7 @@ from .integrator import (
 )
 from .lattice import INFORMED_RESOLUTION, shortest_path
 from .result import PlanPath, PlanResult
-from .terrain import EVALUATION_OPTIONS, Point, Terrain, mapped
+from .terrain import Point, Terrain, mapped
 from .transcription import (
     COARSE_QUADRATURE,
     LagrangeBasis,
@@ -107,7 +107,7 @@ def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max
         b = LagrangeBasis.build(d, scheme)
         u = xs.sym("u", 2)
         speed2 = ca.Function("speed2", [xs, ys, u], [ca.dot(u, u) + ca.dot(grad, u) ** 2],
-                             EVALUATION_OPTIONS)
+                             terrain.function_options)
         # In MX over whole-mesh matrices, the speed mapped over the N d collocation points
         # (as the polar collocation's NLP): unrolled in SX, each build on the Jacksboro DEM
         # took 3.3 s, four of them per first plan.
@@ -167,13 +167,14 @@ def _geodesic_shooting(terrain: Terrain, points: int, max_step: float) -> _Geode
         cvodes = path_opts.cvodes_options()
         if max_step > 0:
             cvodes["max_step_size"] = max_step
-        F = ca.integrator("geodesic", "cvodes", {"x": X, "p": Lp, "ode": ca.cse(f)}, 0.0,
-                          np.linspace(0, 1, points)[1:], cvodes)
+        F = ca.integrator("geodesic", "cvodes", {"x": X, "p": Lp, "ode": terrain.eliminated(f)},
+                          0.0, np.linspace(0, 1, points)[1:], cvodes)
         # Columns of S: d X / d heading and d X / d length.
         dS = ca.jtimes(f, X, S) + ca.horzcat(ca.DM.zeros(4, 1), rate)
         variational = ca.integrator(
             "geodesic_variational", "cvodes",
-            {"x": ca.vertcat(X, ca.vec(S)), "p": Lp, "ode": ca.cse(ca.vertcat(f, ca.vec(dS)))},
+            {"x": ca.vertcat(X, ca.vec(S)), "p": Lp,
+             "ode": terrain.eliminated(ca.vertcat(f, ca.vec(dS)))},
             0.0, 1.0, IntegratorOptions(max_num_steps=20000).cvodes_options(True))
         phi, L = ca.MX.sym("phi"), ca.MX.sym("Lv")
         start, goal = ca.MX.sym("start", 2), ca.MX.sym("goal", 2)

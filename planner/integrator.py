@@ -319,7 +319,7 @@ class ExtremalIntegrator:
         if sensitivity:
             ode.append(ca.jtimes(flow, ca.vertcat(q, lam), ca.vertcat(dq_dl0, dlam_dl0)))
             X += [dq_dl0, dlam_dl0]
-        return tau, ca.vertcat(*X), P, ca.cse(ca.vertcat(*ode))
+        return tau, ca.vertcat(*X), P, self.formulation.terrain.eliminated(ca.vertcat(*ode))
 
     def _variational_dae(self) -> tuple:
         """The extremal ODE (q, lambda, length) with its variational equations in the two
@@ -335,7 +335,8 @@ class ExtremalIntegrator:
         flow = ca.vertcat(ds * dq, ds * dlam)
         ode = ca.vertcat(flow, ds * L, ca.vec(ca.jacobian(flow, state) @ V),
                          (ca.jacobian(ds * L, state) @ V).T)
-        return tau, ca.vertcat(q, lam, length, ca.vec(V), d_length), P, ca.cse(ode)
+        X = ca.vertcat(q, lam, length, ca.vec(V), d_length)
+        return tau, X, P, self.formulation.terrain.eliminated(ode)
 
     def function(self, sensitivity: bool, steps: int, max_step: float = 0.0,
                  search: bool = False) -> ca.Function:

@@ -19,7 +19,7 @@ import numpy as np
 
 from .charts import Chart
 from .errors import InfeasibleProblem
-from .terrain import EVALUATION_OPTIONS, Terrain, evaluate, mapped
+from .terrain import Terrain, evaluate, mapped
 
 #: An extremal whose band margin falls below this anywhere is reported infeasible.
 BAND_EDGE = 1e-10
@@ -71,6 +71,7 @@ class Formulation:
     def __post_init__(self) -> None:
         self.sym = ca.SX if self.terrain.function.is_a("SXFunction") else ca.MX
 
+
     # -- symbols and the expressions every function is made of ------------------------
     @_shared
     def _symbols(self) -> dict:
@@ -106,7 +107,7 @@ class Formulation:
         return ca.Function(name, [e[n] for n in inputs],
                            [e[o] if isinstance(o, str) else o for o in outputs],
                            inputs, [o if isinstance(o, str) else f"out{i}"
-                                    for i, o in enumerate(outputs)], EVALUATION_OPTIONS)
+                                    for i, o in enumerate(outputs)], self.terrain.function_options)
 
     @_shared
     def running_cost(self) -> ca.Function:
@@ -123,7 +124,8 @@ class Formulation:
         return ca.Function("running_cost_derivatives", [e[n] for n in ("s", "q", "p", "cp")],
                            [L, L_q, L_p, ca.jacobian(L_q, q), ca.jacobian(L_q, p),
                             ca.jacobian(L_p, p)], ["s", "q", "p", "cp"],
-                           ["L", "L_q", "L_p", "L_qq", "L_qp", "L_pp"], EVALUATION_OPTIONS)
+                           ["L", "L_q", "L_p", "L_qq", "L_qp", "L_pp"],
+                           self.terrain.function_options)
 
     @_shared
     def metric(self) -> ca.Function:
@@ -160,7 +162,8 @@ class Formulation:
             "extremal_rhs", [e["s"], e["q"], e["lam"], e["cp"], e["branch"]],
             [p, self.costate_rate(e["s"], e["q"], p, e["cp"]),
              self.running_cost(e["s"], e["q"], p, e["cp"]), e["margin"]],
-            ["s", "q", "lam", "cp", "branch"], ["dq", "dlam", "L", "margin"], EVALUATION_OPTIONS)
+            ["s", "q", "lam", "cp", "branch"], ["dq", "dlam", "L", "margin"],
+            self.terrain.function_options)
 
     @_shared
     def stationarity(self) -> ca.Function:
@@ -171,7 +174,7 @@ class Formulation:
         u = self.chart.heading(s, q, p)
         dH_du = (ca.jacobian(e["L"], p) + lam) / ca.jacobian(u, p)
         return ca.Function("stationarity", [s, q, p, lam, cp], [dH_du],
-                           ["s", "q", "p", "lam", "cp"], ["dH_du"], EVALUATION_OPTIONS)
+                           ["s", "q", "p", "lam", "cp"], ["dH_du"], self.terrain.function_options)
 
     @_shared
     def legendre_clebsch(self) -> ca.Function:
@@ -187,7 +190,7 @@ class Formulation:
         H_p = ca.jacobian(H, p)
         H_uu = ca.jacobian(H_p, p) / du**2 - H_p * d2u / du**3
         return ca.Function("legendre_clebsch", [s, q, p, lam, cp], [H_uu],
-                           ["s", "q", "p", "lam", "cp"], ["H_uu"], EVALUATION_OPTIONS)
+                           ["s", "q", "p", "lam", "cp"], ["H_uu"], self.terrain.function_options)
 
     @_shared
     def chart_checks(self) -> ca.Function:
@@ -200,7 +203,7 @@ class Formulation:
                            [self.stationarity(s, q, p, lam, cp),
                             self.legendre_clebsch(s, q, p, lam, cp), e["margin"]],
                            ["s", "q", "p", "lam", "cp"], ["dH_du", "H_uu", "margin"],
-                           EVALUATION_OPTIONS)
+                           self.terrain.function_options)
 
     @_shared
     def band_margin(self) -> ca.Function:
@@ -217,7 +220,8 @@ class Formulation:
         s, q, p, cp = e["s"], e["q"], e["p"], e["cp"]
         return ca.Function("world_point", [s, q, p, cp],
                            [e["x"], e["y"], e["z"], self.chart.heading(s, q, p)],
-                           ["s", "q", "p", "cp"], ["x", "y", "z", "u"], EVALUATION_OPTIONS)
+                           ["s", "q", "p", "cp"], ["x", "y", "z", "u"],
+                           self.terrain.function_options)
 
     @_shared
     def path_quantities(self) -> ca.Function:
@@ -235,7 +239,7 @@ class Formulation:
                             ca.substitute(e["quad"], e["p"], p), e["margin"]],
                            ["s", "q", "lam", "cp", "branch"],
                            ["x", "y", "z", "p", "heading", "dH_du", "H_uu",
-                            "quadratic_residual", "margin"], EVALUATION_OPTIONS)
+                            "quadratic_residual", "margin"], self.terrain.function_options)
 
     def evaluate_path(self, s: np.ndarray, q: np.ndarray, lam: np.ndarray, cp: np.ndarray,
                       branch: float = CLOSED_FORM) -> dict[str, np.ndarray]:

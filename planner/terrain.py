@@ -31,11 +31,6 @@ UNBOUNDED: Domain = (-np.inf, np.inf, -np.inf, np.inf)
 FEATURE_FRACTION = 1 / 200
 
 
-#: Options of the CasADi Functions evaluated along paths: common subexpressions eliminated
-#: across their outputs, which CasADi does not do by default (the Ritz method's L and
-#: derivatives: 765 -> 463 instructions on the horseshoe, 2.1 -> 1.4 ms at 400 points).
-EVALUATION_OPTIONS = {"cse": True}
-
 #: Mapped sizes kept per function (the oldest goes first).
 MAPPED_SIZES = 64
 _MAPPED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -172,6 +167,23 @@ class Terrain:
     #: or None: grids of elevations are evaluated from it (:func:`sample`).
     fit: BSplineFit | None = dataclasses.field(default=None, compare=False, repr=False)
 
+    @property
+    def function_options(self) -> dict:
+        """Options of the CasADi Functions built on this terrain and evaluated along paths:
+        for an analytic SX terrain, common subexpressions eliminated across their outputs,
+        which CasADi does not do by default (the Ritz method's L and derivatives: 765 ->
+        463 instructions on the horseshoe, 2.1 -> 1.4 ms at 400 points). None for a
+        B-spline fit, whose elimination walks its table of cell polynomials (0.12 s a
+        Function: 2.4 s of the horseshoe DEM's first plan, 0.2 s without it) and whose
+        expressions are short anyway (68 instructions on that DEM)."""
+        return {"cse": True} if self.fit is None and self.function.is_a("SXFunction") \
+            else {}
+
+    def eliminated(self, expression):
+        """``expression`` with its common subexpressions eliminated where
+        :attr:`function_options` asks for it: the integrators' right-hand sides."""
+        return ca.cse(expression) if self.function_options else expression
+
     def frame(self) -> dict[str, str | None]:
         """The terrain's name, CRS and units: the JSON's ``terrain`` block."""
         return {"name": self.name, "crs": self.crs, "units": self.units}
@@ -218,7 +230,7 @@ class Terrain:
         z = self.function(xs, ys)
         return ca.Function("grad", [xs, ys], [ca.horzcat(ca.jacobian(z, xs),
                                                          ca.jacobian(z, ys))],
-                           EVALUATION_OPTIONS)
+                           self.function_options)
 
     def gradient(self, x, y) -> np.ndarray:
         """(df/dx, df/dy) at arrays of points, shape (..., 2), by automatic differentiation."""
@@ -235,7 +247,7 @@ class Terrain:
         hess = ca.jacobian(grad, ca.vertcat(xs, ys))
         return ca.Function("derivatives", [xs, ys],
                            [z, grad, ca.vertcat(hess[0, 0], hess[0, 1], hess[1, 1])],
-                           EVALUATION_OPTIONS)
+                           self.function_options)
 
     def derivatives(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, ...]:
         """z, the gradient (n, 2) and the Hessian (f_xx, f_xy, f_yy) (n, 3) at 1-D arrays of
