@@ -221,3 +221,23 @@ def test_evaluate_gives_what_a_call_gives():
         assert g.shape == e.shape and np.array_equal(g, e)
     with pytest.raises(ValueError, match="elements"):
         evaluate(mapped, xs[:3], 0.5)
+
+
+def test_common_subexpressions_are_eliminated_on_analytic_terrains_only(monkeypatch):
+    # The Ritz method's L and derivatives share the metric's subexpressions across their
+    # six outputs; on a B-spline fit the elimination walks the cell table (0.12 s a
+    # Function) for 68 instructions, and is not made.
+    from planner.charts import PolarChart
+    from planner.problem import Formulation
+    from planner.terrain import Terrain
+
+    def ritz_instructions() -> int:
+        form = Formulation(load_terrain("horseshoe"), PolarChart())
+        return form.running_cost_derivatives.n_instructions()
+
+    eliminated = ritz_instructions()
+    monkeypatch.setattr(Terrain, "function_options", property(lambda self: {}))
+    assert eliminated < 0.7 * ritz_instructions()
+    monkeypatch.undo()
+    assert load_terrain("horseshoe").function_options == {"cse": True}
+    assert load_terrain("horseshoe:bspline").function_options == {}
