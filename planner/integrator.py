@@ -375,8 +375,9 @@ class ExtremalIntegrator:
         """The integrator; ``differentiable``: for CasADi's own sensitivities (the
         rootfinder's), built from the symbolic DAE (never the compiled right-hand side,
         which has no derivatives) and with the sensitivities outside CVODES' error test;
-        ``variational``: of :meth:`_variational_dae`, its states at the last point only
-        (CVODES) and never compiled."""
+        ``variational``: of :meth:`_variational_dae`, never compiled (on the path's output
+        grid all the same: CVODES' ``max_num_steps`` counts between output points, and to
+        the last point alone a 161^2 DEM's path ran out of them)."""
         o = self.options
         tau, X, P, ode = self._variational_dae() if variational else self._dae(sensitivity)
         if o.method == "euler":
@@ -396,9 +397,9 @@ class ExtremalIntegrator:
             # warning for each (12,887 lines on the horseshoe) is not shown.
             opts = {"number_of_finite_elements": 1, "show_eval_warnings": False}
         else:
-            grid = np.array([0.0, 1.0]) if variational else np.linspace(0, 1, max(
-                o.points, min(round(SAMPLES_PER_FEATURE / max_step) + 1 if max_step > 0
-                              else 0, MAX_OUTPUT_POINTS)))
+            grid = np.linspace(0, 1, max(o.points, min(
+                round(SAMPLES_PER_FEATURE / max_step) + 1 if max_step > 0 else 0,
+                MAX_OUTPUT_POINTS)))
             opts = o.cvodes_options(sensitivity or search)
             opts["fsens_err_con"] = not differentiable
             if max_step > 0:
@@ -506,10 +507,9 @@ class ExtremalIntegrator:
         differentiates the optimal length by (:func:`value_gradient_check`).
 
         The derivatives are the variational equations integrated with the path, as states
-        held to the path's own tolerance (:meth:`_variational_dae`), to the last point only:
-        half the time of CasADi's forward sensitivities of the integrator in two directions
-        (which also stop at every output point), and as accurate (1e-12 apart on the
-        horseshoe and forbidden cases)."""
+        held to the path's own tolerance (:meth:`_variational_dae`): half the time of
+        CasADi's forward sensitivities of the integrator in two directions, and as
+        accurate (1e-12 apart on the horseshoe and forbidden cases)."""
         max_step, steps = self._grid(problem)
 
         def build() -> ca.Function:

@@ -185,3 +185,26 @@ def test_sweep_curve_cli_writes_the_json_contract(capsys):
     assert data["lambda0"][0] == pytest.approx(-0.2061090767, abs=1e-9)     # winding 0: +180 deg
     assert main(["sweep", "--terrain", "horseshoe", "--curve", "--start-ray", "1:3",
                  "--goal", "33,180"]) == 2
+
+
+def test_the_value_function_check_on_a_dem_whose_path_takes_many_steps():
+    # A 161^2 fit of a terrain no case was tuned on: its extremal takes more CVODES steps
+    # than max_num_steps allows between two output points, and the check's integration
+    # must stop at the path's own output points (to the last point alone it ran out of
+    # steps and the check was missing).
+    import casadi as ca
+
+    from planner import plan
+    from planner.terrain import from_function, sample, sampled_terrain
+
+    def f(x, y):
+        return (3 * ca.exp(-((x - 2) ** 2 + (y + 1) ** 2) / 4)
+                + 1.5 * ca.cos(0.4 * x) * ca.sin(0.3 * y) + 0.02 * x * y
+                + 2 / (1 + ((x + 6) ** 2 + (y - 5) ** 2) / 3))
+
+    analytic = from_function(f, (-15, 15, -15, 15), name="untuned")
+    axis = np.linspace(-15, 15, 161)
+    dem = sampled_terrain(axis, axis, sample(analytic, axis, axis), knot_spacing=1)
+    result = plan(dem, (-11.0, -9.0), (10.0, 12.0))
+    assert result.converged, result.message
+    assert result.info["value_gradient_check"] <= 1e-8
