@@ -304,17 +304,23 @@ class ExtremalIntegrator:
         self.jit_cached = False
         self.jit_error = ""
 
-    def _dae(self, sensitivity: bool) -> tuple:
+    def _extremal_flow(self) -> tuple:
+        """The symbols tau, q, lambda, length and P = (s0, ds, cp (2), branch), and in tau
+        the flow d(q, lambda)/dtau, the length's rate and the band margin: what both
+        DAEs below are made of. Separate symbols, since MX graphs differentiate only with
+        respect to symbols."""
         S = self.formulation.sym
-        tau = S.sym("tau")
-        # Separate symbols, since MX graphs differentiate only with respect to symbols.
-        q, lam, length, band, dq_dl0, dlam_dl0 = (S.sym(n) for n in (
-            "q", "lam", "length", "band", "dq_dlam0", "dlam_dlam0"))
-        P = S.sym("P", 5)            # s0, ds, cp (2), branch
+        tau, q, lam, length = (S.sym(n) for n in ("tau", "q", "lam", "length"))
+        P = S.sym("P", 5)
         s, ds = P[0] + tau * P[1], P[1]
         dq, dlam, L, margin = self.formulation.extremal_rhs(s, q, lam, P[2:4], P[4])
-        flow = ca.vertcat(ds * dq, ds * dlam)
-        ode = [flow, ds * L, ds * ca.fmax(0, BAND_EDGE - margin)]
+        return tau, q, lam, length, P, ca.vertcat(ds * dq, ds * dlam), ds * L, margin
+
+    def _dae(self, sensitivity: bool) -> tuple:
+        S = self.formulation.sym
+        tau, q, lam, length, P, flow, rate, margin = self._extremal_flow()
+        band, dq_dl0, dlam_dl0 = (S.sym(n) for n in ("band", "dq_dlam0", "dlam_dlam0"))
+        ode = [flow, rate, P[1] * ca.fmax(0, BAND_EDGE - margin)]
         X = [q, lam, length, band]
         if sensitivity:
             ode.append(ca.jtimes(flow, ca.vertcat(q, lam), ca.vertcat(dq_dl0, dlam_dl0)))
@@ -326,15 +332,11 @@ class ExtremalIntegrator:
         directions (q_first, lambda0) as further states: V = d(q, lambda) / d(q_first,
         lambda0) (2 x 2, by columns) and d length / d(q_first, lambda0), from V = I."""
         S = self.formulation.sym
-        tau, q, lam, length = (S.sym(n) for n in ("tau", "q", "lam", "length"))
+        tau, q, lam, length, P, flow, rate, _ = self._extremal_flow()
         V, d_length = S.sym("V", 2, 2), S.sym("d_length", 2)
-        P = S.sym("P", 5)
-        s, ds = P[0] + tau * P[1], P[1]
-        dq, dlam, L, _ = self.formulation.extremal_rhs(s, q, lam, P[2:4], P[4])
         state = ca.vertcat(q, lam)
-        flow = ca.vertcat(ds * dq, ds * dlam)
-        ode = ca.vertcat(flow, ds * L, ca.vec(ca.jacobian(flow, state) @ V),
-                         (ca.jacobian(ds * L, state) @ V).T)
+        ode = ca.vertcat(flow, rate, ca.vec(ca.jacobian(flow, state) @ V),
+                         (ca.jacobian(rate, state) @ V).T)
         X = ca.vertcat(q, lam, length, ca.vec(V), d_length)
         return tau, X, P, self.formulation.terrain.eliminated(ode)
 
