@@ -441,8 +441,49 @@ def integer_ratio(values: np.ndarray, axis: int | None = None) -> tuple[np.ndarr
 
 def _table(name: str, rows: np.ndarray) -> ca.Function:
     """A lookup of ``rows[i]`` at the integer index i: a linear interpolant on the grid
-    0, 1, ..., evaluated only at its nodes, where it returns the row exactly."""
-    return ca.interpolant(name, "linear", [np.arange(len(rows), dtype=float)], rows.ravel())
+    0, 1, ..., evaluated only at its nodes, where it returns the row exactly (found in
+    constant time, its grid being uniform)."""
+    return ca.interpolant(name, "linear", [np.arange(len(rows), dtype=float)], rows.ravel(),
+                          {"lookup_mode": ["exact"]})
+
+
+#: Breaks that lie within this fraction of a spacing of equally spaced ones (inside the end
+#: cells, which may be wider) are uniform, as a grid's are; a coordinate within
+#: SNAP_TO_BREAK of a spacing below a break is taken to its cell (rounding in the
+#: arithmetic index, which would otherwise put a point on a knot in the cell before it:
+#: the polynomials agree there up to their second derivatives).
+UNIFORM_BREAKS = 1e-12
+SNAP_TO_BREAK = 1e-9
+
+
+def _cell_axis(name: str, breaks: np.ndarray) -> ca.Function:
+    """t -> (index, centre, inverse width) of the knot cell of coordinate t along one axis,
+    in SX, with derivatives exactly zero (the index is floored). On uniform breaks
+    (UNIFORM_BREAKS) the index is arithmetic and the centre and width follow from it; on
+    others the index interpolates the breaks linearly (a binary search) and the centre and
+    width are looked up, as integer ratios that the floor leaves unchanged
+    (:func:`integer_ratio`). A point on a break belongs to the cell it begins, as in
+    scipy; beyond the end breaks the end cells extend."""
+    t = ca.SX.sym("t")
+    cells = len(breaks) - 1
+    h = (breaks[-2] - breaks[1]) / (cells - 2) if cells > 2 else 1.0
+    inner = breaks[1:-1] - (breaks[1] + h * np.arange(cells - 1))
+    if np.max(np.abs(inner), initial=0.0) <= UNIFORM_BREAKS * h:
+        index = ca.fmin(ca.fmax(ca.floor((t - breaks[1]) / h + SNAP_TO_BREAK) + 1, 0),
+                        cells - 1)
+        ends = [breaks[:2], breaks[-2:]]
+        centre, inverse = (ca.if_else(index == 0, f(ends[0]), ca.if_else(
+            index == cells - 1, f(ends[1]), inside)) for f, inside in (
+            (np.mean, breaks[1] + (index - 0.5) * h), (lambda e: 1 / np.diff(e)[0], 1 / h)))
+    else:
+        position = ca.interpolant(f"{name}_position", "linear", [breaks],
+                                  np.arange(cells + 1, dtype=float))
+        index = ca.fmin(ca.fmax(ca.floor(position.call([t], False, True)[0]), 0), cells - 1)
+        rows = np.column_stack([*integer_ratio(0.5 * (breaks[1:] + breaks[:-1])),
+                                *integer_ratio(1 / np.diff(breaks))])
+        found = ca.floor(_table(f"{name}_cell", rows).call([index], False, True)[0])
+        centre, inverse = found[0] / found[1], found[2] / found[3]
+    return ca.Function(name, [t], [index, centre, inverse])
 
 
 def bspline_terrain(fit: BSplineFit, *, name: str = "bspline") -> Terrain:
@@ -450,44 +491,38 @@ def bspline_terrain(fit: BSplineFit, *, name: str = "bspline") -> Terrain:
 
     Each knot cell holds its polynomial's Taylor coefficients at the cell's centre in
     u = (x - centre) / width and v = (y - centre) / height (both in [-1/2, 1/2]), from
-    scipy's own evaluation of the spline's derivatives there. One call node, ``locate``
-    (casadi.low on the knots, table lookups by casadi.interpolant at integer indices),
-    returns the centre, inverse width and coefficients of the cell under (x, y) as
-    integer ratios (:func:`integer_ratio`); the SX surface floors them, which leaves their
-    values unchanged and their derivatives exactly zero. CasADi's automatic
-    differentiation then differentiates only the polynomial, in SX: the cell is looked
-    up once per point for the value and every derivative, and no derivative of the lookup
-    is ever evaluated. (As a casadi.bspline call, every derivative of every order was its
-    own spline of differentiated coefficients, each with its own knot search: 2.5 to 4x
-    the cost of an extremal's right-hand side.)
+    scipy's own evaluation of the spline's derivatives there. The cell under (x, y) is
+    found in SX (:func:`_cell_axis`: arithmetic on a grid's uniform knots), and its
+    coefficients are one table lookup (a call of a casadi.interpolant at an integer
+    index), as integer ratios (:func:`integer_ratio`) that the SX surface floors, which
+    leaves their values unchanged and their derivatives exactly zero. CasADi's automatic
+    differentiation then differentiates only the polynomial: the cell is looked up once
+    per point for the value and every derivative, and no derivative of the lookup is ever
+    evaluated. (As a casadi.bspline call, every derivative of every order was its own
+    spline of differentiated coefficients, each with its own knot search: 2.5 to 4x the
+    cost of an extremal's right-hand side; as an MX function of knot searches and three
+    lookups, 2.8 us a point against 1.0 now and 0.3 for the analytic horseshoe.)
 
     The domain is the knot box; outside it the edge cells' polynomials extend.
     """
     k = fit.degree
     breaks = [np.unique(fit.tx), np.unique(fit.ty)]
-    centres = [0.5 * (b[1:] + b[:-1]) for b in breaks]
-    widths = [np.diff(b) for b in breaks]
+    axes = [_cell_axis(f"axis_{a}", b) for a, b in enumerate(breaks)]
+    # The centres and widths as the SX computes them, at each cell's midpoint.
+    geometry = [evaluate(mapped(axis, len(b) - 1), 0.5 * (b[1:] + b[:-1]))[1:]
+                for axis, b in zip(axes, breaks, strict=True)]
+    (cx, ix_inverse), (cy, iy_inverse) = ((c.ravel(), 1 / inv.ravel()) for c, inv in geometry)
     spline = NdBSpline((fit.tx, fit.ty), fit.c, k)
-    points = np.stack(np.meshgrid(*centres, indexing="ij"), -1).reshape(-1, 2)
-    taylor = np.stack([spline(points, nu=(i, j)) * (widths[0] ** i / factorial(i)).repeat(
-        len(centres[1])) * np.tile(widths[1] ** j / factorial(j), len(centres[0]))
+    points = np.stack(np.meshgrid(cx, cy, indexing="ij"), -1).reshape(-1, 2)
+    taylor = np.stack([spline(points, nu=(i, j)) * (ix_inverse ** i / factorial(i)).repeat(
+        len(cy)) * np.tile(iy_inverse ** j / factorial(j), len(cx))
         for i in range(k + 1) for j in range(k + 1)], axis=1)       # (cells, (k+1)^2)
     numerators, denominator = integer_ratio(taylor, axis=1)
-    xy = [ca.MX.sym("x"), ca.MX.sym("y")]
-    lookups = []
-    for a, (b, c, w) in enumerate(zip(breaks, centres, widths, strict=True)):
-        index = ca.fmin(ca.fmax(ca.low(ca.DM(b), xy[a]), 0), len(c) - 1)
-        table = np.column_stack([*integer_ratio(c), *integer_ratio(1 / w)])
-        lookups.append((index, _table(f"axis_{a}", table)))
     cells = _table("cells", np.column_stack([numerators, denominator]))
-    (ix, axis_x), (iy, axis_y) = lookups
-    locate = ca.Function("locate", xy, [ca.vertcat(axis_x(ix), axis_y(iy),
-                                                   cells(ix * len(centres[1]) + iy))])
     x, y = ca.SX.sym("x"), ca.SX.sym("y")
-    found = ca.floor(locate.call([x, y], False, True)[0])
-    u = (x - found[0] / found[1]) * (found[2] / found[3])
-    v = (y - found[4] / found[5]) * (found[6] / found[7])
-    coefficient = found[8:]
+    (ix, centre_x, inverse_x), (iy, centre_y, inverse_y) = axes[0](x), axes[1](y)
+    coefficient = ca.floor(cells.call([ix * len(cy) + iy], False, True)[0])
+    u, v = (x - centre_x) * inverse_x, (y - centre_y) * inverse_y
     z = 0
     for i in range(k, -1, -1):          # Horner in u of Horner in v
         row = 0
@@ -495,6 +530,7 @@ def bspline_terrain(fit: BSplineFit, *, name: str = "bspline") -> Terrain:
             row = row * v + coefficient[i * (k + 1) + j]
         z = z * u + row
     domain = (fit.tx[0], fit.tx[-1], fit.ty[0], fit.ty[-1])
+    widths = [np.diff(b) for b in breaks]
     return Terrain(ca.Function(_identifier(name), [x, y], [z / coefficient[-1]]),
                    tuple(float(v) for v in domain), name,
                    float(min(widths[0].min(), widths[1].min())), fit=fit)

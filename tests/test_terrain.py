@@ -27,17 +27,25 @@ def _bumpy_samples():
     return x, y, np.sin(xx) * np.cos(0.7 * yy) + 0.05 * xx**2 + 0.3 * np.exp(-((yy - 1) ** 2))
 
 
-@pytest.mark.parametrize("knot_spacing", [1, 2, 3])
+@pytest.mark.parametrize("knot_spacing", [1, 2, 3, "uneven"])
 def test_casadi_bspline_equals_scipy_evaluation(knot_spacing):
     """Value and every derivative the solvers use (up to the third, which the shooting's
-    sensitivities need), at random points and at knots and domain corners."""
+    sensitivities need), at random points and at knots and domain corners. Grids' knots are
+    uniform, and their cells are found by arithmetic; "uneven" knots by a search."""
     x, y, z = _bumpy_samples()
-    fit = fit_bspline(x, y, z, knot_spacing=knot_spacing)
+    if knot_spacing == "uneven":
+        fit = fit_bspline(x, y, z, tx=np.r_[[x[0]] * 4, x[[3, 4, 9, 17, 30, 31]], [x[-1]] * 4],
+                          ty=np.r_[[y[0]] * 4, y[[2, 8, 11, 25]], [y[-1]] * 4])
+    else:
+        fit = fit_bspline(x, y, z, knot_spacing=knot_spacing)
     terrain = bspline_terrain(fit)
     reference = NdBSpline((fit.tx, fit.ty), fit.c, fit.degree)
     rng = np.random.default_rng(1)
     pts = np.column_stack([rng.uniform(x[0], x[-1], 200), rng.uniform(y[0], y[-1], 200)])
-    pts = np.vstack([pts, [[x[0], y[0]], [x[-1], y[-1]], [fit.tx[5], fit.ty[6]]]])
+    on_knots = np.column_stack([fit.tx[4:-4], rng.uniform(y[0], y[-1], len(fit.tx) - 8)])
+    pts = np.vstack([pts, [[x[0], y[0]], [x[-1], y[-1]], [fit.tx[5], fit.ty[6]]], on_knots,
+                     np.column_stack([rng.uniform(x[0], x[-1], len(fit.ty) - 8),
+                                      fit.ty[4:-4]])])
     X, Y = ca.SX.sym("x"), ca.SX.sym("y")
     f = terrain.function(X, Y)
     orders = [(i, j) for i in range(4) for j in range(4 - i)]
