@@ -55,12 +55,13 @@ class GeodesicOptions(TranscriptionOptions):
 
 
 def _surface(terrain: Terrain):
-    sym = ca.SX if terrain.function.is_a("SXFunction") else ca.MX
-    x, y = sym.sym("x"), sym.sym("y")
-    z = terrain.function(x, y)
-    grad = ca.gradient(z, ca.vertcat(x, y))
+    """Symbols x, y, the terrain's open surface there (:meth:`Terrain.surface`), and its
+    gradient and Hessian, open."""
+    x, y = terrain.symbol.sym("x"), terrain.symbol.sym("y")
+    surface = terrain.surface(x, y)
+    grad = ca.gradient(surface.z, ca.vertcat(x, y))
     hess = ca.jacobian(grad, ca.vertcat(x, y))
-    return sym, x, y, z, grad, hess
+    return x, y, surface, grad, hess
 
 
 def _result(terrain: Terrain, method: str, mode: str, curve: WorldCurve, failure: str,
@@ -103,11 +104,11 @@ def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max
     Cauchy-Schwarz), and without the equality constraints IPOPT converges from rough
     guesses (grid paths on steep bowls) where the length NLP fails."""
     def build():
-        _, xs, ys, _, grad, _ = _surface(terrain)
+        xs, ys, surface, grad, _ = _surface(terrain)
         b = LagrangeBasis.build(d, scheme)
-        u = xs.sym("u", 2)
-        speed2 = ca.Function("speed2", [xs, ys, u], [ca.dot(u, u) + ca.dot(grad, u) ** 2],
-                             terrain.function_options)
+        u = terrain.symbol.sym("u", 2)
+        speed2 = ca.Function("speed2", [xs, ys, u],
+                             surface.closed([ca.dot(u, u) + ca.dot(grad, u) ** 2]))
         # In MX over whole-mesh matrices, the speed mapped over the N d collocation points
         # (as the polar collocation's NLP): unrolled in SX, each build on the Jacksboro DEM
         # took 3.3 s, four of them per first plan.
@@ -157,7 +158,8 @@ class _GeodesicShooting:
 
 def _geodesic_shooting(terrain: Terrain, points: int, max_step: float) -> _GeodesicShooting:
     def build():
-        sym, xs, ys, _, grad, hess = _surface(terrain)
+        xs, ys, surface, grad, hess = _surface(terrain)
+        sym = terrain.symbol
         v, Lp, S = sym.sym("v", 2), sym.sym("L"), sym.sym("S", 4, 2)
         X = ca.vertcat(xs, ys, v)
         acc = -grad * ca.dot(v, hess @ v) / (1 + ca.dot(grad, grad))
@@ -167,18 +169,18 @@ def _geodesic_shooting(terrain: Terrain, points: int, max_step: float) -> _Geode
         cvodes = path_opts.cvodes_options()
         if max_step > 0:
             cvodes["max_step_size"] = max_step
-        F = ca.integrator("geodesic", "cvodes", {"x": X, "p": Lp, "ode": terrain.eliminated(f)},
+        F = ca.integrator("geodesic", "cvodes", {"x": X, "p": Lp, "ode": surface.closed([f])[0]},
                           0.0, np.linspace(0, 1, points)[1:], cvodes)
         # Columns of S: d X / d heading and d X / d length.
         dS = ca.jtimes(f, X, S) + ca.horzcat(ca.DM.zeros(4, 1), rate)
         variational = ca.integrator(
             "geodesic_variational", "cvodes",
             {"x": ca.vertcat(X, ca.vec(S)), "p": Lp,
-             "ode": terrain.eliminated(ca.vertcat(f, ca.vec(dS)))},
+             "ode": surface.closed([ca.vertcat(f, ca.vec(dS))])[0]},
             0.0, 1.0, IntegratorOptions(max_num_steps=20000).cvodes_options(True))
         phi, L = ca.MX.sym("phi"), ca.MX.sym("Lv")
         start, goal = ca.MX.sym("start", 2), ca.MX.sym("goal", 2)
-        gradient = ca.Function("gradient", [xs, ys], [grad])
+        gradient = ca.Function("gradient", [xs, ys], surface.closed([grad]))
         dvec = ca.vertcat(ca.cos(phi), ca.sin(phi))
         g0 = gradient(start[0], start[1])
         v0 = dvec / ca.sqrt(1 + ca.dot(g0, dvec) ** 2)            # unit 3D speed

@@ -306,39 +306,43 @@ class ExtremalIntegrator:
 
     def _extremal_flow(self) -> tuple:
         """The symbols tau, q, lambda, length and P = (s0, ds, cp (2), branch), and in tau
-        the flow d(q, lambda)/dtau, the length's rate and the band margin: what both
-        DAEs below are made of. Separate symbols, since MX graphs differentiate only with
-        respect to symbols."""
+        the flow d(q, lambda)/dtau, the length's rate and the band margin, open
+        (:attr:`Formulation.expressions`), with the function that closes a right-hand side
+        made of them in tau and P: what both DAEs below are made of."""
+        e = self.formulation.expressions
         S = self.formulation.sym
-        tau, q, lam, length = (S.sym(n) for n in ("tau", "q", "lam", "length"))
-        P = S.sym("P", 5)
-        s, ds = P[0] + tau * P[1], P[1]
-        dq, dlam, L, margin = self.formulation.extremal_rhs(s, q, lam, P[2:4], P[4])
-        return tau, q, lam, length, P, ca.vertcat(ds * dq, ds * dlam), ds * L, margin
+        tau, length, P = S.sym("tau"), S.sym("length"), S.sym("P", 5)
+        ds = P[1]
+
+        def close(ode):
+            return self.formulation.closed([ode], s=P[0] + tau * ds, cp=P[2:4],
+                                           branch=P[4])[0]
+        return (tau, e["q"], e["lam"], length, P, ca.vertcat(ds * e["dq"], ds * e["dlam"]),
+                ds * e["L_law"], e["margin"], close)
 
     def _dae(self, sensitivity: bool) -> tuple:
         S = self.formulation.sym
-        tau, q, lam, length, P, flow, rate, margin = self._extremal_flow()
+        tau, q, lam, length, P, flow, rate, margin, close = self._extremal_flow()
         band, dq_dl0, dlam_dl0 = (S.sym(n) for n in ("band", "dq_dlam0", "dlam_dlam0"))
         ode = [flow, rate, P[1] * ca.fmax(0, BAND_EDGE - margin)]
         X = [q, lam, length, band]
         if sensitivity:
             ode.append(ca.jtimes(flow, ca.vertcat(q, lam), ca.vertcat(dq_dl0, dlam_dl0)))
             X += [dq_dl0, dlam_dl0]
-        return tau, ca.vertcat(*X), P, self.formulation.terrain.eliminated(ca.vertcat(*ode))
+        return tau, ca.vertcat(*X), P, close(ca.vertcat(*ode))
 
     def _variational_dae(self) -> tuple:
         """The extremal ODE (q, lambda, length) with its variational equations in the two
         directions (q_first, lambda0) as further states: V = d(q, lambda) / d(q_first,
         lambda0) (2 x 2, by columns) and d length / d(q_first, lambda0), from V = I."""
         S = self.formulation.sym
-        tau, q, lam, length, P, flow, rate, _ = self._extremal_flow()
+        tau, q, lam, length, P, flow, rate, _, close = self._extremal_flow()
         V, d_length = S.sym("V", 2, 2), S.sym("d_length", 2)
         state = ca.vertcat(q, lam)
         ode = ca.vertcat(flow, rate, ca.vec(ca.jacobian(flow, state) @ V),
                          (ca.jacobian(rate, state) @ V).T)
         X = ca.vertcat(q, lam, length, ca.vec(V), d_length)
-        return tau, X, P, self.formulation.terrain.eliminated(ode)
+        return tau, X, P, close(ode)
 
     def function(self, sensitivity: bool, steps: int, max_step: float = 0.0,
                  search: bool = False) -> ca.Function:
@@ -792,7 +796,7 @@ def _value_gradient_error(problem: Problem, integ: ExtremalIntegrator, path, tur
     q_ends = np.array([path.state[first], path.state[last]])
     lam = np.array([path.costate[first], path.costate[last]])
     p_law = batch(form.control, s=s_ends, q=q_ends, lam=lam, cp=cp, branch=branch)["p_law"]
-    H = batch(form.hamiltonian, s=s_ends, q=q_ends, p=p_law, lam=lam, cp=cp)["out0"]
+    H = batch(form.hamiltonian, s=s_ends, q=q_ends, p=p_law, lam=lam, cp=cp)["H"]
     expected_first = np.array([-H[0], lam[0]])
     expected_last = np.array([H[1], -lam[1]])
     scale = max(1.0, *np.abs(H), *np.abs(lam))

@@ -69,17 +69,23 @@ class Formulation:
     sym: type = field(init=False)
 
     def __post_init__(self) -> None:
-        self.sym = ca.SX if self.terrain.function.is_a("SXFunction") else ca.MX
-
+        self.sym = self.terrain.symbol
 
     # -- symbols and the expressions every function is made of ------------------------
     @_shared
-    def _symbols(self) -> dict:
+    def expressions(self) -> dict:
+        """The formulation's symbols (s, q, p, lam, cp, branch) and the expressions of its
+        functions in them, open (:class:`planner.terrain.Surface`: a B-spline's cell
+        constants are free symbols in them; :meth:`closed` closes them): the world point
+        x, y, z, the metric A, B, C, D, L, the band margin, the control law p_law, the
+        costate rate, H, the heading and dH/du, H_uu, the paper quadratic's residual, and
+        at the control law (p = p_law) the extremal's dq, dlam and L_law."""
         S = self.sym
         s, q, p, lam, branch = (S.sym(n) for n in ("s", "q", "p", "lam", "branch"))
         cp = S.sym("cp", 2)
         x, y = self.chart.world(s, q, cp)
-        z = self.terrain.function(x, y)
+        surface = self.terrain.surface(x, y)
+        z = surface.z
         fs, fq = ca.jacobian(z, s), ca.jacobian(z, q)
         gss, gsq, gqq = self.chart.plane_metric(s, q)
         A, B, C = gqq + fq**2, gsq + fs * fq, gss + fs**2
@@ -98,148 +104,132 @@ class Formulation:
         p_quadratic = (-B + branch * ca.fabs(lam) * R) / A
         p_closed = (-B - lam * R) / A
         p_law = ca.if_else(branch == CLOSED_FORM, p_closed, p_quadratic)
+        costate_rate = -ca.jacobian(L, q)
+        H = L + lam * p
+        # dH/du = (dL/dp + lam) dp/du at the heading u of slope p; and as u = heading(p),
+        # d2H/du2 = H_pp / u'^2 - H_p u'' / u'^3 (derivatives in p).
+        u = self.chart.heading(s, q, p)
+        du = ca.jacobian(u, p)
+        H_p = ca.jacobian(H, p)
+        H_uu = ca.jacobian(H_p, p) / du**2 - H_p * ca.jacobian(du, p) / du**3
+        dlam, L_law = ca.substitute([costate_rate, L], [p], [p_law])
         return dict(s=s, q=q, p=p, lam=lam, cp=cp, branch=branch, x=x, y=y, z=z,
-                    A=A, B=B, C=C, D=D, L=L, margin=margin, p_law=p_law,
-                    quad=(A * p + B) ** 2 - lam**2 * L**2)
+                    surface=surface, A=A, B=B, C=C, D=D, L=L, margin=margin, p_law=p_law,
+                    costate_rate=costate_rate, H=H, heading=u, dH_du=H_p / du, H_uu=H_uu,
+                    quad=(A * p + B) ** 2 - lam**2 * L**2, dq=p_law, dlam=dlam, L_law=L_law)
 
-    def _function(self, name: str, inputs: list[str], outputs: list) -> ca.Function:
-        e = self._symbols
-        return ca.Function(name, [e[n] for n in inputs],
-                           [e[o] if isinstance(o, str) else o for o in outputs],
-                           inputs, [o if isinstance(o, str) else f"out{i}"
-                                    for i, o in enumerate(outputs)], self.terrain.function_options)
+    def closed(self, expressions: list, **values) -> list:
+        """Expressions in :attr:`expressions`' symbols closed
+        (:meth:`planner.terrain.Surface.closed`), and then the symbols named in ``values``
+        replaced by theirs (the integrators' s = s0 + tau ds, say)."""
+        e = self.expressions
+        closed = e["surface"].closed(list(expressions))
+        if values:
+            closed = ca.substitute(closed, [e[k] for k in values], list(values.values()))
+        return closed
+
+    def _function(self, name: str, inputs: list[str], outputs: dict,
+                  at_control: bool = False) -> ca.Function:
+        """The Function of ``inputs`` (names of symbols) to ``outputs`` (output name:
+        expression, or the name of one), closed; ``at_control`` substitutes the control
+        law for p."""
+        e = self.expressions
+        values = [e[o] if isinstance(o, str) else o for o in outputs.values()]
+        if at_control:
+            values = ca.substitute(values, [e["p"]], [e["p_law"]])
+        return ca.Function(name, [e[n] for n in inputs], self.closed(values), inputs,
+                           list(outputs))
 
     @_shared
     def running_cost(self) -> ca.Function:
         """L(s, q, p, cp): arc length of the surface per unit s."""
-        return self._function("running_cost", ["s", "q", "p", "cp"], ["L"])
+        return self._function("running_cost", ["s", "q", "p", "cp"], {"L": "L"})
 
     @_shared
     def running_cost_derivatives(self) -> ca.Function:
         """L(s, q, p, cp) and its first and second derivatives in (q, p): what the Ritz
         method's Newton assembles J's gradient and Hessian from (:mod:`planner.ritz`)."""
-        e = self._symbols
+        e = self.expressions
         L, q, p = e["L"], e["q"], e["p"]
         L_q, L_p = ca.jacobian(L, q), ca.jacobian(L, p)
-        return ca.Function("running_cost_derivatives", [e[n] for n in ("s", "q", "p", "cp")],
-                           [L, L_q, L_p, ca.jacobian(L_q, q), ca.jacobian(L_q, p),
-                            ca.jacobian(L_p, p)], ["s", "q", "p", "cp"],
-                           ["L", "L_q", "L_p", "L_qq", "L_qp", "L_pp"],
-                           self.terrain.function_options)
+        return self._function("running_cost_derivatives", ["s", "q", "p", "cp"], {
+            "L": L, "L_q": L_q, "L_p": L_p, "L_qq": ca.jacobian(L_q, q),
+            "L_qp": ca.jacobian(L_q, p), "L_pp": ca.jacobian(L_p, p)})
 
     @_shared
     def metric(self) -> ca.Function:
         """(A, B, C)(s, q, cp): the surface metric coefficients g_qq, g_sq, g_ss."""
-        return self._function("metric", ["s", "q", "cp"], ["A", "B", "C"])
+        return self._function("metric", ["s", "q", "cp"], {"A": "A", "B": "B", "C": "C"})
 
     @_shared
     def hamiltonian(self) -> ca.Function:
         """H(s, q, p, lam, cp) = L + lam p."""
-        e = self._symbols
-        return self._function("hamiltonian", ["s", "q", "p", "lam", "cp"],
-                              [e["L"] + e["lam"] * e["p"]])
+        return self._function("hamiltonian", ["s", "q", "p", "lam", "cp"], {"H": "H"})
 
     @_shared
     def control(self) -> ca.Function:
         """p(s, q, lam, cp, branch): the stationary control; ``branch`` 0 is the closed-form
         sign-consistent root, +1/-1 the upper/lower root of the paper's quadratic."""
-        return self._function("control", ["s", "q", "lam", "cp", "branch"], ["p_law"])
+        return self._function("control", ["s", "q", "lam", "cp", "branch"],
+                              {"p_law": "p_law"})
 
     @_shared
     def costate_rate(self) -> ca.Function:
         """dlambda/ds(s, q, p, cp) = -dH/dq at fixed p."""
-        e = self._symbols
         return self._function("costate_rate", ["s", "q", "p", "cp"],
-                              [-ca.jacobian(e["L"], e["q"])])
+                              {"dlam": "costate_rate"})
 
     @_shared
     def extremal_rhs(self) -> ca.Function:
         """Right-hand side along an extremal: (dq/ds, dlambda/ds, L, band margin) as functions
         of (s, q, lam, cp, branch), the control law substituted."""
-        e = self._symbols
-        p = self.control(e["s"], e["q"], e["lam"], e["cp"], e["branch"])
-        return ca.Function(
-            "extremal_rhs", [e["s"], e["q"], e["lam"], e["cp"], e["branch"]],
-            [p, self.costate_rate(e["s"], e["q"], p, e["cp"]),
-             self.running_cost(e["s"], e["q"], p, e["cp"]), e["margin"]],
-            ["s", "q", "lam", "cp", "branch"], ["dq", "dlam", "L", "margin"],
-            self.terrain.function_options)
+        return self._function("extremal_rhs", ["s", "q", "lam", "cp", "branch"],
+                              {"dq": "dq", "dlam": "dlam", "L": "L_law", "margin": "margin"})
 
     @_shared
     def stationarity(self) -> ca.Function:
         """dH/du(s, q, p, lam, cp): the derivative of H with respect to the heading u, as the
         paper reports it; (dL/dp + lam) dp/du."""
-        e = self._symbols
-        s, q, p, lam, cp = e["s"], e["q"], e["p"], e["lam"], e["cp"]
-        u = self.chart.heading(s, q, p)
-        dH_du = (ca.jacobian(e["L"], p) + lam) / ca.jacobian(u, p)
-        return ca.Function("stationarity", [s, q, p, lam, cp], [dH_du],
-                           ["s", "q", "p", "lam", "cp"], ["dH_du"], self.terrain.function_options)
+        return self._function("stationarity", ["s", "q", "p", "lam", "cp"],
+                              {"dH_du": "dH_du"})
 
     @_shared
     def legendre_clebsch(self) -> ca.Function:
         """H_uu(s, q, p, lam, cp): the second derivative of H in the heading u at the heading
         of slope p (the Legendre-Clebsch condition asks H_uu > 0)."""
-        e = self._symbols
-        s, q, p, lam, cp = e["s"], e["q"], e["p"], e["lam"], e["cp"]
-        # u = heading(p): d2H/du2 = H_pp / u'^2 - H_p u'' / u'^3 (derivatives in p).
-        u = self.chart.heading(s, q, p)
-        du = ca.jacobian(u, p)
-        d2u = ca.jacobian(du, p)
-        H = e["L"] + lam * p
-        H_p = ca.jacobian(H, p)
-        H_uu = ca.jacobian(H_p, p) / du**2 - H_p * d2u / du**3
-        return ca.Function("legendre_clebsch", [s, q, p, lam, cp], [H_uu],
-                           ["s", "q", "p", "lam", "cp"], ["H_uu"], self.terrain.function_options)
+        return self._function("legendre_clebsch", ["s", "q", "p", "lam", "cp"],
+                              {"H_uu": "H_uu"})
 
     @_shared
     def chart_checks(self) -> ca.Function:
         """(dH/du, H_uu, band margin)(s, q, p, lam, cp): what the certificate checks at a
         chart path's samples (stationarity, Legendre-Clebsch and the band), in one
         evaluation: they share the metric and its derivatives."""
-        e = self._symbols
-        s, q, p, lam, cp = e["s"], e["q"], e["p"], e["lam"], e["cp"]
-        return ca.Function("chart_checks", [s, q, p, lam, cp],
-                           [self.stationarity(s, q, p, lam, cp),
-                            self.legendre_clebsch(s, q, p, lam, cp), e["margin"]],
-                           ["s", "q", "p", "lam", "cp"], ["dH_du", "H_uu", "margin"],
-                           self.terrain.function_options)
+        return self._function("chart_checks", ["s", "q", "p", "lam", "cp"],
+                              {"dH_du": "dH_du", "H_uu": "H_uu", "margin": "margin"})
 
     @_shared
     def band_margin(self) -> ca.Function:
         """1 - lambda^2 / A (s, q, lam, cp): how far a costate lies inside the feasible band
         |lambda| < sqrt(A), where the chart's restriction binds as it nears 0 (the path
         turns tangent to a level line of s)."""
-        return self._function("band_margin", ["s", "q", "lam", "cp"], ["margin"])
+        return self._function("band_margin", ["s", "q", "lam", "cp"], {"margin": "margin"})
 
     @_shared
     def world_point(self) -> ca.Function:
         """(x, y, z, heading u)(s, q, p, cp): where a chart point lies and which way a path
         of slope p through it heads."""
-        e = self._symbols
-        s, q, p, cp = e["s"], e["q"], e["p"], e["cp"]
-        return ca.Function("world_point", [s, q, p, cp],
-                           [e["x"], e["y"], e["z"], self.chart.heading(s, q, p)],
-                           ["s", "q", "p", "cp"], ["x", "y", "z", "u"],
-                           self.terrain.function_options)
+        return self._function("world_point", ["s", "q", "p", "cp"],
+                              {"x": "x", "y": "y", "z": "z", "u": "heading"})
 
     @_shared
     def path_quantities(self) -> ca.Function:
         """Everything reported per path point, from (s, q, lam, cp, branch): world x, y, z,
         control p, heading u, dH/du, the paper quadratic's residual, the band margin."""
-        e = self._symbols
-        s, q, lam, cp = e["s"], e["q"], e["lam"], e["cp"]
-        p = self.control(s, q, lam, cp, e["branch"])
-        x, y = self.chart.world(s, q, cp)
-        z = self.terrain.function(x, y)
-        return ca.Function("path_quantities", [s, q, lam, cp, e["branch"]],
-                           [x, y, z, p, self.chart.heading(s, q, p),
-                            self.stationarity(s, q, p, lam, cp),
-                            self.legendre_clebsch(s, q, p, lam, cp),
-                            ca.substitute(e["quad"], e["p"], p), e["margin"]],
-                           ["s", "q", "lam", "cp", "branch"],
-                           ["x", "y", "z", "p", "heading", "dH_du", "H_uu",
-                            "quadratic_residual", "margin"], self.terrain.function_options)
+        return self._function("path_quantities", ["s", "q", "lam", "cp", "branch"], {
+            "x": "x", "y": "y", "z": "z", "p": "p", "heading": "heading", "dH_du": "dH_du",
+            "H_uu": "H_uu", "quadratic_residual": "quad", "margin": "margin"},
+            at_control=True)
 
     def evaluate_path(self, s: np.ndarray, q: np.ndarray, lam: np.ndarray, cp: np.ndarray,
                       branch: float = CLOSED_FORM) -> dict[str, np.ndarray]:

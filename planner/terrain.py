@@ -146,6 +146,47 @@ def equirectangular(lon: np.ndarray, lat: np.ndarray, west: float, south: float,
 
 
 @dataclass(frozen=True)
+class PiecewisePolynomial:
+    """A terrain made of polynomial pieces: ``lookup`` (x, y) -> the constants of the piece
+    under the point, with derivatives exactly zero, and ``polynomial`` (x, y, constants)
+    -> z, both SX; the terrain's function is the one of the other."""
+
+    lookup: ca.Function
+    polynomial: ca.Function
+
+
+@dataclass(frozen=True)
+class Surface:
+    """A terrain's elevation at symbolic (x, y), for building Functions on it.
+
+    ``z`` is written in x, y and ``cell``: free symbols for the constants a piecewise
+    terrain looks up at the point (:class:`PiecewisePolynomial`; none on other terrains),
+    which expressions made of z differentiate as the constants they are. ``lookup`` is
+    their value at (x, y). :meth:`closed` makes such expressions a Function's outputs.
+    """
+
+    z: ca.SX | ca.MX
+    cell: ca.SX
+    lookup: ca.SX
+    #: Whether common subexpressions are eliminated: on SX without call nodes (the cell
+    #: symbols stand in for the lookup's).
+    eliminate: bool
+
+    def closed(self, expressions: list) -> list:
+        """``expressions`` with common subexpressions eliminated across them where
+        ``eliminate`` says (CasADi does not do it by default: the Ritz method's L and
+        its derivatives, 765 -> 463 instructions on the horseshoe, 1123 -> 685 on its
+        DEM), and then the cell symbols replaced by the lookup. The elimination never
+        meets a call node: it hashes the called function's tables, 0.12 s a Function on
+        the horseshoe DEM."""
+        if self.eliminate:
+            expressions = ca.cse(expressions)
+        if self.cell.numel():
+            expressions = ca.substitute(expressions, [self.cell], [self.lookup])
+        return expressions
+
+
+@dataclass(frozen=True)
 class Terrain:
     """A smooth elevation z = f(x, y) on the rectangle ``domain`` = (xmin, xmax, ymin, ymax).
 
@@ -166,23 +207,23 @@ class Terrain:
     #: The B-spline ``function`` is the piecewise polynomial of (:func:`bspline_terrain`),
     #: or None: grids of elevations are evaluated from it (:func:`sample`).
     fit: BSplineFit | None = dataclasses.field(default=None, compare=False, repr=False)
+    #: ``function`` as its pieces, where it is piecewise (a B-spline's cells), else None.
+    pieces: PiecewisePolynomial | None = dataclasses.field(default=None, compare=False,
+                                                           repr=False)
 
     @property
-    def function_options(self) -> dict:
-        """Options of the CasADi Functions built on this terrain and evaluated along paths:
-        for an analytic SX terrain, common subexpressions eliminated across their outputs,
-        which CasADi does not do by default (the Ritz method's L and derivatives: 765 ->
-        463 instructions on the horseshoe, 2.1 -> 1.4 ms at 400 points). None for a
-        B-spline fit, whose elimination walks its table of cell polynomials (0.12 s a
-        Function: 2.4 s of the horseshoe DEM's first plan, 0.2 s without it) and whose
-        expressions are short anyway (68 instructions on that DEM)."""
-        return {"cse": True} if self.fit is None and self.function.is_a("SXFunction") \
-            else {}
+    def symbol(self) -> type:
+        """casadi.SX, or casadi.MX for a terrain built from MX operations."""
+        return ca.SX if self.function.is_a("SXFunction") else ca.MX
 
-    def eliminated(self, expression):
-        """``expression`` with its common subexpressions eliminated where
-        :attr:`function_options` asks for it: the integrators' right-hand sides."""
-        return ca.cse(expression) if self.function_options else expression
+    def surface(self, x, y) -> Surface:
+        """The elevation at symbols or expressions (x, y) of :attr:`symbol`'s type."""
+        if self.pieces is None:
+            return Surface(self.function(x, y), ca.SX(0, 1), ca.SX(0, 1),
+                           self.symbol is ca.SX and not self.function.get_function())
+        cell = ca.SX.sym("cell", self.pieces.lookup.numel_out(0))
+        return Surface(self.pieces.polynomial(x, y, cell), cell, self.pieces.lookup(x, y),
+                       True)
 
     def frame(self) -> dict[str, str | None]:
         """The terrain's name, CRS and units: the JSON's ``terrain`` block."""
@@ -225,12 +266,10 @@ class Terrain:
 
     @cached_property
     def _gradient(self) -> ca.Function:
-        sym = _symbol_of(self.function)         # SX where it can: half MX's time
-        xs, ys = sym.sym("x"), sym.sym("y")
-        z = self.function(xs, ys)
-        return ca.Function("grad", [xs, ys], [ca.horzcat(ca.jacobian(z, xs),
-                                                         ca.jacobian(z, ys))],
-                           self.function_options)
+        xs, ys = self.symbol.sym("x"), self.symbol.sym("y")   # SX where it can: half MX's time
+        surface = self.surface(xs, ys)
+        return ca.Function("grad", [xs, ys], surface.closed(
+            [ca.horzcat(ca.jacobian(surface.z, xs), ca.jacobian(surface.z, ys))]))
 
     def gradient(self, x, y) -> np.ndarray:
         """(df/dx, df/dy) at arrays of points, shape (..., 2), by automatic differentiation."""
@@ -240,14 +279,12 @@ class Terrain:
 
     @cached_property
     def _derivatives(self) -> ca.Function:
-        sym = _symbol_of(self.function)
-        xs, ys = sym.sym("x"), sym.sym("y")
-        z = self.function(xs, ys)
-        grad = ca.gradient(z, ca.vertcat(xs, ys))
+        xs, ys = self.symbol.sym("x"), self.symbol.sym("y")
+        surface = self.surface(xs, ys)
+        grad = ca.gradient(surface.z, ca.vertcat(xs, ys))
         hess = ca.jacobian(grad, ca.vertcat(xs, ys))
-        return ca.Function("derivatives", [xs, ys],
-                           [z, grad, ca.vertcat(hess[0, 0], hess[0, 1], hess[1, 1])],
-                           self.function_options)
+        return ca.Function("derivatives", [xs, ys], surface.closed(
+            [surface.z, grad, ca.vertcat(hess[0, 0], hess[0, 1], hess[1, 1])]))
 
     def derivatives(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, ...]:
         """z, the gradient (n, 2) and the Hessian (f_xx, f_xy, f_yy) (n, 3) at 1-D arrays of
@@ -281,10 +318,6 @@ class Terrain:
 def _scale(domain: Domain) -> float:
     finite = [abs(v) for v in domain if np.isfinite(v)]
     return max(finite, default=1.0) or 1.0
-
-
-def _symbol_of(function: ca.Function) -> type:
-    return ca.SX if function.is_a("SXFunction") else ca.MX
 
 
 def from_function(func: Callable, domain: Domain = UNBOUNDED, *, name: str = "analytic",
@@ -522,18 +555,23 @@ def bspline_terrain(fit: BSplineFit, *, name: str = "bspline") -> Terrain:
     x, y = ca.SX.sym("x"), ca.SX.sym("y")
     (ix, centre_x, inverse_x), (iy, centre_y, inverse_y) = axes[0](x), axes[1](y)
     coefficient = ca.floor(cells.call([ix * len(cy) + iy], False, True)[0])
-    u, v = (x - centre_x) * inverse_x, (y - centre_y) * inverse_y
+    lookup = ca.Function("cell", [x, y], [ca.vertcat(centre_x, inverse_x, centre_y,
+                                                     inverse_y, coefficient)])
+    cell = ca.SX.sym("cell", lookup.numel_out(0))
+    u, v = (x - cell[0]) * cell[1], (y - cell[2]) * cell[3]
     z = 0
     for i in range(k, -1, -1):          # Horner in u of Horner in v
         row = 0
         for j in range(k, -1, -1):
-            row = row * v + coefficient[i * (k + 1) + j]
+            row = row * v + cell[4 + i * (k + 1) + j]
         z = z * u + row
+    pieces = PiecewisePolynomial(lookup, ca.Function("polynomial", [x, y, cell],
+                                                     [z / cell[-1]]))
     domain = (fit.tx[0], fit.tx[-1], fit.ty[0], fit.ty[-1])
     widths = [np.diff(b) for b in breaks]
-    return Terrain(ca.Function(_identifier(name), [x, y], [z / coefficient[-1]]),
-                   tuple(float(v) for v in domain), name,
-                   float(min(widths[0].min(), widths[1].min())), fit=fit)
+    return Terrain(ca.Function(_identifier(name), [x, y], [pieces.polynomial(
+        x, y, lookup(x, y))]), tuple(float(v) for v in domain), name,
+        float(min(widths[0].min(), widths[1].min())), fit=fit, pieces=pieces)
 
 
 def sampled_terrain(x: np.ndarray, y: np.ndarray, z: np.ndarray, *, knot_spacing: int = 2,
@@ -588,9 +626,9 @@ def with_mobility(terrain: Terrain, mobility: Terrain | Callable, height: float 
     if height < 0 or not np.isfinite(height):
         raise TerrainError(f"mobility height must be finite and >= 0, got {height}")
     mu = mobility.function if isinstance(mobility, Terrain) else mobility
-    symbol = ca.MX if ca.MX in (_symbol_of(terrain.function),
-                               _symbol_of(mu) if isinstance(mu, ca.Function) else ca.SX) \
-        else ca.SX
+    mu_symbol = mobility.symbol if isinstance(mobility, Terrain) else ca.MX if isinstance(
+        mobility, ca.Function) and not mobility.is_a("SXFunction") else ca.SX
+    symbol = ca.MX if ca.MX in (terrain.symbol, mu_symbol) else ca.SX
     domain = terrain.domain
     if isinstance(mobility, Terrain):
         domain = _intersect(domain, mobility.domain)

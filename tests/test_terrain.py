@@ -231,21 +231,32 @@ def test_evaluate_gives_what_a_call_gives():
         evaluate(mapped, xs[:3], 0.5)
 
 
-def test_common_subexpressions_are_eliminated_on_analytic_terrains_only(monkeypatch):
+def test_common_subexpressions_are_eliminated_without_meeting_the_cell_lookup(monkeypatch):
     # The Ritz method's L and derivatives share the metric's subexpressions across their
-    # six outputs; on a B-spline fit the elimination walks the cell table (0.12 s a
-    # Function) for 68 instructions, and is not made.
+    # six outputs, on the analytic horseshoe and on its DEM alike. On the DEM the
+    # elimination sees the cell's constants as symbols: never the lookup's call node,
+    # whose table it would hash (0.12 s a Function), and which is made once per point.
     from planner.charts import PolarChart
     from planner.problem import Formulation
-    from planner.terrain import Terrain
 
-    def ritz_instructions() -> int:
-        form = Formulation(load_terrain("horseshoe"), PolarChart())
-        return form.running_cost_derivatives.n_instructions()
+    def instructions(terrain) -> tuple[int, int]:
+        f = Formulation(terrain, PolarChart()).running_cost_derivatives
+        ids = [f.instruction_id(k) for k in range(f.n_instructions())]
+        return len(ids), ids.count(ca.OP_CALL)
 
-    eliminated = ritz_instructions()
-    monkeypatch.setattr(Terrain, "function_options", property(lambda self: {}))
-    assert eliminated < 0.7 * ritz_instructions()
-    monkeypatch.undo()
-    assert load_terrain("horseshoe").function_options == {"cse": True}
-    assert load_terrain("horseshoe:bspline").function_options == {}
+    for name, calls in (("horseshoe", 0), ("horseshoe:bspline", 1)):
+        eliminated = instructions(load_terrain(name))
+        with monkeypatch.context() as patch:
+            patch.setattr(ca, "cse", lambda expressions: expressions)
+            plain = instructions(load_terrain(name))
+        assert eliminated[1] == plain[1] == calls
+        assert eliminated[0] < 0.7 * plain[0]
+    dem = load_terrain("horseshoe:bspline")
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    surface = dem.surface(x, y)
+    open_z = ca.Function("z", [x, y, surface.cell], [surface.z])
+    assert surface.eliminate and open_z.n_instructions() > 0 and not open_z.get_function()
+    # A terrain whose SX calls another's lookup, with no pieces of its own, is not
+    # eliminated at all.
+    hill = with_mobility(dem, lambda a, b: ca.exp(-(a**2 + b**2)), 10.0)
+    assert not hill.surface(x, y).eliminate
