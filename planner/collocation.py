@@ -116,9 +116,11 @@ class Transcription:
         tau = ca.DM(b.tau[1:])                                  # (d, 1)
         s_c = ca.repmat(left, d, 1) + tau @ h                   # (d, N), like Qc and slopes
         points = N * d
-        L = mapped(self.formulation.running_cost, points)(
-            ca.vec(s_c).T, ca.vec(Qc).T, ca.vec(slopes).T / span, ca.repmat(cp, 1, points))
-        J = ca.dot(ca.vec(ca.DM(b.B[1:]) @ frac.T), L.T)
+        at_points = (ca.vec(s_c).T, ca.vec(Qc).T, ca.vec(slopes).T / span,
+                     ca.repmat(cp, 1, points))
+        L = mapped(self.formulation.running_cost, points)(*at_points)
+        weights = ca.vec(ca.DM(b.B[1:]) @ frac.T).T             # (1, N d)
+        J = ca.dot(weights, L)
         nodes = ca.vertcat(Qm[:-1].T, Qc)                       # (d + 1, N): q_k0 .. q_kd
         defects = ca.repmat(frac.T, d, 1) * slopes - ca.DM(b.C[:, 1:]).T @ nodes
         continuity = Qm[1:] - (ca.DM(b.at_one).T @ nodes).T
@@ -126,7 +128,31 @@ class Transcription:
         x = ca.vertcat(Qm, ca.vec(Qc), ca.vec(slopes))
         o = self.options
         return ipopt_solver("collocation", {"x": x, "f": J, "g": g, "p": par}, tol=o.tol,
-                            max_iter=o.max_iter, verbose=o.verbose)
+                            max_iter=o.max_iter, verbose=o.verbose,
+                            derivatives=self._derivatives(x, par, g, weights, at_points, span))
+
+    def _derivatives(self, x, par, g, weights, at_points, span) -> dict:
+        """The Lagrangian's Hessian, given to IPOPT: the constraints are linear, and J is
+        the weighted sum of L at the collocation points, so it is the weighted 2 x 2
+        blocks of L's second derivatives in (q, slope) per point, from the formulation's
+        derivatives of L by automatic differentiation (its common subexpressions
+        eliminated). CasADi's own, differentiating the mapped L twice, took 3.6 ms an
+        evaluation at N = 100 against 1.2: 40 % of a warm plan on the horseshoe. (Its
+        gradient of J, by reverse mode through the map, is cheaper than L's first and
+        second derivatives together, and stays.)"""
+        N, points = self.N, self.N * self.d
+        _, _, _, L_qq, L_qp, L_pp = mapped(self.formulation.running_cost_derivatives,
+                                           points)(*at_points)
+        qc = N + 1 + np.arange(points)                          # Qc_i and slope_i in x
+        slope = qc + points
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
+        w = lam_f * weights
+        # Upper triangle, by columns: (Qc_i, Qc_i); then (Qc_i, slope_i), (slope_i, slope_i).
+        pattern = ca.Sparsity.triplet(x.numel(), x.numel(), np.r_[qc, np.c_[qc, slope].ravel()],
+                                      np.r_[qc, np.c_[slope, slope].ravel()])
+        hessian = ca.MX(pattern, ca.vertcat((w * L_qq).T, ca.vec(ca.vertcat(
+            w * L_qp / span, w * L_pp / span**2))))
+        return {"hess_lag": ca.Function("hess_lag", [x, par, lam_f, lam_g], [hessian])}
 
     def unpack(self, x: np.ndarray, span: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """States at the mesh and collocation points, and dq/ds (from the NLP's dq/dt)."""

@@ -54,16 +54,19 @@ class DeadlineStop(ca.Callback):
 
 
 def ipopt_solver(name: str, nlp: dict, *, tol: float, max_iter: int, verbose: bool,
-                 extra: dict | None = None) -> tuple[ca.Function, DeadlineStop]:
+                 extra: dict | None = None, derivatives: dict | None = None
+                 ) -> tuple[ca.Function, DeadlineStop]:
     """``casadi.nlpsol(name, "ipopt", nlp, ...)`` at IPOPT tolerance ``tol`` and iteration
-    limit ``max_iter``, silent unless ``verbose``, with ``extra`` IPOPT options and a
-    DeadlineStop as its iteration callback (kept with it: CasADi holds only a reference)."""
+    limit ``max_iter``, silent unless ``verbose``, with ``extra`` IPOPT options, the
+    ``derivatives`` a transcription gives itself (nlpsol's ``grad_f`` and ``hess_lag``
+    Functions; CasADi builds the others by automatic differentiation) and a DeadlineStop
+    as its iteration callback (kept with it: CasADi holds only a reference)."""
     sizes = [nlp[k].numel() if k in nlp else 0 for k in ("x", "g", "p")]
     stop = DeadlineStop(*sizes)
     options = {"ipopt.tol": tol, "ipopt.max_iter": max_iter,
                "ipopt.print_level": 5 if verbose else 0, "print_time": verbose,
                "ipopt.sb": "yes", "show_eval_warnings": False, **(extra or {}),
-               "iteration_callback": stop}
+               "iteration_callback": stop, **(derivatives or {})}
     return ca.nlpsol(name, "ipopt", nlp, options), stop
 
 

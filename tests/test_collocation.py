@@ -217,3 +217,27 @@ def test_the_warm_start_stops_at_a_path_longer_than_the_grid_graph(horseshoe_pro
     assert next(direct_starts(horseshoe_problem, turn, grid, None)).lambda0 is not None
 
 
+
+
+@pytest.mark.parametrize("scheme", ["legendre", "radau"])
+def test_the_hessian_given_to_ipopt_is_the_lagrangians(scheme):
+    """The Lagrangian's Hessian the transcription gives IPOPT (weighted 2 x 2 blocks of
+    L's second derivatives) against CasADi's own Hessian of the NLP's objective, at a
+    random point of the horseshoe's NLP: the constraints are linear, so the two agree
+    entry by entry (upper triangles)."""
+    from planner.collocation import Transcription
+    problem = Problem(Formulation(SCENARIOS["horseshoe"].build(), PolarChart()), (1.0, 0.0),
+                      (21.5, math.pi / 4))
+    nlp = Transcription(problem, 7, CollocationOptions(degree=3, scheme=scheme))
+    given, objective = (nlp.solver.get_function(n) for n in ("nlp_hess_l", "nlp_f"))
+    x, p = ca.MX.sym("x", given.size1_in(0)), ca.MX.sym("p", given.size1_in(1))
+    own = ca.Function("own", [x, p], [ca.triu(ca.hessian(objective(x, p), x)[0])])
+    rng = np.random.default_rng(3)
+    N = 7
+    frac = rng.uniform(0.5, 1.5, N)
+    par = np.r_[1.0, 21.5, problem.chart.params, 0.0, math.pi / 4, frac / frac.sum()]
+    point = np.r_[rng.uniform(0.1, 0.7, N + 1 + 3 * N), rng.uniform(-1, 1, 3 * N)]
+    ours = given(point, par, 0.7, rng.normal(size=given.size1_in(3))).full()
+    reference = 0.7 * own(point, par).full()
+    assert np.count_nonzero(reference) > 3 * N
+    assert np.max(np.abs(ours - reference)) <= 1e-12 * np.max(np.abs(reference))
