@@ -650,15 +650,15 @@ def _plan_from(terrain: Terrain, start: Point, goal: Point, o: TranscriptionOpti
 
 def _shoot_from(terrain: Terrain, start: Point, goal: Point, direct: PlanResult,
                 grid_length: float | None, deadline: float) -> PlanResult | None:
-    """Geodesic shooting from a collocation's heading and length; None when the collocation
-    gave no path to start from."""
+    """Geodesic shooting from a collocation's length and its tangent at the start (the
+    chord to its second sample had been 6e-4 rad off on Jacksboro, a 210 m miss at the
+    goal, 15 m from the tangent: five Newton iterations against three); None when the
+    collocation gave no path to start from."""
     guess_length = direct.info["candidate_length"]
     if direct.path is None or not math.isfinite(guess_length):
         return None
-    x, y = direct.path.x, direct.path.y
-    heading = math.atan2(y[1] - y[0], x[1] - x[0])
-    return shoot_geodesic(terrain, start, goal, heading=heading, length=guess_length,
-                          grid_length=grid_length, deadline=deadline)
+    return shoot_geodesic(terrain, start, goal, heading=float(direct.path.heading[0]),
+                          length=guess_length, grid_length=grid_length, deadline=deadline)
 
 
 def _limited(result: PlanResult, deadline: float) -> PlanResult:

@@ -174,6 +174,10 @@ def test_jacksboro_dem_in_metres():
     assert (result.method, result.mode) == ("geodesic", "indirect")
     assert result.info["collocation_converged"]
     assert result.info["length_rel_diff"] < 1e-9
+    # The shooting starts from the collocation's tangent at the start (from the chord to
+    # its second sample, the first miss had been 279 m and Newton took four iterations).
+    misses = [miss for _, miss in result.history]
+    assert misses[0] < 1e-4 * math.dist(start, goal) and len(misses) <= 3
     # The exact polyhedral geodesic converges from below, more slowly than h^2 on this
     # rough surface: the planner lies above the finest mesh by less than the last change.
     mesh = [baselines.mesh_geodesic(terrain, start, goal, spacing=h).length for h in (100, 50)]
