@@ -131,65 +131,16 @@ def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max
             g.append(v2.T - L**2)
         g += [Xm[:, 0], Xm[:, N] - (goal - start) / distance]
         w = ca.vertcat(ca.vec(Xm), ca.vec(Xc), ca.vec(U), *([] if energy else [L]))
-        g = ca.vertcat(*g)
-        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
-        # Weights of the speeds' second derivatives in the Lagrangian: the energy's
-        # quadrature weights, or the multipliers of the speed conditions (after the
-        # defects and continuity of both coordinates).
-        first_speed = 2 * (points + N)
-        weight = lam_f * ca.vec(ca.DM(b.B[1:]) @ frac.T).T if energy else \
-            lam_g[first_speed:first_speed + points].T
-        hessian = _speed_hessian(terrain, N, points, world, U, distance, weight,
-                                 None if energy else -2 * ca.sum2(weight))
         solver, stop = ipopt_solver(
-            "geodesic", {"x": w, "f": E if energy else L, "g": g, "p": par},
+            "geodesic", {"x": w, "f": E if energy else L, "g": ca.vertcat(*g), "p": par},
             tol=tol, max_iter=max_iter, verbose=verbose,
             # The length L couples every speed condition: one dense column in the KKT
             # matrix. MUMPS's automatic ordering let it fill in (Jacksboro, 250 intervals:
             # 1.2 s in the linear solves of six iterations); METIS's nested dissection
             # orders it last (0.12 s).
-            extra={"ipopt.mumps_pivot_order": METIS_ORDERING},
-            derivatives={"hess_lag": ca.Function("hess_lag", [w, par, lam_f, lam_g],
-                                                 [hessian])})
+            extra={"ipopt.mumps_pivot_order": METIS_ORDERING})
         return solver, stop, speed2, b
     return terrain.cached(("geodesic nlp", N, d, scheme, tol, max_iter, verbose, energy), build)
-
-
-def _speed_hessian(terrain: Terrain, N: int, points: int, world, U, distance, weight,
-                   length_entry) -> ca.MX:
-    """The geodesic NLP's Lagrangian Hessian, upper triangle, given to IPOPT: its other
-    constraints are linear, so it is the squared speed's second derivatives in (X, U) at
-    each collocation point (X = (world - start) / distance), ``weight``-ed (1, points),
-    and in the length NLP ``length_entry`` at (L, L), the -L^2 terms'. The squared
-    speed's derivatives are the terrain's by automatic differentiation, its common
-    subexpressions eliminated (:meth:`planner.terrain.Surface.closed`); CasADi's own
-    Hessian, differentiating the mapped speed twice, took 40 % longer on Jacksboro."""
-    sym = terrain.symbol
-    x, y, u0, u1 = (sym.sym(n) for n in ("x", "y", "u0", "u1"))
-    surface = terrain.surface(x, y)
-    slope = ca.jacobian(surface.z, x) * u0 + ca.jacobian(surface.z, y) * u1
-    square = u0**2 + u1**2 + slope**2
-    by = [ca.jacobian(square, v) for v in (x, y, u0, u1)]
-    # Upper-triangle entries by columns: (x, x), (x, y), (y, y); then (x, u0), (y, u0),
-    # (u0, u0), (x, u1), (y, u1), (u0, u1), (u1, u1); X's entries scaled by distance.
-    pairs = [(0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2), (0, 3), (1, 3), (2, 3), (3, 3)]
-    entries = ca.Function("speed_hessian", [x, y, u0, u1], surface.closed(
-        [ca.vertcat(*(ca.jacobian(by[a], v) for a, v in
-                      ((a, (x, y, u0, u1)[c]) for a, c in pairs)))]))
-    values = mapped(entries, points)(world[0, :], world[1, :], U[0, :], U[1, :])
-    scale = ca.vertcat(*(distance ** ((a < 2) + (c < 2)) for a, c in pairs))
-    values = values * ca.repmat(scale, 1, points) * ca.repmat(weight, 10, 1)
-    base_x, base_u = 2 * (N + 1), 2 * (N + 1) + 2 * points
-    k = np.arange(points)
-    ax, ay, bu0, bu1 = base_x + 2 * k, base_x + 2 * k + 1, base_u + 2 * k, base_u + 2 * k + 1
-    rows = np.r_[np.c_[ax, ax, ay].ravel(), np.c_[ax, ay, bu0, ax, ay, bu0, bu1].ravel()]
-    cols = np.r_[np.c_[ax, ay, ay].ravel(), np.c_[bu0, bu0, bu0, bu1, bu1, bu1, bu1].ravel()]
-    nonzeros = [ca.vec(values[:3, :]), ca.vec(values[3:, :])]
-    size = base_u + 2 * points + (length_entry is not None)
-    if length_entry is not None:
-        rows, cols = np.r_[rows, size - 1], np.r_[cols, size - 1]
-        nonzeros.append(length_entry)
-    return ca.MX(ca.Sparsity.triplet(size, size, rows, cols), ca.vertcat(*nonzeros))
 
 
 @dataclass(frozen=True)

@@ -279,30 +279,3 @@ def test_coast_mountains_dem_in_metres():
     mesh = [baselines.mesh_geodesic(terrain, start, goal, spacing=h).length
             for h in (1000, 500)]
     assert mesh[0] < mesh[1] < geodesic.length < mesh[1] + 2 * (mesh[1] - mesh[0])
-
-
-@pytest.mark.parametrize("energy", [True, False])
-def test_the_hessian_given_to_ipopt_is_the_lagrangians(energy):
-    """The geodesic NLP's Lagrangian Hessian as given to IPOPT (the squared speed's second
-    derivatives per collocation point, weighted, and the length's -L^2 terms) against
-    CasADi's own Hessian of lam_f f + lam_g . g, at a random point on the horseshoe DEM:
-    entry by entry (upper triangles)."""
-    import casadi as ca
-
-    from planner import geodesic as module
-    N = 5
-    solver = module._geodesic_nlp(scenario_terrain("horseshoe:bspline"), N, 3, "legendre",
-                                  1e-10, 100, False, energy)[0]
-    given, f, g = (solver.get_function(n) for n in ("nlp_hess_l", "nlp_f", "nlp_g"))
-    w, p = ca.MX.sym("w", given.size1_in(0)), ca.MX.sym("p", given.size1_in(1))
-    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", given.size1_in(3))
-    own = ca.Function("own", [w, p, lam_f, lam_g], [ca.triu(ca.hessian(
-        lam_f * f(w, p) + ca.dot(lam_g, g(w, p)), w)[0])])
-    rng = np.random.default_rng(4)
-    frac = rng.uniform(0.5, 1.5, N)
-    par = np.r_[1.0, 0.5, 15.2, 15.3, frac / frac.sum()]
-    point = rng.uniform(0, 1, given.size1_in(0))
-    multipliers = (0.6, rng.normal(size=given.size1_in(3)))
-    ours, reference = (fn(point, par, *multipliers).full() for fn in (given, own))
-    assert np.count_nonzero(reference) > 10 * N
-    assert np.max(np.abs(ours - reference)) <= 1e-12 * np.max(np.abs(reference))
