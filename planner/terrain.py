@@ -175,7 +175,7 @@ class Surface:
     def closed(self, expressions: list) -> list:
         """``expressions`` with common subexpressions eliminated across them where
         ``eliminate`` says (CasADi does not do it by default: the Ritz method's L and
-        its derivatives, 765 -> 463 instructions on the horseshoe, 1123 -> 685 on its
+        its derivatives, 765 -> 463 instructions on the horseshoe, 1182 -> 744 on its
         DEM), and then the cell symbols replaced by the lookup. The elimination never
         meets a call node: it hashes the called function's tables, 0.12 s a Function on
         the horseshoe DEM."""
@@ -534,7 +534,8 @@ def bspline_terrain(fit: BSplineFit, *, name: str = "bspline") -> Terrain:
     evaluated. (As a casadi.bspline call, every derivative of every order was its own
     spline of differentiated coefficients, each with its own knot search: 2.5 to 4x the
     cost of an extremal's right-hand side; as an MX function of knot searches and three
-    lookups, 2.8 us a point against 1.0 now and 0.3 for the analytic horseshoe.)
+    lookups, 2.8 us a point on the horseshoe DEM against about 1 now, and 0.3 for the
+    analytic horseshoe.)
 
     The domain is the knot box; outside it the edge cells' polynomials extend.
     """
@@ -544,11 +545,11 @@ def bspline_terrain(fit: BSplineFit, *, name: str = "bspline") -> Terrain:
     # The centres and widths as the SX computes them, at each cell's midpoint.
     geometry = [evaluate(mapped(axis, len(b) - 1), 0.5 * (b[1:] + b[:-1]))[1:]
                 for axis, b in zip(axes, breaks, strict=True)]
-    (cx, ix_inverse), (cy, iy_inverse) = ((c.ravel(), 1 / inv.ravel()) for c, inv in geometry)
+    (cx, width_x), (cy, width_y) = ((c.ravel(), 1 / inv.ravel()) for c, inv in geometry)
     spline = NdBSpline((fit.tx, fit.ty), fit.c, k)
     points = np.stack(np.meshgrid(cx, cy, indexing="ij"), -1).reshape(-1, 2)
-    taylor = np.stack([spline(points, nu=(i, j)) * (ix_inverse ** i / factorial(i)).repeat(
-        len(cy)) * np.tile(iy_inverse ** j / factorial(j), len(cx))
+    taylor = np.stack([spline(points, nu=(i, j)) * (width_x ** i / factorial(i)).repeat(
+        len(cy)) * np.tile(width_y ** j / factorial(j), len(cx))
         for i in range(k + 1) for j in range(k + 1)], axis=1)       # (cells, (k+1)^2)
     numerators, denominator = integer_ratio(taylor, axis=1)
     cells = _table("cells", np.column_stack([numerators, denominator]))
