@@ -129,9 +129,10 @@ class Transcription:
         o = self.options
         return ipopt_solver("collocation", {"x": x, "f": J, "g": g, "p": par}, tol=o.tol,
                             max_iter=o.max_iter, verbose=o.verbose,
-                            derivatives=self._derivatives(x, par, g, weights, at_points, span))
+                            derivatives=self._lagrangian_hessian(x, par, g, weights, at_points,
+                                                                span))
 
-    def _derivatives(self, x, par, g, weights, at_points, span) -> dict:
+    def _lagrangian_hessian(self, x, par, g, weights, at_points, span) -> dict:
         """The Lagrangian's Hessian, given to IPOPT: the constraints are linear, and J is
         the weighted sum of L at the collocation points, so it is the weighted 2 x 2
         blocks of L's second derivatives in (q, slope) per point, from the formulation's

@@ -119,6 +119,31 @@ class Trajectory:
         return float(self.q[-1])
 
 
+@dataclass(frozen=True)
+class ExtremalFlow:
+    """An extremal's flow in tau, the DAEs' independent variable: the symbols tau, q,
+    lambda, length and P = (s0, ds, cp (2), branch); the flow d(q, lambda)/dtau, the
+    length's rate and the band margin, open (:attr:`Formulation.expressions`: q and
+    lambda are the formulation's own symbols, s = s0 + tau ds)."""
+
+    formulation: Formulation
+    tau: ca.SX | ca.MX
+    q: ca.SX | ca.MX
+    lam: ca.SX | ca.MX
+    length: ca.SX | ca.MX
+    P: ca.SX | ca.MX
+    flow: ca.SX | ca.MX
+    rate: ca.SX | ca.MX
+    margin: ca.SX | ca.MX
+
+    def closed(self, ode):
+        """A right-hand side made of these, closed (:meth:`Formulation.closed`), in tau
+        and P."""
+        P = self.P
+        return self.formulation.closed([ode], s=P[0] + self.tau * P[1], cp=P[2:4],
+                                       branch=P[4])[0]
+
+
 @contextlib.contextmanager
 def stderr_silenced():
     """File descriptor 2 sent to the null device: an integration that fails inside the
@@ -304,45 +329,39 @@ class ExtremalIntegrator:
         self.jit_cached = False
         self.jit_error = ""
 
-    def _extremal_flow(self) -> tuple:
-        """The symbols tau, q, lambda, length and P = (s0, ds, cp (2), branch), and in tau
-        the flow d(q, lambda)/dtau, the length's rate and the band margin, open
-        (:attr:`Formulation.expressions`), with the function that closes a right-hand side
-        made of them in tau and P: what both DAEs below are made of."""
+    def _extremal_flow(self) -> ExtremalFlow:
+        """What both DAEs below are made of (:class:`ExtremalFlow`)."""
         e = self.formulation.expressions
         S = self.formulation.sym
         tau, length, P = S.sym("tau"), S.sym("length"), S.sym("P", 5)
         ds = P[1]
-
-        def close(ode):
-            return self.formulation.closed([ode], s=P[0] + tau * ds, cp=P[2:4],
-                                           branch=P[4])[0]
-        return (tau, e["q"], e["lam"], length, P, ca.vertcat(ds * e["dq"], ds * e["dlam"]),
-                ds * e["L_law"], e["margin"], close)
+        return ExtremalFlow(self.formulation, tau, e["q"], e["lam"], length, P,
+                            ca.vertcat(ds * e["dq"], ds * e["dlam"]), ds * e["L_law"],
+                            e["margin"])
 
     def _dae(self, sensitivity: bool) -> tuple:
         S = self.formulation.sym
-        tau, q, lam, length, P, flow, rate, margin, close = self._extremal_flow()
+        f = self._extremal_flow()
         band, dq_dl0, dlam_dl0 = (S.sym(n) for n in ("band", "dq_dlam0", "dlam_dlam0"))
-        ode = [flow, rate, P[1] * ca.fmax(0, BAND_EDGE - margin)]
-        X = [q, lam, length, band]
+        ode = [f.flow, f.rate, f.P[1] * ca.fmax(0, BAND_EDGE - f.margin)]
+        X = [f.q, f.lam, f.length, band]
         if sensitivity:
-            ode.append(ca.jtimes(flow, ca.vertcat(q, lam), ca.vertcat(dq_dl0, dlam_dl0)))
+            ode.append(ca.jtimes(f.flow, ca.vertcat(f.q, f.lam), ca.vertcat(dq_dl0, dlam_dl0)))
             X += [dq_dl0, dlam_dl0]
-        return tau, ca.vertcat(*X), P, close(ca.vertcat(*ode))
+        return f.tau, ca.vertcat(*X), f.P, f.closed(ca.vertcat(*ode))
 
     def _variational_dae(self) -> tuple:
         """The extremal ODE (q, lambda, length) with its variational equations in the two
         directions (q_first, lambda0) as further states: V = d(q, lambda) / d(q_first,
         lambda0) (2 x 2, by columns) and d length / d(q_first, lambda0), from V = I."""
         S = self.formulation.sym
-        tau, q, lam, length, P, flow, rate, _, close = self._extremal_flow()
+        f = self._extremal_flow()
         V, d_length = S.sym("V", 2, 2), S.sym("d_length", 2)
-        state = ca.vertcat(q, lam)
-        ode = ca.vertcat(flow, rate, ca.vec(ca.jacobian(flow, state) @ V),
-                         (ca.jacobian(rate, state) @ V).T)
-        X = ca.vertcat(q, lam, length, ca.vec(V), d_length)
-        return tau, X, P, close(ode)
+        state = ca.vertcat(f.q, f.lam)
+        ode = ca.vertcat(f.flow, f.rate, ca.vec(ca.jacobian(f.flow, state) @ V),
+                         (ca.jacobian(f.rate, state) @ V).T)
+        X = ca.vertcat(f.q, f.lam, f.length, ca.vec(V), d_length)
+        return f.tau, X, f.P, f.closed(ode)
 
     def function(self, sensitivity: bool, steps: int, max_step: float = 0.0,
                  search: bool = False) -> ca.Function:
