@@ -362,6 +362,25 @@ class Problem:
         spread = np.ptp(values, axis=2)
         return bool(np.all(spread <= 1e-12 * (1 + np.abs(values).max(axis=2))))
 
+    def mirror_symmetric(self, half_width: float, samples: int = 21) -> bool:
+        """Whether the reflection (s, q) -> (s, 2 q0 - q) about the chart line through both
+        end points is an isometry: the ends share q (q0), and at ``samples``^2 points of s
+        between the ends and q within ``half_width`` of q0, A and C equal their mirror
+        images' and B the negative of its, to rounding. Every path then has a mirror image
+        of the same length, its extremals' mirror images are extremals, certified alike. A
+        sampled test, as :meth:`metric_free_of_q`."""
+        (s0, q0), (s1, q1) = self.forward
+        if q1 != q0:
+            return False
+        s = np.repeat(np.linspace(s0, s1, samples), samples)
+        q = np.tile(np.linspace(q0 - half_width, q0 + half_width, samples), samples)
+        cp = self.chart.params
+        metric = batch(self.formulation.metric, s=s, q=q, cp=cp)
+        mirror = batch(self.formulation.metric, s=s, q=2 * q0 - q, cp=cp)
+        return all(np.all(np.abs(metric[k] - sign * mirror[k])
+                          <= 1e-12 * (1 + np.abs(metric[k]).max()))
+                   for k, sign in (("A", 1), ("B", -1), ("C", 1)))
+
     def turns(self, windings: tuple[int, ...]) -> list[float]:
         """The change in q to match, per winding: wrapped to (-pi, pi], plus 2 pi k (polar);
         the plain difference for charts without a period."""

@@ -15,10 +15,18 @@ point), returning the shortest and reporting every extremal found:
    elements (the shooting then solves the extremal to full accuracy). It is shot from
    only when its Newton converged, its quadrature is sound (COARSE_QUADRATURE), the
    chart's restriction does not bind along it and it is not an extremal already certified
-   (:func:`planner.certify.same_path`). (They had been collocations by IPOPT on 30
-   intervals: on the 13 cases the same extremals found, the search 1.2-1.6x faster.) On a
+   (:func:`planner.certify.same_path`) or the basin of one already shot from (the same
+   discrete optimum, within PATH_MATCH: on the horseshoe the 30 elements lie 3e-3 to
+   2e-2 rad off the extremal they lead to, and each of the four basins had been shot
+   from, 29 and 60 integrations on figures 18 and 19). (They had been collocations by
+   IPOPT on 30 intervals: on the 13 cases the same extremals found, the search 1.2-1.6x
+   faster.) On a
    metric free of q (:meth:`Problem.metric_free_of_q`), where the geodesic of each turn is
-   unique, they are not solved once the default has certified winding 0's.
+   unique, they are not solved once the default has certified winding 0's. Where the
+   chart line through both ends is a mirror line of the metric
+   (:meth:`Problem.mirror_symmetric`, the Haro cases 1 and 3), the guess bent by -a is
+   the mirror image of the one bent by +a, and its extremal would be the mirror image of
+   that one's, of the same length: it is reported and not solved.
 
 Only the winner gets the value-function check (about 10 integrations' worth).
 """
@@ -30,7 +38,7 @@ import time
 import numpy as np
 
 from . import ritz
-from .certify import LENGTH_TIE, same_path, shortest
+from .certify import LENGTH_TIE, PATH_MATCH, same_path, shortest
 from .collocation import direct_starts
 from .errors import deadline_of, seconds_left
 from .integrator import IntegratorOptions
@@ -44,6 +52,10 @@ from .verification import with_value_gradient
 #: Elements of a bent guess's Ritz solution: it only has to find the basin, the shooting
 #: from its costate then solves the extremal to full accuracy.
 GLOBAL_ELEMENTS = 30
+#: Why a mirrored bent guess is not solved.
+MIRROR_REASON = ("the chart line through start and goal is a mirror line of the "
+                 "terrain's metric, so its extremal is the mirror image of that one's, "
+                 "of the same length")
 
 
 def _bent_guesses(problem: Problem,
@@ -83,15 +95,19 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
                   informed=informed, time_limit=seconds_left(deadline),
                   direct=direct_starts)
     found: list[tuple[str, PlanResult]] = [("shooting", first)]
-    guesses = [(f"bent guess {a:+g}", g) for a, g in
+    guesses = [(a, f"bent guess {a:+g}", g) for a, g in
                zip(amplitudes, _bent_guesses(problem, amplitudes), strict=True)]
     iterations, integrations = first.iterations, first.integrations
     binding = [first.message] if first.info.get("restriction_binding") else []
     unique = _unique_geodesic_found(problem, first)
-    for label, guess in guesses if not binding else []:
-        if unique:
+    mirrored = not unique and not binding and _mirror_line(problem)
+    shot_from: list[ritz.RitzSolution] = []
+    for amplitude, label, guess in guesses if not binding else []:
+        if unique or (mirrored and amplitude < 0 and -amplitude in amplitudes):
+            why = unique or (f"the mirror image of bent guess {-amplitude:+g}: "
+                             f"{MIRROR_REASON}")
             found.append((label, PlanResult("collocation", problem.chart.name, "global",
-                                            False, f"not solved: {unique}")))
+                                            False, f"not solved: {why}")))
             continue
         if time.perf_counter() > deadline:
             found.append((label, PlanResult("collocation", problem.chart.name, "global",
@@ -111,8 +127,10 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
         if bound_by:
             binding.append(f"{label} -> Ritz: {bound_by}")
             continue
-        if any(same_path(problem, basin.s, basin.q, r.path) for _, r in found if r.converged):
+        if any(same_path(problem, basin.s, basin.q, r.path) for _, r in found if r.converged) \
+                or any(_same_optimum(problem, basin, other) for other in shot_from):
             continue
+        shot_from.append(basin)
         turn = float(basin.q[-1] - basin.q[0])
         warm = shoot(problem, FastOptions(windings=(problem.winding_of(turn),),
                                           initial_costate=basin.lambda0,
@@ -125,6 +143,23 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
         found.append((f"{label} -> Ritz -> shooting", warm))
     return _best(problem, found, informed.length, iterations, integrations,
                  time.perf_counter() - t0, binding, deadline)
+
+
+def _mirror_line(problem: Problem) -> bool:
+    """Whether the chart line through both ends is a mirror line of the metric over every
+    q the bent guesses can reach: the whole turn about the pole (polar), or as far to each
+    side as the ends are apart (cartesian)."""
+    (s0, _), (s1, _) = problem.forward
+    period = problem.chart.period
+    return problem.mirror_symmetric(period / 2 if period else abs(s1 - s0))
+
+
+def _same_optimum(problem: Problem, basin: ritz.RitzSolution,
+                  other: ritz.RitzSolution) -> bool:
+    """True when two bent guesses' Ritz solutions on the same nodes are one discrete
+    optimum (within PATH_MATCH everywhere), which the shooting would solve alike."""
+    return basin.s.shape == other.s.shape and bool(np.all(basin.s == other.s)) and \
+        bool(np.max(np.abs(basin.q - other.q)) < PATH_MATCH * problem.q_unit)
 
 
 def _unique_geodesic_found(problem: Problem, first: PlanResult) -> str:

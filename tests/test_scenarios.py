@@ -7,6 +7,7 @@ import pytest
 
 from planner import baselines
 from planner.api import plan
+from planner.certify import LENGTH_TIE
 from planner.charts import PolarChart, auto_pole
 from planner.collocation import collocate
 from planner.problem import Formulation, Problem
@@ -186,3 +187,68 @@ def test_the_global_search_bends_no_guess_where_each_turn_has_one_geodesic(monke
     assert result.info["candidates"] == 5
     assert result.length == pytest.approx(shoot(problem_of("paraboloid")).length, rel=1e-12)
     assert plan_global(problem_of("horseshoe")).converged and len(solved) == 4
+
+
+def _bent_shots(monkeypatch):
+    """The global search's shootings from bent guesses' Ritz solutions, as recorded."""
+    import planner.search as search
+    shots = []
+    shoot_from = search.shoot
+
+    def recording(problem, options=None, **kwargs):
+        if options is not None and options.initial_source == "bent":
+            shots.append(options.initial_costate)
+        return shoot_from(problem, options, **kwargs)
+
+    monkeypatch.setattr(search, "shoot", recording)
+    return shots
+
+
+def test_the_global_search_shoots_once_from_bent_guesses_with_one_discrete_optimum(
+        monkeypatch):
+    """On horseshoe figure 18 the four bent guesses reach one Ritz optimum, 3.5e-3 rad off
+    the extremal it leads to (beyond PATH_MATCH): it is shot from once, not four times,
+    and the search returns the default's path."""
+    shots = _bent_shots(monkeypatch)
+    problem = problem_of("horseshoe", 1)
+    result = plan_global(problem)
+    assert result.converged and len(shots) == 1
+    assert result.length == pytest.approx(shoot(problem).length, rel=LENGTH_TIE)
+
+
+def test_the_global_search_solves_one_of_each_mirror_pair_of_bent_guesses(monkeypatch):
+    """haro-1 and haro-3 are symmetric about the line through start and goal, haro-2 is
+    not. On haro-3 the guesses bent by -0.6 and -0.3 are reported as mirror images and
+    not solved; solved, a mirror guess's extremal is the mirror image of its twin's: the
+    opposite initial costate, the same length to 1e-12, q mirrored."""
+    import planner.search as search
+    symmetric = {name: problem_of(name).mirror_symmetric(math.pi)
+                 for name in ("haro-1", "haro-2", "haro-3")}
+    assert symmetric == {"haro-1": True, "haro-2": False, "haro-3": True}
+    problem = problem_of("haro-3")
+    shifted = Problem(problem.formulation, problem.start, (problem.goal[0], 1e-9))
+    assert not shifted.mirror_symmetric(math.pi)
+    solved = []
+    basin = search.basin_of
+    monkeypatch.setattr(search, "basin_of",
+                        lambda p, guess, *a, **k: solved.append(guess) or basin(p, guess, *a, **k))
+    result = plan_global(problem)
+    assert result.converged and len(solved) == 2 and result.info["candidates"] == 3
+    assert all(np.all(q >= 0) for _, q in solved)                   # the +a guesses
+    twins = []
+    for amplitude in (0.6, -0.6):
+        guess = search._bent_guesses(problem, (amplitude,))[0]
+        found = search.basin_of(problem, guess, math.inf)
+        twins.append(shoot(problem, FastOptions(windings=(0,), initial_costate=found.lambda0,
+                                                informed=False, scan=False,
+                                                warm_start=False)))
+    plus, minus = twins
+    assert plus.converged and minus.converged
+    assert minus.length == pytest.approx(plus.length, rel=1e-12)
+    assert problem.first_costate(minus.path) == pytest.approx(
+        -problem.first_costate(plus.path), rel=1e-9)
+    assert np.max(np.abs(plus.path.state)) > 0.1              # off the axis: two paths
+    assert np.interp(plus.path.s, minus.path.s, -minus.path.state) == pytest.approx(
+        plus.path.state, abs=1e-8)
+    assert result.length == pytest.approx(min(plus.length, shoot(problem).length),
+                                          rel=1e-12)
