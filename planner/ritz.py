@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
 
@@ -52,6 +53,10 @@ DECREMENT_TOL = 1e-20
 ARMIJO = 1e-4
 MAX_HALVINGS = 30
 ROUNDING_DECREASE = 1e-12
+#: Below this Newton decrement, relative to J, Newton is near its optimum, and a search
+#: that only wants to know where it leads may stop it once its next iterate is a known
+#: path (``solve``'s ``known``).
+NEAR_OPTIMUM_DECREMENT = 1e-3
 
 
 @cache
@@ -101,6 +106,9 @@ class RitzSolution:
     #: EDGE_REFINEMENTS splits or to BINDING_MARGIN (:func:`_toward_the_edge`): an optimum
     #: on the edge, whatever its last margin.
     to_the_edge: bool = False
+    #: Newton was stopped near its optimum: its next iterate is a path ``solve`` was told
+    #: is known (``message`` says so).
+    leads_to_known: bool = False
 
     @property
     def converged(self) -> bool:
@@ -315,7 +323,8 @@ def _newton_step(band: np.ndarray, grad: np.ndarray) -> np.ndarray:
 
 def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndarray, *,
           elements: int = RITZ_ELEMENTS, edges: np.ndarray | None = None,
-          refine: bool = False, deadline: float = math.inf) -> RitzSolution:
+          refine: bool = False, deadline: float = math.inf,
+          known: Callable[[np.ndarray, np.ndarray], bool] | None = None) -> RitzSolution:
     """The Ritz solution from q(s) = q_goal's winding, from the guess q_guess(s_guess)
     (increasing s; the grid-graph path), by damped Newton.
 
@@ -342,13 +351,19 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
     deadline : float
         ``time.perf_counter()`` past which no further iteration starts (the solution then
         says it did not converge).
+    known : callable, optional
+        ``known(s, q)``: whether the path q at the nodes s is one the caller knows. Once
+        Newton's decrement is below NEAR_OPTIMUM_DECREMENT of J and its next iterate is
+        known, Newton stops there (``leads_to_known``; not converged): a search for other
+        extremals wants no more of it (haro-2's three bent guesses that lead to the
+        default's path: 12 of their 37 iterations).
 
     Returns
     -------
     RitzSolution
         ``message`` says why Newton did not converge, when it did not.
     """
-    found = _solve(problem, q_goal, s_guess, q_guess, elements, edges, deadline)
+    found = _solve(problem, q_goal, s_guess, q_guess, elements, edges, deadline, known)
     if not refine:
         return found
     found = _again(problem, q_goal, found, elements, on_knot_lines, deadline)
@@ -396,7 +411,8 @@ def _again(problem: Problem, q_goal: float, found: RitzSolution, elements: int,
 
 
 def _solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndarray,
-           elements: int, edges: np.ndarray | None, deadline: float) -> RitzSolution:
+           elements: int, edges: np.ndarray | None, deadline: float,
+           known: Callable[[np.ndarray, np.ndarray], bool] | None = None) -> RitzSolution:
     """:func:`solve` on one mesh."""
     functional = RitzFunctional(problem, q_goal, elements, edges)
     m = functional.mesh
@@ -406,6 +422,7 @@ def _solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.nda
     P = np.interp(nodes, s_guess, np.gradient(q_guess, s_guess)) * functional.span
     x = m.unknowns(Q, P)
     message = f"no convergence in {MAX_NEWTON} Newton iterations"
+    stopped = False
     at = functional.derivatives(x)
     iterations = 1
     while True:
@@ -417,6 +434,11 @@ def _solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.nda
         decrement = -float(grad @ step)
         if decrement <= DECREMENT_TOL * J:
             message = ""
+            break
+        if known is not None and decrement <= NEAR_OPTIMUM_DECREMENT * J and \
+                known(nodes, m.nodal(x + step, functional.q0, q_goal)[0]):
+            message = "stopped near its optimum: its next iterate is a known path"
+            stopped = True
             break
         if iterations >= MAX_NEWTON:
             break
@@ -447,7 +469,8 @@ def _solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.nda
     Q, P = m.nodal(x, functional.q0, q_goal)
     return RitzSolution(nodes, Q, P / functional.span, at.lambda0, at.length,
                         functional.checked_length(x), iterations, message,
-                        functional.end_slope(at) if not message else math.nan)
+                        functional.end_slope(at) if not message else math.nan,
+                        leads_to_known=stopped)
 
 
 def on_knot_lines(problem: Problem, found: RitzSolution,

@@ -34,6 +34,7 @@ Only the winner gets the value-function check (about 10 integrations' worth).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -58,7 +59,7 @@ MIRROR_REASON = ("the chart line through start and goal is a mirror line of the 
                  "of the same length")
 
 
-def _bent_guesses(problem: Problem,
+def bent_guesses(problem: Problem,
                   amplitudes: tuple[float, ...]) -> list[tuple[np.ndarray, np.ndarray]]:
     """The straight chart line of winding 0 plus a * sin(pi t), t in [0, 1], as (s, q) in
     increasing s."""
@@ -70,12 +71,14 @@ def _bent_guesses(problem: Problem,
     return [(s[order], (q0 + turn * t + a * np.sin(np.pi * t))[order]) for a in amplitudes]
 
 
-def basin_of(problem: Problem, guess: tuple[np.ndarray, np.ndarray],
-             deadline: float) -> ritz.RitzSolution:
-    """The Ritz solution from a bent guess: where it leads, for the shooting to solve."""
+def basin_of(problem: Problem, guess: tuple[np.ndarray, np.ndarray], deadline: float,
+             known: Callable[[np.ndarray, np.ndarray], bool] | None = None
+             ) -> ritz.RitzSolution:
+    """The Ritz solution from a bent guess: where it leads, for the shooting to solve;
+    stopped near its optimum where that is a ``known`` path (:func:`planner.ritz.solve`)."""
     s, q = guess
     return ritz.solve(problem, problem.forward[0][1] + q[-1] - q[0], s, q,
-                      elements=GLOBAL_ELEMENTS, deadline=deadline)
+                      elements=GLOBAL_ELEMENTS, deadline=deadline, known=known)
 
 
 def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3, 0.3, 0.6),
@@ -96,7 +99,7 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
                   direct=direct_starts)
     found: list[tuple[str, PlanResult]] = [("shooting", first)]
     guesses = [(a, f"bent guess {a:+g}", g) for a, g in
-               zip(amplitudes, _bent_guesses(problem, amplitudes), strict=True)]
+               zip(amplitudes, bent_guesses(problem, amplitudes), strict=True)]
     iterations, integrations = first.iterations, first.integrations
     binding = [first.message] if first.info.get("restriction_binding") else []
     unique = _unique_geodesic_found(problem, first)
@@ -114,8 +117,14 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
                                             False, "not solved: the time limit was reached",
                                             info={"time_limit_reached": True})))
             continue
-        basin = basin_of(problem, guess, deadline)
+        def known(s: np.ndarray, q: np.ndarray) -> bool:
+            return any(same_path(problem, s, q, r.path) for _, r in found if r.converged) \
+                or any(_same_optimum(problem, s, q, other) for other in shot_from)
+
+        basin = basin_of(problem, guess, deadline, known)
         iterations += basin.iterations
+        if basin.leads_to_known:
+            continue
         # Shot from only when Newton converged (from a stopped IPOPT iterate, horseshoe
         # (3, 0) -> (22.5, 315), the shooting had spent 38 integrations leaving the band),
         # its quadrature agrees with the finer rule's to COARSE_QUADRATURE (forbidden:
@@ -127,8 +136,7 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
         if bound_by:
             binding.append(f"{label} -> Ritz: {bound_by}")
             continue
-        if any(same_path(problem, basin.s, basin.q, r.path) for _, r in found if r.converged) \
-                or any(_same_optimum(problem, basin, other) for other in shot_from):
+        if known(basin.s, basin.q):
             continue
         shot_from.append(basin)
         turn = float(basin.q[-1] - basin.q[0])
@@ -154,12 +162,13 @@ def _mirror_line(problem: Problem) -> bool:
     return problem.mirror_symmetric(period / 2 if period else abs(s1 - s0))
 
 
-def _same_optimum(problem: Problem, basin: ritz.RitzSolution,
+def _same_optimum(problem: Problem, s: np.ndarray, q: np.ndarray,
                   other: ritz.RitzSolution) -> bool:
-    """True when two bent guesses' Ritz solutions on the same nodes are one discrete
-    optimum (within PATH_MATCH everywhere), which the shooting would solve alike."""
-    return basin.s.shape == other.s.shape and bool(np.all(basin.s == other.s)) and \
-        bool(np.max(np.abs(basin.q - other.q)) < PATH_MATCH * problem.q_unit)
+    """True when q at the nodes s, of a bent guess's Ritz solution, is within PATH_MATCH
+    everywhere of ``other`` on the same nodes: one discrete optimum, which the shooting
+    would solve alike."""
+    return s.shape == other.s.shape and bool(np.all(s == other.s)) and \
+        bool(np.max(np.abs(q - other.q)) < PATH_MATCH * problem.q_unit)
 
 
 def _unique_geodesic_found(problem: Problem, first: PlanResult) -> str:

@@ -3,6 +3,7 @@ against differences of its own length and its end slope against CVODES' sensitiv
 and as the default's warm start, its chord steps included."""
 
 import math
+from functools import partial
 
 import numpy as np
 import pytest
@@ -236,3 +237,34 @@ def test_the_dem_costs_no_more_integrations_than_the_analytic_horseshoe():
                          chart_goal=(21.5, math.pi / 4)).integrations
               for name in ("horseshoe", "horseshoe:bspline")}
     assert counts["horseshoe:bspline"] <= counts["horseshoe"]
+
+
+def test_newton_stops_near_its_optimum_once_its_next_iterate_is_a_known_path():
+    """From haro-2's guess bent by +0.3 rad (21 Newton iterations, wandering), told the
+    converged solution is known: Newton stops once its decrement is below
+    NEAR_OPTIMUM_DECREMENT of J, not converged and saying so, on the same path to
+    PATH_MATCH. Told nothing is known, it converges as without ``known``."""
+    from planner.certify import PATH_MATCH
+    from planner.search import GLOBAL_ELEMENTS, bent_guesses
+    problem = Problem(Formulation(scenario_terrain("haro-2"), PolarChart()), (5.0, 0.0),
+                      (45.0, 0.0))
+    s, q = bent_guesses(problem, (0.3,))[0]
+    solve = partial(ritz.solve, problem, 0.0, s, q, elements=GLOBAL_ELEMENTS)
+    full = solve()
+    assert full.converged and not full.leads_to_known
+    asked = []
+
+    def known(nodes, q_next):
+        asked.append(q_next)
+        return bool(np.max(np.abs(q_next - full.q)) < PATH_MATCH)
+
+    stopped = solve(known=known)
+    assert stopped.leads_to_known and not stopped.converged
+    assert "known path" in stopped.message and stopped.unsound(1.0)
+    assert 3 <= full.iterations - stopped.iterations and len(asked) <= 2
+    # Newton's next iterate, which ``known`` was asked about, is nearer the optimum than
+    # the iterate it stopped at.
+    assert np.max(np.abs(asked[-1] - full.q)) < 0.1 * np.max(np.abs(stopped.q - full.q))
+    never = solve(known=lambda nodes, q_next: False)
+    assert never.converged and never.iterations == full.iterations
+    assert never.lambda0 == full.lambda0

@@ -204,7 +204,7 @@ def _bent_shots(monkeypatch):
     return shots
 
 
-def test_the_global_search_shoots_once_from_bent_guesses_with_one_discrete_optimum(
+def test_the_global_search_shoots_once_frombent_guesses_with_one_discrete_optimum(
         monkeypatch):
     """On horseshoe figure 18 the four bent guesses reach one Ritz optimum, 3.5e-3 rad off
     the extremal it leads to (beyond PATH_MATCH): it is shot from once, not four times,
@@ -216,7 +216,7 @@ def test_the_global_search_shoots_once_from_bent_guesses_with_one_discrete_optim
     assert result.length == pytest.approx(shoot(problem).length, rel=LENGTH_TIE)
 
 
-def test_the_global_search_solves_one_of_each_mirror_pair_of_bent_guesses(monkeypatch):
+def test_the_global_search_solves_one_of_each_mirror_pair_ofbent_guesses(monkeypatch):
     """haro-1 and haro-3 are symmetric about the line through start and goal, haro-2 is
     not. On haro-3 the guesses bent by -0.6 and -0.3 are reported as mirror images and
     not solved; solved, a mirror guess's extremal is the mirror image of its twin's: the
@@ -237,7 +237,7 @@ def test_the_global_search_solves_one_of_each_mirror_pair_of_bent_guesses(monkey
     assert all(np.all(q >= 0) for _, q in solved)                   # the +a guesses
     twins = []
     for amplitude in (0.6, -0.6):
-        guess = search._bent_guesses(problem, (amplitude,))[0]
+        guess = search.bent_guesses(problem, (amplitude,))[0]
         found = search.basin_of(problem, guess, math.inf)
         twins.append(shoot(problem, FastOptions(windings=(0,), initial_costate=found.lambda0,
                                                 informed=False, scan=False,
