@@ -12,21 +12,23 @@ point), returning the shortest and reporting every extremal found:
 2. Ritz solutions (:mod:`planner.ritz`) from the straight chart line bent sideways (a
    sine bump of several amplitudes, both ways), each followed by shooting from its
    costate: other homotopy classes. Each only has to find a basin: GLOBAL_ELEMENTS
-   elements (the shooting then solves the extremal to full accuracy). It is shot from
-   only when its Newton converged, its quadrature is sound (COARSE_QUADRATURE), the
-   chart's restriction does not bind along it and it is not an extremal already certified
-   (:func:`planner.certify.same_path`) or the basin of one already shot from (the same
-   discrete optimum, within PATH_MATCH: on the horseshoe the 30 elements lie 3e-3 to
-   2e-2 rad off the extremal they lead to, and each of the four basins had been shot
-   from, 29 and 60 integrations on figures 18 and 19). (They had been collocations by
-   IPOPT on 30 intervals: on the 13 cases the same extremals found, the search 1.2-1.6x
-   faster.) On a
-   metric free of q (:meth:`Problem.metric_free_of_q`), where the geodesic of each turn is
-   unique, they are not solved once the default has certified winding 0's. Where the
-   chart line through both ends is a mirror line of the metric
-   (:meth:`Problem.mirror_symmetric`, the Haro cases 1 and 3), the guess bent by -a is
-   the mirror image of the one bent by +a, and its extremal would be the mirror image of
-   that one's, of the same length: it is reported and not solved.
+   elements (the shooting then solves the extremal to full accuracy). (They had been
+   collocations by IPOPT on 30 intervals: on the 13 cases the same extremals found, the
+   search 1.2-1.6x faster.) A basin is shot from only when its Newton converged, its
+   quadrature is sound (COARSE_QUADRATURE), the chart's restriction does not bind along
+   it, and it is neither an extremal already certified (:func:`planner.certify.same_path`)
+   nor the basin of one already shot from (the same discrete optimum within PATH_MATCH:
+   on the horseshoe the 30 elements lie 3e-3 to 2e-2 rad off the extremal they lead to,
+   and all four basins had been shot from, 29 and 60 integrations on figures 18 and 19).
+   Newton stops near its optimum once its next iterate is one of those (``known`` of
+   :func:`planner.ritz.solve`).
+
+   Some guesses are reported and not solved. On a metric free of q
+   (:meth:`Problem.metric_free_of_q`), where the geodesic of each turn is unique, none is
+   solved once the default has certified winding 0's. Where the chart line through both
+   ends is a mirror line of the metric (:meth:`Problem.mirror_symmetric`; Haro cases 1 and
+   3), the guess bent by -a is the mirror image of the one bent by +a, and so would be its
+   extremal, of the same length.
 
 Only the winner gets the value-function check (about 10 integrations' worth).
 """
