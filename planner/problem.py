@@ -31,6 +31,10 @@ BAND_CUSHION = 1e-9
 #: Band margin 1 - lambda^2 / A below which the chart's restriction is reported binding.
 BINDING_MARGIN = 1e-6
 
+#: The grids (points in s, points in q) that Problem.mirror_symmetric tests, in order: 4
+#: degrees apart in q on the fine one, over the whole turn of a polar chart.
+MIRROR_SAMPLES = ((9, 9), (17, 91))
+
 #: Control laws: the closed-form sign-consistent root, or the paper's quadratic roots.
 CLOSED_FORM, UPPER_ROOT, LOWER_ROOT = 0.0, 1.0, -1.0
 
@@ -362,24 +366,28 @@ class Problem:
         spread = np.ptp(values, axis=2)
         return bool(np.all(spread <= 1e-12 * (1 + np.abs(values).max(axis=2))))
 
-    def mirror_symmetric(self, half_width: float, samples: int = 21) -> bool:
+    def mirror_symmetric(self, half_width: float) -> bool:
         """Whether the reflection (s, q) -> (s, 2 q0 - q) about the chart line through both
-        end points is an isometry: the ends share q (q0), and at ``samples``^2 points of s
-        between the ends and q within ``half_width`` of q0, A and C equal their mirror
-        images' and B the negative of its, to rounding. Every path then has a mirror image
-        of the same length, its extremals' mirror images are extremals, certified alike. A
+        end points is an isometry: the ends share q (q0), and A and C equal their mirror
+        images' and B the negative of its, to rounding, at points of s between the ends
+        and q within ``half_width`` of q0 (MIRROR_SAMPLES grids, a coarse one first that
+        an asymmetric terrain fails cheaply). Every path then has a mirror image of the
+        same length, and its extremals' mirror images are extremals, certified alike. A
         sampled test, as :meth:`metric_free_of_q`."""
         (s0, q0), (s1, q1) = self.forward
         if q1 != q0:
             return False
-        s = np.repeat(np.linspace(s0, s1, samples), samples)
-        q = np.tile(np.linspace(q0 - half_width, q0 + half_width, samples), samples)
         cp = self.chart.params
-        metric = batch(self.formulation.metric, s=s, q=q, cp=cp)
-        mirror = batch(self.formulation.metric, s=s, q=2 * q0 - q, cp=cp)
-        return all(np.all(np.abs(metric[k] - sign * mirror[k])
-                          <= 1e-12 * (1 + np.abs(metric[k]).max()))
-                   for k, sign in (("A", 1), ("B", -1), ("C", 1)))
+        for n_s, n_q in MIRROR_SAMPLES:
+            s = np.repeat(np.linspace(s0, s1, n_s), n_q)
+            q = np.tile(np.linspace(q0 - half_width, q0 + half_width, n_q), n_s)
+            metric = batch(self.formulation.metric, s=s, q=q, cp=cp)
+            mirror = batch(self.formulation.metric, s=s, q=2 * q0 - q, cp=cp)
+            if not all(np.all(np.abs(metric[k] - sign * mirror[k])
+                              <= 1e-12 * (1 + np.abs(metric[k]).max()))
+                       for k, sign in (("A", 1), ("B", -1), ("C", 1))):
+                return False
+        return True
 
     def turns(self, windings: tuple[int, ...]) -> list[float]:
         """The change in q to match, per winding: wrapped to (-pi, pi], plus 2 pi k (polar);

@@ -62,7 +62,7 @@ MIRROR_REASON = ("the chart line through start and goal is a mirror line of the 
 
 
 def bent_guesses(problem: Problem,
-                  amplitudes: tuple[float, ...]) -> list[tuple[np.ndarray, np.ndarray]]:
+                 amplitudes: tuple[float, ...]) -> list[tuple[np.ndarray, np.ndarray]]:
     """The straight chart line of winding 0 plus a * sin(pi t), t in [0, 1], as (s, q) in
     increasing s."""
     (s0, q0), (s1, q1) = problem.start, problem.goal
@@ -107,6 +107,12 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
     unique = _unique_geodesic_found(problem, first)
     mirrored = not unique and not binding and _mirror_line(problem)
     shot_from: list[ritz.RitzSolution] = []
+
+    def known(s: np.ndarray, q: np.ndarray) -> bool:
+        """Whether q(s) is a certified extremal's path or a basin already shot from."""
+        return any(same_path(problem, s, q, r.path) for _, r in found if r.converged) \
+            or any(_same_optimum(problem, s, q, other) for other in shot_from)
+
     for amplitude, label, guess in guesses if not binding else []:
         if unique or (mirrored and amplitude < 0 and -amplitude in amplitudes):
             why = unique or (f"the mirror image of bent guess {-amplitude:+g}: "
@@ -119,10 +125,6 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
                                             False, "not solved: the time limit was reached",
                                             info={"time_limit_reached": True})))
             continue
-        def known(s: np.ndarray, q: np.ndarray) -> bool:
-            return any(same_path(problem, s, q, r.path) for _, r in found if r.converged) \
-                or any(_same_optimum(problem, s, q, other) for other in shot_from)
-
         basin = basin_of(problem, guess, deadline, known)
         iterations += basin.iterations
         if basin.leads_to_known:
