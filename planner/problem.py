@@ -369,25 +369,42 @@ class Problem:
     def mirror_symmetric(self, half_width: float) -> bool:
         """Whether the reflection (s, q) -> (s, 2 q0 - q) about the chart line through both
         end points is an isometry: the ends share q (q0), and A and C equal their mirror
-        images' and B the negative of its, to rounding, at points of s between the ends
-        and q within ``half_width`` of q0 (MIRROR_SAMPLES grids, a coarse one first that
-        an asymmetric terrain fails cheaply). Every path then has a mirror image of the
+        images' and B the negative of its, to rounding, at the points inside the domain
+        of s between the ends and q within ``half_width`` of q0 (MIRROR_SAMPLES grids, a
+        coarse one first that an asymmetric terrain fails cheaply), and the domain is
+        its own mirror image. Every path then has a mirror image of the
         same length, and its extremals' mirror images are extremals, certified alike. A
         sampled test, as :meth:`metric_free_of_q`."""
         (s0, q0), (s1, q1) = self.forward
-        if q1 != q0:
+        chart, terrain = self.chart, self.formulation.terrain
+        if q1 != q0 or not self._domain_mirrored():
             return False
-        cp = self.chart.params
         for n_s, n_q in MIRROR_SAMPLES:
             s = np.repeat(np.linspace(s0, s1, n_s), n_q)
             q = np.tile(np.linspace(q0 - half_width, q0 + half_width, n_q), n_s)
-            metric = batch(self.formulation.metric, s=s, q=q, cp=cp)
-            mirror = batch(self.formulation.metric, s=s, q=2 * q0 - q, cp=cp)
-            if not all(np.all(np.abs(metric[k] - sign * mirror[k])
-                              <= 1e-12 * (1 + np.abs(metric[k]).max()))
+            inside = terrain.contains(*chart.to_world(s, q))
+            s, q = s[inside], q[inside]
+            metric = batch(self.formulation.metric, s=s, q=q, cp=chart.params)
+            mirror = batch(self.formulation.metric, s=s, q=2 * q0 - q, cp=chart.params)
+            # To rounding of the metric's size (B vanishes on the mirror line itself).
+            size = 1 + max(np.abs(metric[k]).max(initial=0.0) for k in ("A", "C"))
+            if not all(np.all(np.abs(metric[k] - sign * mirror[k]) <= 1e-12 * size)
                        for k, sign in (("A", 1), ("B", -1), ("C", 1))):
                 return False
         return True
+
+    def _domain_mirrored(self) -> bool:
+        """Whether the reflection about the chart line q = q0 through the first point maps
+        the domain's rectangle onto itself: its corners onto its corners (to rounding).
+        The metric is then compared where the paths can go, inside the domain (a DEM's
+        fit is defined nowhere else)."""
+        xmin, xmax, ymin, ymax = self.formulation.terrain.domain
+        corners = np.array([(xmin, ymin), (xmin, ymax), (xmax, ymin), (xmax, ymax)])
+        s, q = self.chart.to_chart(corners[:, 0], corners[:, 1])
+        mirrored = np.column_stack(self.chart.to_world(s, 2 * self.forward[0][1] - q))
+        scale = max(1.0, float(np.abs(corners).max()))
+        return all(np.min(np.max(np.abs(corners - m), axis=1)) <= 1e-9 * scale
+                   for m in mirrored)
 
     def turns(self, windings: tuple[int, ...]) -> list[float]:
         """The change in q to match, per winding: wrapped to (-pi, pi], plus 2 pi k (polar);

@@ -14,6 +14,7 @@ from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS, forbidden_mobility, scenario_terrain
 from planner.search import plan_global
 from planner.shooting import FastOptions, shoot
+from planner.terrain import from_function
 from planner.verification import cross_check
 
 
@@ -204,7 +205,7 @@ def _bent_shots(monkeypatch):
     return shots
 
 
-def test_the_global_search_shoots_once_frombent_guesses_with_one_discrete_optimum(
+def test_the_global_search_shoots_once_from_bent_guesses_with_one_discrete_optimum(
         monkeypatch):
     """On horseshoe figure 18 the four bent guesses reach one Ritz optimum, 3.5e-3 rad off
     the extremal it leads to (beyond PATH_MATCH): it is shot from once, not four times,
@@ -216,11 +217,12 @@ def test_the_global_search_shoots_once_frombent_guesses_with_one_discrete_optimu
     assert result.length == pytest.approx(shoot(problem).length, rel=LENGTH_TIE)
 
 
-def test_the_global_search_solves_one_of_each_mirror_pair_ofbent_guesses(monkeypatch):
-    """haro-1 and haro-3 are symmetric about the line through start and goal, haro-2 is
-    not. On haro-3 the guesses bent by -0.6 and -0.3 are reported as mirror images and
-    not solved; solved, a mirror guess's extremal is the mirror image of its twin's: the
-    opposite initial costate, the same length to 1e-12, q mirrored."""
+def test_the_global_search_solves_one_of_each_mirror_pair_of_bent_guesses(monkeypatch):
+    """haro-1 and haro-3 (and haro-3's B-spline fit) are symmetric about the line through
+    start and goal, haro-2 is not. On haro-3 the guesses bent by -0.6 and -0.3 are
+    reported as mirror images and not solved; solved, a mirror guess's extremal is the
+    mirror image of its twin's: the opposite initial costate, the same length to 1e-12, q
+    mirrored."""
     import planner.search as search
     symmetric = {name: problem_of(name).mirror_symmetric(math.pi)
                  for name in ("haro-1", "haro-2", "haro-3")}
@@ -228,6 +230,15 @@ def test_the_global_search_solves_one_of_each_mirror_pair_ofbent_guesses(monkeyp
     problem = problem_of("haro-3")
     shifted = Problem(problem.formulation, problem.start, (problem.goal[0], 1e-9))
     assert not shifted.mirror_symmetric(math.pi)
+    # The domain must be its own mirror image; outside it the metric is not compared.
+    def hill(domain):
+        return Problem(Formulation(from_function(
+            lambda x, y: 5 / (1 + ((x - 25) ** 2 + y**2) / 25), domain), PolarChart()),
+            (5.0, 0.0), (45.0, 0.0)).mirror_symmetric(math.pi)
+    assert hill((-5.0, 60.0, -30.0, 30.0)) and not hill((-5.0, 60.0, -30.0, 31.0))
+    # A fit of symmetric samples is symmetric to rounding inside its domain, not outside.
+    assert problem_of("haro-3", terrain=scenario_terrain("haro-3:bspline")).mirror_symmetric(
+        math.pi)
     solved = []
     basin = search.basin_of
     monkeypatch.setattr(search, "basin_of",
