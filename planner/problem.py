@@ -372,9 +372,9 @@ class Problem:
         images' and B the negative of its, to rounding, at the points inside the domain
         of s between the ends and q within ``half_width`` of q0 (MIRROR_SAMPLES grids, a
         coarse one first that an asymmetric terrain fails cheaply), and the domain is
-        its own mirror image. Every path then has a mirror image of the
-        same length, and its extremals' mirror images are extremals, certified alike. A
-        sampled test, as :meth:`metric_free_of_q`."""
+        its own mirror image. Every path then has a mirror image of the same length, and
+        its extremals' mirror images are extremals, certified alike. A sampled test, as
+        :meth:`metric_free_of_q`."""
         (s0, q0), (s1, q1) = self.forward
         chart, terrain = self.chart, self.formulation.terrain
         if q1 != q0 or not self._domain_mirrored():
