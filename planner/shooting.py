@@ -580,13 +580,19 @@ def _solve_winding(job: ShootingRun, turn: float, opts: FastOptions
     (_, q0), _ = job.problem.forward
     target = q0 + turn
     scan = opts.scan
-    guesses = [(opts.initial_costate, opts.initial_source)] \
-        if opts.initial_costate is not None else _unique(_predictors(job.problem, turn))
-    starts = _plain_starts(job, guesses, target, opts.tol)
+    if opts.initial_costate is not None:
+        # A start found elsewhere, the one Newton starts from: integrated with the
+        # sensitivity Newton steps by at once (a bent guess's shooting had integrated it
+        # plainly first, one integration in six).
+        given = job.run(opts.initial_costate)
+        starts = [(given, opts.initial_source)] if given.feasible else []
+    else:
+        starts = _plain_starts(job, _unique(_predictors(job.problem, turn)), target,
+                               opts.tol)
     reasons = []
     if starts:
         first, source = min(starts, key=lambda ts: abs(ts[0].q_end - target))
-        if abs(first.q_end - target) > opts.tol:
+        if abs(first.q_end - target) > opts.tol and first.dq_dlam0 is None:
             first = job.run(first.lam0)         # with the sensitivity Newton steps by
         traj, why = _newton(job, first, target, opts,
                             halvings=STEP_HALVINGS if scan else STEP_HALVINGS_FROM_ELSEWHERE)

@@ -250,3 +250,24 @@ def test_a_start_found_elsewhere_skips_the_grid_start(paraboloid_polar):
     result = shoot(problem, bent, informed=grid)
     assert [round(math.degrees(e.turn)) for e in result.extremals] == [-315]
     assert result.info["grid_length"] == grid.length
+
+
+def test_a_start_found_elsewhere_is_integrated_once(paraboloid_polar, monkeypatch):
+    """The costate a bent guess's Ritz solution (or a collocation) gives is the one Newton
+    starts from: it is integrated with its sensitivity at once, never plainly first (one
+    integration in six of a bent guess's shooting had been that)."""
+    from planner.shooting import ShootingRun
+    runs = []
+    run = ShootingRun.run
+
+    def recording(self, lam0, sensitivity=True, **kwargs):
+        runs.append((lam0, sensitivity))
+        return run(self, lam0, sensitivity, **kwargs)
+
+    monkeypatch.setattr(ShootingRun, "run", recording)
+    problem = Problem(paraboloid_polar, polar_point((1, 0)), polar_point((21.5, 45)))
+    given = FastOptions(windings=(0,), initial_costate=0.3, initial_source="bent",
+                        informed=False, scan=False, value_gradient=False, warm_start=False)
+    result = shoot(problem, given)
+    assert result.converged and runs[0] == (0.3, True)
+    assert all(sensitivity for _, sensitivity in runs)
