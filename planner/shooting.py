@@ -753,14 +753,23 @@ def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
     """Newton toward ``turn`` from the direct solver's starts (from ``informed``'s
     grid-graph path when given), each asked for only when Newton failed from the one
     before: the extremal and '' when it converges, else None and why not; and the direct
-    method's name."""
-    target = job.problem.forward[0][1] + turn
+    method's name. A direct solution on the band edge of the grid-graph path's winding,
+    from its grid path or from its straight line, is the grid winding's binding
+    (``job.binding``): on one horseshoe DEM pair the solution from the grid path had come
+    out longer than that path, and the straight line's bound at r = 30.7, as the
+    collocation method reports; the result had blamed a 51.8-long extremal of the
+    winding, twice the grid path's length, for samples too sparse to certify it."""
+    problem = job.problem
+    target = problem.forward[0][1] + turn
+    grid_winding = informed is not None or (
+        job.informed is not None and job.informed.usable
+        and turn == problem.snapped_turn(job.informed.turn))
     failure, method = "", "direct"
-    for start in job.direct(job.problem, turn, informed, job.remaining()):
+    for start in job.direct(problem, turn, informed, job.remaining()):
         method = job.info["warm_start"] = start.method
         job.info["warm_start_message"] = start.message
         if start.lambda0 is None:
-            if start.binding and informed is not None:
+            if start.binding and grid_winding:
                 job.binding = start.message
             return None, f"{failure}; {start.message}" if failure else start.message, method
         traj, why = _from_direct_start(job, start, target, opts)

@@ -8,7 +8,7 @@ import pytest
 from planner import baselines
 from planner.api import plan
 from planner.certify import LENGTH_TIE
-from planner.charts import PolarChart, auto_pole
+from planner.charts import PolarChart, auto_pole, make_chart
 from planner.collocation import collocate
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS, forbidden_mobility, scenario_terrain
@@ -146,6 +146,36 @@ def test_a_restriction_binding_below_the_lattice_spacing_is_reported_as_binding(
     pole = auto_pole(start, goal)
     r = np.hypot(geodesic.path.x - pole[0], geodesic.path.y - pole[1])
     assert r.max() > r[-1] + 0.1                           # not r-monotone indeed
+
+
+
+def test_the_grid_windings_straight_line_solution_on_the_band_edge_is_its_binding():
+    """On a horseshoe DEM pair (planner sweep's slowest) the direct solution from the grid
+    path came out longer than that path, and the one from the grid winding's straight
+    line lay on the band edge: that winding binds (status 2), as the collocation method
+    says, not a 51.8-long extremal's samples. Here on the analytic horseshoe, with the
+    direct solver's answers given as they were there."""
+    from planner.result import DirectStart
+    terrain = scenario_terrain("horseshoe")
+    start, goal = (-2.765, 13.405), (-0.365, -2.223)
+    asked = []
+
+    def direct(problem, turn, informed, time_left):
+        asked.append((turn, informed is not None))
+        if informed is not None:
+            yield DirectStart("collocation", None, "its path is longer than the grid-graph "
+                              "path it started from: another extremal")
+        else:
+            yield DirectStart("collocation", None, "the r-monotone restriction binds at "
+                              f"r = 30.7 (winding of {turn:+.3f})", binding=True)
+
+    chart = make_chart("polar", auto_pole(start, goal))
+    ends = [tuple(float(v) for v in chart.to_chart(*p)) for p in (start, goal)]
+    result = shoot(Problem(Formulation(terrain, chart), *ends), direct=direct)
+    assert (0.0, False) in asked and not result.converged
+    assert result.status == 2 and result.info["restriction_binding"]
+    assert result.message.startswith("the r-monotone restriction binds at r = 30.7 "
+                                     "(winding of +0.000) on the grid-graph path's winding")
 
 
 @pytest.mark.parametrize("name", ["paraboloid", "horseshoe", "haro-2"])
