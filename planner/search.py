@@ -117,13 +117,11 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
         if unique or (mirrored and amplitude < 0 and -amplitude in amplitudes):
             why = unique or (f"the mirror image of bent guess {-amplitude:+g}: "
                              f"{MIRROR_REASON}")
-            found.append((label, PlanResult("collocation", problem.chart.name, "global",
-                                            False, f"not solved: {why}")))
+            found.append((label, _not_solved(problem, why)))
             continue
         if time.perf_counter() > deadline:
-            found.append((label, PlanResult("collocation", problem.chart.name, "global",
-                                            False, "not solved: the time limit was reached",
-                                            info={"time_limit_reached": True})))
+            found.append((label, _not_solved(problem, "the time limit was reached",
+                                             time_limit_reached=True)))
             continue
         basin = basin_of(problem, guess, deadline, known)
         iterations += basin.iterations
@@ -155,6 +153,12 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
         found.append((f"{label} -> Ritz -> shooting", warm))
     return _best(problem, found, informed.length, iterations, integrations,
                  time.perf_counter() - t0, binding, deadline)
+
+
+def _not_solved(problem: Problem, why: str, **info) -> PlanResult:
+    """A bent guess reported and not solved, and ``why``."""
+    return PlanResult("collocation", problem.chart.name, "global", False,
+                      f"not solved: {why}", info=info)
 
 
 def _mirror_line(problem: Problem) -> bool:
