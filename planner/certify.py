@@ -92,8 +92,18 @@ class WorldCurve:
         """x, y and their derivatives at ``t``: on each piece the cubic Hermite through its
         two samples, with the right derivative of the first and the left one of the last."""
         k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 2)
+        return self._hermite(k, (t - self.t[k]) / (self.t[k + 1] - self.t[k]))
+
+    def on_every_piece(self, u: np.ndarray) -> tuple[np.ndarray, ...]:
+        """:meth:`at` the fractions ``u`` of every piece, shape (pieces, u.size): the
+        Hermite basis is evaluated at ``u`` once, not at every point (a path of 1025
+        samples at its 8 Gauss points a piece had spent a third of its certification's
+        time here)."""
+        return self._hermite(np.arange(self.t.size - 1)[:, None], u[None, :])
+
+    def _hermite(self, k: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The cubic Hermite of piece ``k`` at its fraction ``u`` (broadcast)."""
         h = self.t[k + 1] - self.t[k]
-        u = (t - self.t[k]) / h
         h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, \
             -2 * u**3 + 3 * u**2, u**3 - u**2
         d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, \
@@ -193,10 +203,11 @@ class _Pieces:
     weights: np.ndarray    # (n, G), piece widths included
 
     @classmethod
-    def of(cls, curve: WorldCurve, t_edges: np.ndarray | None = None) -> _Pieces:
-        """The pieces between consecutive ``t_edges`` (the samples' t by default)."""
-        edges = curve.t if t_edges is None else t_edges
-        return cls.between(curve, edges[:-1], edges[1:])
+    def of(cls, curve: WorldCurve) -> _Pieces:
+        """The pieces between consecutive samples."""
+        nodes, w = _GAUSS
+        h = np.diff(curve.t)
+        return cls(*curve.on_every_piece((nodes + 1) / 2), h[:, None] * w[None, :] / 2)
 
     @classmethod
     def between(cls, curve: WorldCurve, left: np.ndarray, right: np.ndarray) -> _Pieces:
@@ -286,9 +297,8 @@ def _conjugate_point(arc_steps: np.ndarray, curvature: np.ndarray) -> int | None
     Gauss points of the length rule, each standing for its weight's share of the arc;
     steps are counted row by row): a second-order (Magnus) integrator whose transfer
     matrices are rotations or boosts. Each piece's transfer matrix is the product of its
-    G steps' (at once for every piece), the field is carried across the pieces one by
-    one, and then through the steps of every piece at once: half the time of a loop over
-    every step on a 1025-sample path."""
+    G steps' (at once for every piece), the products up to every piece carry the field
+    to the piece's start, and then through the steps of every piece at once."""
     h, K = arc_steps, curvature
     root = np.sqrt(np.abs(K))
     wh = root * h
@@ -297,16 +307,23 @@ def _conjugate_point(arc_steps: np.ndarray, curvature: np.ndarray) -> int | None
         sinc = np.where(wh > 1e-8, np.where(K > 0, np.sin(wh), np.sinh(wh)) / root, h)
         msin = np.where(K > 0, -root * np.sin(wh), root * np.sinh(wh))
     # (J, J') <- [[cos, sinc], [msin, cos]] (J, J') per step; a piece's product:
-    a, b, c, d = cos[:, 0], sinc[:, 0], msin[:, 0], cos[:, 0]
+    a, b, c, d = cos[:, 0].copy(), sinc[:, 0].copy(), msin[:, 0].copy(), cos[:, 0].copy()
     for g in range(1, h.shape[1]):
         a, b, c, d = (cos[:, g] * a + sinc[:, g] * c, cos[:, g] * b + sinc[:, g] * d,
                       msin[:, g] * a + cos[:, g] * c, msin[:, g] * b + cos[:, g] * d)
-    J_first, dJ_first = np.empty(h.shape[0]), np.empty(h.shape[0])
-    J, dJ = 0.0, 1.0
-    for k, (pa, pb, pc, pd) in enumerate(zip(a.tolist(), b.tolist(), c.tolist(), d.tolist(),
-                                             strict=True)):
-        J_first[k], dJ_first[k] = J, dJ
-        J, dJ = pa * J + pb * dJ, pc * J + pd * dJ
+    # The products of the pieces' matrices up to each piece, by doubling: log2(pieces)
+    # passes over every piece at once (a loop over the pieces had been a quarter of the
+    # certification's time on a 1025-sample path). The field at the start of piece k is
+    # the product of those before it applied to (0, 1): its second column.
+    span = 1
+    while span < a.size:
+        a[span:], b[span:], c[span:], d[span:] = (
+            a[span:] * a[:-span] + b[span:] * c[:-span],
+            a[span:] * b[:-span] + b[span:] * d[:-span],
+            c[span:] * a[:-span] + d[span:] * c[:-span],
+            c[span:] * b[:-span] + d[span:] * d[:-span])
+        span *= 2
+    J_first, dJ_first = np.r_[0.0, b[:-1]], np.r_[1.0, d[:-1]]
     fields = np.empty(h.shape)
     J, dJ = J_first, dJ_first
     for g in range(h.shape[1]):

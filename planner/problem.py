@@ -19,7 +19,7 @@ import numpy as np
 
 from .charts import Chart
 from .errors import InfeasibleProblem
-from .terrain import Terrain, evaluate, mapped
+from .terrain import Terrain, at_points
 
 #: An extremal whose band margin falls below this anywhere is reported infeasible.
 BAND_EDGE = 1e-10
@@ -246,11 +246,10 @@ def batch(function: ca.Function, **inputs) -> dict[str, np.ndarray]:
     others are broadcast), returning flat numpy arrays by output name."""
     scalar = {k for k in inputs if function.numel_in(k) == 1 and np.ndim(inputs[k]) == 1}
     n = max((np.size(inputs[k]) for k in scalar), default=1)
-    mapped_fn = mapped(function, n)
-    if set(inputs) != set(mapped_fn.name_in()):
-        raise KeyError(f"{function.name()} takes {mapped_fn.name_in()}, given {sorted(inputs)}")
-    out = evaluate(mapped_fn, *(inputs[name] for name in mapped_fn.name_in()))
-    return {name: values.ravel() for name, values in zip(mapped_fn.name_out(), out,
+    if set(inputs) != set(function.name_in()):
+        raise KeyError(f"{function.name()} takes {function.name_in()}, given {sorted(inputs)}")
+    out = at_points(function, n, *(inputs[name] for name in function.name_in()))
+    return {name: values.ravel() for name, values in zip(function.name_out(), out,
                                                          strict=True)}
 
 

@@ -48,6 +48,49 @@ def mapped(function: ca.Function, n: int) -> ca.Function:
     return sizes[n]
 
 
+#: Points one call of a scalar SX function's lane-batched form evaluates
+#: (:func:`at_points`): the virtual machine's cost per call, shared by this many points.
+LANES = 64
+_LANED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _laned(function: ca.Function) -> ca.Function | None:
+    """One SX function of LANES points side by side, inputs and outputs concatenated
+    across as a map's; None for a function that is not SX (it is mapped as it is)."""
+    if function not in _LANED:
+        laned = None
+        if function.is_a("SXFunction"):
+            inputs = [ca.SX.sym(function.name_in(i), function.size1_in(i),
+                                function.size2_in(i) * LANES) for i in range(function.n_in())]
+            laned = ca.Function(f"{function.name()}_lanes", inputs,
+                                function.map(LANES)(*inputs) if function.n_out() > 1
+                                else [function.map(LANES)(*inputs)],
+                                function.name_in(), function.name_out())
+        _LANED[function] = laned
+    return _LANED[function]
+
+
+def at_points(function: ca.Function, n: int, *args) -> list[np.ndarray]:
+    """``evaluate(mapped(function, n), *args)``: ``function`` at ``n`` points, each
+    argument one point's worth (repeated) or n points' (concatenated across), each output
+    n points' side by side. A scalar SX function is evaluated LANES points a call, the
+    last block padded with the last point (on 8000 points of a terrain's derivatives, 0.4
+    of a map's time: a map calls the virtual machine once a point)."""
+    laned = _laned(function)
+    if laned is None or n < LANES:
+        return evaluate(mapped(function, n), *args)
+    blocks = -(-n // LANES)
+    padded = []
+    for i, arg in enumerate(args):
+        data = np.asarray(arg, float).ravel(order="F")
+        per_point = function.numel_in(i)
+        if data.size == per_point * n:
+            data = np.concatenate([data, np.tile(data[-per_point:], blocks * LANES - n)])
+        padded.append(data)
+    return [out[:, :function.size2_out(i) * n]
+            for i, out in enumerate(evaluate(mapped(laned, blocks), *padded))]
+
+
 def evaluate(function: ca.Function, *args) -> list[np.ndarray]:
     """``function`` at numeric arguments, its outputs as numpy arrays of their shapes
     (size1, size2), evaluated through a ``casadi.FunctionBuffer`` straight from and into
@@ -261,7 +304,7 @@ class Terrain:
     def __call__(self, x, y) -> np.ndarray:
         """Elevation at arrays of points (broadcast), as a numpy array."""
         x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
-        flat, = evaluate(mapped(self.function, x.size), x.ravel(), y.ravel())
+        flat, = at_points(self.function, x.size, x.ravel(), y.ravel())
         return flat.reshape(x.shape)
 
     @cached_property
@@ -274,7 +317,7 @@ class Terrain:
     def gradient(self, x, y) -> np.ndarray:
         """(df/dx, df/dy) at arrays of points, shape (..., 2), by automatic differentiation."""
         x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
-        out, = evaluate(mapped(self._gradient, x.size), x.ravel(), y.ravel())
+        out, = at_points(self._gradient, x.size, x.ravel(), y.ravel())
         return out.reshape(*x.shape, 2)
 
     @cached_property
@@ -290,7 +333,7 @@ class Terrain:
         """z, the gradient (n, 2) and the Hessian (f_xx, f_xy, f_yy) (n, 3) at 1-D arrays of
         points, by automatic differentiation."""
         x, y = np.asarray(x, float).ravel(), np.asarray(y, float).ravel()
-        z, g, h = evaluate(mapped(self._derivatives, x.size), x, y)
+        z, g, h = at_points(self._derivatives, x.size, x, y)
         return z.ravel(), g.T, h.T
 
     def contains(self, x, y, *, tol: float = 0.0) -> np.ndarray:

@@ -120,6 +120,21 @@ def test_jacobi_equation_agrees_with_the_family_of_extremals():
     assert saddle.conjugate_point == pytest.approx(family, rel=2e-3)
 
 
+def test_the_hermite_on_every_piece_is_the_hermite_at_those_points():
+    """The certificate's Gauss points, from the Hermite basis at the fractions of every
+    piece at once, against the interpolant evaluated point by point, with left
+    derivatives that differ from the right ones (a collocation's mesh points)."""
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.1, 1.0, 12))
+    x, y, dx, dy, dxl, dyl = rng.normal(size=(6, t.size))
+    curve = WorldCurve(t, x, y, dx, dy, dxl, dyl)
+    u = np.array([0.05, 0.3, 0.5, 0.9])
+    at_points = curve.at((t[:-1, None] + np.diff(t)[:, None] * u[None, :]).ravel())
+    for every, one_by_one in zip(curve.on_every_piece(u), at_points, strict=True):
+        assert every.shape == (t.size - 1, u.size)
+        np.testing.assert_allclose(every.ravel(), one_by_one, rtol=1e-12, atol=1e-12)
+
+
 def test_certify_rejects_a_claim_shorter_than_the_polyline():
     terrain = scenario_terrain("paraboloid")
     t = np.linspace(0, 1, 51)

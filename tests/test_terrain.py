@@ -8,7 +8,9 @@ from scipy.interpolate import NdBSpline
 from planner.errors import TerrainError
 from planner.readers import grid_terrain, load_terrain, read_grid, write_asc
 from planner.terrain import (
+    LANES,
     Grid,
+    at_points,
     bspline_terrain,
     evaluate,
     fit_bspline,
@@ -229,6 +231,25 @@ def test_evaluate_gives_what_a_call_gives():
         assert g.shape == e.shape and np.array_equal(g, e)
     with pytest.raises(ValueError, match="elements"):
         evaluate(mapped, xs[:3], 0.5)
+
+
+@pytest.mark.parametrize("n", [1, LANES - 1, LANES, 3 * LANES + 5])
+def test_at_points_gives_what_a_map_gives(n):
+    """The lane-batched evaluation against a plain map of the same function, bit for bit:
+    fewer points than a block, one block, and a last block padded; an argument of one
+    point's worth repeated (the (2, 1) input), a structural zero and a (2, 1) output in
+    their shapes; and a function that is not SX (MX, mapped as it is)."""
+    x, y = ca.SX.sym("x"), ca.SX.sym("y", 2)
+    f = ca.Function("f", [x, y], [x * y[0] + y[1], ca.vertcat(ca.sin(x), y[1] * x),
+                                  ca.SX(ca.Sparsity.triplet(2, 1, [1], [0]), x)])
+    xm, ym = ca.MX.sym("x"), ca.MX.sym("y", 2)
+    g = ca.Function("g", [xm, ym], [ca.exp(xm) * ym[1]])
+    xs = np.linspace(0.1, 2, n)
+    for function in (f, g):
+        got = at_points(function, n, xs, [0.5, -1.5])
+        expected = evaluate(function.map(n), xs, [0.5, -1.5])
+        for a, b in zip(got, expected, strict=True):
+            assert a.shape == b.shape and np.array_equal(a, b)
 
 
 def test_common_subexpressions_are_eliminated_without_meeting_the_cell_lookup(monkeypatch):
