@@ -464,11 +464,19 @@ class ExtremalIntegrator:
         two_pass = sensitivity and self.options.method == "cvodes"
         began = time.perf_counter()
         try:
+            if two_pass:
+                # The path at the path's tolerance (see IntegratorOptions) first: an
+                # extremal that fails, or leaves the band, is not integrated with its
+                # sensitivity, whose pass takes twice as long to fail (CVODES' step
+                # limit near a horseshoe's ridge: 57 ms against 30).
+                path = self.function(False, steps, max_step)(x0=x0[:4], p=p)["xf"].full()
+                plain = self._trajectory(problem, lam0, path)
+                if not plain.feasible:
+                    return plain
             xs = self.function(sensitivity, steps, max_step, search and not sensitivity)(
                 x0=x0, p=p)["xf"].full()
-            if two_pass:          # the path at the path's tolerance, see IntegratorOptions
-                xs[:4] = self.function(False, steps, max_step)(x0=x0[:4],
-                                                               p=p)["xf"].full()
+            if two_pass:
+                xs[:4] = path
         except RuntimeError as exc:
             return self._infeasible(lam0, s0, q0, f"integration failed: {_first_line(exc)}")
         if not search:

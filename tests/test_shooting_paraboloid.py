@@ -220,6 +220,28 @@ def test_sensitivities_in_a_second_pass_leave_the_path_exact(paraboloid_bspline_
     assert 0 < np.max(np.abs(loose.dq_dlam0 - exact.dq_dlam0)) / scale <= 1e-6
 
 
+def test_an_extremal_the_path_pass_rejects_gets_no_sensitivity_pass():
+    """With sensitivities an extremal is integrated in two passes, the path's first: one
+    that fails there (CVODES' step limit by the horseshoe's ridge) or leaves the band is
+    not integrated again with its sensitivity, whose pass takes longer to fail."""
+    form = Formulation(scenario_terrain("horseshoe"), PolarChart())
+    problem = Problem(form, (1.0, 0.0), (21.5, math.radians(135)))
+    integ = ExtremalIntegrator(form, IntegratorOptions())
+    passes = []
+    function = integ.function
+
+    def recording(sensitivity, *args, **kwargs):
+        passes.append(sensitivity)
+        return function(sensitivity, *args, **kwargs)
+
+    integ.function = recording
+    failed = integ.run(problem, 0.2375, sensitivity=True)
+    assert not failed.feasible and passes == [False]
+    passes.clear()
+    found = integ.run(problem, 0.2198, sensitivity=True)
+    assert found.feasible and passes == [False, True] and found.dq_dlam0 is not None
+
+
 def test_a_start_outside_the_band_is_no_hit_on_a_winding_of_no_turn():
     # (1, 0) -> (21, 0): winding 0 asks for no turn, and an extremal stopped at its first
     # point "ends" exactly there. Newton once took a direct solver's costate outside the
