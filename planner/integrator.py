@@ -29,6 +29,14 @@ from .terrain import mapped
 STALL_RATIO = 0.9
 STALL_ITERATIONS = 8
 
+#: A terminal miss within this factor of the shooting's tolerance is the integration's own
+#: accuracy: one near-band-edge forbidden pair's miss is noise of 4e-10 rad at CVODES' 1e-13
+#: and 6e-11 at 1e-14, about the shooting's 1e-10, and a horseshoe DEM pair's 1e-9 at both,
+#: which Newton meets by chance, or not. The rootfinder takes the slope of its first
+#: iterate inside it for the rest (:class:`_NewtonJacobian`), and one stopped inside it is
+#: solved again on a finer integrator (``planner.shooting.ShootingRun.root``).
+NOISE_BAND = 100.0
+
 INTEGRATORS = ("cvodes", "rk", "euler")
 #: Output samples of an adaptive integration per feature length of the terrain, and at most.
 SAMPLES_PER_FEATURE = 4
@@ -184,6 +192,10 @@ class _NewtonResidual(ca.Callback):
         self.tol = 0.0
         #: A Jacobian to take at every iterate instead of integrating one (NaN: none).
         self.fixed_slope = math.nan
+        #: The Jacobian at the first iterate within NOISE_BAND of ``tol``, taken at every
+        #: later one there: within the integration's noise Newton meets ``tol`` by chance,
+        #: and the slope does not change (one horseshoe DEM winding: 36 iterations).
+        self.noise_slope = math.nan
         self.construct("newton_residual", {"is_diff_in": [True, False],
                                            "is_diff_out": [True, False]})
 
@@ -277,10 +289,12 @@ class _NewtonJacobian(ca.Callback):
 
     def eval(self, arg):
         r = self.residual
-        if math.isfinite(r.fixed_slope):
-            return [ca.DM(r.fixed_slope)] + [ca.DM(self.get_sparsity_out(i)) for i in (1, 2, 3)]
-        slope = math.nan
         miss = float(arg[2])            # the residual at this iterate, its nominal output
+        noise = abs(miss) <= NOISE_BAND * r.tol
+        if math.isfinite(r.fixed_slope) or noise and math.isfinite(r.noise_slope):
+            slope = r.fixed_slope if math.isfinite(r.fixed_slope) else r.noise_slope
+            return [ca.DM(slope)] + [ca.DM(self.get_sparsity_out(i)) for i in (1, 2, 3)]
+        slope = math.nan
         begin = None if abs(miss) <= r.tol else r.start(arg, True)
         if begin is not None:
             r.integ.integrations += 1
@@ -291,6 +305,8 @@ class _NewtonJacobian(ca.Callback):
                 slope = float(xs[4, -1])
             except RuntimeError:
                 pass
+        if noise:
+            r.noise_slope = slope
         return [ca.DM(slope)] + [ca.DM(self.get_sparsity_out(i)) for i in (1, 2, 3)]
 
 
@@ -606,6 +622,7 @@ class ExtremalIntegrator:
         residual.records.clear()
         residual.deadline, residual.tol = deadline, tol
         residual.fixed_slope = math.nan if slope is None else slope
+        residual.noise_slope = math.nan
         par = [s0, q0, s1, target, *problem.chart.params, branch]
         try:
             root, states = solver(lam0, par)

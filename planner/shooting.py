@@ -43,6 +43,7 @@ from .errors import (
 )
 from .integrator import (
     FORWARD_DERIVATIVES,
+    NOISE_BAND,
     STALL_ITERATIONS,
     STALL_RATIO,
     ExtremalIntegrator,
@@ -214,12 +215,9 @@ class SearchedExtremal:
                         round(self.integrations), None, self.start_source)
 
 
-#: A rootfinder stopped with its least terminal miss within this factor of its tolerance
-#: has met the integration's own accuracy (ShootingRun.root), and is solved again on an
-#: integrator FINER_TOLERANCE tighter, unless that would be below FINEST_TOLERANCE. One
-#: near-band-edge forbidden pair's miss is noise of 4e-10 rad at CVODES' 1e-13 and 6e-11
-#: at 1e-14, about the shooting's 1e-10: Newton had met it by chance, or not.
-NOISE_BAND = 100.0
+#: A rootfinder stopped with its least terminal miss within NOISE_BAND of its tolerance
+#: (:mod:`planner.integrator`) is solved again on an integrator FINER_TOLERANCE tighter,
+#: unless that would be below FINEST_TOLERANCE.
 FINER_TOLERANCE = 0.1
 FINEST_TOLERANCE = 1e-14
 
@@ -442,6 +440,12 @@ def _predictors(problem: Problem, turn: float) -> list[tuple[float, str]]:
 STEP_HALVINGS = 12
 STEP_HALVINGS_FROM_ELSEWHERE = 3
 
+#: CRAWL_STEPS Newton steps in a row cut to CRAWL_STEP or less to keep their extremals
+#: feasible, none of which halved |miss|, followed by a step that points past the costates
+#: they could not integrate, end Newton (:func:`_newton`).
+CRAWL_STEP = 0.25
+CRAWL_STEPS = 2
+
 #: |miss| below which, after a tenfold decrease, a Newton iterate counts as inside the
 #: region of quadratic convergence and CasADi's rootfinder polishes the root.
 QUADRATIC_REGION = 1e-3
@@ -451,11 +455,11 @@ def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOption
             bracket: tuple[Trajectory, Trajectory] | None = None,
             halvings: int = STEP_HALVINGS) -> tuple[Trajectory, str]:
     """Safeguarded Newton on miss(lambda0) = q(s_end) - target, a step that leaves the
-    feasible band halved up to ``halvings`` times; inside the quadratic region
-    (QUADRATIC_REGION) ``casadi.rootfinder`` takes over from the next iterate, and the
-    safeguarded loop resumes if it fails outside that region (without it: its iterations
-    count against ``opts.max_iter``). Returns the last trajectory and '' on success or the reason of
-    failure."""
+    feasible band halved up to ``halvings`` times (and once it crawls, CRAWL_STEPS, Newton
+    ends); inside the quadratic region (QUADRATIC_REGION) ``casadi.rootfinder`` takes over
+    from the next iterate, and the safeguarded loop resumes if it fails outside that region
+    (without it: its iterations count against ``opts.max_iter``). Returns the last
+    trajectory and '' on success or the reason of failure."""
     traj = start
     lo = hi = None
     if bracket is not None:
@@ -464,6 +468,8 @@ def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOption
     stalls = 0
     quadratic = False
     polish = True
+    blocked: list[float] = []   # costates whose extremal failed or left the band
+    crawls = 0                  # steps in a row cut to CRAWL_STEP, |miss| not halved
     k = 0                       # iterations spent, the rootfinder's included
     while k < opts.max_iter:
         k += 1
@@ -520,18 +526,32 @@ def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOption
                                   f"{opts.tol:.3g}, the integration's accuracy")
             k += job.iterations - before
             polish = quadratic = False
-        trial = _feasible_step(job, traj, cand, halvings)
+        wall = [b for b in blocked if min(traj.lam0, cand) < b < max(traj.lam0, cand)]
+        if crawls >= CRAWL_STEPS and wall:
+            # The steps just taken were cut to a quarter or less by costates they cannot
+            # integrate, without halving |miss|, and Newton points past them again: it
+            # would crawl toward them (60 integrations, 1.8 s, on one horseshoe DEM
+            # winding whose extremals end at q = -3.785, short of its -3.927). After one
+            # such step it may not: a straight-line start on the horseshoe converged.
+            edge = min(wall, key=lambda b: abs(b - traj.lam0))
+            return traj, (f"Newton crawls toward lambda0 = {edge:.6g}, past which the "
+                          f"extremal cannot be integrated or leaves the band, at |miss| = "
+                          f"{abs(miss):.3g}: the target lies beyond the extremals it reaches")
+        trial = _feasible_step(job, traj, cand, halvings, blocked)
         if trial is None:
             return traj, f"every step from lambda0 = {traj.lam0:.6g} left the feasible band"
+        cut = abs(trial.lam0 - traj.lam0) <= CRAWL_STEP * abs(cand - traj.lam0)
+        crawls = crawls + 1 if cut and abs(trial.q_end - target) > 0.5 * abs(miss) else 0
         traj = trial
     return traj, f"no convergence in {opts.max_iter} Newton iterations " \
                  f"(|miss| = {abs(traj.q_end - target):.3g})"
 
 
-def _feasible_step(job: ShootingRun, traj: Trajectory, cand: float,
-                   halvings: int) -> Trajectory | None:
+def _feasible_step(job: ShootingRun, traj: Trajectory, cand: float, halvings: int,
+                   blocked: list[float]) -> Trajectory | None:
     """The Newton step from ``traj`` to ``cand`` with its sensitivities, halved until its
-    extremal stays in the band, ``halvings`` tries at most (None when none stays).
+    extremal stays in the band, ``halvings`` tries at most (None when none stays); the
+    costates tried whose extremal is infeasible are appended to ``blocked``.
     Once a step has left the band, each halving is probed first by a plain integration
     at the search tolerance, and integrated with sensitivities only when the probe stays
     in the band: extremals that leave it are the costliest (on a horseshoe DEM pair, 76
@@ -540,10 +560,14 @@ def _feasible_step(job: ShootingRun, traj: Trajectory, cand: float,
     for _halving in range(halvings - 1):
         if trial.feasible:
             return trial
+        blocked.append(cand)
         cand = traj.lam0 + 0.5 * (cand - traj.lam0)
         probe = job.run(cand, sensitivity=False, search=True)
         trial = job.run(cand) if probe.feasible else probe
-    return trial if trial.feasible else None
+    if trial.feasible:
+        return trial
+    blocked.append(cand)
+    return None
 
 
 def newton_in_bracket(problem: Problem, integ: ExtremalIntegrator, lam_a: float,

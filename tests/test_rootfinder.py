@@ -208,3 +208,27 @@ def test_the_value_function_check_on_a_dem_whose_path_takes_many_steps():
     result = plan(dem, (-11.0, -9.0), (10.0, 12.0))
     assert result.converged, result.message
     assert result.info["value_gradient_check"] <= 1e-8
+def test_inside_the_integrations_noise_the_rootfinder_keeps_its_slope():
+    """Within NOISE_BAND of tol the terminal miss is the integration's noise (held here to
+    a loose 1e-7 so that the horseshoe shows it), and Newton meets tol by chance: the
+    slope of the first iterate there is taken at the later ones, which need no
+    sensitivity pass (36 iterations of a horseshoe DEM winding had each made one)."""
+    from planner.integrator import NOISE_BAND, ExtremalIntegrator, IntegratorOptions
+    problem = _problem(scenario_terrain("horseshoe"), (1, 0), (21.5, 135))
+    loose = IntegratorOptions(abstol=1e-7, reltol=1e-7, sensitivity_tol=1e-7)
+    integ = ExtremalIntegrator(problem.formulation, loose)
+    passes = []
+    function = integ.function
+
+    def recording(sensitivity, *args, **kwargs):
+        passes.append(sensitivity)
+        return function(sensitivity, *args, **kwargs)
+
+    integ.function = recording
+    tol = 1e-9
+    _, records, ok = integ.solve_root(problem, -0.19, problem.forward[0][1] + math.radians(135),
+                                      tol=tol, max_iter=12)
+    misses = np.abs([miss for _, miss in records])
+    in_noise = np.count_nonzero((misses > tol) & (misses <= NOISE_BAND * tol))
+    assert ok and in_noise >= 2
+    assert passes.count(True) == np.count_nonzero(misses > NOISE_BAND * tol) + 1

@@ -242,6 +242,23 @@ def test_an_extremal_the_path_pass_rejects_gets_no_sensitivity_pass():
     assert found.feasible and passes == [False, True] and found.dq_dlam0 is not None
 
 
+def test_newton_that_crawls_toward_costates_it_cannot_integrate_stops():
+    """Horseshoe (1, 0) -> (21.5, 105 deg): the other winding's extremals from the straight
+    line end short of its target where they can no longer be integrated, and each Newton
+    step, pointing past the last costate it could not integrate, was cut shorter (120
+    integrations). Once two steps in a row were cut to a quarter without halving the miss,
+    Newton says it crawls; the answer is the unconstrained geodesic's."""
+    from planner.api import plan
+    from planner.geodesic import plan_geodesic
+    terrain, chart = scenario_terrain("horseshoe"), PolarChart()
+    result = plan(terrain, chart_start=(1.0, 0.0), chart_goal=(21.5, math.radians(105)))
+    geodesic = plan_geodesic(terrain, *(tuple(float(v) for v in chart.to_world(*p))
+                                        for p in ((1.0, 0.0), (21.5, math.radians(105)))))
+    assert result.converged and result.length == pytest.approx(geodesic.length, rel=1e-10)
+    crawled = [e for e in result.extremals if e.message.startswith("Newton crawls toward")]
+    assert len(crawled) == 1 and crawled[0].integrations <= 30
+
+
 def test_a_start_outside_the_band_is_no_hit_on_a_winding_of_no_turn():
     # (1, 0) -> (21, 0): winding 0 asks for no turn, and an extremal stopped at its first
     # point "ends" exactly there. Newton once took a direct solver's costate outside the
