@@ -16,6 +16,20 @@ def polar_point(r_deg):
     return (float(r), math.radians(deg))
 
 
+def recorded_passes(integ) -> list[bool]:
+    """The integration passes ``integ`` (an ExtremalIntegrator) makes from now on, each
+    True when it carries the sensitivity: its ``function`` wrapped."""
+    passes: list[bool] = []
+    function = integ.function
+
+    def recording(sensitivity, *args, **kwargs):
+        passes.append(sensitivity)
+        return function(sensitivity, *args, **kwargs)
+
+    integ.function = recording
+    return passes
+
+
 @pytest.fixture(scope="session")
 def paraboloid_polar():
     return Formulation(paraboloid(), PolarChart())

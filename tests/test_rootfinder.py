@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import recorded_passes
 
 from planner.charts import PolarChart
 from planner.clairaut import geodesic
@@ -217,14 +218,7 @@ def test_inside_the_integrations_noise_the_rootfinder_keeps_its_slope():
     problem = _problem(scenario_terrain("horseshoe"), (1, 0), (21.5, 135))
     loose = IntegratorOptions(abstol=1e-7, reltol=1e-7, sensitivity_tol=1e-7)
     integ = ExtremalIntegrator(problem.formulation, loose)
-    passes = []
-    function = integ.function
-
-    def recording(sensitivity, *args, **kwargs):
-        passes.append(sensitivity)
-        return function(sensitivity, *args, **kwargs)
-
-    integ.function = recording
+    passes = recorded_passes(integ)
     tol = 1e-9
     _, records, ok = integ.solve_root(problem, -0.19, problem.forward[0][1] + math.radians(135),
                                       tol=tol, max_iter=12)

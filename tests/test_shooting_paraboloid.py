@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import PAPER_CASES, polar_point
+from conftest import PAPER_CASES, polar_point, recorded_passes
 
 from planner.charts import PolarChart
 from planner.clairaut import geodesic, geodesic_of_constant
@@ -227,14 +227,7 @@ def test_an_extremal_the_path_pass_rejects_gets_no_sensitivity_pass():
     form = Formulation(scenario_terrain("horseshoe"), PolarChart())
     problem = Problem(form, (1.0, 0.0), (21.5, math.radians(135)))
     integ = ExtremalIntegrator(form, IntegratorOptions())
-    passes = []
-    function = integ.function
-
-    def recording(sensitivity, *args, **kwargs):
-        passes.append(sensitivity)
-        return function(sensitivity, *args, **kwargs)
-
-    integ.function = recording
+    passes = recorded_passes(integ)
     failed = integ.run(problem, 0.2375, sensitivity=True)
     assert not failed.feasible and passes == [False]
     passes.clear()
