@@ -50,7 +50,9 @@ def mapped(function: ca.Function, n: int) -> ca.Function:
 
 #: Points one call of a scalar SX function's lane-batched form evaluates
 #: (:func:`at_points`): the virtual machine's cost per call, shared by this many points.
-LANES = 64
+#: 64 had evaluated a few per cent faster and cost a fresh terrain's first plan a third
+#: more in building them.
+LANES = 16
 _LANED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
@@ -74,8 +76,8 @@ def at_points(function: ca.Function, n: int, *args) -> list[np.ndarray]:
     """``evaluate(mapped(function, n), *args)``: ``function`` at ``n`` points, each
     argument one point's worth (repeated) or n points' (concatenated across), each output
     n points' side by side. A scalar SX function is evaluated LANES points a call, the
-    last block padded with the last point (on 8000 points of a terrain's derivatives, 0.4
-    of a map's time: a map calls the virtual machine once a point)."""
+    last block padded with the last point (on 8000 points of a terrain's derivatives,
+    half a map's time: a map calls the virtual machine once a point)."""
     laned = _laned(function)
     if laned is None or n < LANES:
         return evaluate(mapped(function, n), *args)
