@@ -34,7 +34,7 @@ from .integrator import (
 )
 from .lattice import INFORMED_RESOLUTION, shortest_path
 from .result import PlanPath, PlanResult
-from .terrain import Point, Terrain, mapped
+from .terrain import Point, Terrain, at_points, mapped
 from .transcription import (
     COARSE_QUADRATURE,
     LagrangeBasis,
@@ -389,7 +389,7 @@ class _GeodesicSolution:
         Xc = origin + distance * w[2 * (N + 1): 2 * (N + 1) + 2 * N * d].reshape(N * d, 2)
         _, q, dq, weights = b.gauss_points(edges, _coefficients(Xm, Xc))
         q, dq = q.reshape(-1, 2), dq.reshape(-1, 2)
-        speed = np.sqrt(mapped(speed2, len(q))(q[:, 0], q[:, 1], dq.T).full())
+        speed = np.sqrt(at_points(speed2, len(q), q[:, 0], q[:, 1], dq.T)[0])
         dense = (speed.reshape(N, -1) * weights).sum(axis=1)
         if energy:                               # E = L^2 at the optimum (scaled)
             L = math.sqrt(float(out["f"]))

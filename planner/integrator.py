@@ -291,10 +291,10 @@ class _NewtonJacobian(ca.Callback):
         r = self.residual
         miss = float(arg[2])            # the residual at this iterate, its nominal output
         noise = abs(miss) <= NOISE_BAND * r.tol
-        if math.isfinite(r.fixed_slope) or noise and math.isfinite(r.noise_slope):
-            slope = r.fixed_slope if math.isfinite(r.fixed_slope) else r.noise_slope
+        slope = r.fixed_slope if math.isfinite(r.fixed_slope) else \
+            r.noise_slope if noise else math.nan
+        if math.isfinite(slope):
             return [ca.DM(slope)] + [ca.DM(self.get_sparsity_out(i)) for i in (1, 2, 3)]
-        slope = math.nan
         begin = None if abs(miss) <= r.tol else r.start(arg, True)
         if begin is not None:
             r.integ.integrations += 1

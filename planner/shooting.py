@@ -526,8 +526,9 @@ def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOption
                                   f"{opts.tol:.3g}, the integration's accuracy")
             k += job.iterations - before
             polish = quadratic = False
-        wall = [b for b in blocked if min(traj.lam0, cand) < b < max(traj.lam0, cand)]
-        if crawls >= CRAWL_STEPS and wall:
+        wall = [b for b in blocked if min(traj.lam0, cand) < b < max(traj.lam0, cand)] \
+            if crawls >= CRAWL_STEPS else []
+        if wall:
             # The steps just taken were cut to a quarter or less by costates they cannot
             # integrate, without halving |miss|, and Newton points past them again: it
             # would crawl toward them (60 integrations, 1.8 s, on one horseshoe DEM

@@ -65,9 +65,8 @@ def _laned(function: ca.Function) -> ca.Function | None:
             inputs = [ca.SX.sym(function.name_in(i), function.size1_in(i),
                                 function.size2_in(i) * LANES) for i in range(function.n_in())]
             laned = ca.Function(f"{function.name()}_lanes", inputs,
-                                function.map(LANES)(*inputs) if function.n_out() > 1
-                                else [function.map(LANES)(*inputs)],
-                                function.name_in(), function.name_out())
+                                function.map(LANES).call(inputs), function.name_in(),
+                                function.name_out())
         _LANED[function] = laned
     return _LANED[function]
 
