@@ -71,12 +71,139 @@ def _laned(function: ca.Function) -> ca.Function | None:
     return _LANED[function]
 
 
+def _if_else_zero(condition: np.ndarray, value: np.ndarray) -> np.ndarray:
+    return np.where(condition != 0, value, 0.0)
+
+
+def _as_float(comparison: Callable) -> Callable:
+    return lambda *a: comparison(*a).astype(float)
+
+
+#: The numpy ufunc of each elementwise SX operation :class:`VectorProgram` runs, each
+#: giving CasADi's value bit for bit (tests/test_terrain.py); an SX function with any
+#: other operation (a call; tanh, whose ufunc differs by an ulp) is evaluated by CasADi.
+_UNARY_OPS = {
+    ca.OP_ASSIGN: np.positive, ca.OP_NEG: np.negative, ca.OP_SQ: np.square,
+    ca.OP_TWICE: lambda x: x + x, ca.OP_INV: np.reciprocal, ca.OP_SQRT: np.sqrt,
+    ca.OP_FABS: np.abs, ca.OP_SIGN: np.sign, ca.OP_FLOOR: np.floor, ca.OP_CEIL: np.ceil,
+    ca.OP_EXP: np.exp, ca.OP_LOG: np.log, ca.OP_SIN: np.sin, ca.OP_COS: np.cos,
+    ca.OP_TAN: np.tan, ca.OP_ASIN: np.arcsin, ca.OP_ACOS: np.arccos, ca.OP_ATAN: np.arctan,
+    ca.OP_SINH: np.sinh, ca.OP_COSH: np.cosh,
+    ca.OP_ASINH: np.arcsinh, ca.OP_ACOSH: np.arccosh, ca.OP_ATANH: np.arctanh,
+    ca.OP_LOG1P: np.log1p, ca.OP_EXPM1: np.expm1, ca.OP_NOT: _as_float(np.logical_not),
+}
+_BINARY_OPS = {
+    ca.OP_ADD: np.add, ca.OP_SUB: np.subtract, ca.OP_MUL: np.multiply, ca.OP_DIV: np.divide,
+    ca.OP_POW: np.power, ca.OP_CONSTPOW: np.power, ca.OP_FMIN: np.fmin, ca.OP_FMAX: np.fmax,
+    ca.OP_ATAN2: np.arctan2, ca.OP_HYPOT: np.hypot, ca.OP_FMOD: np.fmod,
+    ca.OP_COPYSIGN: np.copysign, ca.OP_IF_ELSE_ZERO: _if_else_zero,
+    ca.OP_LT: _as_float(np.less), ca.OP_LE: _as_float(np.less_equal),
+    ca.OP_EQ: _as_float(np.equal), ca.OP_NE: _as_float(np.not_equal),
+    ca.OP_AND: _as_float(np.logical_and), ca.OP_OR: _as_float(np.logical_or),
+}
+#: The kinds of a :class:`VectorProgram`'s steps.
+_CONSTANT, _INPUT, _OUTPUT, _UNARY, _BINARY = range(5)
+
+
+class VectorProgram:
+    """An SX function's algorithm run once for many points: each of its operations one
+    numpy ufunc over every point at once, in the function's own order and on its work
+    vector (CasADi's virtual machine runs every operation once a point). The operations
+    give CasADi's values bit for bit. A slot of the work vector per
+    value had run out of cache: 4x slower on 4096 points of a polar running cost's
+    derivatives."""
+
+    def __init__(self, function: ca.Function, steps: list[tuple]) -> None:
+        self.function, self.steps = function, steps
+        self.input_dense = [np.asarray(function.sparsity_in(i).find(), int)
+                            for i in range(function.n_in())]
+        self.output_dense = [np.asarray(function.sparsity_out(i).find(), int)
+                             for i in range(function.n_out())]
+
+    @classmethod
+    def of(cls, function: ca.Function) -> VectorProgram | None:
+        """The program of an SX ``function``; None for one that is not SX or has an
+        operation without a ufunc here."""
+        if not function.is_a("SXFunction"):
+            return None
+        steps = []
+        for k in range(function.n_instructions()):
+            op, out = function.instruction_id(k), function.instruction_output(k)
+            arg = function.instruction_input(k)
+            if op == ca.OP_CONST:
+                steps.append((_CONSTANT, out[0], function.instruction_constant(k), None))
+            elif op == ca.OP_INPUT:
+                steps.append((_INPUT, out[0], arg[0], arg[1]))
+            elif op == ca.OP_OUTPUT:
+                steps.append((_OUTPUT, out[0], out[1], arg[0]))
+            elif op in _UNARY_OPS:
+                steps.append((_UNARY, out[0], _UNARY_OPS[op], arg[0]))
+            elif op in _BINARY_OPS:
+                steps.append((_BINARY, out[0], _BINARY_OPS[op], tuple(arg[:2])))
+            else:
+                return None
+        return cls(function, steps)
+
+    def __call__(self, n: int, *args) -> list[np.ndarray]:
+        """What :func:`at_points` returns."""
+        f = self.function
+        inputs = []
+        for i, arg in enumerate(args):
+            data = np.asarray(arg, float).ravel(order="F")
+            per_point = f.numel_in(i)
+            if data.size not in (per_point, per_point * n):
+                raise ValueError(f"argument {i} of {f.name()} has {data.size} elements, "
+                                 f"{per_point} or {per_point * n} expected")
+            # Rows: the input's nonzeros; columns: the points (one, repeated, or n).
+            inputs.append(data.reshape(-1, per_point).T[self.input_dense[i]])
+        nonzeros = [np.zeros((f.nnz_out(i), n)) for i in range(f.n_out())]
+        work: list = [None] * f.sz_w()
+        with np.errstate(all="ignore"):
+            for kind, out, a, b in self.steps:
+                if kind == _BINARY:
+                    work[out] = a(work[b[0]], work[b[1]])
+                elif kind == _UNARY:
+                    work[out] = a(work[b])
+                elif kind == _INPUT:
+                    work[out] = inputs[a][b]
+                elif kind == _CONSTANT:
+                    work[out] = a
+                else:
+                    nonzeros[out][a] = work[b]
+        outputs = []
+        for i, values in enumerate(nonzeros):
+            rows, cols = f.size1_out(i), f.size2_out(i)
+            dense = np.zeros((rows * cols, n))
+            dense[self.output_dense[i]] = values
+            outputs.append(dense.reshape(cols, rows, n).transpose(1, 2, 0).reshape(
+                rows, n * cols))
+        return outputs
+
+
+#: From this many points an SX function is run as a :class:`VectorProgram`: below it the
+#: lane-batched map is faster (the program costs a ufunc call per operation; they break
+#: even at 300 to 600 points on the horseshoe's derivatives and polar running cost).
+VECTOR_POINTS = 512
+_PROGRAMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _program(function: ca.Function) -> VectorProgram | None:
+    """:meth:`VectorProgram.of`, built once per function and dropped with it."""
+    if function not in _PROGRAMS:
+        _PROGRAMS[function] = VectorProgram.of(function)
+    return _PROGRAMS[function]
+
+
 def at_points(function: ca.Function, n: int, *args) -> list[np.ndarray]:
     """``evaluate(mapped(function, n), *args)``: ``function`` at ``n`` points, each
     argument one point's worth (repeated) or n points' (concatenated across), each output
-    n points' side by side. A scalar SX function is evaluated LANES points a call, the
-    last block padded with the last point (on 8000 points of a terrain's derivatives,
-    half a map's time: a map calls the virtual machine once a point)."""
+    n points' side by side. An SX function is run as a :class:`VectorProgram` from
+    VECTOR_POINTS points; below, LANES points a call, the last block padded with the last
+    point (on 8000 points of a terrain's derivatives, half a map's time: a map calls the
+    virtual machine once a point)."""
+    program = _program(function) if n >= VECTOR_POINTS else None
+    if program is not None:
+        return program(n, *args)
     laned = _laned(function)
     if laned is None or n < LANES:
         return evaluate(mapped(function, n), *args)

@@ -9,7 +9,9 @@ from planner.errors import TerrainError
 from planner.readers import grid_terrain, load_terrain, read_grid, write_asc
 from planner.terrain import (
     LANES,
+    VECTOR_POINTS,
     Grid,
+    VectorProgram,
     at_points,
     bspline_terrain,
     evaluate,
@@ -233,12 +235,13 @@ def test_evaluate_gives_what_a_call_gives():
         evaluate(mapped, xs[:3], 0.5)
 
 
-@pytest.mark.parametrize("n", [1, LANES - 1, LANES, 3 * LANES + 5])
+@pytest.mark.parametrize("n", [1, LANES - 1, LANES, 3 * LANES + 5, VECTOR_POINTS + 7])
 def test_at_points_gives_what_a_map_gives(n):
-    """The lane-batched evaluation against a plain map of the same function, bit for bit:
-    fewer points than a block, one block, and a last block padded; an argument of one
-    point's worth repeated (the (2, 1) input), a structural zero and a (2, 1) output in
-    their shapes; and a function that is not SX (MX, mapped as it is)."""
+    """The lane-batched evaluation, and from VECTOR_POINTS the vector program, against a
+    plain map of the same function, bit for bit: fewer points than a block, one block,
+    and a last block padded; an argument of one point's worth repeated (the (2, 1)
+    input), a structural zero and a (2, 1) output in their shapes; and a function that is
+    not SX (MX, mapped as it is)."""
     x, y = ca.SX.sym("x"), ca.SX.sym("y", 2)
     f = ca.Function("f", [x, y], [x * y[0] + y[1], ca.vertcat(ca.sin(x), y[1] * x),
                                   ca.SX(ca.Sparsity.triplet(2, 1, [1], [0]), x)])
@@ -250,6 +253,36 @@ def test_at_points_gives_what_a_map_gives(n):
         expected = evaluate(function.map(n), xs, [0.5, -1.5])
         for a, b in zip(got, expected, strict=True):
             assert a.shape == b.shape and np.array_equal(a, b)
+
+
+def test_the_vector_program_gives_casadis_values_for_every_operation():
+    """Each elementwise operation an SX function may hold, run over VECTOR_POINTS and more
+    points at once, against CasADi's own map of it, bit for bit, at random points and at
+    0, -0, 1, -1, NaN and the infinities; tanh (whose ufunc differs from CasADi's by an
+    ulp) and a function calling another (the B-spline's cell lookup) are left to CasADi,
+    with CasADi's values all the same."""
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    unary = [-x, x**2, 2 * x, 1 / x, ca.sqrt(x), ca.fabs(x), ca.sign(x), ca.floor(x),
+             ca.ceil(x), ca.exp(x), ca.log(x), ca.sin(x), ca.cos(x), ca.tan(x), ca.asin(x),
+             ca.acos(x), ca.atan(x), ca.sinh(x), ca.cosh(x), ca.asinh(x), ca.acosh(x),
+             ca.atanh(x), ca.log1p(x), ca.expm1(x), ca.logic_not(x), x**2.5, ca.tanh(x)]
+    binary = [x + y, x - y, x * y, x / y, x**y, ca.fmin(x, y), ca.fmax(x, y),
+              ca.atan2(x, y), ca.hypot(x, y), ca.fmod(x, y), ca.copysign(x, y),
+              ca.if_else(x < y, x * y, 0), x < y, x <= y, x == y, x != y,
+              ca.logic_and(x, y), ca.logic_or(x, y)]
+    special = [0.0, -0.0, 1.0, -1.0, 0.5, np.nan, np.inf, -np.inf]
+    n = VECTOR_POINTS + 100
+    rng = np.random.default_rng(3)
+    xs = np.r_[rng.uniform(-3, 3, n - 64), np.repeat(special, 8)]
+    ys = np.r_[rng.uniform(-3, 3, n - 64), np.tile(special, 8)]
+    inner = ca.Function("inner", [x], [ca.sin(x) * x], {"never_inline": True})
+    casadis = [unary[-1], inner(x * y) + 1]
+    for k, expression in enumerate([*unary[:-1], *binary, *casadis]):
+        f = ca.Function(f"op{k}", [x, y], [expression])
+        assert (VectorProgram.of(f) is None) == (k >= len(unary) - 1 + len(binary))
+        got, = at_points(f, n, xs, ys)
+        expected, = evaluate(f.map(n), xs, ys)
+        assert np.array_equal(got, expected, equal_nan=True), expression
 
 
 def test_common_subexpressions_are_eliminated_without_meeting_the_cell_lookup(monkeypatch):
