@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cache
 
 import numpy as np
@@ -47,6 +47,12 @@ CHECK_GAUSS_POINTS = 12
 #: needs from a start).
 MAX_NEWTON = 25
 DECREMENT_TOL = 1e-20
+#: A Newton step whose decrement is below this times J is the last: Newton converges
+#: quadratically, so the next decrement would be about its square, below DECREMENT_TOL,
+#: and the step's J and first costate follow from the derivatives already evaluated to
+#: second order in the step (:meth:`RitzDerivatives.after`), where evaluating them again
+#: had been one iteration in five on haro-2.
+LAST_STEP_DECREMENT = 1e-12
 #: Armijo's sufficient decrease, and the most halvings of a step; a step whose predicted
 #: decrease is below ROUNDING_DECREASE of J is taken whole (J's rounding would reject it,
 #: and halving it had cost forbidden's variant 19 iterations of 2x progress each).
@@ -109,6 +115,9 @@ class RitzSolution:
     #: Newton was stopped near its optimum: its next iterate is a path ``solve`` was told
     #: is known (``message`` says so).
     leads_to_known: bool = False
+    #: The band margins at the nodes, once :meth:`band_margins` has evaluated them (the
+    #: refinement, the guards and the binding test all ask: 1.6 ms of haro-2's 34).
+    margins: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def converged(self) -> bool:
@@ -121,12 +130,16 @@ class RitzSolution:
 
     def band_margins(self, problem: Problem) -> np.ndarray:
         """The band margin 1 - lambda^2 / A at the nodes, lambda = -dL/dp there (the first
-        node's the envelope costate)."""
-        form, cp = problem.formulation, problem.chart.params
-        d = batch(form.running_cost_derivatives, s=self.s, q=self.q, p=self.slope, cp=cp)
-        lam = -d["L_p"]
-        lam[0] = self.lambda0
-        return batch(form.band_margin, s=self.s, q=self.q, lam=lam, cp=cp)["margin"]
+        node's the envelope costate); ``problem`` is the one solved."""
+        if self.margins is None:
+            form, cp = problem.formulation, problem.chart.params
+            d = batch(form.running_cost_derivatives, s=self.s, q=self.q, p=self.slope,
+                      cp=cp)
+            lam = -d["L_p"]
+            lam[0] = self.lambda0
+            self.margins = batch(form.band_margin, s=self.s, q=self.q, lam=lam,
+                                 cp=cp)["margin"]
+        return self.margins
 
     def band_margin(self, problem: Problem) -> tuple[float, float]:
         """The least band margin over the nodes, and the s where it is."""
@@ -183,6 +196,14 @@ class _Mesh:
         upper = ((i >= 0) & (j >= 0) & (i <= j)).reshape(N, 16)
         self.hess_from = np.nonzero(upper.ravel())[0]
         self.hess_to = ((3 + i - j) * 2 * N + j).reshape(N, 16)[upper]
+        # d q / d unknown and d q / d t at the Gauss points, and the products of pairs of
+        # them that J's element Hessians weigh by L_qq, L_qp and L_pp: (N, G, 16), in t
+        # (the functional scales the slope's by the span of s).
+        def outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            return np.einsum("nig,njg->ngij", a, b).reshape(N, -1, 16)
+        self.pairs = (outer(self.value, self.value),
+                      outer(self.value, self.slope) + outer(self.slope, self.value),
+                      outer(self.slope, self.slope))
 
     def unknowns(self, Q: np.ndarray, P: np.ndarray) -> np.ndarray:
         """The 2N unknowns of nodal values Q and slopes P (dq/dt)."""
@@ -206,6 +227,13 @@ class _Mesh:
         return self.edges[:-1, None] + self.h[:, None] * t[None, :]
 
 
+@cache
+def _uniform_mesh(elements: int) -> _Mesh:
+    """The mesh of ``elements`` uniform elements, built once (its arrays are only read):
+    a third of a millisecond a solve."""
+    return _Mesh(np.linspace(0, 1, elements + 1))
+
+
 @dataclass
 class RitzDerivatives:
     """J at a point, its gradient, its Hessian (upper banded form, 3 superdiagonals, for
@@ -218,6 +246,17 @@ class RitzDerivatives:
     band: np.ndarray
     lambda0: float
     element_hessians: np.ndarray
+
+    def after(self, mesh: _Mesh, step: np.ndarray, decrement: float) -> RitzDerivatives:
+        """These derivatives carried through the Newton ``step`` of Newton decrement
+        ``decrement``: J + g.step + step.H.step / 2 = J - decrement / 2, and lambda0 =
+        dJ/dq_first moved by its derivative in the unknowns (the first element's Hessian
+        row of q_first) times the step; the error is of second order in the step. The
+        Hessians stay those before the step (they set only the end slope)."""
+        first, H = mesh.index[0], self.element_hessians
+        moved = sum(H[0, u] * step[first[u]] for u in (1, 2, 3) if first[u] >= 0)
+        return RitzDerivatives(self.length - decrement / 2, np.zeros_like(self.gradient),
+                               self.band, self.lambda0 + float(moved), H)
 
 
 class RitzFunctional:
@@ -233,18 +272,14 @@ class RitzFunctional:
         (self.s0, self.q0), (self.s1, _) = problem.forward
         self.q1 = q_goal
         self.span = self.s1 - self.s0
-        t_edges = np.linspace(0, 1, elements + 1) if edges is None else \
-            (np.asarray(edges, float) - self.s0) / self.span
-        self.mesh = m = _Mesh(t_edges)
+        self.mesh = m = _uniform_mesh(elements) if edges is None else \
+            _Mesh((np.asarray(edges, float) - self.s0) / self.span)
         self.s_gauss = self.s0 + self.span * m.points(m.t)
         self.weights = self.span * m.h[:, None] * m.w[None, :]                 # (N, G)
-        # d q / d unknown and d p / d unknown at the Gauss points, and the products of
-        # pairs of them that J's element Hessians weigh by L_qq, L_qp and L_pp: (N, G, 16).
-        V, S = m.value, m.slope / self.span
-        def outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-            return np.einsum("nig,njg->ngij", a, b).reshape(m.N, -1, 16)
-        self.dq, self.dp = V, S
-        self.pairs = (outer(V, V), outer(V, S) + outer(S, V), outer(S, S))
+        # d q / d unknown and d p / d unknown at the Gauss points, and their pairs.
+        self.dq, self.dp = m.value, m.slope / self.span
+        qq, qp, pp = m.pairs
+        self.pairs = (qq, qp / self.span, pp / self.span**2)
 
     def _along(self, x: np.ndarray, function, s: np.ndarray, value: np.ndarray,
                slope: np.ndarray) -> dict:
@@ -434,6 +469,10 @@ def _solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.nda
         decrement = -float(grad @ step)
         if decrement <= DECREMENT_TOL * J:
             message = ""
+            break
+        if 0 <= decrement <= LAST_STEP_DECREMENT * J:
+            x, at, message = x + step, at.after(m, step, decrement), ""
+            iterations += 1
             break
         if known is not None and decrement <= NEAR_OPTIMUM_DECREMENT * J and \
                 known(nodes, m.nodal(x + step, functional.q0, q_goal)[0]):

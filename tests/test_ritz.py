@@ -268,3 +268,33 @@ def test_newton_stops_near_its_optimum_once_its_next_iterate_is_a_known_path():
     never = solve(known=lambda nodes, q_next: False)
     assert never.converged and never.iterations == full.iterations
     assert never.lambda0 == full.lambda0
+
+
+def test_the_last_newton_step_is_carried_through_without_evaluating_again(monkeypatch):
+    # Newton's last step (decrement below LAST_STEP_DECREMENT of J) moves J and the first
+    # costate by the derivatives it was computed from; evaluating them again at its end
+    # (LAST_STEP_DECREMENT = 0) gives the same J and costate to rounding, one evaluation
+    # of the derivatives later. Where the costate were not moved along the step it would
+    # be off by the step itself (1e-8 here).
+    terrain = scenario_terrain("haro-2")
+    problem = Problem(Formulation(terrain, PolarChart()), (5.0, 0.0), (45.0, 0.0))
+    grid = informed_start(problem)
+    evaluations = []
+    derivatives = ritz.RitzFunctional.derivatives
+    monkeypatch.setattr(ritz.RitzFunctional, "derivatives",
+                        lambda self, x: evaluations.append(1) or derivatives(self, x))
+
+    def solved(last_step: float):
+        monkeypatch.setattr(ritz, "LAST_STEP_DECREMENT", last_step)
+        evaluations.clear()
+        found = ritz.solve(problem, 0.0, grid.s, grid.q)
+        assert found.converged, found.message
+        return found, len(evaluations)
+
+    carried, carried_evaluations = solved(ritz.LAST_STEP_DECREMENT)
+    evaluated, evaluated_evaluations = solved(0.0)
+    assert carried_evaluations == evaluated_evaluations - 1
+    assert carried.iterations == evaluated.iterations
+    assert np.array_equal(carried.q, evaluated.q)
+    assert abs(carried.lambda0 - evaluated.lambda0) <= 1e-14 * abs(evaluated.lambda0)
+    assert abs(carried.length - evaluated.length) <= 1e-15 * evaluated.length
