@@ -291,5 +291,9 @@ def test_the_global_search_solves_one_of_each_mirror_pair_of_bent_guesses(monkey
     assert np.max(np.abs(plus.path.state)) > 0.1              # off the axis: two paths
     assert np.interp(plus.path.s, minus.path.s, -minus.path.state) == pytest.approx(
         plus.path.state, abs=1e-8)
-    assert result.length == pytest.approx(min(plus.length, shoot(problem).length),
-                                          rel=1e-12)
+    # The same extremal by another route: the lengths agree to what the two terminal
+    # misses allow (dL*/dq_last = -lambda at the goal, 25 here: 1e-12 relative had held
+    # by luck).
+    other = min((plus, shoot(problem)), key=lambda r: r.length)
+    allowed = abs(result.path.costate[-1]) * (result.terminal_miss + other.terminal_miss)
+    assert abs(result.length - other.length) <= allowed + 1e-14 * other.length
