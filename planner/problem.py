@@ -19,7 +19,7 @@ import numpy as np
 
 from .charts import Chart
 from .errors import InfeasibleProblem
-from .terrain import Terrain, at_points
+from .terrain import Terrain, at_points, layout_of
 
 #: An extremal whose band margin falls below this anywhere is reported infeasible.
 BAND_EDGE = 1e-10
@@ -244,13 +244,15 @@ class Formulation:
 def batch(function: ca.Function, **inputs) -> dict[str, np.ndarray]:
     """Evaluate a scalar-input CasADi Function at arrays of points (1-D inputs are mapped,
     others are broadcast), returning flat numpy arrays by output name."""
-    scalar = {k for k in inputs if function.numel_in(k) == 1 and np.ndim(inputs[k]) == 1}
-    n = max((np.size(inputs[k]) for k in scalar), default=1)
-    if set(inputs) != set(function.name_in()):
-        raise KeyError(f"{function.name()} takes {function.name_in()}, given {sorted(inputs)}")
-    out = at_points(function, n, *(inputs[name] for name in function.name_in()))
-    return {name: values.ravel() for name, values in zip(function.name_out(), out,
-                                                         strict=True)}
+    shape = layout_of(function)
+    if inputs.keys() != set(shape.names_in):
+        raise KeyError(f"{function.name()} takes {list(shape.names_in)}, given "
+                       f"{sorted(inputs)}")
+    n = max((np.size(inputs[k]) for k, numel in zip(shape.names_in, shape.numel_in,
+                                                    strict=True)
+             if numel == 1 and np.ndim(inputs[k]) == 1), default=1)
+    out = at_points(function, n, *(inputs[name] for name in shape.names_in))
+    return {name: values.ravel() for name, values in zip(shape.names_out, out, strict=True)}
 
 
 @dataclass(frozen=True)

@@ -48,6 +48,38 @@ def mapped(function: ca.Function, n: int) -> ca.Function:
     return sizes[n]
 
 
+@dataclass(frozen=True)
+class Layout:
+    """What evaluating a Function at numeric arguments needs to know of its inputs and
+    outputs, read once (:func:`layout_of`): each of CasADi's queries is a call through
+    SWIG, and a two-point evaluation had spent two thirds of its 73 us asking them."""
+
+    names_in: tuple[str, ...]
+    names_out: tuple[str, ...]
+    numel_in: tuple[int, ...]
+    rows_out: tuple[int, ...]
+    cols_out: tuple[int, ...]
+    nnz_out: tuple[int, ...]
+    #: Each output's nonzeros' positions in its dense column-major form; None when dense.
+    dense_out: tuple[np.ndarray | None, ...]
+
+
+_LAYOUTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def layout_of(function: ca.Function) -> Layout:
+    """The :class:`Layout` of ``function``, read once and dropped with it."""
+    if function not in _LAYOUTS:
+        outputs = [function.sparsity_out(i) for i in range(function.n_out())]
+        _LAYOUTS[function] = Layout(
+            tuple(function.name_in()), tuple(function.name_out()),
+            tuple(function.numel_in(i) for i in range(function.n_in())),
+            tuple(sp.size1() for sp in outputs), tuple(sp.size2() for sp in outputs),
+            tuple(sp.nnz() for sp in outputs),
+            tuple(None if sp.is_dense() else np.asarray(sp.find(), int) for sp in outputs))
+    return _LAYOUTS[function]
+
+
 #: Points one call of a scalar SX function's lane-batched form evaluates
 #: (:func:`at_points`): the virtual machine's cost per call, shared by this many points.
 #: 64 had evaluated a few per cent faster and cost a fresh terrain's first plan a third
@@ -114,11 +146,10 @@ class VectorProgram:
     derivatives."""
 
     def __init__(self, function: ca.Function, steps: list[tuple]) -> None:
-        self.function, self.steps = function, steps
+        self.function, self.steps, self.layout = function, steps, layout_of(function)
         self.input_dense = [np.asarray(function.sparsity_in(i).find(), int)
                             for i in range(function.n_in())]
-        self.output_dense = [np.asarray(function.sparsity_out(i).find(), int)
-                             for i in range(function.n_out())]
+        self.work_size = function.sz_w()
 
     @classmethod
     def of(cls, function: ca.Function) -> VectorProgram | None:
@@ -146,18 +177,18 @@ class VectorProgram:
 
     def __call__(self, n: int, *args) -> list[np.ndarray]:
         """What :func:`at_points` returns."""
-        f = self.function
+        shape = self.layout
         inputs = []
         for i, arg in enumerate(args):
             data = np.asarray(arg, float).ravel(order="F")
-            per_point = f.numel_in(i)
+            per_point = shape.numel_in[i]
             if data.size not in (per_point, per_point * n):
-                raise ValueError(f"argument {i} of {f.name()} has {data.size} elements, "
-                                 f"{per_point} or {per_point * n} expected")
+                raise ValueError(f"argument {i} of {self.function.name()} has {data.size} "
+                                 f"elements, {per_point} or {per_point * n} expected")
             # Rows: the input's nonzeros; columns: the points (one, repeated, or n).
             inputs.append(data.reshape(-1, per_point).T[self.input_dense[i]])
-        nonzeros = [np.zeros((f.nnz_out(i), n)) for i in range(f.n_out())]
-        work: list = [None] * f.sz_w()
+        nonzeros = [np.zeros((nnz, n)) for nnz in shape.nnz_out]
+        work: list = [None] * self.work_size
         with np.errstate(all="ignore"):
             for kind, out, a, b in self.steps:
                 if kind == _BINARY:
@@ -171,19 +202,22 @@ class VectorProgram:
                 else:
                     nonzeros[out][a] = work[b]
         outputs = []
-        for i, values in enumerate(nonzeros):
-            rows, cols = f.size1_out(i), f.size2_out(i)
-            dense = np.zeros((rows * cols, n))
-            dense[self.output_dense[i]] = values
-            outputs.append(dense.reshape(cols, rows, n).transpose(1, 2, 0).reshape(
+        for values, rows, cols, where in zip(nonzeros, shape.rows_out, shape.cols_out,
+                                             shape.dense_out, strict=True):
+            if where is not None:
+                dense = np.zeros((rows * cols, n))
+                dense[where] = values
+                values = dense
+            outputs.append(values.reshape(cols, rows, n).transpose(1, 2, 0).reshape(
                 rows, n * cols))
         return outputs
 
 
 #: From this many points an SX function is run as a :class:`VectorProgram`: below it the
-#: lane-batched map is faster (the program costs a ufunc call per operation; they break
-#: even at 300 to 600 points on the horseshoe's derivatives and polar running cost).
-VECTOR_POINTS = 512
+#: lane-batched map is faster (the program costs a ufunc call per operation). At 400
+#: points (the Ritz method's Gauss points) it was the faster on 11 of 12 functions (the
+#: terrain, its derivatives and the polar running cost's on four terrains), at 256 on 7.
+VECTOR_POINTS = 384
 _PROGRAMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
@@ -208,15 +242,16 @@ def at_points(function: ca.Function, n: int, *args) -> list[np.ndarray]:
     if laned is None or n < LANES:
         return evaluate(mapped(function, n), *args)
     blocks = -(-n // LANES)
+    shape = layout_of(function)
     padded = []
-    for i, arg in enumerate(args):
+    for per_point, arg in zip(shape.numel_in, args, strict=True):
         data = np.asarray(arg, float).ravel(order="F")
-        per_point = function.numel_in(i)
         if data.size == per_point * n:
             data = np.concatenate([data, np.tile(data[-per_point:], blocks * LANES - n)])
         padded.append(data)
-    return [out[:, :function.size2_out(i) * n]
-            for i, out in enumerate(evaluate(mapped(laned, blocks), *padded))]
+    return [out[:, :cols * n]
+            for cols, out in zip(shape.cols_out, evaluate(mapped(laned, blocks), *padded),
+                                 strict=True)]
 
 
 def evaluate(function: ca.Function, *args) -> list[np.ndarray]:
@@ -226,33 +261,33 @@ def evaluate(function: ca.Function, *args) -> list[np.ndarray]:
     as evaluating (a 5000-point map of the terrain's derivatives, say). An argument with
     fewer elements than its input is repeated, as CasADi's call repeats a mapped
     function's single-call argument; outputs with structural zeros are filled in."""
+    shape = layout_of(function)
     buffer, run = function.buffer()
     held = []
     for i, arg in enumerate(args):
         data = np.asarray(arg, float).ravel(order="F")
-        need = function.numel_in(i)
+        need = shape.numel_in[i]
         if data.size != need:
             if not data.size or need % data.size:
                 raise ValueError(f"argument {i} of {function.name()} has {data.size} "
                                  f"elements, its input {need}")
-            data = np.tile(data, need // data.size)
+            data = np.resize(data, need)        # repeated (np.tile: 12 us a call)
         data = np.ascontiguousarray(data)
         held.append(data)
         buffer.set_arg(i, memoryview(data))
     nonzeros = []
-    for i in range(function.n_out()):
-        nonzeros.append(np.empty(function.nnz_out(i)))
+    for i, nnz in enumerate(shape.nnz_out):
+        nonzeros.append(np.empty(nnz))
         buffer.set_res(i, memoryview(nonzeros[-1]))
     run()
     if buffer.ret():
         raise RuntimeError(f"evaluation of {function.name()} failed")
     out = []
-    for i, values in enumerate(nonzeros):
-        sparsity = function.sparsity_out(i)
-        rows, cols = sparsity.size1(), sparsity.size2()
-        if not sparsity.is_dense():
+    for values, rows, cols, where in zip(nonzeros, shape.rows_out, shape.cols_out,
+                                         shape.dense_out, strict=True):
+        if where is not None:
             dense = np.zeros(rows * cols)
-            dense[np.asarray(sparsity.find(), int)] = values
+            dense[where] = values
             values = dense
         out.append(values.reshape(cols, rows).T)
     return out
