@@ -69,7 +69,12 @@ class IntegratorOptions:
     method: str = "cvodes"
     abstol: float = 1e-13
     reltol: float = 1e-13
-    max_num_steps: int = 5000
+    #: CVODES' most steps between two output points: an extremal needing more is stopped
+    #: there as infeasible (near a ridge or the band edge, where its steps shrink without
+    #: bound: CV_TOO_MUCH_WORK). 500 had stopped real extremals across the horseshoe DEM's
+    #: knots; 2000 stops none of 88 horseshoe and horseshoe DEM pairs (the same lengths as
+    #: 5000, the old default) and the failing ones 2.5 times sooner.
+    max_num_steps: int = 2000
     steps: int = 400
     step: float | None = None
     points: int = 201
@@ -460,13 +465,17 @@ class ExtremalIntegrator:
         return ca.integrator("extremal", o.method, dae, 0.0, grid[1:], opts)
 
     def run(self, problem: Problem, lam0: float, *, branch: float = CLOSED_FORM,
-            sensitivity: bool = False, search: bool = False) -> Trajectory:
+            sensitivity: bool = False, search: bool = False,
+            path: Trajectory | None = None) -> Trajectory:
         """Integrate from the first point of ``problem`` (in increasing s) with
         lambda(s_first) = lam0. Never raises for an infeasible costate: the trajectory
         says ``feasible = False`` and why. ``search``: held only to the sensitivity
         tolerance, for integrations that locate brackets and bound the reach (the band
         scan, the band edges): never a path that is returned or certified, and 9x faster
-        on the horseshoe's band scan, whose near-tangent extremals are the costliest."""
+        on the horseshoe's band scan, whose near-tangent extremals are the costliest.
+        ``path``: with ``sensitivity``, this costate's feasible extremal as a plain run
+        of this integrator gave it, whose path pass is then not made again (a predictor's
+        start, integrated plainly first: one integration in a Newton of six)."""
         (s0, q0), _ = problem.forward
         max_step, steps = self._grid(problem)
         A0 = float(self.formulation.metric(s0, q0, problem.chart.params)[0])
@@ -476,27 +485,33 @@ class ExtremalIntegrator:
                                     f"|lambda| < sqrt(A) = {math.sqrt(A0):.6g} at the start")
         x0 = [q0, lam0, 0.0, 0.0] + ([0.0, 1.0] if sensitivity else [])
         p = flow_parameters(problem, branch)
-        self.integrations += 2 if sensitivity else 1
         two_pass = sensitivity and self.options.method == "cvodes"
+        known = two_pass and path is not None and path.feasible and path.lam0 == lam0
+        passes = 1 if known or not sensitivity else 2
+        self.integrations += passes
         began = time.perf_counter()
         try:
-            if two_pass:
+            if known:
+                # Feasible, so its band monitor stayed 0.
+                states = np.vstack([path.q[1:], path.lam[1:], path.length[1:],
+                                    np.zeros(path.q.size - 1)])
+            elif two_pass:
                 # The path at the path's tolerance (see IntegratorOptions) first: an
                 # extremal that fails, or leaves the band, is not integrated with its
                 # sensitivity, whose pass takes twice as long to fail (CVODES' step
                 # limit near a horseshoe's ridge: 57 ms against 30).
-                path = self.function(False, steps, max_step)(x0=x0[:4], p=p)["xf"].full()
-                plain = self._trajectory(problem, lam0, path)
+                states = self.function(False, steps, max_step)(x0=x0[:4], p=p)["xf"].full()
+                plain = self._trajectory(problem, lam0, states)
                 if not plain.feasible:
                     return plain
             xs = self.function(sensitivity, steps, max_step, search and not sensitivity)(
                 x0=x0, p=p)["xf"].full()
             if two_pass:
-                xs[:4] = path
+                xs[:4] = states
         except RuntimeError as exc:
             return self._infeasible(lam0, s0, q0, f"integration failed: {_first_line(exc)}")
         if not search:
-            self.integration_s = (time.perf_counter() - began) / (2 if sensitivity else 1)
+            self.integration_s = (time.perf_counter() - began) / passes
         return self._trajectory(problem, lam0, xs, sensitivity)
 
     def _trajectory(self, problem: Problem, lam0: float, xs: np.ndarray,
