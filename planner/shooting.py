@@ -279,15 +279,15 @@ class ShootingRun:
         return seconds_left(self.deadline)
 
     def run(self, lam0: float, sensitivity: bool = True, branch: float = CLOSED_FORM,
-            search: bool = False):
-        """One integration (:meth:`ExtremalIntegrator.run`). With sensitivities it is two
-        passes that cannot be interrupted, so it starts only when the time left covers
-        one of them: it ends by the deadline plus one integration."""
+            search: bool = False, path: Trajectory | None = None):
+        """One integration (:meth:`ExtremalIntegrator.run`, ``path`` as there). With
+        sensitivities it is two passes that cannot be interrupted, so it starts only when
+        the time left covers one of them: it ends by the deadline plus one integration."""
         raise_if_interrupted()
         if not fits(self.deadline, self.integrator.integration_s if sensitivity else 0.0):
             raise _TimeLimit
         return self.integrator.run(self.problem, lam0, branch=branch, sensitivity=sensitivity,
-                                   search=search)
+                                   search=search, path=path)
 
     def root(self, lam0: float, target: float, tol: float, max_iter: int,
              branch: float = CLOSED_FORM, slope: float | None = None
@@ -618,7 +618,7 @@ def _solve_winding(job: ShootingRun, turn: float, opts: FastOptions
     if starts:
         first, source = min(starts, key=lambda ts: abs(ts[0].q_end - target))
         if abs(first.q_end - target) > opts.tol and first.dq_dlam0 is None:
-            first = job.run(first.lam0)         # with the sensitivity Newton steps by
+            first = job.run(first.lam0, path=first)    # with the sensitivity to step by
         traj, why = _newton(job, first, target, opts,
                             halvings=STEP_HALVINGS if scan else STEP_HALVINGS_FROM_ELSEWHERE)
         if not why:

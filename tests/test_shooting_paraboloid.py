@@ -235,6 +235,29 @@ def test_an_extremal_the_path_pass_rejects_gets_no_sensitivity_pass():
     assert found.feasible and passes == [False, True] and found.dq_dlam0 is not None
 
 
+def test_a_plain_start_is_not_integrated_again_for_its_sensitivity():
+    """A predictor's extremal, integrated plainly first, is handed to the sensitivity run,
+    which makes only the sensitivity pass: the same trajectory as both passes, one
+    integration fewer. An infeasible or another costate's path is not taken."""
+    form = Formulation(scenario_terrain("horseshoe"), PolarChart())
+    problem = Problem(form, (1.0, 0.0), (21.5, math.radians(135)))
+    integ = ExtremalIntegrator(form, IntegratorOptions())
+    plain = integ.run(problem, 0.2198)
+    both = integ.run(problem, 0.2198, sensitivity=True)
+    passes = recorded_passes(integ)
+    counted = integ.integrations
+    handed = integ.run(problem, 0.2198, sensitivity=True, path=plain)
+    assert passes == [True] and integ.integrations == counted + 1
+    for a, b in ((handed.q, both.q), (handed.lam, both.lam), (handed.length, both.length),
+                 (handed.dq_dlam0, both.dq_dlam0)):
+        assert np.array_equal(a, b)
+    passes.clear()
+    integ.run(problem, 0.2199, sensitivity=True, path=plain)
+    failed = integ.run(problem, 0.2375)
+    integ.run(problem, 0.2375, sensitivity=True, path=failed)
+    assert passes == [False, True, False, False]
+
+
 def test_newton_that_crawls_toward_costates_it_cannot_integrate_stops():
     """Horseshoe (1, 0) -> (21.5, 105 deg): the other winding's extremals from the straight
     line end short of its target where they can no longer be integrated, and each Newton
