@@ -146,7 +146,9 @@ class VectorProgram:
     derivatives."""
 
     def __init__(self, function: ca.Function, steps: list[tuple]) -> None:
-        self.function, self.steps, self.layout = function, steps, layout_of(function)
+        # Not the function itself: held as the value of its own weak key (_PROGRAMS), it
+        # would keep itself alive (82 MB over 1000 plans on fresh terrains).
+        self.name, self.steps, self.layout = function.name(), steps, layout_of(function)
         self.input_dense = [np.asarray(function.sparsity_in(i).find(), int)
                             for i in range(function.n_in())]
         self.work_size = function.sz_w()
@@ -183,7 +185,7 @@ class VectorProgram:
             data = np.asarray(arg, float).ravel(order="F")
             per_point = shape.numel_in[i]
             if data.size not in (per_point, per_point * n):
-                raise ValueError(f"argument {i} of {self.function.name()} has {data.size} "
+                raise ValueError(f"argument {i} of {self.name} has {data.size} "
                                  f"elements, {per_point} or {per_point * n} expected")
             # Rows: the input's nonzeros; columns: the points (one, repeated, or n).
             inputs.append(data.reshape(-1, per_point).T[self.input_dense[i]])

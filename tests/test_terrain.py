@@ -285,6 +285,22 @@ def test_the_vector_program_gives_casadis_values_for_every_operation():
         assert np.array_equal(got, expected, equal_nan=True), expression
 
 
+def test_what_evaluation_keeps_of_a_function_goes_with_it():
+    # The vector program, the layout and the lane-batched form are held by weak keys: a
+    # value that referred to its own key had kept every fresh terrain's functions alive
+    # (82 MB over 1000 plans, benchmarks/test_memory.py).
+    import gc
+    import weakref
+    x = ca.SX.sym("x")
+    f = ca.Function("f", [x], [ca.sin(x) * x])
+    for n in (LANES + 1, VECTOR_POINTS + 1):
+        at_points(f, n, np.linspace(0, 1, n))
+    gone = weakref.ref(f)
+    del f
+    gc.collect()
+    assert gone() is None
+
+
 def test_common_subexpressions_are_eliminated_without_meeting_the_cell_lookup(monkeypatch):
     # The Ritz method's L and derivatives share the metric's subexpressions across their
     # six outputs, on the analytic horseshoe and on its DEM alike. On the DEM the
