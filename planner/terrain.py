@@ -52,7 +52,8 @@ def mapped(function: ca.Function, n: int) -> ca.Function:
 class Layout:
     """What evaluating a Function at numeric arguments needs to know of its inputs and
     outputs, read once (:func:`layout_of`): each of CasADi's queries is a call through
-    SWIG, and a two-point evaluation had spent two thirds of its 73 us asking them."""
+    SWIG, and asked at every call they had been a quarter of a two-point evaluation's
+    73 us and half of :func:`planner.problem.batch`'s overhead."""
 
     names_in: tuple[str, ...]
     names_out: tuple[str, ...]
@@ -141,8 +142,8 @@ class VectorProgram:
     """An SX function's algorithm run once for many points: each of its operations one
     numpy ufunc over every point at once, in the function's own order and on its work
     vector (CasADi's virtual machine runs every operation once a point). The operations
-    give CasADi's values bit for bit. A slot of the work vector per
-    value had run out of cache: 4x slower on 4096 points of a polar running cost's
+    give CasADi's values bit for bit. A slot per value instead of the work vector's
+    reused ones had run out of cache: 4x slower on 4096 points of a polar running cost's
     derivatives."""
 
     def __init__(self, function: ca.Function, steps: list[tuple]) -> None:
@@ -273,7 +274,7 @@ def evaluate(function: ca.Function, *args) -> list[np.ndarray]:
             if not data.size or need % data.size:
                 raise ValueError(f"argument {i} of {function.name()} has {data.size} "
                                  f"elements, its input {need}")
-            data = np.resize(data, need)        # repeated (np.tile: 12 us a call)
+            data = np.resize(data, need)        # repeated
         data = np.ascontiguousarray(data)
         held.append(data)
         buffer.set_arg(i, memoryview(data))
