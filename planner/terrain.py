@@ -114,7 +114,7 @@ def _as_float(comparison: Callable) -> Callable:
 
 #: The numpy ufunc of each elementwise SX operation :class:`VectorProgram` runs, each
 #: giving CasADi's value bit for bit (tests/test_terrain.py); an SX function with any
-#: other operation (a call; tanh, whose ufunc differs by an ulp) is evaluated by CasADi.
+#: other operation (tanh, whose ufunc differs by an ulp) is evaluated by CasADi.
 _UNARY_OPS = {
     ca.OP_ASSIGN: np.positive, ca.OP_NEG: np.negative, ca.OP_SQ: np.square,
     ca.OP_TWICE: lambda x: x + x, ca.OP_INV: np.reciprocal, ca.OP_SQRT: np.sqrt,
@@ -135,16 +135,18 @@ _BINARY_OPS = {
     ca.OP_AND: _as_float(np.logical_and), ca.OP_OR: _as_float(np.logical_or),
 }
 #: The kinds of a :class:`VectorProgram`'s steps.
-_CONSTANT, _INPUT, _OUTPUT, _UNARY, _BINARY = range(5)
+_CONSTANT, _INPUT, _OUTPUT, _UNARY, _BINARY, _CALL = range(6)
 
 
 class VectorProgram:
     """An SX function's algorithm run once for many points: each of its operations one
     numpy ufunc over every point at once, in the function's own order and on its work
     vector (CasADi's virtual machine runs every operation once a point). The operations
-    give CasADi's values bit for bit. A slot per value instead of the work vector's
-    reused ones had run out of cache: 4x slower on 4096 points of a polar running cost's
-    derivatives."""
+    give CasADi's values bit for bit. A call of another function (a B-spline's cell and
+    knot lookups) is that function evaluated at every point at once by
+    :func:`at_points`: on the DEMs here, 2 to 6 times a map's speed. A slot per value
+    instead of the work vector's reused ones had run out of cache: 4x slower on 4096
+    points of a polar running cost's derivatives."""
 
     def __init__(self, function: ca.Function, steps: list[tuple]) -> None:
         # Not the function itself: held as the value of its own weak key (_PROGRAMS), it
@@ -156,10 +158,12 @@ class VectorProgram:
 
     @classmethod
     def of(cls, function: ca.Function) -> VectorProgram | None:
-        """The program of an SX ``function``; None for one that is not SX or has an
-        operation without a ufunc here."""
+        """The program of an SX ``function``; None for one that is not SX, has an
+        operation without a ufunc here, or calls a function whose inputs or outputs
+        :func:`_call` does not take."""
         if not function.is_a("SXFunction"):
             return None
+        calls = function.instructions_sx() if function.get_function() else None
         steps = []
         for k in range(function.n_instructions()):
             op, out = function.instruction_id(k), function.instruction_output(k)
@@ -174,6 +178,9 @@ class VectorProgram:
                 steps.append((_UNARY, out[0], _UNARY_OPS[op], arg[0]))
             elif op in _BINARY_OPS:
                 steps.append((_BINARY, out[0], _BINARY_OPS[op], tuple(arg[:2])))
+            elif op == ca.OP_CALL and _columns_called(callee := calls[k].which_function(),
+                                                      arg, out):
+                steps.append((_CALL, tuple(out), callee, tuple(arg)))
             else:
                 return None
         return cls(function, steps)
@@ -202,6 +209,8 @@ class VectorProgram:
                     work[out] = inputs[a][b]
                 elif kind == _CONSTANT:
                     work[out] = a
+                elif kind == _CALL:
+                    _call(a, n, work, b, out)
                 else:
                     nonzeros[out][a] = work[b]
         outputs = []
@@ -214,6 +223,30 @@ class VectorProgram:
             outputs.append(values.reshape(cols, rows, n).transpose(1, 2, 0).reshape(
                 rows, n * cols))
         return outputs
+
+
+def _columns_called(callee: ca.Function, arguments: list[int], results: list[int]) -> bool:
+    """Whether a call of ``callee`` with these operand and result slots is one that
+    :func:`_call` makes: dense inputs and column outputs, one slot a nonzero."""
+    shape = layout_of(callee)
+    return all(d is None for d in shape.dense_out) and set(shape.cols_out) <= {1} and \
+        len(arguments) == sum(shape.numel_in) and len(results) == sum(shape.nnz_out) and \
+        all(callee.sparsity_in(i).is_dense() for i in range(callee.n_in()))
+
+
+def _call(callee: ca.Function, n: int, work: list, arguments: tuple[int, ...],
+          results: tuple[int, ...]) -> None:
+    """``callee`` at n points from the work slots ``arguments`` (its inputs' nonzeros in
+    order) into the slots ``results`` (its outputs'), a negative slot unused."""
+    shape, taken, args = layout_of(callee), 0, []
+    for numel in shape.numel_in:
+        rows = [np.broadcast_to(work[j], (n,)) for j in arguments[taken:taken + numel]]
+        args.append(np.vstack(rows).ravel(order="F"))
+        taken += numel
+    values = [row for out in at_points(callee, n, *args) for row in out]
+    for slot, value in zip(results, values, strict=True):
+        if slot >= 0:
+            work[slot] = value
 
 
 #: From this many points an SX function is run as a :class:`VectorProgram`: below it the

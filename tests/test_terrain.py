@@ -256,11 +256,13 @@ def test_at_points_gives_what_a_map_gives(n):
 
 
 def test_the_vector_program_gives_casadis_values_for_every_operation():
-    """Each elementwise operation an SX function may hold, run over VECTOR_POINTS and more
-    points at once, against CasADi's own map of it, bit for bit, at random points and at
-    0, -0, 1, -1, NaN and the infinities; tanh (whose ufunc differs from CasADi's by an
-    ulp) and a function calling another (the B-spline's cell lookup) are left to CasADi,
-    with CasADi's values all the same."""
+    """Each elementwise operation an SX function may hold, and calls of other functions
+    (two of them, one of two inputs and a (2, 1) output, as a B-spline's lookups are
+    called), run over VECTOR_POINTS and more points at once, against CasADi's own map of
+    it, bit for bit, at random points and at 0, -0, 1, -1, NaN and the infinities. tanh
+    (whose ufunc differs from CasADi's by an ulp) and a call with a row output are left
+    to CasADi, with CasADi's values all the same. So are a B-spline DEM's elevations, run
+    as a program."""
     x, y = ca.SX.sym("x"), ca.SX.sym("y")
     unary = [-x, x**2, 2 * x, 1 / x, ca.sqrt(x), ca.fabs(x), ca.sign(x), ca.floor(x),
              ca.ceil(x), ca.exp(x), ca.log(x), ca.sin(x), ca.cos(x), ca.tan(x), ca.asin(x),
@@ -275,14 +277,24 @@ def test_the_vector_program_gives_casadis_values_for_every_operation():
     rng = np.random.default_rng(3)
     xs = np.r_[rng.uniform(-3, 3, n - 64), np.repeat(special, 8)]
     ys = np.r_[rng.uniform(-3, 3, n - 64), np.tile(special, 8)]
-    inner = ca.Function("inner", [x], [ca.sin(x) * x], {"never_inline": True})
-    casadis = [unary[-1], inner(x * y) + 1]
-    for k, expression in enumerate([*unary[:-1], *binary, *casadis]):
+    never = {"never_inline": True}
+    inner = ca.Function("inner", [x], [ca.sin(x) * x], never)
+    pair = ca.Function("pair", [x, y], [ca.vertcat(x * y, ca.exp(y) - x)], never)
+    row = ca.Function("row", [x], [ca.horzcat(x, 2 * x)], never)
+    calls = [inner(x * y) + 1, inner(pair(x, y)[1]) * pair(y, x)[0]]
+    casadis = [unary[-1], ca.sum2(row(x))]
+    programs = [*unary[:-1], *binary, *calls]
+    for k, expression in enumerate([*programs, *casadis]):
         f = ca.Function(f"op{k}", [x, y], [expression])
-        assert (VectorProgram.of(f) is None) == (k >= len(unary) - 1 + len(binary))
+        assert (VectorProgram.of(f) is None) == (k >= len(programs))
         got, = at_points(f, n, xs, ys)
         expected, = evaluate(f.map(n), xs, ys)
         assert np.array_equal(got, expected, equal_nan=True), expression
+    dem = load_terrain("horseshoe:bspline")
+    assert VectorProgram.of(dem.function) is not None
+    px, py = rng.uniform(-20, 20, n), rng.uniform(-20, 20, n)
+    expected, = evaluate(dem.function.map(n), px, py)
+    assert np.array_equal(dem(px, py), expected.ravel())
 
 
 def test_what_evaluation_keeps_of_a_function_goes_with_it():
