@@ -72,7 +72,7 @@ class IntegratorOptions:
     #: CVODES' most steps between two output points: an extremal needing more is stopped
     #: there as infeasible (near a ridge or the band edge, where its steps shrink without
     #: bound: CV_TOO_MUCH_WORK). 500 had stopped real extremals across the horseshoe DEM's
-    #: knots; 2000 stops none of 88 horseshoe and horseshoe DEM pairs (the same lengths as
+    #: knots; 2000 stops none of 48 horseshoe and horseshoe DEM pairs (the same lengths as
     #: 5000, the old default) and the failing ones 2.5 times sooner.
     max_num_steps: int = 2000
     steps: int = 400
