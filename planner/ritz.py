@@ -9,7 +9,7 @@ on its exact Hessian. L and its first and second derivatives in (q, p) come from
 automatic differentiation at the Gauss points
 (:attr:`planner.problem.Formulation.running_cost_derivatives`). J's Hessian couples only
 the unknowns of neighbouring nodes, so it is assembled in banded form and factored by
-Cholesky (``scipy.linalg.solveh_banded``); where it is not positive definite the step is
+Cholesky (LAPACK's pbsv); where it is not positive definite the step is
 regularised, and every step is damped until J decreases (Armijo).
 
 There is no constraint and no multiplier. The unknowns are 2N, where the collocation has
@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from functools import cache
 
 import numpy as np
-from scipy.linalg import LinAlgError, solveh_banded
+from scipy.linalg.lapack import dpbsv
 
 from .errors import raise_if_interrupted
 from .problem import BINDING_MARGIN, Problem, batch
@@ -237,7 +237,7 @@ def _uniform_mesh(elements: int) -> _Mesh:
 @dataclass
 class RitzDerivatives:
     """J at a point, its gradient, its Hessian (upper banded form, 3 superdiagonals, for
-    ``scipy.linalg.solveh_banded``), its derivative in the fixed first value q_first (the
+    LAPACK's pbsv), its derivative in the fixed first value q_first (the
     costate at the first point at an optimum), and each element's 4 x 4 Hessian in its
     (q_left, P_left, q_right, P_right), flattened (N, 16), the fixed values' included."""
 
@@ -343,16 +343,23 @@ class RitzFunctional:
 
 
 def _newton_step(band: np.ndarray, grad: np.ndarray) -> np.ndarray:
-    """-H^-1 g by banded Cholesky, H shifted toward positive definite where it is not."""
+    """-H^-1 g by banded Cholesky, H shifted toward positive definite where it is not.
+    LAPACK's pbsv directly, as ``scipy.linalg.solveh_banded`` calls it, without that
+    function's checks of its arguments at every try: most of each try's time, and far
+    from the optimum a Newton step tries five shifts (the global search's Ritz basins)."""
+    if not (np.all(np.isfinite(band)) and np.all(np.isfinite(grad))):
+        raise ValueError("array must not contain infs or NaNs")
     shift = 0.0
     scale = float(np.max(np.abs(band[-1]))) or 1.0
     for _ in range(12):
         shifted = band.copy()
         shifted[-1] += shift
-        try:
-            return solveh_banded(shifted, -grad)
-        except LinAlgError:
-            shift = max(10 * shift, 1e-8 * scale)
+        _, step, info = dpbsv(shifted, -grad, lower=0, overwrite_ab=1)
+        if info == 0:
+            return step
+        if info < 0:
+            raise ValueError(f"illegal value in argument {-info} of LAPACK's pbsv")
+        shift = max(10 * shift, 1e-8 * scale)
     return -grad / scale
 
 
