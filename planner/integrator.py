@@ -486,12 +486,12 @@ class ExtremalIntegrator:
         x0 = [q0, lam0, 0.0, 0.0] + ([0.0, 1.0] if sensitivity else [])
         p = flow_parameters(problem, branch)
         two_pass = sensitivity and self.options.method == "cvodes"
-        known = two_pass and path is not None and path.feasible and path.lam0 == lam0
-        passes = 1 if known or not sensitivity else 2
+        path_given = two_pass and path is not None and path.feasible and path.lam0 == lam0
+        passes = 1 if path_given or not sensitivity else 2
         self.integrations += passes
         began = time.perf_counter()
         try:
-            if known:
+            if path_given:
                 # Feasible, so its band monitor stayed 0.
                 states = np.vstack([path.q[1:], path.lam[1:], path.length[1:],
                                     np.zeros(path.q.size - 1)])

@@ -58,11 +58,23 @@ class Layout:
     names_in: tuple[str, ...]
     names_out: tuple[str, ...]
     numel_in: tuple[int, ...]
+    #: Each input's nonzeros' positions in its dense column-major form.
+    nonzeros_in: tuple[np.ndarray, ...]
     rows_out: tuple[int, ...]
     cols_out: tuple[int, ...]
     nnz_out: tuple[int, ...]
     #: Each output's nonzeros' positions in its dense column-major form; None when dense.
     dense_out: tuple[np.ndarray | None, ...]
+
+    def filled(self, i: int, values: np.ndarray) -> np.ndarray:
+        """Output ``i``'s nonzeros ``values`` (along the first axis) with its structural
+        zeros put in: its dense column-major entries."""
+        where = self.dense_out[i]
+        if where is None:
+            return values
+        dense = np.zeros((self.rows_out[i] * self.cols_out[i], *values.shape[1:]))
+        dense[where] = values
+        return dense
 
 
 _LAYOUTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -75,6 +87,8 @@ def layout_of(function: ca.Function) -> Layout:
         _LAYOUTS[function] = Layout(
             tuple(function.name_in()), tuple(function.name_out()),
             tuple(function.numel_in(i) for i in range(function.n_in())),
+            tuple(np.asarray(function.sparsity_in(i).find(), int)
+                  for i in range(function.n_in())),
             tuple(sp.size1() for sp in outputs), tuple(sp.size2() for sp in outputs),
             tuple(sp.nnz() for sp in outputs),
             tuple(None if sp.is_dense() else np.asarray(sp.find(), int) for sp in outputs))
@@ -152,8 +166,6 @@ class VectorProgram:
         # Not the function itself: held as the value of its own weak key (_PROGRAMS), it
         # would keep itself alive (82 MB over 1000 plans on fresh terrains).
         self.name, self.steps, self.layout = function.name(), steps, layout_of(function)
-        self.input_dense = [np.asarray(function.sparsity_in(i).find(), int)
-                            for i in range(function.n_in())]
         self.work_size = function.sz_w()
 
     @classmethod
@@ -196,7 +208,7 @@ class VectorProgram:
                 raise ValueError(f"argument {i} of {self.name} has {data.size} "
                                  f"elements, {per_point} or {per_point * n} expected")
             # Rows: the input's nonzeros; columns: the points (one, repeated, or n).
-            inputs.append(data.reshape(-1, per_point).T[self.input_dense[i]])
+            inputs.append(data.reshape(-1, per_point).T[shape.nonzeros_in[i]])
         nonzeros = [np.zeros((nnz, n)) for nnz in shape.nnz_out]
         work: list = [None] * self.work_size
         with np.errstate(all="ignore"):
@@ -213,16 +225,10 @@ class VectorProgram:
                     _call(a, n, work, b, out)
                 else:
                     nonzeros[out][a] = work[b]
-        outputs = []
-        for values, rows, cols, where in zip(nonzeros, shape.rows_out, shape.cols_out,
-                                             shape.dense_out, strict=True):
-            if where is not None:
-                dense = np.zeros((rows * cols, n))
-                dense[where] = values
-                values = dense
-            outputs.append(values.reshape(cols, rows, n).transpose(1, 2, 0).reshape(
-                rows, n * cols))
-        return outputs
+        return [shape.filled(i, values).reshape(cols, rows, n).transpose(1, 2, 0).reshape(
+                    rows, n * cols)
+                for i, (values, rows, cols) in enumerate(zip(nonzeros, shape.rows_out,
+                                                             shape.cols_out, strict=True))]
 
 
 def _columns_called(callee: ca.Function, arguments: list[int], results: list[int]) -> bool:
@@ -231,7 +237,8 @@ def _columns_called(callee: ca.Function, arguments: list[int], results: list[int
     shape = layout_of(callee)
     return all(d is None for d in shape.dense_out) and set(shape.cols_out) <= {1} and \
         len(arguments) == sum(shape.numel_in) and len(results) == sum(shape.nnz_out) and \
-        all(callee.sparsity_in(i).is_dense() for i in range(callee.n_in()))
+        all(nz.size == numel for nz, numel in zip(shape.nonzeros_in, shape.numel_in,
+                                                  strict=True))
 
 
 def _call(callee: ca.Function, n: int, work: list, arguments: tuple[int, ...],
@@ -318,15 +325,9 @@ def evaluate(function: ca.Function, *args) -> list[np.ndarray]:
     run()
     if buffer.ret():
         raise RuntimeError(f"evaluation of {function.name()} failed")
-    out = []
-    for values, rows, cols, where in zip(nonzeros, shape.rows_out, shape.cols_out,
-                                         shape.dense_out, strict=True):
-        if where is not None:
-            dense = np.zeros(rows * cols)
-            dense[where] = values
-            values = dense
-        out.append(values.reshape(cols, rows).T)
-    return out
+    return [shape.filled(i, values).reshape(cols, rows).T
+            for i, (values, rows, cols) in enumerate(zip(nonzeros, shape.rows_out,
+                                                         shape.cols_out, strict=True))]
 
 
 @dataclass(frozen=True)
