@@ -36,6 +36,8 @@ STALL_ITERATIONS = 8
 #: iterate inside it for the rest (:class:`_NewtonJacobian`), and one stopped inside it is
 #: solved again on a finer integrator (``planner.shooting.ShootingRun.root``).
 NOISE_BAND = 100.0
+#: How far (a factor either way) a secant may lie from the chord's slope it replaces.
+SECANT_RANGE = 2.0
 
 INTEGRATORS = ("cvodes", "rk", "euler")
 #: Output samples of an adaptive integration per feature length of the terrain, and at most.
@@ -195,7 +197,9 @@ class _NewtonResidual(ca.Callback):
         self.records: list[tuple[float, float]] = []
         self.deadline = math.inf
         self.tol = 0.0
-        #: A Jacobian to take at every iterate instead of integrating one (NaN: none).
+        #: A Jacobian to take at every iterate instead of integrating one (NaN: none),
+        #: replaced by the secant of the last two iterates where that is trustworthy
+        #: (:meth:`_NewtonJacobian.secant`).
         self.fixed_slope = math.nan
         #: The Jacobian at the first iterate within NOISE_BAND of ``tol``, taken at every
         #: later one there: within the integration's noise Newton meets ``tol`` by chance,
@@ -296,6 +300,8 @@ class _NewtonJacobian(ca.Callback):
         r = self.residual
         miss = float(arg[2])            # the residual at this iterate, its nominal output
         noise = abs(miss) <= NOISE_BAND * r.tol
+        if math.isfinite(r.fixed_slope):
+            r.fixed_slope = self.secant(r.fixed_slope)
         slope = r.fixed_slope if math.isfinite(r.fixed_slope) else \
             r.noise_slope if noise else math.nan
         if math.isfinite(slope):
@@ -313,6 +319,23 @@ class _NewtonJacobian(ca.Callback):
         if noise:
             r.noise_slope = slope
         return [ca.DM(slope)] + [ca.DM(self.get_sparsity_out(i)) for i in (1, 2, 3)]
+
+    def secant(self, slope: float) -> float:
+        """The secant of the last two iterates (the current one last), or ``slope`` where
+        it cannot be trusted: misses apart by less than NOISE_BAND times the tolerance
+        (their noise would be a share of it), or a secant of the other sign or more than
+        SECANT_RANGE-fold from ``slope``. A chord converges linearly at its slope's relative
+        error, the secant superlinearly: horseshoe 19's Ritz start is 2 % off, and the
+        chord had taken 6 iterations to 1e-14 where the secant takes 4."""
+        records = self.residual.records
+        if len(records) < 2:
+            return slope
+        (lam_a, miss_a), (lam_b, miss_b) = records[-2], records[-1]
+        if not (math.isfinite(miss_a) and math.isfinite(miss_b) and lam_a != lam_b
+                and abs(miss_b - miss_a) > NOISE_BAND * self.residual.tol):
+            return slope
+        secant = (miss_b - miss_a) / (lam_b - lam_a)
+        return secant if 1 / SECANT_RANGE <= secant / slope <= SECANT_RANGE else slope
 
 
 @dataclass(frozen=True)
@@ -628,9 +651,10 @@ class ExtremalIntegrator:
         met ``tol``. An iteration costs a plain integration and a sensitivity pass, as one
         of :meth:`run` with sensitivities; the path at the root is its auxiliary output.
         Past ``deadline`` (``time.perf_counter()``) no integration starts: the rootfinder
-        fails. With ``slope`` every iteration takes it as d miss / d lambda0 (a chord, or
-        simplified Newton: one plain integration an iteration, converging linearly at the
-        slope's relative error)."""
+        fails. With ``slope`` every iteration takes it as d miss / d lambda0 until the
+        secant of the last two iterates can replace it (:meth:`_NewtonJacobian.secant`):
+        one plain integration an iteration, converging superlinearly where a chord
+        converges linearly at its slope's relative error."""
         (s0, q0), (s1, _) = problem.forward
         solver = self.newton(problem, tol, max_iter)
         residual = self.newton_residual(problem)

@@ -804,16 +804,18 @@ def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
     return None, failure or "no start", method
 
 
-#: The most chord iterations from a direct start's own slope (:func:`_from_direct_start`):
-#: a slope 2 % off (horseshoe 19's Ritz start) gains a factor 50 an iteration.
+#: The most chord-and-secant iterations from a direct start's own slope
+#: (:func:`_from_direct_start`): a slope 2 % off (horseshoe 19's Ritz start) gains a factor
+#: 50 in the first, and the secant of the first two then takes 2 more to 1e-12.
 CHORD_ITERATIONS = 6
 
 
 def _from_direct_start(job: ShootingRun, start: DirectStart, target: float,
                        opts: FastOptions) -> tuple[Trajectory, str]:
     """Newton from a direct solution's costate. With the solution's own d q_last /
-    d lambda0 (``start.end_slope``) the rootfinder takes it as its Jacobian: a chord, one
-    plain integration an iteration and no sensitivity pass (the horseshoe and its DEM in 2
+    d lambda0 (``start.end_slope``) the rootfinder takes it as its Jacobian, then the
+    secant of its last two iterates: one plain integration an iteration and no
+    sensitivity pass (the horseshoe and its DEM in 2
     integrations, where Newton from the collocation's costate had taken 3 and 5). Where
     that does not converge in
     CHORD_ITERATIONS, safeguarded Newton on the integrated sensitivities

@@ -183,6 +183,24 @@ def test_chord_steps_from_the_ritz_slope_integrate_no_sensitivity():
     assert result.info["rootfinder_iterations"] == 2
 
 
+@pytest.mark.parametrize("off", [1.1, 0.9])
+def test_a_chord_from_a_slope_off_by_a_tenth_turns_secant(off):
+    # The rootfinder from a costate 5e-4 rad short of the goal with d q_last / d lambda0
+    # 10 % off: a chord gains only a factor 10 an iteration (8 integrations to 1e-10);
+    # the secant of its last two iterates takes over after the first step.
+    terrain = scenario_terrain("horseshoe")
+    problem = Problem(Formulation(terrain, PolarChart()), (1.0, 0.0), (21.5, math.pi / 4))
+    integ = integrator_for(problem.formulation)
+    root = plan(terrain, chart_start=(1.0, 0.0), chart_goal=(21.5, math.pi / 4)).lambda0
+    slope = integ.run(problem, root, sensitivity=True).dq_dlam0[-1]
+    traj, iterates, ok = integ.solve_root(problem, root - 5e-4 / slope, math.pi / 4,
+                                          tol=1e-10, max_iter=6, slope=off * slope)
+    assert ok
+    assert abs(iterates[1][1]) > 1e-5                    # the chord's step, 10 % short
+    assert len(iterates) <= 4
+    assert traj.lam0 == pytest.approx(root, abs=1e-12)
+
+
 @pytest.mark.parametrize("wrong", [10.0, -1.0])
 def test_a_wrong_end_slope_costs_integrations_not_the_answer(wrong):
     # A slope ten times too large (the chord crawls) or of the wrong sign (it runs away):
