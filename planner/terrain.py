@@ -126,9 +126,13 @@ def _as_float(comparison: Callable) -> Callable:
     return lambda *a: comparison(*a).astype(float)
 
 
-#: The numpy ufunc of each elementwise SX operation :class:`VectorProgram` runs, each
-#: giving CasADi's value bit for bit (tests/test_terrain.py); an SX function with any
-#: other operation (tanh, whose ufunc differs by an ulp) is evaluated by CasADi.
+#: The numpy ufunc of each elementwise SX operation :class:`VectorProgram` runs: the
+#: arithmetic, sqrt, rounding and comparisons give CasADi's value bit for bit, the
+#: elementary functions (exp, log, the trigonometric and hyperbolic ones, pow, atan2)
+#: agree with the C library's that CasADi calls to 2 ulp (bit for bit too where numpy
+#: calls the same; on a machine with AVX-512 it runs its own SIMD versions: 1 ulp for
+#: exp and log, 2 for sinh and the inverse hyperbolic functions; tests/test_terrain.py).
+#: An SX function with any other operation (tanh, 3 ulp) is evaluated by CasADi.
 _UNARY_OPS = {
     ca.OP_ASSIGN: np.positive, ca.OP_NEG: np.negative, ca.OP_SQ: np.square,
     ca.OP_TWICE: lambda x: x + x, ca.OP_INV: np.reciprocal, ca.OP_SQRT: np.sqrt,
@@ -156,11 +160,11 @@ class VectorProgram:
     """An SX function's algorithm run once for many points: each of its operations one
     numpy ufunc over every point at once, in the function's own order and on its work
     vector (CasADi's virtual machine runs every operation once a point). The operations
-    give CasADi's values bit for bit. A call of another function (a B-spline's cell and
-    knot lookups) is that function evaluated at every point at once by
-    :func:`at_points`: on the DEMs here, 2 to 6 times a map's speed. A slot per value
-    instead of the work vector's reused ones had run out of cache: 4x slower on 4096
-    points of a polar running cost's derivatives."""
+    give CasADi's values, the elementary functions to 2 ulp (:data:`_UNARY_OPS`). A call
+    of another function (a B-spline's cell and knot lookups) is that function evaluated
+    at every point at once by :func:`at_points`: on the DEMs here, 2 to 6 times a map's
+    speed. A slot per value instead of the work vector's reused ones had run out of
+    cache: 4x slower on 4096 points of a polar running cost's derivatives."""
 
     def __init__(self, function: ca.Function, steps: list[tuple]) -> None:
         # Not the function itself: held as the value of its own weak key (_PROGRAMS), it
