@@ -598,18 +598,28 @@ def chart_path(problem: Problem, cand: ChartCandidate, world: dict, dH: np.ndarr
 
 
 def pruned(problem: Problem, turn: float, certified: list[CertifiedPath]) -> str:
-    """Why the winding ``turn`` need not be solved, or "": when its length bound
-    (:meth:`Problem.length_bound`) exceeds a length already certified, none of its
-    extremals can be the answer."""
+    """Why the winding ``turn`` need not be solved, or "": when a lower bound of its length
+    exceeds a length already certified, none of its extremals can be the answer. The
+    plane bound first (:meth:`Problem.length_bound`), then, where it does not decide, the
+    bound of the paths split where they cross a circle (:meth:`Problem.crossing_bound`:
+    a few thousand terrain samples, against the integrations of a winding's Newton)."""
     lengths = [c.length for c in certified if c.ok]
     if not lengths:
         return ""
+    least = min(lengths)
+    label = problem.chart.s_label
     bound = problem.length_bound(turn)
-    if bound <= min(lengths) * (1 + LENGTH_TIE):
+    if bound > least * (1 + LENGTH_TIE):
+        return (f"pruned: every {label}-monotone path with this turn is at least "
+                f"{bound:.9g} long (the shortest plane curve with it, lifted by the climb), "
+                f"more than the certified {least:.9g}")
+    crossing = problem.crossing_bound(turn, least)
+    if crossing is None or not crossing.length > least * (1 + LENGTH_TIE):
         return ""
-    return (f"pruned: every {problem.chart.s_label}-monotone path with this turn is at least "
-            f"{bound:.9g} long (the shortest plane curve with it, lifted by the climb), more "
-            f"than the certified {min(lengths):.9g}")
+    return (f"pruned: every {label}-monotone path with this turn is at least "
+            f"{crossing.length:.9g} long (split where it crosses {label} = "
+            f"{crossing.circle:.6g}, the shortest plane curves to and from the crossing, "
+            f"lifted by their climbs), more than the certified {least:.9g}")
 
 
 #: A coarse solution this close to a certified extremal everywhere (radians; relative to the

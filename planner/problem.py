@@ -19,7 +19,7 @@ import numpy as np
 
 from .charts import Chart
 from .errors import InfeasibleProblem
-from .terrain import Terrain, at_points, layout_of
+from .terrain import FEATURE_FRACTION, Terrain, at_points, layout_of
 
 #: An extremal whose band margin falls below this anywhere is reported infeasible.
 BAND_EDGE = 1e-10
@@ -34,6 +34,15 @@ BINDING_MARGIN = 1e-6
 #: The grids (points in s, points in q) that Problem.mirror_symmetric tests, in order: 4
 #: degrees apart in q on the fine one, over the whole turn of a polar chart.
 MIRROR_SAMPLES = ((9, 9), (17, 91))
+
+#: Circles between the ends on which :meth:`Problem.crossing_bound` splits the paths, its
+#: samples per feature length along each, and the most samples it takes in all.
+CROSSING_CIRCLES = 16
+CROSSING_SAMPLES_PER_FEATURE = 4
+MAX_CROSSING_SAMPLES = 40_000
+#: The largest |dz/dtheta| sampled on a circle, times this, is taken to bound it between
+#: the samples (:meth:`Problem.crossing_bound`).
+LIPSCHITZ_SAFETY = 2.0
 
 #: Control laws: the closed-form sign-consistent root, or the paper's quadratic roots.
 CLOSED_FORM, UPPER_ROOT, LOWER_ROOT = 0.0, 1.0, -1.0
@@ -324,24 +333,83 @@ class Problem:
         s and realises ``turn``: the shortest such plane curve, lifted by the climb.
 
         Polar: the path keeps r >= r_a = min(r_start, r_goal), so its plane projection is
-        at least the taut string around the disk r < r_a with that turn: the chord while
-        |turn| <= alpha = arccos(r_a / r_b) (then the chord itself is r-monotone), else the
-        arc r_a (|turn| - alpha) of the circle r = r_a and its tangent sqrt(r_b^2 - r_a^2)
-        to the farther end. Cartesian: the straight distance. The surface length is at
+        at least the taut string around the disk r < r_a with that turn
+        (:func:`taut_string`). Cartesian: the straight distance. The surface length is at
         least sqrt(plane^2 + dz^2) (Minkowski's inequality for the integral of (dl, dz)).
         """
         (s0, q0), (s1, q1) = self.forward
         chart, terrain = self.chart, self.formulation.terrain
         if chart.period:
-            r_a, r_b, angle = min(abs(s0), abs(s1)), max(abs(s0), abs(s1)), abs(turn)
-            alpha = math.acos(r_a / r_b)
-            plane = math.sqrt(max(r_a**2 + r_b**2 - 2 * r_a * r_b * math.cos(angle), 0.0)) \
-                if angle <= alpha else r_a * (angle - alpha) + math.sqrt(r_b**2 - r_a**2)
+            plane = float(taut_string(abs(s0), abs(s1), abs(turn)))
         else:
             plane = math.hypot(s1 - s0, q1 - q0)
         ends = np.array([chart.to_world(s0, q0), chart.to_world(s1, q1)], float)
         dz = np.ptp(terrain(ends[:, 0], ends[:, 1]))
         return math.hypot(plane, float(dz))
+
+    def crossing_bound(self, turn: float, beat: float) -> CrossingBound | None:
+        """A lower bound of the length of every r-monotone path with ``turn`` (polar),
+        tighter than :meth:`length_bound` where the terrain between the ends is not flat:
+        None without a period, or where it would take more than MAX_CROSSING_SAMPLES
+        samples of the terrain.
+
+        Such a path crosses every circle r = rho between r_a and r_b, at some angle
+        q_first + psi (psi in the universal cover), and the parts before and after the
+        crossing are r-monotone paths with turns psi and turn - psi: each is at least its
+        own taut string lifted by its own climb (:meth:`length_bound`'s argument), so the
+        path is at least B(rho, psi) = hypot(string(r_a, rho, psi), z(rho, psi) - z_first)
+        + hypot(string(rho, r_b, turn - psi), z_last - z(rho, psi)) for its psi, and at
+        least min over psi of B for each of CROSSING_CIRCLES circles. Past the psi where
+        the two strings alone exceed ``beat`` no crossing can beat it; between those, psi
+        is sampled every 1/CROSSING_SAMPLES_PER_FEATURE of the terrain's feature length
+        along the circle, and the minimum lowered by half a step times a Lipschitz
+        constant of B in psi: r_a + rho for the strings, twice LIPSCHITZ_SAFETY times the
+        largest |dz/dtheta| sampled on the circle for the climbs. A crossing outside the
+        terrain's domain belongs to no path. On the horseshoe from inside the ring, a
+        winding that must leave through its opening and then turn the long way round is
+        bounded by what it turns outside the ring (horseshoe 19's -225 and +495 deg
+        windings, whose plane bounds are 21 and 28 against the certified 32.9).
+        """
+        if not self.chart.period:
+            return None
+        (s0, q0), (s1, q1) = self.forward
+        chart, terrain = self.chart, self.formulation.terrain
+        r_a, r_b = abs(s0), abs(s1)
+        feature = terrain.feature_length or (r_b - r_a) * FEATURE_FRACTION
+        z_first, z_last = (float(terrain(*chart.to_world(s, q))) for s, q in self.forward)
+        circles = np.linspace(r_a, r_b, CROSSING_CIRCLES + 2)[1:-1]
+        reach_in, reach_out = _reach(r_a, circles, beat), _reach(circles, r_b, beat)
+        low = np.maximum(-reach_in, turn - reach_out)
+        high = np.minimum(reach_in, turn + reach_out)
+        steps = feature / (CROSSING_SAMPLES_PER_FEATURE * circles)
+        counts = np.where(high >= low, np.ceil((high - low) / steps).astype(int) + 1, 0)
+        if counts.sum() > MAX_CROSSING_SAMPLES:
+            return None
+        rho = np.repeat(circles, counts)
+        psi = np.concatenate([np.linspace(a, b, n) for a, b, n in zip(low, high, counts,
+                                                                        strict=True)])
+        x, y = chart.to_world(rho, q0 + psi)
+        inside = terrain.contains(x, y)
+        z = np.full(rho.shape, np.nan)
+        dz_dtheta = np.zeros(rho.shape)
+        if np.any(inside):
+            z[inside] = terrain(x[inside], y[inside])
+            grad = terrain.gradient(x[inside], y[inside])
+            angle = q0 + psi[inside]
+            dz_dtheta[inside] = rho[inside] * (np.cos(angle) * grad[:, 1]
+                                               - np.sin(angle) * grad[:, 0])
+        with np.errstate(invalid="ignore"):
+            lengths = np.hypot(taut_string(r_a, rho, np.abs(psi)), z - z_first) + \
+                np.hypot(taut_string(rho, r_b, np.abs(turn - psi)), z_last - z)
+        lengths[~inside] = np.inf
+        bounds = np.full(circles.size, np.inf)
+        for k, part in enumerate(np.split(np.arange(rho.size), np.cumsum(counts)[:-1])):
+            if part.size:
+                lipschitz = r_a + circles[k] + 2 * LIPSCHITZ_SAFETY * np.max(
+                    np.abs(dz_dtheta[part]))
+                bounds[k] = np.min(lengths[part]) - steps[k] * lipschitz / 2
+        k = int(np.argmax(bounds))
+        return CrossingBound(float(bounds[k]), float(circles[k]))
 
     def cannot_represent(self, why: str) -> str:
         """The message of a result whose chart's restriction binds: ``why`` the shortest
@@ -416,6 +484,37 @@ class Problem:
             return [float(q1 - q0)]
         base = float(wrap_angle(q1 - q0))
         return [base + period * k for k in windings]
+
+
+@dataclass(frozen=True)
+class CrossingBound:
+    """A lower bound of a winding's length (:meth:`Problem.crossing_bound`) and the circle
+    r = ``circle`` on which it splits the paths."""
+
+    length: float
+    circle: float
+
+
+def taut_string(r_a, r_b, angle):
+    """The shortest plane curve between radii ``r_a`` and ``r_b`` that turns by ``angle``
+    (>= 0) about the pole and keeps r >= min(r_a, r_b): the chord while angle <= alpha =
+    arccos(min / max) (the chord is then r-monotone), else the arc of the circle r = min
+    over angle - alpha and its tangent sqrt(max^2 - min^2) to the farther end. Arrays
+    broadcast."""
+    lo, hi = np.minimum(r_a, r_b), np.maximum(r_a, r_b)
+    alpha = np.arccos(lo / hi)
+    chord = np.sqrt(np.maximum(lo**2 + hi**2 - 2 * lo * hi * np.cos(angle), 0.0))
+    return np.where(angle <= alpha, chord, lo * (angle - alpha) + np.sqrt(hi**2 - lo**2))
+
+
+def _reach(r_a, r_b, length: float) -> np.ndarray:
+    """The largest turn whose :func:`taut_string` between ``r_a`` and ``r_b`` is no longer
+    than ``length``; -1 where even no turn is."""
+    lo, hi = np.minimum(r_a, r_b), np.maximum(r_a, r_b)
+    tangent = np.sqrt(hi**2 - lo**2)
+    cos = np.clip((lo**2 + hi**2 - length**2) / (2 * lo * hi), -1.0, 1.0)
+    return np.where(length >= tangent, np.arccos(lo / hi) + (length - tangent) / lo,
+                    np.where(length >= hi - lo, np.arccos(cos), -1.0))
 
 
 def wrap_angle(a):

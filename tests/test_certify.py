@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from planner.api import plan
 from planner.certify import WorldCurve, certify
 from planner.charts import CartesianChart, PolarChart, auto_pole, make_chart
+from planner.clairaut import geodesic as clairaut_geodesic
 from planner.collocation import CollocationOptions, collocate
 from planner.geodesic import plan_geodesic
 from planner.integrator import integrator_for
@@ -312,6 +313,47 @@ def test_windings_that_cannot_win_are_pruned_and_reported():
             assert e.integrations == 0 and not e.converged and math.isnan(e.length)
             assert e.message.startswith("pruned:")
             assert problem.length_bound(e.turn) > result.length
+
+
+@pytest.mark.parametrize("r0, r1", [(1.0, 21.5), (4.0, 25.0)])
+def test_the_crossing_bound_lies_between_the_plane_bound_and_clairauts_geodesic(r0, r1):
+    # On a rippled surface of revolution the shortest r-monotone path of each turn is
+    # Clairaut's geodesic (an independent quadrature). Split where they cross a circle,
+    # the paths' climbs no longer cancel as the ends' elevations do: the bound is tighter
+    # than the plane bound and still below the geodesic.
+    ripple = from_function(lambda x, y: 3 * ca.sin(ca.sqrt(x**2 + y**2) / 2),
+                           (-30, 30, -30, 30), name="ripple")
+    problem = Problem(Formulation(ripple, PolarChart()), (r0, 0.0), (r1, 0.0))
+    for degrees in (30, 60, 90):
+        turn = math.radians(degrees)
+        exact = clairaut_geodesic(lambda r: 1.5 * math.cos(r / 2), r0, r1, turn).length
+        crossing = problem.crossing_bound(turn, exact)
+        assert problem.length_bound(turn) + 1 < crossing.length < exact
+        assert r0 < crossing.circle < r1
+
+
+def test_the_long_ways_round_the_horseshoe_are_pruned_where_they_cross_the_ring(
+        monkeypatch):
+    # Horseshoe 19 from inside the ring: the -225 and +495 deg windings must leave
+    # through its opening and then turn the long way round. Their plane bounds (23.9,
+    # 28.6) are below the certified 32.9; split where they cross r ~ 5.8 they are not.
+    problem = Problem(Formulation(scenario_terrain("horseshoe"), PolarChart()), (1.0, 0.0),
+                      (21.5, math.radians(135)))
+    result = shoot(problem)
+    assert result.converged and round(math.degrees(result.info["turn"])) == 135
+    pruned = [e for e in result.extremals if e.start_source == "bound"]
+    assert {round(math.degrees(e.turn)) for e in pruned} == {-225, 495}
+    for e in pruned:
+        assert e.integrations == 0 and "where it crosses r = 5.8" in e.message
+        assert problem.length_bound(e.turn) < result.length
+        assert problem.crossing_bound(e.turn, result.length).length > result.length
+    # Solved all the same, the -225 deg winding's extremal is longer than its bound.
+    monkeypatch.setattr("planner.shooting.pruned", lambda *args: "")
+    unpruned = shoot(problem)
+    solved = next(e for e in unpruned.extremals if round(math.degrees(e.turn)) == -225)
+    assert math.isfinite(solved.length) and unpruned.integrations > result.integrations
+    assert problem.crossing_bound(solved.turn, solved.length).length < solved.length
+    assert unpruned.length == result.length
 
 
 def test_mirror_image_paths_are_returned_the_same_way_by_every_route():

@@ -62,17 +62,19 @@ def _jacksboro_problem():
 
 
 def test_time_limit_bounds_collocation_the_global_search_and_both():
-    # Unlimited, each takes more than twice its limit on Jacksboro (the global search's
-    # default plan alone about 0.5 s, so it has certified nothing at 0.2 s). Each stops
-    # within the limit plus the integration or IPOPT iteration under way (one integration
-    # on this DEM: 0.4 s) and says so.
+    # Unlimited, each takes more than twice its limit on Jacksboro, even warm (an AMD EPYC
+    # with AVX-512: collocation 0.41 s, the global search 0.77, both 1.1; the global
+    # search's default plan alone about 0.5 s, so it has certified nothing at 0.2 s; a
+    # limit of 0.5 s had let the collocation converge there). Each stops within the limit
+    # plus the integration or IPOPT iteration under way (one integration on this DEM:
+    # 0.4 s) and says so.
     from planner.collocation import collocate
     from planner.search import plan_global
     from planner.verification import cross_check
     problem = _jacksboro_problem()
-    runs = {"collocation": (0.5, lambda: collocate(problem, time_limit=0.5)),
+    runs = {"collocation": (0.15, lambda: collocate(problem, time_limit=0.15)),
             "global": (0.2, lambda: plan_global(problem, time_limit=0.2)),
-            "both": (0.5, lambda: cross_check(problem, time_limit=0.5)[0])}
+            "both": (0.4, lambda: cross_check(problem, time_limit=0.4)[0])}
     for name, (limit, run) in runs.items():
         t = time.perf_counter()
         result = run()
@@ -89,10 +91,11 @@ def test_time_limit_bounds_the_geodesic():
     from planner.scenarios import horseshoe
     terrain, start, goal = horseshoe(), (1.0, 0.0), (15.2, 15.2)
     full = plan_geodesic(terrain, start, goal)
-    assert full.converged and full.solve_time_s > 0.1
+    assert full.converged
+    limit = full.solve_time_s / 5          # 0.1 s where the test was last measured
     t = time.perf_counter()
-    result = plan_geodesic(terrain, start, goal, time_limit=0.02)
-    assert time.perf_counter() - t < 0.02 + 0.3
+    result = plan_geodesic(terrain, start, goal, time_limit=limit)
+    assert time.perf_counter() - t < limit + 0.3
     assert not result.converged and result.info["time_limit_reached"]
     assert "time limit reached" in result.message and result.status == 3
 

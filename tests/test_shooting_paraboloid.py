@@ -258,14 +258,17 @@ def test_a_plain_start_is_not_integrated_again_for_its_sensitivity():
     assert passes == [False, True, False, False]
 
 
-def test_newton_that_crawls_toward_costates_it_cannot_integrate_stops():
+def test_newton_that_crawls_toward_costates_it_cannot_integrate_stops(monkeypatch):
     """Horseshoe (1, 0) -> (21.5, 105 deg): the other winding's extremals from the straight
     line end short of its target where they can no longer be integrated, and each Newton
     step, pointing past the last costate it could not integrate, was cut shorter (120
     integrations). Once two steps in a row were cut to a quarter without halving the miss,
-    Newton says it crawls; the answer is the unconstrained geodesic's."""
+    Newton says it crawls; the answer is the unconstrained geodesic's. (The default prunes
+    that winding by its crossing bound, planner.problem.Problem.crossing_bound: here it is
+    solved all the same.)"""
     from planner.api import plan
     from planner.geodesic import plan_geodesic
+    monkeypatch.setattr("planner.shooting.pruned", lambda *args: "")
     terrain, chart = scenario_terrain("horseshoe"), PolarChart()
     result = plan(terrain, chart_start=(1.0, 0.0), chart_goal=(21.5, math.radians(105)))
     geodesic = plan_geodesic(terrain, *(tuple(float(v) for v in chart.to_world(*p))
