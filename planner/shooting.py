@@ -962,10 +962,6 @@ def _run_fast(job: ShootingRun, opts: FastOptions) -> None:
     if informed is not None and informed.usable and opts.grid_start:
         _grid_start(job, informed, opts)
     for turn in problem.turns(opts.windings):
-        why = pruned(problem, turn, job.certified)
-        if why:
-            job.add(SearchedExtremal(turn, None, why, 0, "bound"))
-            continue
         # A winding the grid start certified is not solved again: its extremal is the one
         # near the grid graph's shortest path, and the straight-line predictors' would be
         # another extremal of it (the global search looks for those). The same answer on
@@ -975,6 +971,10 @@ def _run_fast(job: ShootingRun, opts: FastOptions) -> None:
             continue
         # Nor one whose direct solution from the grid-graph path binds (:func:`_grid_start`).
         if job.binding and any(f.turn == turn for f in job.found):
+            continue
+        why = pruned(problem, turn, job.certified)
+        if why:
+            job.add(SearchedExtremal(turn, None, why, 0, "bound"))
             continue
         before = integ.integrations
         traj, why, source = _solve_winding(job, turn, opts)

@@ -119,7 +119,9 @@ def _laned(function: ca.Function) -> ca.Function | None:
 
 
 def _if_else_zero(condition: np.ndarray, value: np.ndarray) -> np.ndarray:
-    return np.where(condition != 0, value, 0.0)
+    # The condition's truth as C's (NaN is true, -0 false), without a comparison's array
+    # (2.6 against 4.0 us at 400 points; the horseshoe's derivatives hold hundreds).
+    return np.where(condition, value, 0.0)
 
 
 def _as_float(comparison: Callable) -> Callable:

@@ -269,7 +269,7 @@ def test_the_vector_program_gives_casadis_values_for_every_operation():
     exact = [-x, x**2, 2 * x, 1 / x, ca.sqrt(x), ca.fabs(x), ca.sign(x), ca.floor(x),
              ca.ceil(x), ca.logic_not(x), x + y, x - y, x * y, x / y, ca.fmin(x, y),
              ca.fmax(x, y), ca.hypot(x, y), ca.fmod(x, y), ca.copysign(x, y),
-             ca.if_else(x < y, x * y, 0), x < y, x <= y, x == y, x != y,
+             ca.if_else(x < y, x * y, 0), ca.if_else(x, y, 0), x < y, x <= y, x == y, x != y,
              ca.logic_and(x, y), ca.logic_or(x, y)]
     elementary = [ca.exp(x), ca.log(x), ca.sin(x), ca.cos(x), ca.tan(x), ca.asin(x),
                   ca.acos(x), ca.atan(x), ca.sinh(x), ca.cosh(x), ca.asinh(x), ca.acosh(x),
