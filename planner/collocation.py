@@ -198,6 +198,11 @@ class _Solution:
         return float(self.lam[0] @ _lagrange_weights(basis.tau[1:], 0.0))
 
 
+def _ritz_message(found: ritz.RitzSolution) -> str:
+    """What a Ritz start's message says it solved."""
+    return f"Newton on {len(found.s) - 1} cubic elements, {found.iterations} iterations"
+
+
 def _ritz_refusal(problem: Problem, found: ritz.RitzSolution, grid: InformedStart) -> str:
     """Why the Ritz solution starts no Newton ('' when it does): the collocation's own
     guards (:func:`direct_starts`) on its quadrature, the band and its length against
@@ -454,19 +459,34 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
     grid = informed if informed is not None and informed.usable else None
     refused = ritz_binding = ""
     if grid is not None:
-        found = ritz.solve(problem, q0 + turn, grid.s, grid.q, refine=True,
+        found = ritz.solve(problem, q0 + turn, grid.s, grid.q, refine=True, test_edge=False,
                            deadline=job.deadline)
         refusal = _ritz_refusal(problem, found, grid)
+        suspect = ritz.edge_suspect(problem, found)
+        if suspect and refusal:
+            found = ritz.toward_the_edge(problem, q0 + turn, found, deadline=job.deadline)
+            refusal = _ritz_refusal(problem, found, grid)
+        elif suspect:
+            # Near the band edge the chord goes first, and the test for an optimum on the
+            # edge (ritz.toward_the_edge) only where it fails: on 14 of the 61 regression
+            # runs the margin was suspect and the optimum interior, and the test had cost
+            # 9.5 ms of horseshoe 19's 55.
+            yield DirectStart("ritz", found.lambda0, _ritz_message(found), found.end_slope,
+                              chord_only=True)
+            tested = ritz.toward_the_edge(problem, q0 + turn, found, deadline=job.deadline)
+            if tested is found:         # interior: Newton on the sensitivities from it
+                yield DirectStart("ritz", found.lambda0, _ritz_message(found))
+            found = tested
+            refusal = _ritz_refusal(problem, found, grid)
         refused = f"no Ritz start ({refusal})" if refusal else ""
         # Only a margin seen falling to the edge as the elements were split: one below
         # BINDING_MARGIN alone may be the elements' (forbidden's variant; on one horseshoe
         # DEM pair the shooting from the grid path's slope then converged).
         if refusal and found.to_the_edge:
             ritz_binding = found.binding(problem)
-        if not refused:
-            yield DirectStart("ritz", found.lambda0, (
-                f"Newton on {len(found.s) - 1} cubic elements, {found.iterations} "
-                f"iterations"), found.end_slope)
+        if not refused and not suspect:
+            yield DirectStart("ritz", found.lambda0, _ritz_message(found), found.end_slope)
+        if not refusal:
             refused = "Newton failed from the Ritz start"
 
     def ended(why: str) -> DirectStart:

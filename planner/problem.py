@@ -385,29 +385,31 @@ class Problem:
         counts = np.where(high >= low, np.ceil((high - low) / steps).astype(int) + 1, 0)
         if counts.sum() > MAX_CROSSING_SAMPLES:
             return None
+        if not np.all(counts):              # a circle no path shorter than beat crosses
+            k = int(np.argmin(counts))
+            return CrossingBound(math.inf, float(circles[k]))
+        spacing = (high - low) / np.maximum(counts - 1, 1)
+        first = np.cumsum(counts) - counts
         rho = np.repeat(circles, counts)
-        psi = np.concatenate([np.linspace(a, b, n) for a, b, n in zip(low, high, counts,
-                                                                        strict=True)])
+        psi = np.repeat(low, counts) + np.repeat(spacing, counts) * (
+            np.arange(counts.sum()) - np.repeat(first, counts))
         x, y = chart.to_world(rho, q0 + psi)
         inside = terrain.contains(x, y)
         z = np.full(rho.shape, np.nan)
         dz_dtheta = np.zeros(rho.shape)
         if np.any(inside):
-            z[inside] = terrain(x[inside], y[inside])
-            grad = terrain.gradient(x[inside], y[inside])
-            angle = q0 + psi[inside]
-            dz_dtheta[inside] = rho[inside] * (np.cos(angle) * grad[:, 1]
-                                               - np.sin(angle) * grad[:, 0])
+            xi, yi = x[inside], y[inside]
+            z[inside] = terrain(xi, yi)
+            grad = terrain.gradient(xi, yi)
+            pole = chart.params
+            dz_dtheta[inside] = (xi - pole[0]) * grad[:, 1] - (yi - pole[1]) * grad[:, 0]
         with np.errstate(invalid="ignore"):
             lengths = np.hypot(taut_string(r_a, rho, np.abs(psi)), z - z_first) + \
                 np.hypot(taut_string(rho, r_b, np.abs(turn - psi)), z_last - z)
         lengths[~inside] = np.inf
-        bounds = np.full(circles.size, np.inf)
-        for k, part in enumerate(np.split(np.arange(rho.size), np.cumsum(counts)[:-1])):
-            if part.size:
-                lipschitz = r_a + circles[k] + 2 * LIPSCHITZ_SAFETY * np.max(
-                    np.abs(dz_dtheta[part]))
-                bounds[k] = np.min(lengths[part]) - steps[k] * lipschitz / 2
+        steepest = np.maximum.reduceat(np.abs(dz_dtheta), first)
+        bounds = np.minimum.reduceat(lengths, first) - spacing / 2 * (
+            r_a + circles + 2 * LIPSCHITZ_SAFETY * steepest)
         k = int(np.argmax(bounds))
         return CrossingBound(float(bounds[k]), float(circles[k]))
 

@@ -82,13 +82,17 @@ class DirectStart:
     d lambda0 of its solution (the implicit function theorem on its discrete optimality),
     which Newton from the costate takes as its Jacobian instead of integrating one;
     ``binding``: there is no costate because the solution's lies on the band edge (the
-    chart's restriction binds where the message says)."""
+    chart's restriction binds where the message says); ``chord_only``: Newton from it
+    takes ``end_slope``'s chord and its secants alone, and where they fail asks for the
+    next start instead of Newton on the integrated sensitivities (a start near the band
+    edge, whose test for an optimum on the edge waits for the chord to fail)."""
 
     method: str
     lambda0: float | None
     message: str
     end_slope: float | None = None
     binding: bool = False
+    chord_only: bool = False
 
 
 @dataclass

@@ -109,7 +109,7 @@ class RitzSolution:
     #: NaN when Newton did not converge.
     end_slope: float
     #: The least band margin fell EDGE_DROP-fold with each split about its node, through
-    #: EDGE_REFINEMENTS splits or to BINDING_MARGIN (:func:`_toward_the_edge`): an optimum
+    #: EDGE_REFINEMENTS splits or to BINDING_MARGIN (:func:`toward_the_edge`): an optimum
     #: on the edge, whatever its last margin.
     to_the_edge: bool = False
     #: Newton was stopped near its optimum: its next iterate is a path ``solve`` was told
@@ -365,7 +365,7 @@ def _newton_step(band: np.ndarray, grad: np.ndarray) -> np.ndarray:
 
 def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndarray, *,
           elements: int = RITZ_ELEMENTS, edges: np.ndarray | None = None,
-          refine: bool = False, deadline: float = math.inf,
+          refine: bool = False, test_edge: bool = True, deadline: float = math.inf,
           known: Callable[[np.ndarray, np.ndarray], bool] | None = None) -> RitzSolution:
     """The Ritz solution from q(s) = q_goal's winding, from the guess q_guess(s_guess)
     (increasing s; the grid-graph path), by damped Newton.
@@ -388,8 +388,9 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
         the horseshoe DEM's costate misses the goal by 6e-8 rad after it, 6e-5 before),
         and where its costate lies on the band edge with the elements there split
         (:func:`at_the_band_edge`); and a least margin below EDGE_SUSPECT_MARGIN is tested
-        for an optimum on the edge (:func:`_toward_the_edge`). The iterations count every
-        solve that is kept; a solve that does not converge leaves the one before.
+        for an optimum on the edge (:func:`toward_the_edge`) unless not ``test_edge``.
+        The iterations count every solve that is kept; a solve that does not converge
+        leaves the one before.
     deadline : float
         ``time.perf_counter()`` past which no further iteration starts (the solution then
         says it did not converge).
@@ -410,11 +411,20 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
         return found
     found = _again(problem, q_goal, found, elements, on_knot_lines, deadline)
     found = _again(problem, q_goal, found, elements, at_the_band_edge, deadline)
-    return _toward_the_edge(problem, q_goal, found, elements, deadline)
+    return toward_the_edge(problem, q_goal, found, elements, deadline) if test_edge \
+        else found
 
 
-def _toward_the_edge(problem: Problem, q_goal: float, found: RitzSolution, elements: int,
-                     deadline: float) -> RitzSolution:
+def edge_suspect(problem: Problem, found: RitzSolution) -> bool:
+    """Whether ``found`` converged with its least band margin below EDGE_SUSPECT_MARGIN and
+    above BINDING_MARGIN: what :func:`toward_the_edge` tests."""
+    return found.converged and \
+        BINDING_MARGIN <= found.band_margin(problem)[0] < EDGE_SUSPECT_MARGIN
+
+
+def toward_the_edge(problem: Problem, q_goal: float, found: RitzSolution,
+                    elements: int = RITZ_ELEMENTS, deadline: float = math.inf
+                    ) -> RitzSolution:
     """``found``, or where its least band margin is below EDGE_SUSPECT_MARGIN (and above
     BINDING_MARGIN) and falls EDGE_DROP-fold with each of EDGE_REFINEMENTS splits of the
     elements about its node (:func:`about_the_least_margin`), or until it is below
@@ -422,9 +432,9 @@ def _toward_the_edge(problem: Problem, q_goal: float, found: RitzSolution, eleme
     edge. Otherwise the splits are only a test and ``found`` is returned as it was:
     near-edge interior extremals (margins of 3e-3 and 5e-3 on two random pairs) start
     Newton as well as before from it."""
-    trial, margin = found, found.band_margin(problem)[0]
-    if not BINDING_MARGIN <= margin < EDGE_SUSPECT_MARGIN:
+    if not edge_suspect(problem, found):
         return found
+    trial, margin = found, found.band_margin(problem)[0]
     for _ in range(EDGE_REFINEMENTS):
         again = _again(problem, q_goal, trial, elements, about_the_least_margin, deadline)
         if again is trial:
@@ -567,7 +577,7 @@ def on_knot_lines(problem: Problem, found: RitzSolution,
 #: and the elements about them are split EDGE_SPLIT-fold.
 NEAR_EDGE_MARGIN = 0.05
 #: A least band margin below this is tested for an optimum on the band edge
-#: (:func:`_toward_the_edge`): EDGE_REFINEMENTS splits about its node, each of which must
+#: (:func:`toward_the_edge`): EDGE_REFINEMENTS splits about its node, each of which must
 #: lower it EDGE_DROP-fold (one binding horseshoe pair: 5.2e-3, 1.4e-4, 1.3e-6).
 EDGE_SUSPECT_MARGIN = 5e-2
 EDGE_SPLIT = 16

@@ -820,12 +820,14 @@ def _from_direct_start(job: ShootingRun, start: DirectStart, target: float,
     that does not converge in
     CHORD_ITERATIONS, safeguarded Newton on the integrated sensitivities
     (:func:`_newton`), from the chord's last iterate when it lies in the quadratic region
-    (QUADRATIC_REGION), else from the costate."""
+    (QUADRATIC_REGION), else from the costate; unless the start is ``chord_only``."""
     slope, begin = start.end_slope, start.lambda0
     if slope is not None and math.isfinite(slope) and slope != 0:
         traj, ok = job.root(begin, target, opts.tol, CHORD_ITERATIONS, slope=slope)
         if ok:
             return traj, ""
+        if start.chord_only:
+            return traj, f"its chord did not converge in {CHORD_ITERATIONS} iterations"
         if traj.feasible and abs(traj.q_end - target) < QUADRATIC_REGION:
             begin = traj.lam0
     return _newton(job, job.run(begin), target, opts)

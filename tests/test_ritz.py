@@ -162,6 +162,27 @@ def test_an_interior_extremal_near_the_band_edge_keeps_its_start():
     assert result.integrations <= 10
 
 
+def test_a_start_near_the_band_edge_is_tested_for_the_edge_only_if_its_chord_fails(
+        monkeypatch):
+    # Horseshoe 19's Ritz solution has a least band margin of 0.04, below
+    # EDGE_SUSPECT_MARGIN: its chord converges, and the splits that test for an optimum on
+    # the edge (9.5 ms of its 55) are not made. On the binding pair above the chord fails
+    # and the test finds the edge.
+    tested = []
+    original = ritz.toward_the_edge
+    monkeypatch.setattr("planner.ritz.toward_the_edge",
+                        lambda *args, **kw: tested.append(args) or original(*args, **kw))
+    terrain = scenario_terrain("horseshoe")
+    goal = (21.5, 3 * math.pi / 4)
+    problem = Problem(Formulation(terrain, PolarChart()), (1.0, 0.0), goal)
+    grid = informed_start(problem)
+    uniform = ritz.solve(problem, goal[1], grid.s, grid.q, refine=True, test_edge=False)
+    assert ritz.edge_suspect(problem, uniform)
+    result = plan(terrain, chart_start=(1.0, 0.0), chart_goal=goal)
+    assert result.converged and result.info["start_source"] == "ritz"
+    assert not tested
+
+
 def test_the_ritz_end_slope_is_the_integrated_sensitivity():
     # d q_last / d lambda0 by the implicit function theorem on the discrete optimum,
     # against CVODES' variational equations along the extremal from its costate.
