@@ -36,9 +36,10 @@ BINDING_MARGIN = 1e-6
 MIRROR_SAMPLES = ((9, 9), (17, 91))
 
 #: Circles between the ends on which :meth:`Problem.crossing_bound` splits the paths, its
-#: samples per feature length along each, and the most samples it takes in all.
+#: samples per feature length along each (coarse, then fine where the margin decides),
+#: and the most samples it takes at once.
 CROSSING_CIRCLES = 16
-CROSSING_SAMPLES_PER_FEATURE = 4
+CROSSING_RESOLUTIONS = (2, 8)
 MAX_CROSSING_SAMPLES = 40_000
 #: The largest |dz/dtheta| sampled on a circle, times this, is taken to bound it between
 #: the samples (:meth:`Problem.crossing_bound`).
@@ -361,33 +362,56 @@ class Problem:
         + hypot(string(rho, r_b, turn - psi), z_last - z(rho, psi)) for its psi, and at
         least min over psi of B for each of CROSSING_CIRCLES circles. Past the psi where
         the two strings alone exceed ``beat`` no crossing can beat it; between those, psi
-        is sampled every 1/CROSSING_SAMPLES_PER_FEATURE of the terrain's feature length
-        along the circle, and the minimum lowered by half a step times a Lipschitz
-        constant of B in psi: r_a + rho for the strings, twice LIPSCHITZ_SAFETY times the
-        largest |dz/dtheta| sampled on the circle for the climbs. A crossing outside the
-        terrain's domain belongs to no path. On the horseshoe from inside the ring, a
-        winding that must leave through its opening and then turn the long way round is
-        bounded by what it turns outside the ring (horseshoe 19's -225 and +495 deg
-        windings, whose plane bounds are 21 and 28 against the certified 32.9).
+        is sampled along the circle (:meth:`_crossing_minima`) and the sampled minimum
+        lowered by half a step times a Lipschitz constant of B in psi. The samples are
+        CROSSING_RESOLUTIONS[0] a feature length first; the finer ones only on the circles
+        whose sampled minimum exceeds ``beat`` but whose bound does not (the margin, which
+        falls with the step, decides there; where the minimum itself does not exceed
+        ``beat`` no step can make the bound exceed it). On the horseshoe from inside the
+        ring, a winding that must leave through its opening and then turn the long way
+        round is bounded by what it turns outside the ring (horseshoe 19's -225 and +495
+        deg windings, whose plane bounds are 23.9 and 28.6 against the certified 32.9).
         """
         if not self.chart.period:
             return None
-        (s0, q0), (s1, q1) = self.forward
-        chart, terrain = self.chart, self.formulation.terrain
+        (s0, _), (s1, _) = self.forward
+        terrain = self.formulation.terrain
         r_a, r_b = abs(s0), abs(s1)
         feature = terrain.feature_length or (r_b - r_a) * FEATURE_FRACTION
-        z_first, z_last = (float(terrain(*chart.to_world(s, q))) for s, q in self.forward)
         circles = np.linspace(r_a, r_b, CROSSING_CIRCLES + 2)[1:-1]
         reach_in, reach_out = _reach(r_a, circles, beat), _reach(circles, r_b, beat)
         low = np.maximum(-reach_in, turn - reach_out)
         high = np.minimum(reach_in, turn + reach_out)
-        steps = feature / (CROSSING_SAMPLES_PER_FEATURE * circles)
-        counts = np.where(high >= low, np.ceil((high - low) / steps).astype(int) + 1, 0)
-        if counts.sum() > MAX_CROSSING_SAMPLES:
-            return None
-        if not np.all(counts):              # a circle no path shorter than beat crosses
-            k = int(np.argmin(counts))
-            return CrossingBound(math.inf, float(circles[k]))
+        if np.any(high < low):              # a circle no path shorter than beat crosses
+            return CrossingBound(math.inf, float(circles[int(np.argmax(high < low))]))
+        best, todo = None, np.arange(circles.size)
+        for per_feature in CROSSING_RESOLUTIONS:
+            steps = feature / (per_feature * circles[todo])
+            counts = np.ceil((high[todo] - low[todo]) / steps).astype(int) + 1
+            if counts.sum() > MAX_CROSSING_SAMPLES:
+                break
+            minima, bounds = self._crossing_minima(turn, circles[todo], low[todo],
+                                                   high[todo], counts)
+            k = int(np.argmax(bounds))
+            if best is None or bounds[k] > best.length:
+                best = CrossingBound(float(bounds[k]), float(circles[todo][k]))
+            todo = todo[minima > beat]
+            if best.length > beat or not todo.size:
+                break
+        return best
+
+    def _crossing_minima(self, turn: float, circles: np.ndarray, low: np.ndarray,
+                         high: np.ndarray, counts: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+        """Per circle, the least B(rho, psi) (:meth:`crossing_bound`) over ``counts`` psi
+        evenly from ``low`` to ``high``, and that minimum lowered by half their spacing
+        times the Lipschitz constant r_a + rho (the strings) plus twice LIPSCHITZ_SAFETY
+        times the largest |dz/dtheta| sampled on the circle (the climbs): a bound of B
+        between the samples. A crossing outside the terrain's domain belongs to no path."""
+        (s0, q0), _ = self.forward
+        chart, terrain = self.chart, self.formulation.terrain
+        r_a, r_b = abs(s0), abs(self.forward[1][0])
+        z_first, z_last = (float(terrain(*chart.to_world(s, q))) for s, q in self.forward)
         spacing = (high - low) / np.maximum(counts - 1, 1)
         first = np.cumsum(counts) - counts
         rho = np.repeat(circles, counts)
@@ -407,11 +431,10 @@ class Problem:
             lengths = np.hypot(taut_string(r_a, rho, np.abs(psi)), z - z_first) + \
                 np.hypot(taut_string(rho, r_b, np.abs(turn - psi)), z_last - z)
         lengths[~inside] = np.inf
+        minima = np.minimum.reduceat(lengths, first)
         steepest = np.maximum.reduceat(np.abs(dz_dtheta), first)
-        bounds = np.minimum.reduceat(lengths, first) - spacing / 2 * (
-            r_a + circles + 2 * LIPSCHITZ_SAFETY * steepest)
-        k = int(np.argmax(bounds))
-        return CrossingBound(float(bounds[k]), float(circles[k]))
+        return minima, minima - spacing / 2 * (r_a + circles
+                                               + 2 * LIPSCHITZ_SAFETY * steepest)
 
     def cannot_represent(self, why: str) -> str:
         """The message of a result whose chart's restriction binds: ``why`` the shortest
