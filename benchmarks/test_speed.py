@@ -228,8 +228,9 @@ def test_what_each_speedup_bought(record, tmp_path, monkeypatch):
         times, lengths = [], []
         for _, options in steps:
             shoot(problem, integrator=options)                    # build (and compile)
-            t, result = _best_time(lambda o=options, p=problem: shoot(p, integrator=o),
-                                   1 if QUICK else 2)
+            # Two timings even in the quick run: one alone had measured the whole ladder
+            # 1.3x where it is 2 to 2.7x (this machine's speed changes within a process).
+            t, result = _best_time(lambda o=options, p=problem: shoot(p, integrator=o), 2)
             assert result.converged, result.message
             times.append(t)
             lengths.append(result.length)

@@ -40,7 +40,7 @@ MIRROR_SAMPLES = ((9, 9), (17, 91))
 #: and the most samples it takes at once.
 CROSSING_CIRCLES = 16
 CROSSING_RESOLUTIONS = (2, 8)
-MAX_CROSSING_SAMPLES = 40_000
+MAX_CROSSING_SAMPLES = 10_000
 #: The largest |dz/dtheta| sampled on a circle, times this, is taken to bound it between
 #: the samples (:meth:`Problem.crossing_bound`).
 LIPSCHITZ_SAFETY = 2.0
@@ -361,7 +361,8 @@ class Problem:
         path is at least B(rho, psi) = hypot(string(r_a, rho, psi), z(rho, psi) - z_first)
         + hypot(string(rho, r_b, turn - psi), z_last - z(rho, psi)) for its psi, and at
         least min over psi of B for each of CROSSING_CIRCLES circles. Past the psi where
-        the two strings alone exceed ``beat`` no crossing can beat it; between those, psi
+        the two strings alone exceed sqrt(beat^2 - climb^2) (the climb between the ends)
+        no crossing can beat it; between those, psi
         is sampled along the circle (:meth:`_crossing_minima`) and the sampled minimum
         lowered by half a step times a Lipschitz constant of B in psi. The samples are
         CROSSING_RESOLUTIONS[0] a feature length first; the finer ones only on the circles
@@ -375,11 +376,16 @@ class Problem:
         if not self.chart.period:
             return None
         (s0, _), (s1, _) = self.forward
-        terrain = self.formulation.terrain
+        chart, terrain = self.chart, self.formulation.terrain
         r_a, r_b = abs(s0), abs(s1)
         feature = terrain.feature_length or (r_b - r_a) * FEATURE_FRACTION
         circles = np.linspace(r_a, r_b, CROSSING_CIRCLES + 2)[1:-1]
-        reach_in, reach_out = _reach(r_a, circles, beat), _reach(circles, r_b, beat)
+        # A path shorter than beat is shorter than it in the plane by the ends' climb
+        # (Minkowski): on the paraboloid, 27 against 462.
+        ends = np.array([chart.to_world(s, q) for s, q in self.forward], float)
+        z_ends = terrain(ends[:, 0], ends[:, 1])
+        plane = math.sqrt(max(beat**2 - float(np.ptp(z_ends)) ** 2, 0.0))
+        reach_in, reach_out = _reach(r_a, circles, plane), _reach(circles, r_b, plane)
         low = np.maximum(-reach_in, turn - reach_out)
         high = np.minimum(reach_in, turn + reach_out)
         if np.any(high < low):              # a circle no path shorter than beat crosses
@@ -391,7 +397,7 @@ class Problem:
             if counts.sum() > MAX_CROSSING_SAMPLES:
                 break
             minima, bounds = self._crossing_minima(turn, circles[todo], low[todo],
-                                                   high[todo], counts)
+                                                   high[todo], counts, z_ends)
             k = int(np.argmax(bounds))
             if best is None or bounds[k] > best.length:
                 best = CrossingBound(float(bounds[k]), float(circles[todo][k]))
@@ -401,17 +407,18 @@ class Problem:
         return best
 
     def _crossing_minima(self, turn: float, circles: np.ndarray, low: np.ndarray,
-                         high: np.ndarray, counts: np.ndarray
+                         high: np.ndarray, counts: np.ndarray, z_ends: np.ndarray
                          ) -> tuple[np.ndarray, np.ndarray]:
         """Per circle, the least B(rho, psi) (:meth:`crossing_bound`) over ``counts`` psi
         evenly from ``low`` to ``high``, and that minimum lowered by half their spacing
         times the Lipschitz constant r_a + rho (the strings) plus twice LIPSCHITZ_SAFETY
         times the largest |dz/dtheta| sampled on the circle (the climbs): a bound of B
-        between the samples. A crossing outside the terrain's domain belongs to no path."""
-        (s0, q0), _ = self.forward
+        between the samples. A crossing outside the terrain's domain belongs to no path.
+        ``z_ends``: the elevations of the first and the last point."""
+        (s0, q0), (s1, _) = self.forward
         chart, terrain = self.chart, self.formulation.terrain
-        r_a, r_b = abs(s0), abs(self.forward[1][0])
-        z_first, z_last = (float(terrain(*chart.to_world(s, q))) for s, q in self.forward)
+        r_a, r_b = abs(s0), abs(s1)
+        z_first, z_last = (float(z) for z in z_ends)
         spacing = (high - low) / np.maximum(counts - 1, 1)
         first = np.cumsum(counts) - counts
         rho = np.repeat(circles, counts)

@@ -811,7 +811,7 @@ CHORD_ITERATIONS = 6
 
 
 def _from_direct_start(job: ShootingRun, start: DirectStart, target: float,
-                       opts: FastOptions) -> tuple[Trajectory, str]:
+                       opts: FastOptions) -> tuple[Trajectory | None, str]:
     """Newton from a direct solution's costate. With the solution's own d q_last /
     d lambda0 (``start.end_slope``) the rootfinder takes it as its Jacobian, then the
     secant of its last two iterates: one plain integration an iteration and no
@@ -827,9 +827,11 @@ def _from_direct_start(job: ShootingRun, start: DirectStart, target: float,
         if ok:
             return traj, ""
         if start.chord_only:
-            return traj, f"its chord did not converge in {CHORD_ITERATIONS} iterations"
+            return None, f"its chord did not converge in {CHORD_ITERATIONS} iterations"
         if traj.feasible and abs(traj.q_end - target) < QUADRATIC_REGION:
             begin = traj.lam0
+    elif start.chord_only:
+        return None, "no slope for its chord"
     return _newton(job, job.run(begin), target, opts)
 
 

@@ -19,7 +19,7 @@ from planner.lattice import informed_start
 from planner.problem import BINDING_MARGIN, Formulation, Problem
 from planner.result import DirectStart
 from planner.scenarios import scenario_terrain
-from planner.shooting import shoot
+from planner.shooting import FastOptions, shoot
 from planner.terrain import paraboloid
 
 
@@ -220,6 +220,22 @@ def test_a_chord_from_a_slope_off_by_a_tenth_turns_secant(off):
     assert abs(iterates[1][1]) > 1e-5                    # the chord's step, 10 % short
     assert len(iterates) <= 4
     assert traj.lam0 == pytest.approx(root, abs=1e-12)
+
+
+def test_a_chord_only_start_without_a_slope_starts_no_newton():
+    # A chord-only start (one near the band edge, whose edge test waits for its chord)
+    # has no chord without its slope: the next start is asked for, not Newton on the
+    # integrated sensitivities from it (here the grid path's slope, the only other).
+    terrain = scenario_terrain("horseshoe")
+    problem = Problem(Formulation(terrain, PolarChart()), (1.0, 0.0), (21.5, math.pi / 4))
+    reference = plan(terrain, chart_start=(1.0, 0.0), chart_goal=(21.5, math.pi / 4))
+
+    def slopeless(problem, turn, informed, time_limit):
+        yield DirectStart("stub", reference.lambda0, "its costate, no slope", chord_only=True)
+
+    result = shoot(problem, FastOptions(windings=(0,)), direct=slopeless)
+    assert result.converged and result.info["start_source"] == "grid"
+    assert result.length == pytest.approx(reference.length, rel=1e-10)
 
 
 @pytest.mark.parametrize("wrong", [10.0, -1.0])

@@ -85,26 +85,40 @@ def test_where_the_metric_depends_on_theta_the_grid_winding_is_warm_started():
     assert result.info["start_source"] == "ritz"
 
 
-def test_figure16_returns_the_clockwise_extremal(paraboloid_polar):
+def test_figure16_returns_the_clockwise_extremal(paraboloid_polar, monkeypatch):
+    # The anticlockwise (+225 deg) winding is pruned by its crossing bound; solved all the
+    # same, its extremal is longer than the clockwise one, and than that bound.
     start, goal = polar_point((5, 45)), polar_point((25, 270))
-    result = shoot(Problem(paraboloid_polar, start, goal))
+    problem = Problem(paraboloid_polar, start, goal)
+    result = shoot(problem)
     assert result.info["turn"] == pytest.approx(math.radians(-135))
     assert np.all(np.diff(result.path.state) < 0)            # theta decreases: clockwise
     anticlockwise = [e for e in result.extremals if e.turn > 0]
-    assert anticlockwise and anticlockwise[0].length > result.length
+    assert anticlockwise and anticlockwise[0].start_source == "bound"
+    monkeypatch.setattr("planner.shooting.pruned", lambda *args: "")
+    solved = [e for e in shoot(problem).extremals if e.turn > 0]
+    assert solved[0].converged and solved[0].length > result.length
+    assert problem.crossing_bound(solved[0].turn, result.length).length < solved[0].length
 
 
-def test_unreachable_winding_costs_no_crawl_to_the_band_edge(paraboloid_polar):
+def test_unreachable_winding_costs_no_crawl_to_the_band_edge(paraboloid_polar, monkeypatch):
     """From r = 1 no r-monotone geodesic turns 450 degrees by r = 21.5 (|c| < 1 bounds it).
-    The band-edge extremals' turns are Clairaut's for c at the band's edge; Newton stops
-    as soon as it heads for the edge that falls short. With the grid-graph path no shorter
-    than the certified 90 degree extremal, the band is not scanned either: issue 13's 20
-    integrations for the whole solve (44 with the scan, 100 when Newton crawled toward the
-    edge and the edge march followed the scan). Without the grid graph the scan runs, and
-    finds no bracket."""
+    The default prunes it, and the -270 deg winding, by their crossing bounds: one
+    integration in all. Solved all the same: the band-edge extremals' turns are
+    Clairaut's for c at the band's edge; Newton stops as soon as it heads for the edge
+    that falls short. With the grid-graph path no shorter than the certified 90 degree
+    extremal, the band is not scanned either: issue 13's 20 integrations for the whole
+    solve (44 with the scan, 100 when Newton crawled toward the edge and the edge march
+    followed the scan). Without the grid graph the scan runs, and finds no bracket."""
     start, goal = polar_point((1, 0)), polar_point((21.5, 90))
     problem = Problem(paraboloid_polar, start, goal)
+    default = shoot(problem)
+    assert default.integrations == 1
+    assert {round(math.degrees(e.turn)) for e in default.extremals
+            if e.start_source == "bound"} == {-270, 450}
+    monkeypatch.setattr("planner.shooting.pruned", lambda *args: "")
     result = shoot(problem)
+    assert result.length == default.length
     turns = {round(math.degrees(e.turn)): e for e in result.extremals}
     assert not turns[450].converged and math.isnan(turns[450].length)
     assert "Newton heads for the band edge" in turns[450].message

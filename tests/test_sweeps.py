@@ -23,7 +23,9 @@ def fig12():
                    (21.5, math.radians(45)))
 
 
-def test_curve_roots_are_the_planners_extremals(fig12):
+def test_curve_roots_are_the_planners_extremals(fig12, monkeypatch):
+    # Every winding solved (the default prunes the two longer ones by their bounds).
+    monkeypatch.setattr("planner.shooting.pruned", lambda *args: "")
     curve = sensitivity_curve(fig12, np.linspace(-0.999, 0.999, 121))
     planned = shoot(fig12)
     by_turn = {round(math.degrees(e.turn)): e for e in planned.extremals if e.converged}
