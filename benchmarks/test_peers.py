@@ -14,10 +14,12 @@ the polar default's). The planner's time is the default ``planner.plan`` (polar,
 winding, the grid-graph start and every certificate), and beside it the bare solve of the
 returned winding from the same grid-graph start without the value-function check. The
 peers' times include the grid-graph path they start from. A peer that never meets a target
-is recorded as such. Each time is the least of two warm runs. The quick run takes one
-case."""
+is recorded as such. Each time is the least of two warm runs; at 1e-9 the default and the
+rung each peer met it with are then timed again in turn, the least of INTERLEAVED_RUNS
+each. The quick run takes one case."""
 
 import math
+import time
 
 import casadi as ca
 import numpy as np
@@ -119,6 +121,25 @@ def _first_meeting(target: float, reference: float, ladder, solve, start_s: floa
     return {"setting": None, "time_s": None, "rel_error": None}
 
 
+#: Timings of the default and of each peer's rung at 1e-9, taken in turn: this machine's
+#: speed changes within a process by up to 1.4x, and timed apart the default and a peer
+#: had caught different phases (horseshoe 20 at 1.47x and 0.96x of solve_bvp in two runs
+#: of the same code).
+INTERLEAVED_RUNS = 5
+
+
+def _interleaved(runs: dict) -> dict:
+    """The least of INTERLEAVED_RUNS timings of each of ``runs`` (name -> callable), one
+    of each in turn."""
+    best = {name: math.inf for name in runs}
+    for _ in range(INTERLEAVED_RUNS):
+        for name, run in runs.items():
+            began = time.perf_counter()
+            run()
+            best[name] = min(best[name], time.perf_counter() - began)
+    return best
+
+
 def _case_row(name: str, case) -> dict:
     """The planner's and the peers' figures on one comparison case."""
     terrain = SCENARIOS[name].build()
@@ -159,6 +180,31 @@ def _case_row(name: str, case) -> dict:
                 row[f"opti_{scheme}@{key}"] = _first_meeting(
                     target, reference, ladder, lambda N, scheme=scheme: _opti_length(
                         problem, *guess, N, scheme), lattice_s)
+
+    def from_the_grid(solve):
+        """A peer's solve with the grid-graph path it starts from."""
+        def run():
+            found = shortest_path(terrain, start, goal,
+                                  spacing=math.dist(start, goal) / INFORMED_RESOLUTION)
+            solve(found)
+        return run
+
+    # The ratios at 1e-9 from timings taken in turn (INTERLEAVED_RUNS).
+    runs = {"planner": lambda: plan(terrain, chart_start=case.start_rad,
+                                    chart_goal=case.goal_rad)}
+    bvp = row["solve_bvp@1e-09"]["setting"]
+    if bvp is not None:
+        runs["solve_bvp@1e-09"] = from_the_grid(
+            lambda found: _bvp_length(terrain, start, goal, found.x, found.y, bvp))
+    for scheme in OPTI_INTERVALS:
+        key = f"opti_{scheme}@1e-09"
+        if key in row and row[key]["setting"] is not None:
+            runs[key] = from_the_grid(lambda found, N=row[key]["setting"], scheme=scheme:
+                                      _opti_length(problem, *guess, N, scheme))
+    timed = _interleaved(runs)
+    row["planner_s"] = timed.pop("planner")
+    for key, seconds in timed.items():
+        row[key]["time_s"] = seconds
     return row
 
 

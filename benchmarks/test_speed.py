@@ -239,14 +239,18 @@ def test_what_each_speedup_bought(record, tmp_path, monkeypatch):
                          "over_bdf": times[0] / t})
         assert max(lengths) - min(lengths) <= 1e-9 * min(lengths)
     record("speed_steps", {"rows": rows})
-    # Each step pays on the largest terrain (measured 64 -> 1024: see the results). The
-    # quick run has only the 64^2 terrain, where the last two steps gain 10-20 %, within
-    # the noise of one timing on a loaded machine: there only the whole ladder is held.
+    # Adams and the second sensitivity pass each pay on the largest terrain, and the whole
+    # ladder 3x (measured 64 -> 1024: see the results). The compiled right-hand side is not
+    # held here: with the other windings pruned by their bounds the plan is one integration
+    # and the value check, and its gain (speed_jit, per solve) is within one timing's noise
+    # (0.95x and 1.2x in two runs). The quick run has only the 64^2 terrain, where the
+    # last two steps gain 10-20 %: there only the whole ladder is held.
     large = [r for r in rows if r["samples"] == rows[-1]["samples"]]
     if QUICK:
         assert large[-1]["over_bdf"] > 1.5
     else:
-        assert all(r["over_previous"] > 1.0 for r in large[1:])
+        assert all(r["over_previous"] > 1.0 for r in large[1:3])
+        assert large[-1]["over_bdf"] > 3.0
 
 
 def test_bspline_dem_against_the_analytic_terrain(record):
