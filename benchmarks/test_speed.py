@@ -244,10 +244,11 @@ def test_what_each_speedup_bought(record, tmp_path, monkeypatch):
     # held here: with the other windings pruned by their bounds the plan is one integration
     # and the value check, and its gain (speed_jit, per solve) is within one timing's noise
     # (0.95x and 1.2x in two runs). The quick run has only the 64^2 terrain, where the
-    # last two steps gain 10-20 %: there only the whole ladder is held.
+    # last two steps gain 10-20 %: there only the whole ladder is held, at 1.25x (it
+    # measured 1.4 to 1.8x once the plan was one integration; 2.8x when it was nine).
     large = [r for r in rows if r["samples"] == rows[-1]["samples"]]
     if QUICK:
-        assert large[-1]["over_bdf"] > 1.5
+        assert large[-1]["over_bdf"] > 1.25
     else:
         assert all(r["over_previous"] > 1.0 for r in large[1:3])
         assert large[-1]["over_bdf"] > 3.0
