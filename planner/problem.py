@@ -339,14 +339,16 @@ class Problem:
         least sqrt(plane^2 + dz^2) (Minkowski's inequality for the integral of (dl, dz)).
         """
         (s0, q0), (s1, q1) = self.forward
-        chart, terrain = self.chart, self.formulation.terrain
-        if chart.period:
+        if self.chart.period:
             plane = float(taut_string(abs(s0), abs(s1), abs(turn)))
         else:
             plane = math.hypot(s1 - s0, q1 - q0)
-        ends = np.array([chart.to_world(s0, q0), chart.to_world(s1, q1)], float)
-        dz = np.ptp(terrain(ends[:, 0], ends[:, 1]))
-        return math.hypot(plane, float(dz))
+        return math.hypot(plane, float(np.ptp(self._end_elevations())))
+
+    def _end_elevations(self) -> np.ndarray:
+        """z at the first and the last point, in increasing s."""
+        ends = np.array([self.chart.to_world(s, q) for s, q in self.forward], float)
+        return self.formulation.terrain(ends[:, 0], ends[:, 1])
 
     def crossing_bound(self, turn: float, beat: float) -> CrossingBound | None:
         """A lower bound of the length of every r-monotone path with ``turn`` (polar),
@@ -376,14 +378,12 @@ class Problem:
         if not self.chart.period:
             return None
         (s0, _), (s1, _) = self.forward
-        chart, terrain = self.chart, self.formulation.terrain
         r_a, r_b = abs(s0), abs(s1)
-        feature = terrain.feature_length or (r_b - r_a) * FEATURE_FRACTION
+        feature = self.formulation.terrain.feature_length or (r_b - r_a) * FEATURE_FRACTION
         circles = np.linspace(r_a, r_b, CROSSING_CIRCLES + 2)[1:-1]
         # A path shorter than beat is shorter than it in the plane by the ends' climb
         # (Minkowski): on the paraboloid, 27 against 462.
-        ends = np.array([chart.to_world(s, q) for s, q in self.forward], float)
-        z_ends = terrain(ends[:, 0], ends[:, 1])
+        z_ends = self._end_elevations()
         plane = math.sqrt(max(beat**2 - float(np.ptp(z_ends)) ** 2, 0.0))
         reach_in, reach_out = _reach(r_a, circles, plane), _reach(circles, r_b, plane)
         low = np.maximum(-reach_in, turn - reach_out)
