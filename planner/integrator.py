@@ -84,11 +84,18 @@ class IntegratorOptions:
     jit: bool = False
     compiler: str = "gcc"
     sensitivity_tol: float = 1e-8
+    #: CVODES' tolerance for the value-function check's variational integration
+    #: (:meth:`ExtremalIntegrator.end_derivatives`). At 1e-12 the check measured at most
+    #: 8e-11 on the 13 comparison cases, the horseshoe DEM and a horseshoe pair round the
+    #: ring, within 4e-11 of the check at the path's 1e-13, in 0.8 to 0.97 of its time
+    #: (at 1e-11: 0.7 to 0.9, and 1.3e-9 on that pair).
+    value_check_tol: float = 1e-12
 
     def __post_init__(self) -> None:
         if self.method not in INTEGRATORS:
             raise OptionError(f"integrator must be one of {INTEGRATORS}, got {self.method!r}")
-        if not (self.abstol > 0 and self.reltol > 0 and self.sensitivity_tol > 0):
+        if not (self.abstol > 0 and self.reltol > 0 and self.sensitivity_tol > 0
+                and self.value_check_tol > 0):
             raise OptionError("integrator tolerances must be positive")
         if self.steps < 1 or self.points < 2 or self.max_num_steps < 1:
             raise OptionError("steps >= 1, points >= 2 and max_num_steps >= 1 are required")
@@ -470,6 +477,8 @@ class ExtremalIntegrator:
                 round(SAMPLES_PER_FEATURE / max_step) + 1 if max_step > 0 else 0,
                 MAX_OUTPUT_POINTS)))
             opts = o.cvodes_options(sensitivity or search)
+            if variational:
+                opts.update(abstol=o.value_check_tol, reltol=o.value_check_tol)
             opts["fsens_err_con"] = not differentiable
             if max_step > 0:
                 opts["max_step_size"] = max_step
@@ -594,9 +603,9 @@ class ExtremalIntegrator:
         differentiates the optimal length by (:func:`value_gradient_check`).
 
         The derivatives are the variational equations integrated with the path, as states
-        held to the path's own tolerance (:meth:`_variational_dae`): half the time of
-        CasADi's forward sensitivities of the integrator in two directions, and as
-        accurate (1e-12 apart on the horseshoe and forbidden cases)."""
+        held to ``value_check_tol`` (:meth:`_variational_dae`): at the path's own tolerance
+        half the time of CasADi's forward sensitivities of the integrator in two
+        directions, and as accurate (1e-12 apart on the horseshoe and forbidden cases)."""
         max_step, steps = self._grid(problem)
 
         def build() -> ca.Function:
