@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from functools import cache
 
 import numpy as np
+from scipy.interpolate import CubicHermiteSpline
 from scipy.linalg.lapack import dpbsv
 
 from .errors import raise_if_interrupted
@@ -386,7 +387,7 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
         Solve again from the solution where uniform elements cannot follow the path: on
         a B-spline terrain with nodes on the knot lines it crosses (:func:`on_knot_lines`;
         the horseshoe DEM's costate misses the goal by 6e-8 rad after it, 6e-5 before),
-        and where its costate lies on the band edge with the elements there split
+        and where its costate comes near the band edge with the elements there split
         (:func:`at_the_band_edge`); and a least margin below EDGE_SUSPECT_MARGIN is tested
         for an optimum on the edge (:func:`toward_the_edge`) unless not ``test_edge``.
         The iterations count every solve that is kept; a solve that does not converge
@@ -409,7 +410,14 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
     found = _solve(problem, q_goal, s_guess, q_guess, elements, edges, deadline, known)
     if not refine:
         return found
-    found = _again(problem, q_goal, found, elements, on_knot_lines, deadline)
+    # From the nodes' interpolation: from the cubic, Newton reaches the same solution
+    # (lambda0 within 1e-12) in fewer iterations (6 against 9 on one DEM pair), but
+    # which chord step then lands within the DEM integration's noise (3e-10 rad, three
+    # times the tolerance) changes with it: on the pair of issue 13's bar (the DEM at
+    # the analytic horseshoe's integrations or fewer) 3 integrations against 2, and
+    # 1543 against 1546 on the 61 runs of the regression set.
+    found = _again(problem, q_goal, found, elements, on_knot_lines, deadline,
+                   from_cubic=False)
     found = _again(problem, q_goal, found, elements, at_the_band_edge, deadline)
     return toward_the_edge(problem, q_goal, found, elements, deadline) if test_edge \
         else found
@@ -450,28 +458,37 @@ def toward_the_edge(problem: Problem, q_goal: float, found: RitzSolution,
 
 
 def _again(problem: Problem, q_goal: float, found: RitzSolution, elements: int,
-           nodes_for, deadline: float) -> RitzSolution:
-    """``found`` solved again from itself on the nodes ``nodes_for(problem, found)`` when it
-    converged and they are given; ``found`` itself when not, or when that solve does not
-    converge."""
+           nodes_for, deadline: float, from_cubic: bool = True) -> RitzSolution:
+    """``found`` solved again on the nodes ``nodes_for(problem, found)`` when it converged
+    and they are given, from its own cubic (``from_cubic``) or its nodes' interpolation;
+    ``found`` itself when not, or when that solve does not converge."""
     edges = nodes_for(problem, found) if found.converged else None
     if edges is None:
         return found
-    again = _solve(problem, q_goal, found.s, found.q, elements, edges, deadline)
+    again = _solve(problem, q_goal, found.s, found.q, elements, edges, deadline,
+                   slope_guess=found.slope if from_cubic else None)
     again.iterations += found.iterations
     return again if again.converged else found
 
 
 def _solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndarray,
            elements: int, edges: np.ndarray | None, deadline: float,
-           known: Callable[[np.ndarray, np.ndarray], bool] | None = None) -> RitzSolution:
-    """:func:`solve` on one mesh."""
+           known: Callable[[np.ndarray, np.ndarray], bool] | None = None,
+           slope_guess: np.ndarray | None = None) -> RitzSolution:
+    """:func:`solve` on one mesh; from the cubic Hermite through (s_guess, q_guess) with
+    the slopes ``slope_guess`` (dq/ds) where they are given (a solution on a coarser
+    mesh, which the finer one represents exactly: Newton starts at its optimum), else
+    from the nodes' linear interpolation and its differences."""
     functional = RitzFunctional(problem, q_goal, elements, edges)
     m = functional.mesh
     nodes = functional.s0 + functional.span * m.edges
-    Q = np.interp(nodes, s_guess, q_guess) + functional.q0 - q_guess[0]
+    if slope_guess is not None:
+        cubic = CubicHermiteSpline(s_guess, q_guess, slope_guess)
+        Q, P = cubic(nodes), cubic(nodes, 1) * functional.span
+    else:
+        Q = np.interp(nodes, s_guess, q_guess) + functional.q0 - q_guess[0]
+        P = np.interp(nodes, s_guess, np.gradient(q_guess, s_guess)) * functional.span
     Q[0], Q[-1] = functional.q0, q_goal
-    P = np.interp(nodes, s_guess, np.gradient(q_guess, s_guess)) * functional.span
     x = m.unknowns(Q, P)
     message = f"no convergence in {MAX_NEWTON} Newton iterations"
     stopped = False
@@ -586,17 +603,25 @@ EDGE_DROP = 10.0
 
 
 def at_the_band_edge(problem: Problem, found: RitzSolution) -> np.ndarray | None:
-    """Nodes for solving again when ``found``'s costate lies on the band edge (its band
-    margin below BINDING_MARGIN somewhere; None otherwise): every element with a node
-    whose margin is below NEAR_EDGE_MARGIN split EDGE_SPLIT-fold. There the path turns
-    tangent to a level line of s and its slope grows without bound, which uniform cubics
-    do not follow: on forbidden's variant, whose path leaves r = 5 nearly tangent to it,
-    the costate of 100 uniform elements lies outside the band, that of 115 elements
-    misses the goal by 6e-4 rad (the collocation's first mesh: 0.19)."""
+    """Nodes for solving again where ``found``'s costate comes near the band edge (None
+    where no node's margin is below NEAR_EDGE_MARGIN). There the path turns tangent to a
+    level line of s and its slope grows without bound, which uniform cubics do not
+    follow.
+
+    On the edge (a margin below BINDING_MARGIN) every element with a node whose margin is
+    below NEAR_EDGE_MARGIN is split EDGE_SPLIT-fold: on forbidden's variant, whose path
+    leaves r = 5 nearly tangent to it, the costate of 100 uniform elements lies outside
+    the band, that of 115 elements misses the goal by 6e-4 rad (the collocation's first
+    mesh: 0.19). Near it, the elements about the node of least margin
+    (:func:`about_the_least_margin`): on horseshoe 19, least margin 0.04, 100 uniform
+    elements miss the goal by 6e-4 rad and this split by 1.5e-5 (one integration fewer);
+    every element near the edge split had been 760 elements on a forbidden pair whose
+    path runs near it for a third of its length, and one integration more."""
     margins = found.band_margins(problem)
-    if np.min(margins) >= BINDING_MARGIN:
-        return None
-    return _split(found.s, margins < NEAR_EDGE_MARGIN)
+    if np.min(margins) < BINDING_MARGIN:
+        return _split(found.s, margins < NEAR_EDGE_MARGIN)
+    return about_the_least_margin(problem, found) \
+        if np.min(margins) < NEAR_EDGE_MARGIN else None
 
 
 def about_the_least_margin(problem: Problem, found: RitzSolution) -> np.ndarray:

@@ -145,21 +145,47 @@ def test_a_ritz_margin_that_falls_with_every_split_is_an_optimum_on_the_band_edg
 
 def test_an_interior_extremal_near_the_band_edge_keeps_its_start():
     # Forbidden's pair with a least Ritz margin of 5e-3 at an interior extremal: the
-    # splits about it do not lower the margin 10-fold, and the uniform solution starts
-    # Newton as before (split everywhere near the edge it had taken 37 integrations). This
+    # further splits about it do not lower the margin 10-fold, and the solution split
+    # once about that node (ritz.at_the_band_edge: 130 elements) starts Newton (split
+    # everywhere near the edge it had taken 37 integrations, and 760 elements). This
     # extremal's terminal miss is noise of 4e-10 rad at CVODES' 1e-13, four times the
     # shooting's tolerance: where the chord from the Ritz costate stops short of it, it
     # is solved again on the integrator ten times tighter (ShootingRun.root: 9
-    # integrations on an AMD EPYC, where Newton had then met the tolerance by chance
-    # after 17; 5 where the test was written, the chord meeting it).
+    # integrations on an AMD EPYC from the uniform costate, 6 from the split's, where
+    # Newton had then met the tolerance by chance after 17; 5 where the test was written,
+    # the chord meeting it).
     terrain = scenario_terrain("forbidden")
     start, goal = (2.7647301341302457, 9.75115539169135), (12.330304879557136,
                                                            14.978341918074719)
     result = plan(terrain, start, goal)
     assert result.converged, result.message
     assert 1e-3 < result.info["min_band_margin"] < 1e-2
-    assert result.info["warm_start_message"] == "Newton on 100 cubic elements, 8 iterations"
+    assert result.info["warm_start_message"] == "Newton on 130 cubic elements, 11 iterations"
     assert result.integrations <= 10
+
+
+def test_a_costate_near_the_band_edge_is_solved_again_from_its_own_cubic_split_there():
+    # Horseshoe 19's path comes within a band margin of 0.04 of the edge: 100 uniform
+    # elements miss the goal by 6e-4 rad. Split about that node and started from the
+    # uniform solution's cubic (exact on the finer mesh), Newton takes 4 iterations more
+    # (8 from the nodes' linear interpolation) and misses it by 1.5e-5: the shooting
+    # takes 3 integrations, not 4.
+    terrain = scenario_terrain("horseshoe")
+    goal = (21.5, 3 * math.pi / 4)
+    problem = Problem(Formulation(terrain, PolarChart()), (1.0, 0.0), goal)
+    grid = informed_start(problem)
+    uniform = ritz.solve(problem, goal[1], grid.s, grid.q)
+    assert BINDING_MARGIN < uniform.band_margin(problem)[0] < ritz.NEAR_EDGE_MARGIN
+    refined = ritz.solve(problem, goal[1], grid.s, grid.q, refine=True, test_edge=False)
+    assert refined.converged and refined.s.size > uniform.s.size
+    assert refined.iterations - uniform.iterations <= 4
+    integ = integrator_for(problem.formulation)
+    miss = [abs(integ.run(problem, found.lambda0).q_end - goal[1])
+            for found in (uniform, refined)]
+    assert miss[1] < miss[0] / 10
+    result = plan(terrain, chart_start=(1.0, 0.0), chart_goal=goal)
+    assert result.converged and result.info["start_source"] == "ritz"
+    assert result.integrations <= 3
 
 
 def test_a_start_near_the_band_edge_is_tested_for_the_edge_only_if_its_chord_fails(
