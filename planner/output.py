@@ -15,12 +15,13 @@ import os
 import sys
 import tempfile
 from pathlib import Path
-
-import matplotlib.pyplot as plt
+from typing import TYPE_CHECKING
 
 from .compare import CaseReport, csv_text, figure_name, markdown_table
 from .errors import OutputError
-from .plotting import plot_comparison
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 #: Resolution of every figure written, in dots per inch.
 FIGURE_DPI = 110
@@ -109,9 +110,13 @@ def write_text(path: str | Path, text: str) -> None:
         write_bytes(path, text.encode())
 
 
-def write_figure(fig: plt.Figure, path: str | Path) -> None:
+def write_figure(fig: Figure, path: str | Path) -> None:
     """Render ``fig`` in the format of ``path``'s suffix (FIGURE_FORMATS), close it, and
-    write it to ``path``."""
+    write it to ``path``. Matplotlib is imported where a figure is drawn, not with this
+    module: pyplot is 0.7 s of the command line's 2.4 s start, which a plan without a
+    figure does not need."""
+    import matplotlib.pyplot as plt
+
     suffix = Path(path).suffix.lower()
     if suffix not in FIGURE_FORMATS:
         plt.close(fig)
@@ -153,6 +158,8 @@ def write_comparison(reports: list[CaseReport], out_dir: str | Path,
     out = Path(out_dir)
     check_folder(out)
     if figures:
+        from .plotting import plot_comparison
+
         for report in reports:
             write_figure(plot_comparison(report), out / figure_name(report))
     write_text(out / "compare.csv", csv_text(reports))

@@ -141,3 +141,14 @@ def test_bad_collocation_options_are_user_errors():
                      "--method", "collocation", "--degree", "12")
     assert result.returncode == 2 and "degree" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_the_command_line_imports_matplotlib_only_to_draw():
+    # pyplot is 0.7 s of the command line's start (2.4 s with it), which a plan without a
+    # figure, or a bad argument's one error line, does not need.
+    loaded = subprocess.run(
+        [sys.executable, "-c", "import sys, planner.cli; "
+         "print(sorted({m.split('.')[0] for m in sys.modules} & {'matplotlib'}))"],
+        capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert loaded.returncode == 0, loaded.stderr
+    assert loaded.stdout.strip() == "[]"
