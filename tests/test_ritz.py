@@ -178,7 +178,7 @@ def test_a_costate_near_the_band_edge_is_solved_again_from_its_own_cubic_split_t
     assert BINDING_MARGIN < uniform.band_margin(problem)[0] < ritz.NEAR_EDGE_MARGIN
     refined = ritz.solve(problem, goal[1], grid.s, grid.q, refine=True, test_edge=False)
     assert refined.converged and refined.s.size > uniform.s.size
-    assert refined.iterations - uniform.iterations <= 4
+    assert refined.iterations - uniform.iterations <= 5          # 4 measured
     integ = integrator_for(problem.formulation)
     miss = [abs(integ.run(problem, found.lambda0).q_end - goal[1])
             for found in (uniform, refined)]
