@@ -590,8 +590,9 @@ def on_knot_lines(problem: Problem, found: RitzSolution,
     return edges[np.r_[True, np.diff(edges) > 1e-3 * np.mean(h)]]
 
 
-#: Nodes whose band margin is below this lie near the band edge (:func:`at_the_band_edge`),
-#: and the elements about them are split EDGE_SPLIT-fold.
+#: Nodes whose band margin is below this lie near the band edge (:func:`at_the_band_edge`):
+#: the elements about them are split EDGE_SPLIT-fold where the costate lies on the edge,
+#: those about the least margin's node where it only comes near.
 NEAR_EDGE_MARGIN = 0.05
 #: A least band margin below this is tested for an optimum on the band edge
 #: (:func:`toward_the_edge`): EDGE_REFINEMENTS splits about its node, each of which must
