@@ -38,8 +38,22 @@ STALL_ITERATIONS = 8
 NOISE_BAND = 100.0
 #: How far (a factor either way) a secant may lie from the chord's slope it replaces.
 SECANT_RANGE = 2.0
+#: A rootfinder iterate after one that missed by at most this many tolerances is expected
+#: to be its last (a chord from the Ritz slope gains 2e4 to 1e5 a step on six comparison
+#: cases), and integrates the variational equations with the path
+#: (:meth:`ExtremalIntegrator._variational_dae`): the value-function check's
+#: derivatives, and an exact slope should it not be the last.
+FINAL_ITERATE_MISS = 1e3
 
 INTEGRATORS = ("cvodes", "rk", "euler")
+#: The states of a plain integration (q, lambda, length, band monitor), and of one that
+#: carries the variational equations as well (:meth:`ExtremalIntegrator._variational_dae`:
+#: V = d(q, lambda) / d(q_first, lambda0) by columns, then d length / d(q_first,
+#: lambda0)), their start (V = I) and the row of d q / d lambda0.
+PLAIN_STATES = 4
+VARIATIONAL_STATES = 10
+VARIATIONAL_START = [1.0, 0.0, 0.0, 1.0, 0.0, 0.0]
+VARIATIONAL_SLOPE_ROW = 6
 #: Output samples of an adaptive integration per feature length of the terrain, and at most.
 SAMPLES_PER_FEATURE = 4
 MAX_OUTPUT_POINTS = 4097
@@ -135,10 +149,21 @@ class Trajectory:
     feasible: bool
     reason: str = ""
     dq_dlam0: np.ndarray | None = None
+    #: d(q, lambda, length) at the last point / d(q_first, lambda0), 3 x 2, when the
+    #: integration carried the variational equations (:meth:`ExtremalIntegrator.solve_root`
+    #: with ``variational``): what the value-function check differentiates by.
+    end_sensitivities: np.ndarray | None = None
 
     @property
     def q_end(self) -> float:
         return float(self.q[-1])
+
+
+def end_sensitivities(last):
+    """d(q, lambda, length) / d(q_first, lambda0) (3 x 2) from the states of
+    :meth:`ExtremalIntegrator._variational_dae` at one point (a column; MX or DM)."""
+    return ca.vertcat(ca.reshape(last[PLAIN_STATES:PLAIN_STATES + 4], 2, 2),
+                      last[PLAIN_STATES + 4:VARIATIONAL_STATES].T)
 
 
 @dataclass(frozen=True)
@@ -157,6 +182,11 @@ class ExtremalFlow:
     flow: ca.SX | ca.MX
     rate: ca.SX | ca.MX
     margin: ca.SX | ca.MX
+
+    @property
+    def band_rate(self):
+        """The band monitor's rate: positive only where 1 - lambda^2 / A < BAND_EDGE."""
+        return self.P[1] * ca.fmax(0, BAND_EDGE - self.margin)
 
     def closed(self, ode):
         """A right-hand side made of these, closed (:meth:`Formulation.closed`), in tau
@@ -195,11 +225,26 @@ class _NewtonResidual(ca.Callback):
     as one integration; an initial costate outside the band is NaN without integrating,
     and so is every evaluation past ``deadline`` (``time.perf_counter()``) or after Ctrl-C,
     which ends the rootfinder within the integration under way. ``tol`` is the
-    rootfinder's abstol: a miss within it needs no Jacobian (:class:`_NewtonJacobian`)."""
+    rootfinder's abstol: a miss within it needs no Jacobian (:class:`_NewtonJacobian`).
 
-    def __init__(self, integ: ExtremalIntegrator, steps: int, max_step: float) -> None:
+    ``variational``: an iterate after one that missed by at most FINAL_ITERATE_MISS
+    tolerances integrates the variational equations with the path, all at the path's
+    tolerance (:meth:`ExtremalIntegrator._variational_dae`; 1.3 to 1.9 times a plain
+    integration), and its states are VARIATIONAL_STATES rows (NaN below PLAIN_STATES at
+    the other iterates): the value-function check's derivatives come with the root, and
+    its Jacobian is d q_last / d lambda0 from the same integration. On a B-spline DEM
+    that integration is also far less noisy: the variational states' error test resolves
+    the knot crossings that the path's own steps pass over (the end angle's scatter over
+    costates 1e-11 apart on the horseshoe DEM: 4e-9 rad plain, 1e-11 with them), where
+    Newton on plain integrations meets a 1e-10 tolerance by chance (one DEM pair: 53
+    rootfinder iterations, against 3)."""
+
+    def __init__(self, integ: ExtremalIntegrator, steps: int, max_step: float,
+                 variational: bool = False) -> None:
         ca.Callback.__init__(self)
         self.integ, self.steps, self.max_step = integ, steps, max_step
+        self.variational = variational
+        self.rows = VARIATIONAL_STATES if variational else PLAIN_STATES
         self.columns = integ.function(False, steps, max_step).size2_out(0)
         self.records: list[tuple[float, float]] = []
         self.deadline = math.inf
@@ -231,7 +276,8 @@ class _NewtonResidual(ca.Callback):
         return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity.dense(7, 1)
 
     def get_sparsity_out(self, i: int) -> ca.Sparsity:
-        return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity.dense(4, self.columns)
+        return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity.dense(self.rows,
+                                                                          self.columns)
 
     def start(self, arg, sensitivity: bool) -> tuple[list[float], list[float]] | None:
         """(x0, p) of the integrator, or None outside the band or past the deadline."""
@@ -247,17 +293,23 @@ class _NewtonResidual(ca.Callback):
 
     def eval(self, arg):
         target = float(np.asarray(arg[1]).ravel()[3])
-        states = ca.DM.nan(4, self.columns)
+        states = ca.DM.nan(self.rows, self.columns)
         begin = self.start(arg, False)
+        final = self.variational and bool(self.records) and \
+            abs(self.records[-1][1]) <= FINAL_ITERATE_MISS * self.tol
         if begin is not None:
             self.integ.integrations += 1
             try:
+                integrate = self.integ.function(False, self.steps, self.max_step,
+                                                variational=final)
                 with stderr_silenced():
-                    states = self.integ.function(False, self.steps, self.max_step)(
-                        x0=begin[0], p=begin[1])["xf"]
+                    if final:
+                        states = integrate(x0=begin[0] + VARIATIONAL_START, p=begin[1])["xf"]
+                    else:
+                        states[:PLAIN_STATES, :] = integrate(x0=begin[0], p=begin[1])["xf"]
             except RuntimeError:
                 pass
-        end = np.asarray(states[:, -1]).ravel()
+        end = np.asarray(states[:PLAIN_STATES, -1]).ravel()
         miss = end[0] - target if np.all(np.isfinite(end)) and end[3] <= 0 else math.nan
         self.records.append((float(arg[0]), miss))
         return [ca.DM(miss), states]
@@ -276,7 +328,9 @@ class _NewtonJacobian(ca.Callback):
     CasADi's Newton evaluates the Jacobian with the residual at every iterate, the last
     included, and tests the residual after; at a miss within the residual's ``tol`` the
     iterate is the root and its Jacobian is never read, so its sensitivity pass is not
-    made (one of a converged polish's integrations, one in three on the horseshoe)."""
+    made (one of a converged polish's integrations, one in three on the horseshoe); at an
+    iterate that integrated the variational equations their slope is taken, exact, and
+    replaces a fixed slope for the iterates after it."""
 
     def __init__(self, residual: _NewtonResidual, name: str, inames, onames) -> None:
         ca.Callback.__init__(self)
@@ -300,12 +354,18 @@ class _NewtonJacobian(ca.Callback):
             self.residual.get_sparsity_out(i - 2)
 
     def get_sparsity_out(self, i: int) -> ca.Sparsity:
-        rows = (1, 1, 4 * self.residual.columns, 4 * self.residual.columns)[i]
+        states = self.residual.rows * self.residual.columns
+        rows = (1, 1, states, states)[i]
         return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity(rows, (1, 7, 1, 7)[i])
 
     def eval(self, arg):
         r = self.residual
         miss = float(arg[2])            # the residual at this iterate, its nominal output
+        exact = float(arg[3][VARIATIONAL_SLOPE_ROW, -1]) if r.variational else math.nan
+        if math.isfinite(exact):        # d q_last / d lambda0 from the same integration
+            if math.isfinite(r.fixed_slope):
+                r.fixed_slope = exact
+            return [ca.DM(exact)] + [ca.DM(self.get_sparsity_out(i)) for i in (1, 2, 3)]
         noise = abs(miss) <= NOISE_BAND * r.tol
         if math.isfinite(r.fixed_slope):
             r.fixed_slope = self.secant(r.fixed_slope)
@@ -394,7 +454,7 @@ class ExtremalIntegrator:
         S = self.formulation.sym
         f = self._extremal_flow()
         band, dq_dl0, dlam_dl0 = (S.sym(n) for n in ("band", "dq_dlam0", "dlam_dlam0"))
-        ode = [f.flow, f.rate, f.P[1] * ca.fmax(0, BAND_EDGE - f.margin)]
+        ode = [f.flow, f.rate, f.band_rate]
         X = [f.q, f.lam, f.length, band]
         if sensitivity:
             ode.append(ca.jtimes(f.flow, ca.vertcat(f.q, f.lam), ca.vertcat(dq_dl0, dlam_dl0)))
@@ -402,28 +462,32 @@ class ExtremalIntegrator:
         return f.tau, ca.vertcat(*X), f.P, f.closed(ca.vertcat(*ode))
 
     def _variational_dae(self) -> tuple:
-        """The extremal ODE (q, lambda, length) with its variational equations in the two
-        directions (q_first, lambda0) as further states: V = d(q, lambda) / d(q_first,
-        lambda0) (2 x 2, by columns) and d length / d(q_first, lambda0), from V = I."""
+        """The plain states (q, lambda, length, band monitor, as :meth:`_dae`) with the
+        variational equations in the two directions (q_first, lambda0) as further states:
+        V = d(q, lambda) / d(q_first, lambda0) (2 x 2, by columns) and d length /
+        d(q_first, lambda0), from V = I."""
         S = self.formulation.sym
         f = self._extremal_flow()
+        band = S.sym("band")
         V, d_length = S.sym("V", 2, 2), S.sym("d_length", 2)
         state = ca.vertcat(f.q, f.lam)
-        ode = ca.vertcat(f.flow, f.rate, ca.vec(ca.jacobian(f.flow, state) @ V),
+        ode = ca.vertcat(f.flow, f.rate, f.band_rate,
+                         ca.vec(ca.jacobian(f.flow, state) @ V),
                          (ca.jacobian(f.rate, state) @ V).T)
-        X = ca.vertcat(f.q, f.lam, f.length, ca.vec(V), d_length)
+        X = ca.vertcat(f.q, f.lam, f.length, band, ca.vec(V), d_length)
         return f.tau, X, f.P, f.closed(ode)
 
     def function(self, sensitivity: bool, steps: int, max_step: float = 0.0,
-                 search: bool = False) -> ca.Function:
+                 search: bool = False, variational: bool = False) -> ca.Function:
         """F(x0, p) -> xf with the states at every output point (columns); adaptive steps
         at most ``max_step`` in tau (0: unbounded); ``search``: the plain pass at the
-        sensitivity tolerance (see :meth:`run`)."""
+        sensitivity tolerance (see :meth:`run`); ``variational``: the states of
+        :meth:`_variational_dae`, all held to the path's tolerance."""
         cvodes = self.options.method == "cvodes"
         key = (sensitivity, 0 if cvodes else steps, max_step if cvodes else 0.0,
-               search and cvodes)
+               search and cvodes, variational)
         return self.cached(key, lambda: self._build(sensitivity, steps, max_step,
-                                                    search=search))
+                                                    search=search, variational=variational))
 
     def max_step(self, problem: Problem) -> float:
         """The largest adaptive step in tau: the terrain's feature length over the larger of
@@ -447,7 +511,7 @@ class ExtremalIntegrator:
 
     def _build(self, sensitivity: bool, steps: int, max_step: float,
                differentiable: bool = False, search: bool = False,
-               variational: bool = False) -> ca.Function:
+               variational: bool = False, tol: float | None = None) -> ca.Function:
         """The integrator; ``differentiable``: for CasADi's own sensitivities (the
         rootfinder's), built from the symbolic DAE (never the compiled right-hand side,
         which has no derivatives) and with the sensitivities outside CVODES' error test;
@@ -477,8 +541,8 @@ class ExtremalIntegrator:
                 round(SAMPLES_PER_FEATURE / max_step) + 1 if max_step > 0 else 0,
                 MAX_OUTPUT_POINTS)))
             opts = o.cvodes_options(sensitivity or search)
-            if variational:
-                opts.update(abstol=o.value_check_tol, reltol=o.value_check_tol)
+            if tol is not None:
+                opts.update(abstol=tol, reltol=tol)
             opts["fsens_err_con"] = not differentiable
             if max_step > 0:
                 opts["max_step_size"] = max_step
@@ -551,12 +615,20 @@ class ExtremalIntegrator:
         """The Trajectory of the states ``xs`` at the output points (after the first)."""
         (s0, q0), (s1, _) = problem.forward
         span = s1 - s0
+        variational = xs.shape[0] == VARIATIONAL_STATES and \
+            bool(np.all(np.isfinite(xs[PLAIN_STATES:, -1])))
+        if xs.shape[0] == VARIATIONAL_STATES and not variational:
+            xs = xs[:PLAIN_STATES]
         if self.options.method != "euler":
-            x0 = [q0, lam0, 0.0, 0.0] + ([0.0, 1.0] if sensitivity else [])
+            x0 = [q0, lam0, 0.0, 0.0] + ([0.0, 1.0] if sensitivity else
+                                         VARIATIONAL_START if variational else [])
             xs = np.hstack([np.array(x0)[:, None], xs])
         tau = np.linspace(0, 1, xs.shape[1])
         traj = Trajectory(lam0, s0 + tau * span, xs[0], xs[1], xs[2], True,
-                          dq_dlam0=xs[4] if sensitivity else None)
+                          dq_dlam0=xs[4] if sensitivity else
+                          xs[VARIATIONAL_SLOPE_ROW] if variational else None)
+        if variational:
+            traj.end_sensitivities = np.asarray(end_sensitivities(ca.DM(xs[:, -1])))
         if not np.all(np.isfinite(xs)):
             traj.feasible, traj.reason = False, "non-finite state along the extremal"
         elif xs[3, -1] > 0:
@@ -594,6 +666,13 @@ class ExtremalIntegrator:
 
         return self.cached(("residual", steps, max_step), build)
 
+    def rate(self) -> ca.Function:
+        """rate(tau, x, p) -> d(q, lambda, length)/ds at the plain state x."""
+        def build() -> ca.Function:
+            tau, X, P, ode = self._dae(False)
+            return ca.Function("rate", [tau, X, P], [ode[:3] / P[1]])
+        return self.cached(("rate",), build)
+
     def end_derivatives(self, problem: Problem) -> ca.Function:
         """E(q0, lam0, p, q_last, lam_last) -> (d_x_last, rate_first, rate_last): the
         derivatives of the state x = (q, lambda, length) at s_last of the extremal from
@@ -609,13 +688,14 @@ class ExtremalIntegrator:
         max_step, steps = self._grid(problem)
 
         def build() -> ca.Function:
-            integrate = self._build(False, steps, max_step, variational=True)
-            tau, X, P, ode = self._dae(False)
-            rate = ca.Function("rate", [tau, X, P], [ode[:3] / P[1]])
+            integrate = self._build(False, steps, max_step, variational=True,
+                                    tol=self.options.value_check_tol)
+            rate = self.rate()
             q0, lam0, q1, lam1 = (ca.MX.sym(n) for n in ("q0", "lam0", "q_last", "lam_last"))
             p = ca.MX.sym("p", 5)
-            last = integrate(x0=ca.vertcat(q0, lam0, 0, 1, 0, 0, 1, 0, 0), p=p)["xf"][:, -1]
-            d_x_last = ca.vertcat(ca.reshape(last[3:7], 2, 2), last[7:9].T)
+            last = integrate(x0=ca.vertcat(q0, lam0, 0, 0, *VARIATIONAL_START),
+                             p=p)["xf"][:, -1]
+            d_x_last = end_sensitivities(last)
             return ca.Function(
                 "end_derivatives", [q0, lam0, p, q1, lam1],
                 [d_x_last, rate(0, ca.vertcat(q0, lam0, 0, 0), p),
@@ -631,7 +711,7 @@ class ExtremalIntegrator:
         return self.max_step(problem), steps if self.options.method != "cvodes" else 0
 
     def newton(self, problem: Problem, tol: float, max_iter: int,
-               differentiable: bool = False) -> ca.Function:
+               differentiable: bool = False, variational: bool = False) -> ca.Function:
         """``casadi.rootfinder`` (its "newton" plugin, plain Newton steps without line
         search as the paper's Newton-Raphson, to |miss| <= ``tol`` in at most ``max_iter``
         iterations): R(lambda0 guess, par) -> (lambda0*, states at lambda0*). On the
@@ -639,21 +719,22 @@ class ExtremalIntegrator:
         ``differentiable``: on :meth:`shooting_residual`, for derivatives of the root."""
         max_step, steps = self._grid(problem)
         residual = self.shooting_residual(problem) if differentiable else \
-            self.newton_residual(problem)
-        return self.cached(("newton", steps, max_step, tol, max_iter, differentiable),
+            self.newton_residual(problem, variational)
+        return self.cached(("newton", steps, max_step, tol, max_iter, differentiable,
+                            variational),
                            lambda: ca.rootfinder("shooting_newton", "newton", residual, {
                                "abstol": tol, "max_iter": max_iter, "error_on_fail": False,
                                "line_search": False, "show_eval_warnings": False}))
 
-    def newton_residual(self, problem: Problem) -> _NewtonResidual:
+    def newton_residual(self, problem: Problem, variational: bool = False) -> _NewtonResidual:
         """The :class:`_NewtonResidual` of ``problem``'s integrator, built once."""
         max_step, steps = self._grid(problem)
-        return self.cached(("newton residual", steps, max_step),
-                           lambda: _NewtonResidual(self, steps, max_step))
+        return self.cached(("newton residual", steps, max_step, variational),
+                           lambda: _NewtonResidual(self, steps, max_step, variational))
 
     def solve_root(self, problem: Problem, lam0: float, target: float, *, tol: float,
                    max_iter: int, branch: float = CLOSED_FORM, deadline: float = math.inf,
-                   slope: float | None = None
+                   slope: float | None = None, variational: bool = False
                    ) -> tuple[Trajectory, list[tuple[float, float]], bool]:
         """Newton by ``casadi.rootfinder`` from ``lam0`` toward q(s_last) = ``target``: the
         trajectory at its last iterate, every evaluation's (lambda0, miss), and whether it
@@ -663,10 +744,13 @@ class ExtremalIntegrator:
         fails. With ``slope`` every iteration takes it as d miss / d lambda0 until the
         secant of the last two iterates can replace it (:meth:`_NewtonJacobian.secant`):
         one plain integration an iteration, converging superlinearly where a chord
-        converges linearly at its slope's relative error."""
+        converges linearly at its slope's relative error. ``variational``: the expected
+        last iterates integrate the variational equations with the path
+        (:class:`_NewtonResidual`), and the trajectory at such a root carries their
+        ``end_sensitivities``."""
         (s0, q0), (s1, _) = problem.forward
-        solver = self.newton(problem, tol, max_iter)
-        residual = self.newton_residual(problem)
+        solver = self.newton(problem, tol, max_iter, variational=variational)
+        residual = self.newton_residual(problem, variational)
         residual.records.clear()
         residual.deadline, residual.tol = deadline, tol
         residual.fixed_slope = math.nan if slope is None else slope
@@ -809,7 +893,8 @@ VALUE_CHECK_INTEGRATIONS = 40
 
 def value_gradient_check(problem: Problem, integ: ExtremalIntegrator, path, turn: float,
                          tol: float, branch: float = CLOSED_FORM,
-                         deadline: float = math.inf, integrated: bool = False) -> float | None:
+                         deadline: float = math.inf, integrated: bool = False,
+                         sensitivities: np.ndarray | None = None) -> float | None:
     """The largest difference between the derivatives of the optimal length with respect
     to the start and the goal (by the implicit function theorem on the terminal condition,
     see :func:`_value_gradient_error`) and what the costate and the Hamiltonian at the two
@@ -822,28 +907,34 @@ def value_gradient_check(problem: Problem, integ: ExtremalIntegrator, path, turn
     only when the time left covers its last duration on this integrator, or the first time
     VALUE_CHECK_INTEGRATIONS integrations (one is made to time them if none was).
     ``integrated``: ``path`` is the extremal integrated from its own first costate (a
-    shooting's), whose end state the check takes instead of integrating it again."""
+    shooting's), whose end state the check takes instead of integrating it again; and
+    ``sensitivities``, with it, that integration's own d(q, lambda, length)_last /
+    d(q_first, lambda0) (:attr:`Trajectory.end_sensitivities`), which the check then takes
+    instead of integrating the variational equations."""
+    given = integrated and sensitivities is not None
     cost = integ.value_check_s
-    if not cost and math.isfinite(deadline):
+    if not cost and math.isfinite(deadline) and not given:
         if not integ.integration_s:
             integ.run(problem, problem.first_costate(path))
         cost = VALUE_CHECK_INTEGRATIONS * integ.integration_s
-    if not fits(deadline, cost):
+    if not given and not fits(deadline, cost):
         return None
     began = time.perf_counter()
     try:
         with np.errstate(invalid="ignore", divide="ignore"):
             error = _value_gradient_error(problem, integ, path, turn, tol, branch,
-                                          integrated)
+                                          integrated, sensitivities)
         return error if math.isfinite(error) else None
     except RuntimeError:
         return None
     finally:
-        integ.value_check_s = time.perf_counter() - began
+        if not given:               # the duration of a check that integrates
+            integ.value_check_s = time.perf_counter() - began
 
 
 def _value_gradient_error(problem: Problem, integ: ExtremalIntegrator, path, turn: float,
-                          tol: float, branch: float, integrated: bool) -> float:
+                          tol: float, branch: float, integrated: bool,
+                          sensitivities: np.ndarray | None) -> float:
     """The implicit function theorem on the terminal condition F = q(s_last) - target = 0
     of the extremal from lambda(s_first), with x = (q, lambda, length):
     d lambda0 / d e = -(dF/de) / (dF/d lambda0) and dL*/de = dL/de + dL/d lambda0 *
@@ -870,11 +961,17 @@ def _value_gradient_error(problem: Problem, integ: ExtremalIntegrator, path, tur
                 if not solved:
                     return math.nan
             lam0, end = traj.lam0, (float(traj.q[-1]), float(traj.lam[-1]))
-        out = integ.end_derivatives(problem)(q0=q0, lam0=lam0, p=p, q_last=end[0],
-                                             lam_last=end[1])
-    sens = np.asarray(out["d_x_last"])              # rows q, lambda, length; (q0, lambda0)
-    rate_first = np.asarray(out["rate_first"]).ravel()
-    rate_last = np.asarray(out["rate_last"]).ravel()
+        if integrated and sensitivities is not None:
+            sens = sensitivities
+            rate = integ.rate()
+            rate_first, rate_last = (np.asarray(rate(tau, [q, lam, 0, 0], p)).ravel()
+                                     for tau, q, lam in ((0, q0, lam0), (1, *end)))
+        else:
+            out = integ.end_derivatives(problem)(q0=q0, lam0=lam0, p=p, q_last=end[0],
+                                                 lam_last=end[1])
+            sens = np.asarray(out["d_x_last"])      # rows q, lambda, length; (q0, lambda0)
+            rate_first = np.asarray(out["rate_first"]).ravel()
+            rate_last = np.asarray(out["rate_last"]).ravel()
     by_s_first = -(sens[:, 0] * rate_first[0] + sens[:, 1] * rate_first[1])
     by_s_first[2] -= rate_first[2]
     # d(q_last, length_last) / d(s_first, q_first, s_last, q_last); the target moves with

@@ -25,6 +25,9 @@ class PaperOptions(ShootingOptions):
     defaults from its section 5.1; ``value_gradient`` as :class:`ShootingOptions`."""
 
     mode: ClassVar[str] = "paper"
+    #: The paper's Newton-Raphson: every Jacobian a sensitivity pass of its own, as its
+    #: figures' iterations and integrations count them.
+    variational_newton: ClassVar[bool] = False
 
     #: gamma: the first initial costate of the bracketing (lambda(r_s) = gamma, increasing).
     gamma: float = 0.0

@@ -79,6 +79,10 @@ class ShootingOptions:
 
     #: The strategy's name: the results' ``mode``.
     mode: ClassVar[str] = ""
+    #: Whether the rootfinder's expected last iterates integrate the variational equations
+    #: with the path (:data:`planner.integrator.FINAL_ITERATE_MISS`): an exact Newton slope,
+    #: and the value-function check's derivatives from the path's own integration.
+    variational_newton: ClassVar[bool] = True
     #: Report ``value_gradient_check`` on a converged result (the implicit-function
     #: derivatives of the length, about 10 integrations' worth; docs/method.md).
     value_gradient: bool = True
@@ -302,9 +306,10 @@ class ShootingRun:
         if time.perf_counter() > self.deadline:
             raise _TimeLimit
         began = time.perf_counter()
+        variational = self.options.variational_newton
         traj, iterates, ok = self.integrator.solve_root(
             self.problem, lam0, target, tol=tol, max_iter=max_iter, branch=branch,
-            deadline=self.deadline, slope=slope)
+            deadline=self.deadline, slope=slope, variational=variational)
         self._record(iterates, branch)
         closest = min(iterates, key=lambda it: abs(it[1]), default=None)
         # Only when the time left covers as long again (the deadline may have stopped
@@ -319,7 +324,7 @@ class ShootingRun:
         before = finer.integrations
         again, iterates, ok = finer.solve_root(
             self.problem, closest[0], target, tol=tol, max_iter=max_iter, branch=branch,
-            deadline=self.deadline, slope=slope)
+            deadline=self.deadline, slope=slope, variational=variational)
         self.integrator.integrations += finer.integrations - before
         self._record(iterates, branch)
         return (again, True) if ok else (traj, False)
@@ -1105,9 +1110,11 @@ def _assemble(job: ShootingRun, integrations: float) -> PlanResult:
             result.info["max_abs_quadratic_residual"] = float(np.max(np.abs(
                 chosen.path.extra["quadratic_residual"])))
         if result.converged and job.options.value_gradient:
+            traj = next(f.traj for f in job.found if f.certified is chosen)
             result.info["value_gradient_check"] = value_gradient_check(
                 job.problem, job.integrator, chosen.path, cand.turn, job.miss_tol,
-                cand.branch, deadline=job.deadline, integrated=True)
+                cand.branch, deadline=job.deadline, integrated=True,
+                sensitivities=traj.end_sensitivities)
         if note:
             result.message = f"{note}; {result.message}"
     if binds:

@@ -226,3 +226,48 @@ def test_inside_the_integrations_noise_the_rootfinder_keeps_its_slope():
     in_noise = np.count_nonzero((misses > tol) & (misses <= NOISE_BAND * tol))
     assert ok and in_noise >= 2
     assert passes.count(True) == np.count_nonzero(misses > NOISE_BAND * tol) + 1
+
+
+def test_the_last_rootfinder_iterate_carries_the_value_checks_derivatives(monkeypatch):
+    """Fast mode's rootfinder integrates the variational equations with the path at an
+    iterate after one within FINAL_ITERATE_MISS tolerances: their end values are the
+    value-function check's own derivatives, which the check of the returned path then
+    takes without integrating."""
+    from planner import plan
+    from planner.integrator import FINAL_ITERATE_MISS, ExtremalIntegrator, flow_parameters
+    terrain = scenario_terrain("horseshoe")
+    problem = _problem(terrain, (1, 0), (21.5, 45))
+    integ = integrator_for(problem.formulation)
+    target = problem.forward[0][1] + math.radians(45)
+    reference = shoot(problem)
+    assert reference.converged, reference.message
+    # From 1e-9 off the root: the first iterate misses by more than the tolerance and by
+    # less than FINAL_ITERATE_MISS of it, the second carries the variational states.
+    root, records, ok = integ.solve_root(problem, reference.lambda0 * (1 + 1e-9), target,
+                                         tol=1e-10, max_iter=6, variational=True)
+    assert ok and len(records) == 2 and 1e-10 < abs(records[0][1]) <= FINAL_ITERATE_MISS * 1e-10
+    assert root.end_sensitivities is not None and root.end_sensitivities.shape == (3, 2)
+    own = integ.end_derivatives(problem)(q0=problem.forward[0][1], lam0=root.lam0,
+                                         p=flow_parameters(problem), q_last=root.q_end,
+                                         lam_last=root.lam[-1])["d_x_last"]
+    np.testing.assert_allclose(root.end_sensitivities, np.asarray(own), rtol=1e-8)
+    # A plan whose Newton ends on such an iterate: no check integration of its own.
+    calls = []
+    derivatives = ExtremalIntegrator.end_derivatives
+    monkeypatch.setattr(ExtremalIntegrator, "end_derivatives",
+                        lambda self, p: calls.append(p) or derivatives(self, p))
+    result = plan(terrain, chart_start=problem.start, chart_goal=problem.goal)
+    assert result.converged and result.info["rootfinder_iterations"] >= 2
+    assert result.info["value_gradient_check"] <= 1e-8 and not calls
+
+
+def test_newton_on_a_dem_ends_outside_the_plain_integrations_noise():
+    """On the horseshoe DEM the plain integration's end angle scatters by 4e-9 rad over
+    costates 1e-11 apart, 40 times the 1e-10 tolerance; the variational states' error
+    test resolves the knot crossings, and the rootfinder's last iterate meets the
+    tolerance (13 integrations measured; 69 when every iterate was plain)."""
+    from planner import plan
+    result = plan(scenario_terrain("horseshoe:bspline"), chart_start=(1.0, 0.0),
+                  chart_goal=(15.0, math.pi))
+    assert result.converged, result.message
+    assert result.integrations <= 20 and result.info["value_gradient_check"] <= 1e-8
