@@ -156,6 +156,10 @@ class Certificate:
     #: The recomputed length exceeds the grid-graph path's (beyond LENGTH_TIE): a shorter
     #: path exists.
     longer_than_grid: bool = False
+    #: The verdict failed at the length check (every check before it passed): on samples
+    #: too sparse along the path, a recomputation that denser samples of the same path
+    #: may bring to the solver's length.
+    length_unresolved: bool = False
     extra: dict = field(default_factory=dict)
 
     def as_answer(self) -> tuple[bool, str]:
@@ -441,8 +445,8 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
         return late
     rough = _rough_piece(terrain, curve, pieces, dz, hess, z, grad_samples)
     cert.smooth = not rough
-    cert.ok, cert.message = _verdict(cert, exit_message, first_order, rough, claimed_length,
-                                     s_label, tolerance)
+    cert.ok, cert.message, cert.length_unresolved = _verdict(
+        cert, exit_message, first_order, rough, claimed_length, s_label, tolerance)
     cert.longer_than_grid = grid_length is not None and \
         cert.length > grid_length * (1 + LENGTH_TIE)
     if cert.ok and cert.longer_than_grid:
@@ -452,33 +456,35 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
 
 
 def _verdict(cert: Certificate, exit_message: str, first_order: str, rough, claimed: float,
-             s_label: str, tolerance: float) -> tuple[bool, str]:
+             s_label: str, tolerance: float) -> tuple[bool, str, bool]:
+    """``ok``, the message, and whether the length check is the one that failed."""
     if cert.restriction_binding:
         return False, (f"the {s_label}-monotone restriction binds at {s_label} = "
                        f"{cert.band_margin_at:.6g}: the path turns tangent to a level line "
                        f"of {s_label} (band margin {cert.min_band_margin:.1e}); the optimum "
-                       f"would need {s_label} to reverse there")
+                       f"would need {s_label} to reverse there"), False
     if exit_message:
-        return False, exit_message
+        return False, exit_message, False
     if first_order:
-        return False, first_order
+        return False, first_order, False
     if rough:
-        return False, rough
+        return False, rough, False
     if claimed < cert.polyline_length * (1 - POLYLINE_SLACK):
         return False, (f"the solver's length {claimed:.10g} is below the 3D polyline "
                        f"through its own path points ({cert.polyline_length:.10g}): the "
-                       f"integration stepped over terrain it did not resolve")
+                       f"integration stepped over terrain it did not resolve"), False
     if cert.length_rel_diff > tolerance:
         return False, (f"the solver's length {claimed:.10g} disagrees with its independent "
                        f"recomputation {cert.length:.10g} by {cert.length_rel_diff:.1e} "
-                       f"relative (bound {tolerance:.1e})")
+                       f"relative (bound {tolerance:.1e})"), True
     if not cert.legendre_clebsch_min > 0:
         return False, (f"not a minimum: the Legendre-Clebsch condition fails (min H_uu = "
-                       f"{cert.legendre_clebsch_min:.3g})")
+                       f"{cert.legendre_clebsch_min:.3g})"), False
     if cert.conjugate_point is not None:
         return False, (f"not a minimum: conjugate point at {s_label} = "
-                       f"{cert.conjugate_point:.6g}")
-    return True, (f"converged: length check {cert.length_rel_diff:.1e}, no conjugate point")
+                       f"{cert.conjugate_point:.6g}"), False
+    return True, f"converged: length check {cert.length_rel_diff:.1e}, no conjugate point", \
+        False
 
 
 # ----------------------------------------------------------------------- chart paths

@@ -478,16 +478,19 @@ class ExtremalIntegrator:
         return f.tau, X, f.P, f.closed(ode)
 
     def function(self, sensitivity: bool, steps: int, max_step: float = 0.0,
-                 search: bool = False, variational: bool = False) -> ca.Function:
+                 search: bool = False, variational: bool = False,
+                 density: int = 1) -> ca.Function:
         """F(x0, p) -> xf with the states at every output point (columns); adaptive steps
         at most ``max_step`` in tau (0: unbounded); ``search``: the plain pass at the
         sensitivity tolerance (see :meth:`run`); ``variational``: the states of
-        :meth:`_variational_dae`, all held to the path's tolerance."""
+        :meth:`_variational_dae`, all held to the path's tolerance; ``density``: as many
+        times the output points (:meth:`resampled`)."""
         cvodes = self.options.method == "cvodes"
         key = (sensitivity, 0 if cvodes else steps, max_step if cvodes else 0.0,
-               search and cvodes, variational)
+               search and cvodes, variational, density if cvodes else 1)
         return self.cached(key, lambda: self._build(sensitivity, steps, max_step,
-                                                    search=search, variational=variational))
+                                                    search=search, variational=variational,
+                                                    density=density))
 
     def max_step(self, problem: Problem) -> float:
         """The largest adaptive step in tau: the terrain's feature length over the larger of
@@ -511,8 +514,10 @@ class ExtremalIntegrator:
 
     def _build(self, sensitivity: bool, steps: int, max_step: float,
                differentiable: bool = False, search: bool = False,
-               variational: bool = False, tol: float | None = None) -> ca.Function:
-        """The integrator; ``differentiable``: for CasADi's own sensitivities (the
+               variational: bool = False, tol: float | None = None,
+               density: int = 1) -> ca.Function:
+        """The integrator, with ``density`` times the output points (MAX_OUTPUT_POINTS at
+        most; adaptive integrations only); ``differentiable``: for CasADi's own sensitivities (the
         rootfinder's), built from the symbolic DAE (never the compiled right-hand side,
         which has no derivatives) and with the sensitivities outside CVODES' error test;
         ``variational``: of :meth:`_variational_dae`, never compiled (on the path's output
@@ -537,9 +542,10 @@ class ExtremalIntegrator:
             # warning for each (12,887 lines on the horseshoe) is not shown.
             opts = {"number_of_finite_elements": 1, "show_eval_warnings": False}
         else:
-            grid = np.linspace(0, 1, max(o.points, min(
-                round(SAMPLES_PER_FEATURE / max_step) + 1 if max_step > 0 else 0,
-                MAX_OUTPUT_POINTS)))
+            per_feature = round(SAMPLES_PER_FEATURE / max_step) if max_step > 0 else \
+                o.points - 1
+            grid = np.linspace(0, 1, max(o.points, min(per_feature * density + 1,
+                                                       MAX_OUTPUT_POINTS)))
             opts = o.cvodes_options(sensitivity or search)
             if tol is not None:
                 opts.update(abstol=tol, reltol=tol)
@@ -609,6 +615,40 @@ class ExtremalIntegrator:
         if not search:
             self.integration_s = (time.perf_counter() - began) / passes
         return self._trajectory(problem, lam0, xs, sensitivity)
+
+    def denser_sampling(self, arc: np.ndarray) -> int:
+        """How many times the output points (a power of two) would bring the samples of a
+        path with accumulated length ``arc`` at its samples within the terrain's feature
+        length over SAMPLES_PER_FEATURE of each other in arc length, at most
+        MAX_OUTPUT_POINTS; 1 where they are, on a terrain without a feature length, or
+        for fixed steps. The output grid is uniform in s: where a path runs nearly
+        tangent to a level line of s its samples lie far apart along it."""
+        feature = self.formulation.terrain.feature_length
+        if feature is None or self.options.method != "cvodes" or arc.size < 2:
+            return 1
+        need = float(np.max(np.diff(arc))) * SAMPLES_PER_FEATURE / feature
+        most = (MAX_OUTPUT_POINTS - 1) // (arc.size - 1)
+        if need <= 1 or most < 2:
+            return 1
+        return int(min(2 ** math.ceil(math.log2(need)), 2 ** math.floor(math.log2(most))))
+
+    def resampled(self, problem: Problem, lam0: float, *, branch: float,
+                  density: int) -> Trajectory:
+        """The extremal from ``lam0`` integrated again, with its variational equations (as
+        the rootfinder's last iterate: their ``end_sensitivities`` for the value-function
+        check, and the DEM's knot crossings resolved), on ``density`` times the output
+        points: one integration."""
+        (s0, q0), _ = problem.forward
+        max_step, steps = self._grid(problem)
+        self.integrations += 1
+        try:
+            with stderr_silenced():
+                xs = self.function(False, steps, max_step, variational=True,
+                                   density=density)(x0=[q0, lam0, 0.0, 0.0] + VARIATIONAL_START,
+                                                    p=flow_parameters(problem, branch))["xf"]
+        except RuntimeError as exc:
+            return self._infeasible(lam0, s0, q0, f"integration failed: {_first_line(exc)}")
+        return self._trajectory(problem, lam0, xs.full())
 
     def _trajectory(self, problem: Problem, lam0: float, xs: np.ndarray,
                     sensitivity: bool = False) -> Trajectory:

@@ -269,11 +269,34 @@ class ShootingRun:
                         known.traj.lam0 - found.traj.lam0) <= 1e-8 * max(1.0, abs(
                             known.traj.lam0)):
                     return
-            grid = None if self.informed is None else self.informed.length
-            found.certified = certify_chart(self.problem, _candidate(self, found),
-                                            miss_tol=self.miss_tol, dH_du_tol=self.dH_du_tol,
-                                            grid_length=grid, deadline=self.deadline)
+            self._certify(found)
+            if found.certified.certificate.length_unresolved:
+                self._resample(found)
         self.found.append(found)
+
+    def _certify(self, found: SearchedExtremal) -> None:
+        grid = None if self.informed is None else self.informed.length
+        found.certified = certify_chart(self.problem, _candidate(self, found),
+                                        miss_tol=self.miss_tol, dH_du_tol=self.dH_du_tol,
+                                        grid_length=grid, deadline=self.deadline)
+
+    def _resample(self, found: SearchedExtremal) -> None:
+        """An extremal whose length check failed where its samples lie far apart along it
+        (uniform in s, they thin out where the path runs nearly tangent to a level line of
+        s: 3.6 apart on one horseshoe DEM path whose terrain's feature length is 0.5) is
+        integrated again on denser output points
+        (:meth:`~planner.integrator.ExtremalIntegrator.denser_sampling`) and certified
+        again, when that integration fits the time left."""
+        integ = self.integrator
+        density = integ.denser_sampling(found.traj.length)
+        if density <= 1 or not fits(self.deadline, 2 * integ.integration_s):
+            return
+        traj = integ.resampled(self.problem, found.traj.lam0, branch=found.branch,
+                               density=density)
+        found.integrations += 1
+        if traj.feasible:
+            found.traj = traj
+            self._certify(found)
 
     def remaining(self) -> float | None:
         """Seconds left before the deadline (None without one) for a direct solve started

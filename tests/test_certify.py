@@ -379,3 +379,29 @@ def test_mirror_image_paths_are_returned_the_same_way_by_every_route():
         (1.0, 3.0)
     assert shortest([(1.0 + 1e-12, 3.0), (1.0, -3.0)], lambda c: c[0], lambda c: c[1]) == \
         (1.0 + 1e-12, 3.0)
+
+
+def test_a_path_whose_samples_thin_out_along_it_is_certified_on_denser_ones():
+    """Uniform in r, the shooting's samples of the extremal through the horseshoe DEM's
+    narrow opening lie 3.6 apart in arc length where the DEM's feature length is 0.5, and
+    its length check failed there (2e-5 against the interpolant's 1.5e-5); integrated
+    again on 16 times the output points it passes, and the result is the geodesic."""
+    terrain = scenario_terrain("horseshoe:bspline")
+    result = plan(terrain, chart_start=(3.0, 0.0), chart_goal=(21.5, math.pi))
+    assert result.converged, result.message
+    assert result.path.x.size > 257 and result.info["length_check_rel_diff"] < 1e-7
+    reference = plan_geodesic(terrain, (3.0, 0.0), (-21.5, 0.0))
+    assert reference.converged
+    assert result.length == pytest.approx(reference.length, rel=1e-9)
+
+
+def test_denser_sampling_is_what_brings_the_samples_within_a_quarter_feature():
+    from planner.integrator import MAX_OUTPUT_POINTS, SAMPLES_PER_FEATURE
+    terrain = scenario_terrain("horseshoe:bspline")
+    integ = integrator_for(Formulation(terrain, PolarChart()))
+    step = terrain.feature_length / SAMPLES_PER_FEATURE
+    assert integ.denser_sampling(np.arange(257) * step) == 1
+    # One piece 5 steps long: 8 times the points; 100 steps long: capped at 4097 points.
+    assert integ.denser_sampling(np.r_[np.arange(200) * step, 204 * step]) == 8
+    arc = np.r_[np.arange(256) * step, 355 * step]
+    assert (arc.size - 1) * integ.denser_sampling(arc) + 1 == MAX_OUTPUT_POINTS

@@ -133,12 +133,13 @@ def test_ctrl_c_during_ipopt_stops_at_once_and_writes_nothing(tmp_path):
 
 
 def test_ctrl_c_stops_a_sweep_on_workers_at_once(tmp_path):
-    # Pairs around the horseshoe:bspline ring take 1-14 s (the sweep 15 s with 2 workers).
-    # SIGINT to the parent alone used to wait for the tasks under way (21 s); the workers
-    # now stop with it.
+    # Pairs around the horseshoe:bspline ring take 0.8-1.8 s (the sweep 11 s with 2
+    # workers). SIGINT to the parent alone used to wait for the tasks under way (21 s);
+    # the workers now stop with it.
     pairs = tmp_path / "pairs.csv"
     pairs.write_text("start_r,start_theta_deg,goal_r,goal_theta_deg\n"
-                     "1,0,33,180\n1,0,30,170\n1,0,28,160\n")
+                     "1,0,33,180\n1,0,30,170\n1,0,33,200\n5,90,33,270\n1,0,30,190\n"
+                     "1,0,32,175\n3,0,33,180\n1,0,31,185\n5,90,32,260\n1,0,29,195\n")
     out = tmp_path / "rows.csv"
     _interrupted_after(["sweep", "--terrain", "horseshoe:bspline", "--pairs", str(pairs),
                         "--csv", str(out), "--workers", "2"], 4.0, tmp_path, within=3.0)
