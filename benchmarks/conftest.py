@@ -27,6 +27,20 @@ def record():
     return write
 
 
+def interleaved_timing(calls: dict, rounds: int) -> dict:
+    """The least of ``rounds`` timings of each of ``calls`` (name -> callable), one of each
+    in turn: this machine's speed changes by up to 1.6x within minutes, and calls timed
+    in turn share its phases, where calls timed one after the other had put a ratio of
+    1.5 at 3.3."""
+    best = {name: float("inf") for name in calls}
+    for _ in range(rounds):
+        for name, call in calls.items():
+            began = time.perf_counter()
+            call()
+            best[name] = min(best[name], time.perf_counter() - began)
+    return best
+
+
 def warm_timing(fn, runs: int = 2):
     """``fn()`` once to warm its caches, then the result and the least of ``runs`` timed
     calls."""

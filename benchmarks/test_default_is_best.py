@@ -6,13 +6,14 @@ shortest path is not r-monotone), each reports the binding restriction.
 
 The figures before this round (docs/compare.md at e1601b5) are kept in
 default_is_best_before.json and shown beside the new ones in docs/benchmarks.md.
-Timings are warm (each method run once first), the least of two, ratios in one run."""
+Timings are warm (each method run once first), the least of ROUNDS taken in turn (paper
+mode's after them, the least of two), ratios in one run."""
 
 import json
 from functools import partial
 from pathlib import Path
 
-from conftest import QUICK, warm_timing
+from conftest import QUICK, interleaved_timing, warm_timing
 
 from planner.api import plan
 from planner.charts import PolarChart
@@ -27,8 +28,12 @@ TOLERANCE = 1e-8
 #: The global search's cost bar, in units of the default's on the same case.
 GLOBAL_RATIO = 3.0
 BEFORE = Path(__file__).parent / "default_is_best_before.json"
-#: Warm, the least of two timings (one in the quick run).
-_timed = partial(warm_timing, runs=1 if QUICK else 2)
+#: Timings of the default, the collocation and the global search taken in turn, the least
+#: of ROUNDS each (two had put horseshoe 18's global search at 4.1 times the default,
+#: nine at 2.2).
+ROUNDS = 5
+#: Paper mode's timing: warm, the least of two.
+_timed = partial(warm_timing, runs=2)
 
 
 def _summary(result, elapsed: float) -> dict:
@@ -41,13 +46,15 @@ def _summary(result, elapsed: float) -> dict:
 
 
 def _runs(terrain, case, problem) -> dict:
-    runs = {
-        "default": _timed(lambda: plan(terrain, chart_start=case.start_rad,
-                                       chart_goal=case.goal_rad)),
-        "collocation": _timed(lambda: plan(terrain, chart_start=case.start_rad,
-                                           chart_goal=case.goal_rad, method="collocation")),
-        "global": _timed(lambda: plan_global(problem)),
+    calls = {
+        "default": lambda: plan(terrain, chart_start=case.start_rad, chart_goal=case.goal_rad),
+        "collocation": lambda: plan(terrain, chart_start=case.start_rad,
+                                    chart_goal=case.goal_rad, method="collocation"),
+        "global": lambda: plan_global(problem),
     }
+    results = {name: call() for name, call in calls.items()}      # warm, and the answers
+    times = interleaved_timing(calls, 1 if QUICK else ROUNDS)
+    runs = {name: (results[name], times[name]) for name in calls}
     if not QUICK:
         runs["paper"] = _timed(lambda: shoot(problem, options=PaperOptions(), time_limit=30))
     return runs

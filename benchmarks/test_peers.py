@@ -19,11 +19,10 @@ rung each peer met it with are then timed again in turn, the least of INTERLEAVE
 each. The quick run takes one case."""
 
 import math
-import time
 
 import casadi as ca
 import numpy as np
-from conftest import QUICK, warm_timing
+from conftest import QUICK, interleaved_timing, warm_timing
 from scipy.integrate import solve_bvp
 
 from planner.api import plan
@@ -128,18 +127,6 @@ def _first_meeting(target: float, reference: float, ladder, solve, start_s: floa
 INTERLEAVED_RUNS = 5
 
 
-def _interleaved(runs: dict) -> dict:
-    """The least of INTERLEAVED_RUNS timings of each of ``runs`` (name -> callable), one
-    of each in turn."""
-    best = {name: math.inf for name in runs}
-    for _ in range(INTERLEAVED_RUNS):
-        for name, run in runs.items():
-            began = time.perf_counter()
-            run()
-            best[name] = min(best[name], time.perf_counter() - began)
-    return best
-
-
 def _case_row(name: str, case) -> dict:
     """The planner's and the peers' figures on one comparison case."""
     terrain = SCENARIOS[name].build()
@@ -201,7 +188,7 @@ def _case_row(name: str, case) -> dict:
         if key in row and row[key]["setting"] is not None:
             runs[key] = from_the_grid(lambda found, N=row[key]["setting"], scheme=scheme:
                                       _opti_length(problem, *guess, N, scheme))
-    timed = _interleaved(runs)
+    timed = interleaved_timing(runs, INTERLEAVED_RUNS)
     row["planner_s"] = timed.pop("planner")
     for key, seconds in timed.items():
         row[key]["time_s"] = seconds
