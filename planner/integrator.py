@@ -714,12 +714,11 @@ class ExtremalIntegrator:
         return self.cached(("rate",), build)
 
     def end_derivatives(self, problem: Problem) -> ca.Function:
-        """E(q0, lam0, p, q_last, lam_last) -> (d_x_last, rate_first, rate_last): the
-        derivatives of the state x = (q, lambda, length) at s_last of the extremal from
-        q(s_first) = q0 and lambda(s_first) = lam0 in (q_first, lam0), and dx/ds at the
-        first point and at the last, whose state (q_last, lam_last) the caller has from the
-        extremal itself; p as :meth:`run` passes it. What the value-function check
-        differentiates the optimal length by (:func:`value_gradient_check`).
+        """E(q0, lam0, p) -> d_x_last: the derivatives of the state x = (q, lambda, length)
+        at s_last of the extremal from q(s_first) = q0 and lambda(s_first) = lam0 in
+        (q_first, lam0), p as :meth:`run` passes it. What the value-function check
+        differentiates the optimal length by (:func:`value_gradient_check`), where the
+        rootfinder's last iterate has not integrated them already.
 
         The derivatives are the variational equations integrated with the path, as states
         held to ``value_check_tol`` (:meth:`_variational_dae`): at the path's own tolerance
@@ -730,18 +729,11 @@ class ExtremalIntegrator:
         def build() -> ca.Function:
             integrate = self._build(False, steps, max_step, variational=True,
                                     tol=self.options.value_check_tol)
-            rate = self.rate()
-            q0, lam0, q1, lam1 = (ca.MX.sym(n) for n in ("q0", "lam0", "q_last", "lam_last"))
-            p = ca.MX.sym("p", 5)
+            q0, lam0, p = ca.MX.sym("q0"), ca.MX.sym("lam0"), ca.MX.sym("p", 5)
             last = integrate(x0=ca.vertcat(q0, lam0, 0, 0, *VARIATIONAL_START),
                              p=p)["xf"][:, -1]
-            d_x_last = end_sensitivities(last)
-            return ca.Function(
-                "end_derivatives", [q0, lam0, p, q1, lam1],
-                [d_x_last, rate(0, ca.vertcat(q0, lam0, 0, 0), p),
-                 rate(1, ca.vertcat(q1, lam1, 0, 0), p)],
-                ["q0", "lam0", "p", "q_last", "lam_last"],
-                ["d_x_last", "rate_first", "rate_last"])
+            return ca.Function("end_derivatives", [q0, lam0, p], [end_sensitivities(last)],
+                               ["q0", "lam0", "p"], ["d_x_last"])
 
         return self.cached(("end_derivatives", steps, max_step), build)
 
@@ -1001,17 +993,12 @@ def _value_gradient_error(problem: Problem, integ: ExtremalIntegrator, path, tur
                 if not solved:
                     return math.nan
             lam0, end = traj.lam0, (float(traj.q[-1]), float(traj.lam[-1]))
-        if integrated and sensitivities is not None:
-            sens = sensitivities
-            rate = integ.rate()
-            rate_first, rate_last = (np.asarray(rate(tau, [q, lam, 0, 0], p)).ravel()
-                                     for tau, q, lam in ((0, q0, lam0), (1, *end)))
-        else:
-            out = integ.end_derivatives(problem)(q0=q0, lam0=lam0, p=p, q_last=end[0],
-                                                 lam_last=end[1])
-            sens = np.asarray(out["d_x_last"])      # rows q, lambda, length; (q0, lambda0)
-            rate_first = np.asarray(out["rate_first"]).ravel()
-            rate_last = np.asarray(out["rate_last"]).ravel()
+        # Rows q, lambda, length; columns (q0, lambda0).
+        sens = sensitivities if integrated and sensitivities is not None else \
+            np.asarray(integ.end_derivatives(problem)(q0, lam0, p))
+    rate = integ.rate()
+    rate_first, rate_last = (np.asarray(rate(tau, [q, lam, 0, 0], p)).ravel()
+                             for tau, q, lam in ((0, q0, lam0), (1, *end)))
     by_s_first = -(sens[:, 0] * rate_first[0] + sens[:, 1] * rate_first[1])
     by_s_first[2] -= rate_first[2]
     # d(q_last, length_last) / d(s_first, q_first, s_last, q_last); the target moves with

@@ -247,9 +247,8 @@ def test_the_last_rootfinder_iterate_carries_the_value_checks_derivatives(monkey
                                          tol=1e-10, max_iter=6, variational=True)
     assert ok and len(records) == 2 and 1e-10 < abs(records[0][1]) <= FINAL_ITERATE_MISS * 1e-10
     assert root.end_sensitivities is not None and root.end_sensitivities.shape == (3, 2)
-    own = integ.end_derivatives(problem)(q0=problem.forward[0][1], lam0=root.lam0,
-                                         p=flow_parameters(problem), q_last=root.q_end,
-                                         lam_last=root.lam[-1])["d_x_last"]
+    own = integ.end_derivatives(problem)(problem.forward[0][1], root.lam0,
+                                         flow_parameters(problem))
     np.testing.assert_allclose(root.end_sensitivities, np.asarray(own), rtol=1e-8)
     # A plan whose Newton ends on such an iterate: no check integration of its own.
     calls = []
