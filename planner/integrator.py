@@ -21,7 +21,7 @@ import numpy as np
 from .compiled import CompileError, compiled
 from .errors import INTERRUPTED, OptionError, fits
 from .problem import BAND_EDGE, CLOSED_FORM, Formulation, Problem, batch
-from .terrain import mapped
+from .terrain import evaluate, mapped
 
 #: Newton's stall rule, for the chart shooting and the geodesic's alike: an iteration
 #: whose miss is above STALL_RATIO of the best so far is a stall, and STALL_ITERATIONS in a
@@ -216,12 +216,14 @@ def stderr_silenced():
 
 
 class _NewtonResidual(ca.Callback):
-    """G(lambda0, par) -> (miss, states) for ``casadi.rootfinder``, evaluated by the
-    integrator's own functions: the miss q(s_last) - target at the path's tolerance, and
-    (its Jacobian, :class:`_NewtonJacobian`) d miss / d lambda0 from the variational
-    equations at ``sensitivity_tol``, exactly as the safeguarded Newton gets them. par =
-    (s_first, q_first, s_last, target, chart parameters (2), branch); only lambda0 and the
-    miss are differentiable. Every evaluation is recorded (the Newton history) and counted
+    """G(lambda0, par) -> miss for ``casadi.rootfinder``, evaluated by the integrator's own
+    functions: the miss q(s_last) - target at the path's tolerance, and (its Jacobian,
+    :class:`_NewtonJacobian`) d miss / d lambda0 from the variational equations at
+    ``sensitivity_tol``, exactly as the safeguarded Newton gets them. par = (s_first,
+    q_first, s_last, target, chart parameters (2), branch). The states of the last
+    evaluation stay here (``last``), in numpy: passed through the rootfinder as an output,
+    a 1025-point path's were copied four times (a third of a millisecond per iterate on
+    the haro cases). Every evaluation is recorded (the Newton history) and counted
     as one integration; an initial costate outside the band is NaN without integrating,
     and so is every evaluation past ``deadline`` (``time.perf_counter()``) or after Ctrl-C,
     which ends the rootfinder within the integration under way. ``tol`` is the
@@ -230,8 +232,8 @@ class _NewtonResidual(ca.Callback):
     ``variational``: an iterate after one that missed by at most FINAL_ITERATE_MISS
     tolerances integrates the variational equations with the path, all at the path's
     tolerance (:meth:`ExtremalIntegrator._variational_dae`; 1.3 to 1.9 times a plain
-    integration), and its states are VARIATIONAL_STATES rows (NaN below PLAIN_STATES at
-    the other iterates): the value-function check's derivatives come with the root, and
+    integration), and its states have VARIATIONAL_STATES rows (PLAIN_STATES at the other
+    iterates): the value-function check's derivatives come with the root, and
     its Jacobian is d q_last / d lambda0 from the same integration. On a B-spline DEM
     that integration is also far less noisy: the variational states' error test resolves
     the knot crossings that the path's own steps pass over (the end angle's scatter over
@@ -244,9 +246,10 @@ class _NewtonResidual(ca.Callback):
         ca.Callback.__init__(self)
         self.integ, self.steps, self.max_step = integ, steps, max_step
         self.variational = variational
-        self.rows = VARIATIONAL_STATES if variational else PLAIN_STATES
-        self.columns = integ.function(False, steps, max_step).size2_out(0)
         self.records: list[tuple[float, float]] = []
+        #: lambda0 and the states (rows, output points) of the last evaluation; None
+        #: when it did not integrate.
+        self.last: tuple[float, np.ndarray | None] = (math.nan, None)
         self.deadline = math.inf
         self.tol = 0.0
         #: A Jacobian to take at every iterate instead of integrating one (NaN: none),
@@ -258,26 +261,25 @@ class _NewtonResidual(ca.Callback):
         #: and the slope does not change (one horseshoe DEM winding: 36 iterations).
         self.noise_slope = math.nan
         self.construct("newton_residual", {"is_diff_in": [True, False],
-                                           "is_diff_out": [True, False]})
+                                           "is_diff_out": [True]})
 
     def get_n_in(self) -> int:
         return 2
 
     def get_n_out(self) -> int:
-        return 2
+        return 1
 
     def get_name_in(self, i: int) -> str:
         return ("lam0", "par")[i]
 
     def get_name_out(self, i: int) -> str:
-        return ("miss", "states")[i]
+        return "miss"
 
     def get_sparsity_in(self, i: int) -> ca.Sparsity:
         return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity.dense(7, 1)
 
     def get_sparsity_out(self, i: int) -> ca.Sparsity:
-        return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity.dense(self.rows,
-                                                                          self.columns)
+        return ca.Sparsity.dense(1, 1)
 
     def start(self, arg, sensitivity: bool) -> tuple[list[float], list[float]] | None:
         """(x0, p) of the integrator, or None outside the band or past the deadline."""
@@ -293,7 +295,7 @@ class _NewtonResidual(ca.Callback):
 
     def eval(self, arg):
         target = float(np.asarray(arg[1]).ravel()[3])
-        states = ca.DM.nan(self.rows, self.columns)
+        states = None
         begin = self.start(arg, False)
         final = self.variational and bool(self.records) and \
             abs(self.records[-1][1]) <= FINAL_ITERATE_MISS * self.tol
@@ -303,16 +305,16 @@ class _NewtonResidual(ca.Callback):
                 integrate = self.integ.function(False, self.steps, self.max_step,
                                                 variational=final)
                 with stderr_silenced():
-                    if final:
-                        states = integrate(x0=begin[0] + VARIATIONAL_START, p=begin[1])["xf"]
-                    else:
-                        states[:PLAIN_STATES, :] = integrate(x0=begin[0], p=begin[1])["xf"]
+                    states = integrated(integrate, begin[0] + (VARIATIONAL_START if final
+                                                               else []), begin[1])
             except RuntimeError:
                 pass
-        end = np.asarray(states[:PLAIN_STATES, -1]).ravel()
+        end = states[:PLAIN_STATES, -1] if states is not None else np.full(PLAIN_STATES,
+                                                                              math.nan)
         miss = end[0] - target if np.all(np.isfinite(end)) and end[3] <= 0 else math.nan
         self.records.append((float(arg[0]), miss))
-        return [ca.DM(miss), states]
+        self.last = (float(arg[0]), states)
+        return [ca.DM(miss)]
 
     def has_jacobian(self) -> bool:
         return True
@@ -338,10 +340,10 @@ class _NewtonJacobian(ca.Callback):
         self.construct(name, {})
 
     def get_n_in(self) -> int:
-        return 4
+        return 3
 
     def get_n_out(self) -> int:
-        return 4
+        return 2
 
     def get_name_in(self, i: int) -> str:
         return self.inames[i]
@@ -351,41 +353,40 @@ class _NewtonJacobian(ca.Callback):
 
     def get_sparsity_in(self, i: int) -> ca.Sparsity:
         return self.residual.get_sparsity_in(i) if i < 2 else \
-            self.residual.get_sparsity_out(i - 2)
+            self.residual.get_sparsity_out(0)
 
     def get_sparsity_out(self, i: int) -> ca.Sparsity:
-        states = self.residual.rows * self.residual.columns
-        rows = (1, 1, states, states)[i]
-        return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity(rows, (1, 7, 1, 7)[i])
+        return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity(1, 7)
 
     def eval(self, arg):
         r = self.residual
         miss = float(arg[2])            # the residual at this iterate, its nominal output
-        exact = float(arg[3][VARIATIONAL_SLOPE_ROW, -1]) if r.variational else math.nan
+        states = r.last[1]              # of this iterate: evaluated just before
+        exact = float(states[VARIATIONAL_SLOPE_ROW, -1]) if states is not None and \
+            states.shape[0] == VARIATIONAL_STATES else math.nan
         if math.isfinite(exact):        # d q_last / d lambda0 from the same integration
             if math.isfinite(r.fixed_slope):
                 r.fixed_slope = exact
-            return [ca.DM(exact)] + [ca.DM(self.get_sparsity_out(i)) for i in (1, 2, 3)]
+            return [ca.DM(exact), ca.DM(self.get_sparsity_out(1))]
         noise = abs(miss) <= NOISE_BAND * r.tol
         if math.isfinite(r.fixed_slope):
             r.fixed_slope = self.secant(r.fixed_slope)
         slope = r.fixed_slope if math.isfinite(r.fixed_slope) else \
             r.noise_slope if noise else math.nan
         if math.isfinite(slope):
-            return [ca.DM(slope)] + [ca.DM(self.get_sparsity_out(i)) for i in (1, 2, 3)]
+            return [ca.DM(slope), ca.DM(self.get_sparsity_out(1))]
         begin = None if abs(miss) <= r.tol else r.start(arg, True)
         if begin is not None:
             r.integ.integrations += 1
             try:
                 with stderr_silenced():
-                    xs = r.integ.function(True, r.steps, r.max_step)(x0=begin[0],
-                                                                     p=begin[1])["xf"]
-                slope = float(xs[4, -1])
+                    slope = float(integrated(r.integ.function(True, r.steps, r.max_step),
+                                             *begin)[4, -1])
             except RuntimeError:
                 pass
         if noise:
             r.noise_slope = slope
-        return [ca.DM(slope)] + [ca.DM(self.get_sparsity_out(i)) for i in (1, 2, 3)]
+        return [ca.DM(slope), ca.DM(self.get_sparsity_out(1))]
 
     def secant(self, slope: float) -> float:
         """The secant of the last two iterates (the current one last), or ``slope`` where
@@ -602,12 +603,12 @@ class ExtremalIntegrator:
                 # extremal that fails, or leaves the band, is not integrated with its
                 # sensitivity, whose pass takes twice as long to fail (CVODES' step
                 # limit near a horseshoe's ridge: 57 ms against 30).
-                states = self.function(False, steps, max_step)(x0=x0[:4], p=p)["xf"].full()
+                states = integrated(self.function(False, steps, max_step), x0[:4], p)
                 plain = self._trajectory(problem, lam0, states)
                 if not plain.feasible:
                     return plain
-            xs = self.function(sensitivity, steps, max_step, search and not sensitivity)(
-                x0=x0, p=p)["xf"].full()
+            xs = integrated(self.function(sensitivity, steps, max_step,
+                                          search and not sensitivity), x0, p)
             if two_pass:
                 xs[:4] = states
         except RuntimeError as exc:
@@ -643,12 +644,13 @@ class ExtremalIntegrator:
         self.integrations += 1
         try:
             with stderr_silenced():
-                xs = self.function(False, steps, max_step, variational=True,
-                                   density=density)(x0=[q0, lam0, 0.0, 0.0] + VARIATIONAL_START,
-                                                    p=flow_parameters(problem, branch))["xf"]
+                xs = integrated(self.function(False, steps, max_step, variational=True,
+                                              density=density),
+                                [q0, lam0, 0.0, 0.0] + VARIATIONAL_START,
+                                flow_parameters(problem, branch))
         except RuntimeError as exc:
             return self._infeasible(lam0, s0, q0, f"integration failed: {_first_line(exc)}")
-        return self._trajectory(problem, lam0, xs.full())
+        return self._trajectory(problem, lam0, xs)
 
     def _trajectory(self, problem: Problem, lam0: float, xs: np.ndarray,
                     sensitivity: bool = False) -> Trajectory:
@@ -746,9 +748,10 @@ class ExtremalIntegrator:
                differentiable: bool = False, variational: bool = False) -> ca.Function:
         """``casadi.rootfinder`` (its "newton" plugin, plain Newton steps without line
         search as the paper's Newton-Raphson, to |miss| <= ``tol`` in at most ``max_iter``
-        iterations): R(lambda0 guess, par) -> (lambda0*, states at lambda0*). On the
-        :class:`_NewtonResidual` (the integrator's own functions, the recorded history);
-        ``differentiable``: on :meth:`shooting_residual`, for derivatives of the root."""
+        iterations): R(lambda0 guess, par) -> lambda0*. On the :class:`_NewtonResidual`
+        (the integrator's own functions, the recorded history, the last iterate's states);
+        ``differentiable``: on :meth:`shooting_residual`, for derivatives of the root, and
+        then R -> (lambda0*, states at lambda0*)."""
         max_step, steps = self._grid(problem)
         residual = self.shooting_residual(problem) if differentiable else \
             self.newton_residual(problem, variational)
@@ -787,14 +790,21 @@ class ExtremalIntegrator:
         residual.deadline, residual.tol = deadline, tol
         residual.fixed_slope = math.nan if slope is None else slope
         residual.noise_slope = math.nan
+        residual.last = (math.nan, None)
         par = [s0, q0, s1, target, *problem.chart.params, branch]
         try:
-            root, states = solver(lam0, par)
+            solver(lam0, par)
         except RuntimeError as exc:
             return self._infeasible(lam0, s0, q0, f"rootfinder failed: {_first_line(exc)}"), \
                 list(residual.records), False
         iterates = list(residual.records)
-        traj = self._trajectory(problem, float(root), states.full())
+        # The last iterate's own lambda0 with its states (the root itself is one Newton
+        # step past them where the rootfinder stopped on its step size).
+        last_lam0, states = residual.last
+        if states is None:
+            return self._infeasible(last_lam0, s0, q0, "non-finite state along the extremal"), \
+                iterates, False
+        traj = self._trajectory(problem, last_lam0, states)
         ok = bool(solver.stats().get("success")) and traj.feasible and \
             abs(traj.q_end - target) <= tol
         return traj, iterates, ok
@@ -863,6 +873,15 @@ def integrator_for(formulation: Formulation,
     return formulation.terrain.cached(
         ("extremal integrator", formulation.chart.name, options),
         lambda: ExtremalIntegrator(formulation, options))
+
+
+def integrated(integrator: ca.Function, x0, p) -> np.ndarray:
+    """The states (rows) at the output points (columns) of an integrator Function from
+    ``x0`` with parameters ``p``, through :func:`planner.terrain.evaluate`, straight into
+    numpy memory: a call through DM and ``full()`` had cost a tenth of a plain
+    integration of 1025 points. RuntimeError when the integration fails."""
+    args = [x0 if name == "x0" else p if name == "p" else [] for name in integrator.name_in()]
+    return evaluate(integrator, *args)[integrator.name_out().index("xf")]
 
 
 def _first_line(exc: Exception) -> str:
