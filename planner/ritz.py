@@ -59,6 +59,10 @@ LAST_STEP_DECREMENT = 1e-12
 #: and halving it had cost forbidden's variant 19 iterations of 2x progress each).
 ARMIJO = 1e-4
 MAX_HALVINGS = 30
+#: Above this Newton decrement, relative to J, the full step is tried on J alone before
+#: its derivatives (a third of their cost) are evaluated: on the regression set's Ritz
+#: solves 58 of 79 such full steps were rejected, against 37 of 207 between 1e-4 and 1e-2.
+FAR_DECREMENT = 1e-2
 ROUNDING_DECREASE = 1e-12
 #: Below this Newton decrement, relative to J, Newton is near its optimum, and a search
 #: that only wants to know where it leads may stop it once its next iterate is a known
@@ -521,13 +525,15 @@ def _solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.nda
             break
         if decrement < 0:                   # not a descent direction: steepest descent
             step, decrement = -grad, float(grad @ grad)
-        # The full step's derivatives are the next iteration's when it is accepted (it
-        # nearly always is); a rejected one is halved on J alone.
-        trial = functional.derivatives(x + step)
+        # Near the optimum the full step's derivatives are the next iteration's (it is
+        # nearly always accepted); far from it (FAR_DECREMENT) it is tried on J alone
+        # first. A rejected step is halved on J alone.
+        far = decrement > FAR_DECREMENT * J
+        trial = None if far else functional.derivatives(x + step)
         a = 1.0
         # Below ROUNDING_DECREASE of J the decrease cannot be measured: Newton's full step.
-        if decrement > ROUNDING_DECREASE * J and \
-                not trial.length <= J - ARMIJO * decrement:
+        if decrement > ROUNDING_DECREASE * J and not (
+                functional.length(x + step) if far else trial.length) <= J - ARMIJO * decrement:
             for _ in range(MAX_HALVINGS):
                 a /= 2
                 if functional.length(x + a * step) <= J - ARMIJO * a * decrement:
@@ -535,6 +541,8 @@ def _solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.nda
             else:
                 message = "the line search found no decrease"
                 break
+            trial = None
+        if trial is None:
             trial = functional.derivatives(x + a * step)
         x = x + a * step
         at = trial
