@@ -633,12 +633,12 @@ class ExtremalIntegrator:
             return 1
         return int(min(2 ** math.ceil(math.log2(need)), 2 ** math.floor(math.log2(most))))
 
-    def resampled(self, problem: Problem, lam0: float, *, branch: float,
-                  density: int) -> Trajectory:
-        """The extremal from ``lam0`` integrated again, with its variational equations (as
-        the rootfinder's last iterate: their ``end_sensitivities`` for the value-function
+    def run_variational(self, problem: Problem, lam0: float, *, branch: float = CLOSED_FORM,
+                        density: int = 1) -> Trajectory:
+        """The extremal from ``lam0`` integrated with its variational equations (as the
+        rootfinder's last iterate: their ``end_sensitivities`` for the value-function
         check, and the DEM's knot crossings resolved), on ``density`` times the output
-        points: one integration."""
+        points: one integration, for an extremal expected to be the answer."""
         (s0, q0), _ = problem.forward
         max_step, steps = self._grid(problem)
         self.integrations += 1

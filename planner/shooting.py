@@ -291,8 +291,8 @@ class ShootingRun:
         density = integ.denser_sampling(found.traj.length)
         if density <= 1 or not fits(self.deadline, 2 * integ.integration_s):
             return
-        traj = integ.resampled(self.problem, found.traj.lam0, branch=found.branch,
-                               density=density)
+        traj = integ.run_variational(self.problem, found.traj.lam0, branch=found.branch,
+                                     density=density)
         found.integrations += 1
         if traj.feasible:
             found.traj = traj
@@ -306,13 +306,17 @@ class ShootingRun:
         return seconds_left(self.deadline)
 
     def run(self, lam0: float, sensitivity: bool = True, branch: float = CLOSED_FORM,
-            search: bool = False, path: Trajectory | None = None):
-        """One integration (:meth:`ExtremalIntegrator.run`, ``path`` as there). With
+            search: bool = False, path: Trajectory | None = None,
+            variational: bool = False):
+        """One integration (:meth:`ExtremalIntegrator.run`, ``path`` as there; with its
+        ``variational`` equations :meth:`ExtremalIntegrator.run_variational`). With
         sensitivities it is two passes that cannot be interrupted, so it starts only when
         the time left covers one of them: it ends by the deadline plus one integration."""
         raise_if_interrupted()
         if not fits(self.deadline, self.integrator.integration_s if sensitivity else 0.0):
             raise _TimeLimit
+        if variational:
+            return self.integrator.run_variational(self.problem, lam0, branch=branch)
         return self.integrator.run(self.problem, lam0, branch=branch, sensitivity=sensitivity,
                                    search=search, path=path)
 
@@ -1071,11 +1075,16 @@ def _exact_predictor(job: ShootingRun, turn: float, opts: FastOptions) -> bool:
         return False
     target = problem.forward[0][1] + turn
     before = job.integrator.integrations
-    clairaut = [g for g in _predictors(problem, turn) if g[1] == "clairaut"]
-    hits = [t for t, _ in _plain_starts(job, clairaut, target, opts.tol)
-            if abs(t.q_end - target) <= opts.tol]
-    return bool(hits) and _add_confirmed(job, SearchedExtremal(
-        turn, hits[0], "", job.integrator.integrations - before, "clairaut"))
+    clairaut = [lam for lam, source in _predictors(problem, turn) if source == "clairaut"]
+    if not clairaut:
+        return False
+    # Expected to be the answer, it is integrated with its variational equations, whose
+    # end derivatives the value-function check takes: one integration where a plain one
+    # and the check's own had been two.
+    traj = job.run(clairaut[0], sensitivity=False, variational=True)
+    return traj.feasible and abs(traj.q_end - target) <= opts.tol and _add_confirmed(
+        job, SearchedExtremal(turn, traj, "", job.integrator.integrations - before,
+                              "clairaut"))
 
 
 def _add_confirmed(job: ShootingRun, found: SearchedExtremal) -> bool:

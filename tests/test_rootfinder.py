@@ -10,7 +10,7 @@ from conftest import recorded_passes
 from planner.charts import PolarChart
 from planner.clairaut import geodesic
 from planner.errors import SolverFailure
-from planner.integrator import integrator_for
+from planner.integrator import integrator_for, value_gradient_check
 from planner.paper import PaperOptions
 from planner.problem import Formulation, Problem
 from planner.scenarios import scenario_terrain
@@ -258,6 +258,27 @@ def test_the_last_rootfinder_iterate_carries_the_value_checks_derivatives(monkey
     result = plan(terrain, chart_start=problem.start, chart_goal=problem.goal)
     assert result.converged and result.info["rootfinder_iterations"] >= 2
     assert result.info["value_gradient_check"] <= 1e-8 and not calls
+
+
+def test_clairauts_extremal_carries_the_value_checks_derivatives(monkeypatch):
+    """Clairaut's predictor is exact on a surface of revolution: its extremal is integrated
+    once, with its variational equations, and the value-function check of the returned
+    path takes their end values without integrating; the check agrees with the one that
+    integrates its own."""
+    from planner import plan
+    from planner.integrator import ExtremalIntegrator
+    terrain = paraboloid()
+    calls = []
+    derivatives = ExtremalIntegrator.end_derivatives
+    monkeypatch.setattr(ExtremalIntegrator, "end_derivatives",
+                        lambda self, p: calls.append(p) or derivatives(self, p))
+    result = plan(terrain, chart_start=(1.0, 0.0), chart_goal=(21.5, math.radians(45)))
+    assert result.converged and result.info["start_source"] == "clairaut"
+    assert result.integrations == 1 and not calls
+    problem = _problem(terrain, (1, 0), (21.5, 45))
+    own = value_gradient_check(problem, integrator_for(problem.formulation), result.path,
+                               result.info["turn"], 1e-10, integrated=True)
+    assert calls and own <= 1e-12 and result.info["value_gradient_check"] <= 1e-12
 
 
 def test_newton_on_a_dem_ends_outside_the_plain_integrations_noise():
