@@ -95,8 +95,10 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
     t0 = time.perf_counter()
     deadline = deadline_of(time_limit)
     informed = informed_start(problem)
-    # The value-function check costs about 10 integrations: made once, on the winner.
-    first = shoot(problem, FastOptions(value_gradient=False), integrator=integrator,
+    # The default's value-function check, which mostly integrates nothing (the
+    # rootfinder's last iterate carries its derivatives); the bent guesses' shootings make
+    # none, and a winner among them is checked at the end.
+    first = shoot(problem, FastOptions(), integrator=integrator,
                   informed=informed, time_limit=seconds_left(deadline),
                   direct=direct_starts)
     found: list[tuple[str, PlanResult]] = [("shooting", first)]
@@ -198,7 +200,8 @@ def _best(problem: Problem, found, grid_length: float | None, iterations: int,
           integrations: int, elapsed: float, binding: list[str],
           deadline: float) -> PlanResult:
     """The shortest converged result of the searches, with every distinct converged
-    extremal; its value-function check when it ends before ``deadline``."""
+    extremal; its value-function check (its own shooting's, else one made here when it
+    ends before ``deadline``)."""
     out_of_time = time.perf_counter() > deadline
     limit = {"time_limit_reached": True} if out_of_time else {}
     extremals: list[Extremal] = []
@@ -226,7 +229,7 @@ def _best(problem: Problem, found, grid_length: float | None, iterations: int,
         out.info["restriction_binding"] = bool(binding)
         return out
     best = shortest(candidates, lambda r: r.length, lambda r: r.info["turn"])
-    if not out_of_time:
+    if not out_of_time and best.info.get("value_gradient_check") is None:
         best = with_value_gradient(problem, best, deadline)
     best.info.update(limit)
     best.mode = "global"

@@ -260,6 +260,25 @@ def test_the_last_rootfinder_iterate_carries_the_value_checks_derivatives(monkey
     assert result.info["value_gradient_check"] <= 1e-8 and not calls
 
 
+def test_the_global_search_keeps_the_defaults_value_check(monkeypatch):
+    """The global search's first shooting is the default's, value-function check included
+    (free where the rootfinder's last iterate carried its derivatives): a winner found
+    there is not checked again."""
+    from planner import plan
+    from planner.integrator import ExtremalIntegrator
+    from planner.search import plan_global
+    terrain = scenario_terrain("horseshoe")
+    problem = _problem(terrain, (1, 0), (21.5, 45))
+    default = plan(terrain, chart_start=problem.start, chart_goal=problem.goal)
+    calls = []
+    derivatives = ExtremalIntegrator.end_derivatives
+    monkeypatch.setattr(ExtremalIntegrator, "end_derivatives",
+                        lambda self, p: calls.append(p) or derivatives(self, p))
+    result = plan_global(problem)
+    assert result.converged and result.info["value_gradient_check"] <= 1e-8 and not calls
+    assert result.info["value_gradient_check"] == default.info["value_gradient_check"]
+
+
 def test_clairauts_extremal_carries_the_value_checks_derivatives(monkeypatch):
     """Clairaut's predictor is exact on a surface of revolution: its extremal is integrated
     once, with its variational equations, and the value-function check of the returned
