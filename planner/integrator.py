@@ -521,9 +521,9 @@ class ExtremalIntegrator:
         most; adaptive integrations only); ``differentiable``: for CasADi's own sensitivities (the
         rootfinder's), built from the symbolic DAE (never the compiled right-hand side,
         which has no derivatives) and with the sensitivities outside CVODES' error test;
-        ``variational``: of :meth:`_variational_dae`, never compiled (on the path's output
-        grid all the same: CVODES' ``max_num_steps`` counts between output points, and to
-        the last point alone a 161^2 DEM's path ran out of them)."""
+        ``variational``: of :meth:`_variational_dae`, compiled too with ``jit`` (on the
+        path's output grid all the same: CVODES' ``max_num_steps`` counts between output
+        points, and to the last point alone a 161^2 DEM's path ran out of them)."""
         o = self.options
         tau, X, P, ode = self._variational_dae() if variational else self._dae(sensitivity)
         if o.method == "euler":
@@ -553,10 +553,12 @@ class ExtremalIntegrator:
             opts["fsens_err_con"] = not differentiable
             if max_step > 0:
                 opts["max_step_size"] = max_step
-            if o.jit and not (differentiable or variational):
+            if o.jit and not differentiable:
                 S = self.formulation.sym
                 none = S.sym("none", 0)
-                rhs = ca.Function("extremal_ode_sens" if sensitivity else "extremal_ode",
+                name = "extremal_ode_variational" if variational else \
+                    "extremal_ode_sens" if sensitivity else "extremal_ode"
+                rhs = ca.Function(name,
                                   [tau, X, none, P, none], [ode, none, none, none],
                                   ca.dyn_in(), ca.dyn_out())
                 try:

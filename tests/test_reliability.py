@@ -234,9 +234,7 @@ def test_jit_gives_the_same_extremal_caches_it_and_falls_back_without_a_compiler
     assert (active, cached) == ("True", "False"), run.stderr[-1000:]
     assert float(length) == pytest.approx(plain.length, rel=1e-12)
     missing = IntegratorOptions(jit=True, compiler="no-such-compiler-here")
-    # Newton again: Clairaut's extremal alone is integrated with its variational
-    # equations, which are never compiled.
-    fallback = shoot(problem, newton, integrator=missing)
+    fallback = shoot(problem, integrator=missing)
     assert not integrator_for(form, missing).jit_active
     assert "no-such-compiler-here" in integrator_for(form, missing).jit_error
     assert fallback.converged and fallback.length == pytest.approx(plain.length, rel=1e-12)
