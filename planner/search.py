@@ -146,6 +146,7 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
         turn = float(basin.q[-1] - basin.q[0])
         warm = shoot(problem, FastOptions(windings=(problem.winding_of(turn),),
                                           initial_costate=basin.lambda0,
+                                          initial_slope=basin.end_slope,
                                           initial_source="bent", informed=False, scan=False,
                                           value_gradient=False, warm_start=False),
                      integrator=integrator, informed=informed,

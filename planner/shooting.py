@@ -120,7 +120,9 @@ class FastOptions(ShootingOptions):
     ``Problem.q_unit``, the largest end-point coordinate, in cartesian), at most ``max_iter``
     Newton iterations per start, ``scan_points`` costates in a band scan, the windings k
     searched (polar), an optional ``initial_costate`` that replaces the predictors (found
-    by ``initial_source``), ``informed``: also start from the grid-graph shortest path
+    by ``initial_source``), with ``initial_slope`` its d q_last / d lambda0 where the
+    method that found it has one (Newton's Jacobian then, as from a direct start:
+    :func:`_from_direct_start`), ``informed``: also start from the grid-graph shortest path
     (:mod:`planner.lattice`), whose initial slope predicts the costate of the globally
     shortest winding, ``value_gradient`` (:class:`ShootingOptions`), ``scan``: when a
     winding's predictors fail, look for brackets in a scan of the band (off: only the
@@ -138,6 +140,7 @@ class FastOptions(ShootingOptions):
     windings: tuple[int, ...] = (-1, 0, 1)
     initial_costate: float | None = None
     initial_source: str = "collocation"
+    initial_slope: float | None = None
     informed: bool = True
     scan: bool = True
     warm_start: bool = True
@@ -637,7 +640,18 @@ def _solve_winding(job: ShootingRun, turn: float, opts: FastOptions
     (_, q0), _ = job.problem.forward
     target = q0 + turn
     scan = opts.scan
-    if opts.initial_costate is not None:
+    reasons = []
+    if opts.initial_costate is not None and opts.initial_slope is not None:
+        # With its own slope, the chord and its secants first, no sensitivity pass (the
+        # global search's bent guesses from their Ritz solutions: 5 integrations to 3 on
+        # haro-2's second extremal).
+        traj, why = _from_direct_start(job, DirectStart(
+            opts.initial_source, opts.initial_costate, "", opts.initial_slope), target, opts)
+        if not why:
+            return traj, "", opts.initial_source
+        reasons.append(why)
+        starts = []
+    elif opts.initial_costate is not None:
         # A start found elsewhere, the one Newton starts from: integrated with the
         # sensitivity Newton steps by at once (a bent guess's shooting had integrated it
         # plainly first, one integration in six).
@@ -646,7 +660,6 @@ def _solve_winding(job: ShootingRun, turn: float, opts: FastOptions
     else:
         starts = _plain_starts(job, _unique(_predictors(job.problem, turn)), target,
                                opts.tol)
-    reasons = []
     if starts:
         first, source = min(starts, key=lambda ts: abs(ts[0].q_end - target))
         if abs(first.q_end - target) > opts.tol and first.dq_dlam0 is None:

@@ -230,6 +230,26 @@ def test_chord_steps_from_the_ritz_slope_integrate_no_sensitivity():
     assert result.info["rootfinder_iterations"] == 2
 
 
+def test_a_start_given_with_its_slope_takes_the_chord():
+    # The global search's bent guesses hand their shootings the Ritz costate and its
+    # d q_last / d lambda0: Newton takes the chord, no sensitivity pass, to the same root.
+    # Horseshoe 19, whose path runs near the band edge: 7 integrations to 5 (measured).
+    problem = Problem(Formulation(scenario_terrain("horseshoe"), PolarChart()), (1.0, 0.0),
+                      (21.5, 3 * math.pi / 4))
+    grid = informed_start(problem)
+    found = ritz.solve(problem, 3 * math.pi / 4, grid.s, grid.q, elements=30)
+    runs = {}
+    for slope in (None, found.end_slope):
+        runs[slope is None] = shoot(problem, FastOptions(
+            windings=(0,), initial_costate=found.lambda0, initial_slope=slope,
+            initial_source="bent", informed=False, scan=False, value_gradient=False))
+    chord, newton = runs[False], runs[True]
+    assert chord.converged and newton.converged
+    assert chord.lambda0 == pytest.approx(newton.lambda0, abs=1e-11)
+    assert chord.integrations < newton.integrations
+    assert chord.info["rootfinder_iterations"] == chord.integrations
+
+
 @pytest.mark.parametrize("off", [1.1, 0.9])
 def test_a_chord_from_a_slope_off_by_a_tenth_turns_secant(off):
     # The rootfinder from a costate 5e-4 rad short of the goal with d q_last / d lambda0
