@@ -144,9 +144,11 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
             continue
         shot_from.append(basin)
         turn = float(basin.q[-1] - basin.q[0])
+        start = _shooting_start(problem, basin, deadline)
+        iterations += start.iterations - basin.iterations
         warm = shoot(problem, FastOptions(windings=(problem.winding_of(turn),),
-                                          initial_costate=basin.lambda0,
-                                          initial_slope=basin.end_slope,
+                                          initial_costate=start.lambda0,
+                                          initial_slope=start.end_slope,
                                           initial_source="bent", informed=False, scan=False,
                                           value_gradient=False, warm_start=False),
                      integrator=integrator, informed=informed,
@@ -156,6 +158,23 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
         found.append((f"{label} -> Ritz -> shooting", warm))
     return _best(problem, found, informed.length, iterations, integrations,
                  time.perf_counter() - t0, binding, deadline)
+
+
+def _shooting_start(problem: Problem, basin: ritz.RitzSolution,
+                    deadline: float) -> ritz.RitzSolution:
+    """The Ritz solution a basin's shooting starts from: the basin's solved again on the
+    default's RITZ_ELEMENTS uniform elements, from its own nodes, whose costate and slope
+    start Newton closer (haro-2's second extremal, 53.05 long: its 30-element costate
+    missed the goal by 3e-4 rad and took 4 integrations of that long path, this one 6e-7
+    and 2; horseshoe 19's 5 and 4). Not refined at the band edge as the default's is: on
+    horseshoe 19 that solve cost more than the integration it saved. The basin's own
+    where it does not converge."""
+    finer = ritz.solve(problem, problem.forward[0][1] + float(basin.q[-1] - basin.q[0]),
+                       basin.s, basin.q, deadline=deadline)
+    if not finer.converged:
+        return basin
+    finer.iterations += basin.iterations
+    return finer
 
 
 def _not_solved(problem: Problem, why: str, **info) -> PlanResult:

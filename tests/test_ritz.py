@@ -250,6 +250,23 @@ def test_a_start_given_with_its_slope_takes_the_chord():
     assert chord.info["rootfinder_iterations"] == chord.integrations
 
 
+def test_a_bent_guess_is_shot_from_its_basin_solved_on_the_defaults_elements():
+    # haro-2's second extremal (53.05, longer than the grid-graph path): from the
+    # 30-element basin's costate (3e-4 rad short) its shooting took 4 integrations of
+    # that long path, from the basin solved again on 100 elements 2.
+    from planner.scenarios import SCENARIOS
+    from planner.search import plan_global
+    case = SCENARIOS["haro-2"].cases[0]
+    problem = Problem(Formulation(SCENARIOS["haro-2"].build(), PolarChart()),
+                      case.start_rad, case.goal_rad)
+    result = plan_global(problem)
+    assert result.converged and result.length == pytest.approx(40.0184691, rel=1e-8)
+    bent = [e for e in result.extremals if e.message.startswith("bent guess")]
+    assert len(bent) == 1 and bent[0].converged
+    assert bent[0].length == pytest.approx(53.0524736, rel=1e-8)
+    assert bent[0].integrations <= 2
+
+
 @pytest.mark.parametrize("off", [1.1, 0.9])
 def test_a_chord_from_a_slope_off_by_a_tenth_turns_secant(off):
     # The rootfinder from a costate 5e-4 rad short of the goal with d q_last / d lambda0
