@@ -59,11 +59,12 @@ LAST_STEP_DECREMENT = 1e-12
 #: and halving it had cost forbidden's variant 19 iterations of 2x progress each).
 ARMIJO = 1e-4
 MAX_HALVINGS = 30
-#: Above this Newton decrement, relative to J, the full step is tried on J alone before
-#: its derivatives (a third of their cost) are evaluated: on the regression set's Ritz
-#: solves 58 of 79 such full steps were rejected, against 37 of 207 between 1e-4 and 1e-2.
-FAR_DECREMENT = 1e-2
 ROUNDING_DECREASE = 1e-12
+#: Above this Newton decrement, relative to J, the full step is tried on J alone (about
+#: a third of the derivatives' cost) before its derivatives are evaluated: on the
+#: regression set's Ritz solves 58 of 79 such full steps were rejected, against 37 of 207
+#: between 1e-4 and 1e-2.
+FAR_DECREMENT = 1e-2
 #: Below this Newton decrement, relative to J, Newton is near its optimum, and a search
 #: that only wants to know where it leads may stop it once its next iterate is a known
 #: path (``solve``'s ``known``).

@@ -145,7 +145,8 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
         shot_from.append(basin)
         turn = float(basin.q[-1] - basin.q[0])
         start = _shooting_start(problem, basin, deadline)
-        iterations += start.iterations - basin.iterations
+        if start is not basin:
+            iterations += start.iterations
         warm = shoot(problem, FastOptions(windings=(problem.winding_of(turn),),
                                           initial_costate=start.lambda0,
                                           initial_slope=start.end_slope,
@@ -171,10 +172,7 @@ def _shooting_start(problem: Problem, basin: ritz.RitzSolution,
     where it does not converge."""
     finer = ritz.solve(problem, problem.forward[0][1] + float(basin.q[-1] - basin.q[0]),
                        basin.s, basin.q, deadline=deadline)
-    if not finer.converged:
-        return basin
-    finer.iterations += basin.iterations
-    return finer
+    return finer if finer.converged else basin
 
 
 def _not_solved(problem: Problem, why: str, **info) -> PlanResult:

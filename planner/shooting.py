@@ -643,8 +643,8 @@ def _solve_winding(job: ShootingRun, turn: float, opts: FastOptions
     reasons = []
     if opts.initial_costate is not None and opts.initial_slope is not None:
         # With its own slope, the chord and its secants first, no sensitivity pass (the
-        # global search's bent guesses from their Ritz solutions: 5 integrations to 3 on
-        # haro-2's second extremal).
+        # global search's bent guesses from their Ritz solutions: from horseshoe 19's
+        # 30-element basin 5 integrations where Newton on the sensitivities took 7).
         traj, why = _from_direct_start(job, DirectStart(
             opts.initial_source, opts.initial_costate, "", opts.initial_slope), target, opts)
         if not why:
