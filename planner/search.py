@@ -144,7 +144,7 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
             continue
         shot_from.append(basin)
         turn = float(basin.q[-1] - basin.q[0])
-        start = _shooting_start(problem, basin, deadline)
+        start = _shooting_start(problem, basin, turn, deadline)
         if start is not basin:
             iterations += start.iterations
         warm = shoot(problem, FastOptions(windings=(problem.winding_of(turn),),
@@ -161,7 +161,7 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
                  time.perf_counter() - t0, binding, deadline)
 
 
-def _shooting_start(problem: Problem, basin: ritz.RitzSolution,
+def _shooting_start(problem: Problem, basin: ritz.RitzSolution, turn: float,
                     deadline: float) -> ritz.RitzSolution:
     """The Ritz solution a basin's shooting starts from: the basin's solved again on the
     default's RITZ_ELEMENTS uniform elements, from its own nodes, whose costate and slope
@@ -170,8 +170,8 @@ def _shooting_start(problem: Problem, basin: ritz.RitzSolution,
     and 2; horseshoe 19's 5 and 4). Not refined at the band edge as the default's is: on
     horseshoe 19 that solve cost more than the integration it saved. The basin's own
     where it does not converge."""
-    finer = ritz.solve(problem, problem.forward[0][1] + float(basin.q[-1] - basin.q[0]),
-                       basin.s, basin.q, deadline=deadline)
+    finer = ritz.solve(problem, problem.forward[0][1] + turn, basin.s, basin.q,
+                       deadline=deadline)
     return finer if finer.converged else basin
 
 
