@@ -38,12 +38,16 @@ STALL_ITERATIONS = 8
 NOISE_BAND = 100.0
 #: How far (a factor either way) a secant may lie from the chord's slope it replaces.
 SECANT_RANGE = 2.0
-#: A rootfinder iterate after one that missed by at most this many tolerances is expected
-#: to be its last (a chord from the Ritz slope gains 2e4 to 1e5 a step on six comparison
-#: cases), and integrates the variational equations with the path
+#: A rootfinder iterate is expected to be its last (:meth:`_NewtonResidual.expected_last`)
+#: after one that missed by at most this many tolerances (a chord from the Ritz slope
+#: gains 2e4 to 1e5 a step on six comparison cases), or whose miss times the contraction
+#: of the step to it is within as many (forbidden's variant: 6e-4, 3e-6, then the root).
+#: It integrates the variational equations with the path
 #: (:meth:`ExtremalIntegrator._variational_dae`): the value-function check's
-#: derivatives, and an exact slope should it not be the last.
-FINAL_ITERATE_MISS = 1e3
+#: derivatives, and an exact slope should it not be the last. At 1e3 tolerances without
+#: the contraction, 19 of the regression set's 61 plans had integrated a check of their
+#: own; now 14, in 431 integrations against 437.
+FINAL_ITERATE_MISS = 1e4
 
 INTEGRATORS = ("cvodes", "rk", "euler")
 #: The states of a plain integration (q, lambda, length, band monitor), and of one that
@@ -229,8 +233,8 @@ class _NewtonResidual(ca.Callback):
     which ends the rootfinder within the integration under way. ``tol`` is the
     rootfinder's abstol: a miss within it needs no Jacobian (:class:`_NewtonJacobian`).
 
-    ``variational``: an iterate after one that missed by at most FINAL_ITERATE_MISS
-    tolerances integrates the variational equations with the path, all at the path's
+    ``variational``: an iterate expected to be the last (:meth:`expected_last`)
+    integrates the variational equations with the path, all at the path's
     tolerance (:meth:`ExtremalIntegrator._variational_dae`; 1.3 to 1.9 times a plain
     integration), and its states have VARIATIONAL_STATES rows (PLAIN_STATES at the other
     iterates): the value-function check's derivatives come with the root, and
@@ -297,8 +301,7 @@ class _NewtonResidual(ca.Callback):
         target = float(np.asarray(arg[1]).ravel()[3])
         states = None
         begin = self.start(arg, False)
-        final = self.variational and bool(self.records) and \
-            abs(self.records[-1][1]) <= FINAL_ITERATE_MISS * self.tol
+        final = self.variational and self.expected_last()
         if begin is not None:
             self.integ.integrations += 1
             try:
@@ -315,6 +318,21 @@ class _NewtonResidual(ca.Callback):
         self.records.append((float(arg[0]), miss))
         self.last = (float(arg[0]), states)
         return [ca.DM(miss)]
+
+    def expected_last(self) -> bool:
+        """Whether the next iterate is expected to be the last: the last miss is within
+        FINAL_ITERATE_MISS tolerances, or would be once more contracted as much as by the
+        step to it (the ratio of the last two misses, where it fell)."""
+        if not self.records:
+            return False
+        last = abs(self.records[-1][1])
+        bound = FINAL_ITERATE_MISS * self.tol
+        if last <= bound:
+            return True
+        if len(self.records) < 2:
+            return False
+        before = abs(self.records[-2][1])
+        return before > last and last * (last / before) <= bound
 
     def has_jacobian(self) -> bool:
         return True

@@ -13,7 +13,7 @@ from planner.errors import SolverFailure
 from planner.integrator import integrator_for, value_gradient_check
 from planner.paper import PaperOptions
 from planner.problem import Formulation, Problem
-from planner.scenarios import scenario_terrain
+from planner.scenarios import SCENARIOS, scenario_terrain
 from planner.shooting import shoot, solution_function
 from planner.terrain import paraboloid
 
@@ -257,6 +257,28 @@ def test_the_last_rootfinder_iterate_carries_the_value_checks_derivatives(monkey
                         lambda self, p: calls.append(p) or derivatives(self, p))
     result = plan(terrain, chart_start=problem.start, chart_goal=problem.goal)
     assert result.converged and result.info["rootfinder_iterations"] >= 2
+    assert result.info["value_gradient_check"] <= 1e-8 and not calls
+
+
+def test_an_iterate_the_last_step_contracts_to_the_root_carries_the_derivatives(monkeypatch):
+    """The expected last iterate is also the one after a step whose contraction (the ratio
+    of its miss to the one before) brings the next miss within FINAL_ITERATE_MISS
+    tolerances: forbidden's variant misses by 6e-4, then 3e-6, more than that from the
+    goal, and its third iterate, the root, integrates the variational equations with the
+    path; the value-function check integrates nothing of its own."""
+    from planner import plan
+    from planner.integrator import FINAL_ITERATE_MISS, ExtremalIntegrator
+    scenario = SCENARIOS["forbidden"]
+    case = next(c for c in scenario.cases if "variant" in c.figure)
+    calls = []
+    derivatives = ExtremalIntegrator.end_derivatives
+    monkeypatch.setattr(ExtremalIntegrator, "end_derivatives",
+                        lambda self, p: calls.append(p) or derivatives(self, p))
+    result = plan(scenario.build(), chart_start=case.start_rad, chart_goal=case.goal_rad)
+    assert result.converged, result.message
+    misses = [abs(miss) for _, miss in result.history]
+    assert len(misses) >= 3 and misses[-2] > FINAL_ITERATE_MISS * 1e-10
+    assert misses[-2] * misses[-2] / misses[-3] <= FINAL_ITERATE_MISS * 1e-10
     assert result.info["value_gradient_check"] <= 1e-8 and not calls
 
 
