@@ -92,31 +92,43 @@ class WorldCurve:
         """x, y and their derivatives at ``t``: on each piece the cubic Hermite through its
         two samples, with the right derivative of the first and the left one of the last."""
         k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 2)
-        return self._hermite(k, (t - self.t[k]) / (self.t[k + 1] - self.t[k]))
+        h = self.t[k + 1] - self.t[k]
+        value, slope = _hermite_basis((t - self.t[k]) / h)
+        (x, dx), (y, dy) = ((sum(c * b for c, b in zip(coef, value, strict=True)),
+                             sum(c * b for c, b in zip(coef, slope, strict=True)) / h)
+                            for coef in self._coefficients(k, h))
+        return x, y, dx, dy
 
     def on_every_piece(self, u: np.ndarray) -> tuple[np.ndarray, ...]:
-        """:meth:`at` the fractions ``u`` of every piece, shape (pieces, u.size): the
-        Hermite basis is evaluated at ``u`` once, not at every point (a path of 1025
-        samples at its 8 Gauss points a piece had spent a third of its certification's
-        time here)."""
-        return self._hermite(np.arange(self.t.size - 1)[:, None], u[None, :])
+        """:meth:`at` the fractions ``u`` of every piece, shape (pieces, u.size): each
+        coordinate's Hermite coefficients times the basis at ``u``, one matrix product (a
+        path of 1025 samples at its 8 Gauss points a piece had spent a third of its
+        certification's time evaluating the basis at every point, and a sixth in the
+        products of each coefficient with it)."""
+        k = np.arange(self.t.size - 1)
+        h = np.diff(self.t)
+        value, slope = _hermite_basis(u)
+        (x, dx), (y, dy) = ((np.column_stack(coef) @ value,
+                             np.column_stack(coef) @ slope / h[:, None])
+                            for coef in self._coefficients(k, h))
+        return x, y, dx, dy
 
-    def _hermite(self, k: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, ...]:
-        """The cubic Hermite of piece ``k`` at its fraction ``u`` (broadcast)."""
-        h = self.t[k + 1] - self.t[k]
-        h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, \
-            -2 * u**3 + 3 * u**2, u**3 - u**2
-        d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, \
-            3 * u**2 - 2 * u
-        out = []
+    def _coefficients(self, k: np.ndarray, h: np.ndarray):
+        """For x and y, the Hermite coefficients of the pieces ``k`` of widths ``h``: the
+        value and derivative (by the piece's fraction) at each end."""
         for value, right, left in ((self.x, self.dx, self.dx_left),
                                    (self.y, self.dy, self.dy_left)):
             left = right if left is None else left
-            m0, m1 = right[k] * h, left[k + 1] * h
-            out.append((h00 * value[k] + h10 * m0 + h01 * value[k + 1] + h11 * m1,
-                        (d00 * value[k] + d10 * m0 + d01 * value[k + 1] + d11 * m1) / h))
-        (x, dx), (y, dy) = out
-        return x, y, dx, dy
+            yield value[k], right[k] * h, value[k + 1], left[k + 1] * h
+
+
+def _hermite_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The cubic Hermite basis (h00, h10, h01, h11) at the fractions ``u`` of a piece, and
+    its derivatives in u: each (4, *u.shape)."""
+    u2 = u * u
+    u3 = u2 * u
+    return (np.array([2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2]),
+            np.array([6 * u2 - 6 * u, 3 * u2 - 4 * u + 1, -6 * u2 + 6 * u, 3 * u2 - 2 * u]))
 
 
 @dataclass
@@ -293,6 +305,14 @@ def _rough_piece(terrain: Terrain, curve: WorldCurve, pieces: _Pieces, dz, hess,
             f"{where} (a kink), which its Hessian does not account for")
 
 
+#: The steps of the Jacobi field's propagation (:func:`_conjugate_point`) are taken by
+#: series in y = -K h^2 up to |y| = SERIES_REACH, whose first neglected terms are below
+#: 2e-18 there; their coefficients 1 / (2n)! and 1 / (2n + 1)!, highest first.
+SERIES_REACH = 0.1
+_COS_SERIES = tuple(1 / math.factorial(2 * n) for n in range(6, -1, -1))
+_SIN_SERIES = tuple(1 / math.factorial(2 * n + 1) for n in range(6, -1, -1))
+
+
 def _conjugate_point(arc_steps: np.ndarray, curvature: np.ndarray) -> int | None:
     """The first step after which the Jacobi field has vanished again, or None.
 
@@ -304,12 +324,27 @@ def _conjugate_point(arc_steps: np.ndarray, curvature: np.ndarray) -> int | None
     G steps' (at once for every piece), the products up to every piece carry the field
     to the piece's start, and then through the steps of every piece at once."""
     h, K = arc_steps, curvature
-    root = np.sqrt(np.abs(K))
-    wh = root * h
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos = np.where(K > 0, np.cos(wh), np.cosh(wh))
-        sinc = np.where(wh > 1e-8, np.where(K > 0, np.sin(wh), np.sinh(wh)) / root, h)
-        msin = np.where(K > 0, -root * np.sin(wh), root * np.sinh(wh))
+    # cos(w h) and sin(w h) / w, w = sqrt(K) (cosh and sinh where K < 0), are the series
+    # in y = -K h^2 of sum y^n / (2n)! and h sum y^n / (2n + 1)!: every step at once, of
+    # either sign, and exact to rounding up to |y| = SERIES_REACH; longer steps are
+    # evaluated by the functions themselves (the functions, with np.where of both signs,
+    # had been half of this function's time).
+    y = -K * h * h
+    cos, sinc = np.full(y.shape, _COS_SERIES[0]), np.full(y.shape, _SIN_SERIES[0])
+    for c, s in zip(_COS_SERIES[1:], _SIN_SERIES[1:], strict=True):
+        cos *= y
+        cos += c
+        sinc *= y
+        sinc += s
+    far = np.abs(y) > SERIES_REACH
+    if np.any(far):
+        w = np.sqrt(np.abs(K[far])) * h[far]
+        bends = K[far] > 0
+        with np.errstate(over="ignore", invalid="ignore"):
+            cos[far] = np.where(bends, np.cos(w), np.cosh(w))
+            sinc[far] = np.where(bends, np.sin(w), np.sinh(w)) / w
+    sinc *= h
+    msin = -K * sinc
     # (J, J') <- [[cos, sinc], [msin, cos]] (J, J') per step; a piece's product:
     a, b, c, d = cos[:, 0].copy(), sinc[:, 0].copy(), msin[:, 0].copy(), cos[:, 0].copy()
     for g in range(1, h.shape[1]):

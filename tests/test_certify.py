@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from scipy.integrate import quad, solve_ivp
+from scipy.interpolate import CubicHermiteSpline
 
 from planner.api import plan
 from planner.certify import WorldCurve, certify
@@ -134,6 +136,50 @@ def test_the_hermite_on_every_piece_is_the_hermite_at_those_points():
     for every, one_by_one in zip(curve.on_every_piece(u), at_points, strict=True):
         assert every.shape == (t.size - 1, u.size)
         np.testing.assert_allclose(every.ravel(), one_by_one, rtol=1e-12, atol=1e-12)
+
+
+def test_the_certificates_interpolant_is_scipys_cubic_hermite():
+    """Every piece's Gauss points at once (a matrix product) and the interpolant at any
+    point, against scipy's CubicHermiteSpline through the same samples and derivatives."""
+    rng = np.random.default_rng(5)
+    t = np.cumsum(rng.uniform(0.1, 1.0, 40))
+    x, y, dx, dy = rng.normal(size=(4, t.size))
+    curve = WorldCurve(t, x, y, dx, dy)
+    splines = [CubicHermiteSpline(t, v, d) for v, d in ((x, dx), (y, dy))]
+    u = (np.polynomial.legendre.leggauss(8)[0] + 1) / 2
+    points = t[:-1, None] + np.diff(t)[:, None] * u[None, :]
+    anywhere = rng.uniform(t[0], t[-1], 100)
+    for where, (px, py, pdx, pdy) in ((points, curve.on_every_piece(u)),
+                                      (anywhere, curve.at(anywhere))):
+        for got, (spline, order) in zip((px, py, pdx, pdy), ((splines[0], 0), (splines[1], 0),
+                                                            (splines[0], 1), (splines[1], 1)),
+                                        strict=True):
+            assert got.shape == where.shape
+            np.testing.assert_allclose(got, spline(where, order), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("samples, rel", [(401, 1e-5), (13, 5e-3)])
+def test_the_conjugate_point_is_where_scipy_finds_the_jacobi_field_vanish(samples, rel):
+    """On the cap z = -c (x^2 + y^2) / 2 the line y = 0 is a geodesic, and the Jacobi field
+    J'' + K J = 0 from its first point vanishes again: the certificate's conjugate point
+    against solve_ivp's event on the same equation in x (ds/dx = sqrt(1 + c^2 x^2)), and
+    quad's arc length to it. On 13 samples the steps are long enough (|K| h^2 up to 0.29)
+    for the certificate to take them by cos and sin rather than by its series."""
+    c, a = 3.0, 6.0
+    cap = from_function(lambda x, y: -c * (x**2 + y**2) / 2, (-10, 10, -10, 10), name="cap")
+
+    def speed(x):
+        return math.sqrt(1 + c**2 * x**2)
+
+    def vanished(x, field):
+        return field[0] if x > -a + 1e-9 else 1.0
+    vanished.terminal, vanished.direction = True, -1
+    jacobi = solve_ivp(lambda x, f: [f[1] * speed(x), -c**2 / speed(x) ** 3 * f[0]],
+                       (-a, a), [0.0, 1.0], events=vanished, rtol=1e-12, atol=1e-14)
+    reference = quad(speed, -a, jacobi.t_events[0][0], epsabs=1e-13)[0]
+    t = np.linspace(-a, a, samples)
+    cert = certify(cap, WorldCurve(t, t, 0 * t, 1 + 0 * t, 0 * t), 1.0)
+    assert cert.conjugate_point == pytest.approx(reference, rel=rel)
 
 
 def test_certify_rejects_a_claim_shorter_than_the_polyline():
