@@ -81,7 +81,8 @@ class ShootingOptions:
     mode: ClassVar[str] = ""
     #: Whether the rootfinder's expected last iterates integrate the variational equations
     #: with the path (:data:`planner.integrator.FINAL_ITERATE_MISS`): an exact Newton slope,
-    #: and the value-function check's derivatives from the path's own integration.
+    #: and the value-function check's derivatives from the path's own integration (where
+    #: the run makes the check, or the terrain is a B-spline fit: :attr:`ShootingRun.variational`).
     variational_newton: ClassVar[bool] = True
     #: Report ``value_gradient_check`` on a converged result (the implicit-function
     #: derivatives of the length, about 10 integrations' worth; docs/method.md).
@@ -301,6 +302,17 @@ class ShootingRun:
             found.traj = traj
             self._certify(found)
 
+    @property
+    def variational(self) -> bool:
+        """Whether an integration expected to be the last integrates the variational
+        equations with the path (``ShootingOptions.variational_newton``): for the
+        value-function check's derivatives, and on a B-spline fit, whose knot crossings
+        their error test resolves. A run that reports no check on an analytic terrain
+        would integrate them for nothing (the global search's bent guesses: 1.3 to 1.9
+        times a plain integration)."""
+        return self.options.variational_newton and (
+            self.options.value_gradient or self.problem.formulation.terrain.fit is not None)
+
     def remaining(self) -> float | None:
         """Seconds left before the deadline (None without one) for a direct solve started
         from here; raises _TimeLimit when none are."""
@@ -336,7 +348,7 @@ class ShootingRun:
         if time.perf_counter() > self.deadline:
             raise _TimeLimit
         began = time.perf_counter()
-        variational = self.options.variational_newton
+        variational = self.variational
         traj, iterates, ok = self.integrator.solve_root(
             self.problem, lam0, target, tol=tol, max_iter=max_iter, branch=branch,
             deadline=self.deadline, slope=slope, variational=variational)
@@ -1094,7 +1106,7 @@ def _exact_predictor(job: ShootingRun, turn: float, opts: FastOptions) -> bool:
     # Expected to be the answer, it is integrated with its variational equations, whose
     # end derivatives the value-function check takes: one integration where a plain one
     # and the check's own had been two.
-    traj = job.run(clairaut[0], sensitivity=False, variational=True)
+    traj = job.run(clairaut[0], sensitivity=False, variational=job.variational)
     return traj.feasible and abs(traj.q_end - target) <= opts.tol and _add_confirmed(
         job, SearchedExtremal(turn, traj, "", job.integrator.integrations - before,
                               "clairaut"))
