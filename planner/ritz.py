@@ -219,9 +219,11 @@ class _Mesh:
         return x
 
     def nodal(self, x: np.ndarray, q_first: float, q_last: float) -> tuple[np.ndarray, ...]:
-        """(Q, P) at the nodes from the unknowns."""
-        Q = np.r_[q_first, x[1:-1:2], q_last]
-        P = np.r_[x[0], x[2:-1:2], x[-1]]
+        """(Q, P) at the nodes from the unknowns (filled in: ``np.r_`` had been an eighth of a J
+        evaluation on the global search's 30 elements)."""
+        Q, P = np.empty(self.N + 1), np.empty(self.N + 1)
+        Q[0], Q[1:-1], Q[-1] = q_first, x[1:-1:2], q_last
+        P[0], P[1:-1], P[-1] = x[0], x[2:-1:2], x[-1]
         return Q, P
 
     def local(self, Q: np.ndarray, P: np.ndarray) -> np.ndarray:
