@@ -1103,9 +1103,10 @@ def _exact_predictor(job: ShootingRun, turn: float, opts: FastOptions) -> bool:
     clairaut = [lam for lam, source in _predictors(problem, turn) if source == "clairaut"]
     if not clairaut:
         return False
-    # Expected to be the answer, it is integrated with its variational equations, whose
-    # end derivatives the value-function check takes: one integration where a plain one
-    # and the check's own had been two.
+    # Expected to be the answer, it is integrated with its variational equations where
+    # the run wants them (ShootingRun.variational), whose end derivatives the
+    # value-function check takes: one integration where a plain one and the check's own
+    # had been two.
     traj = job.run(clairaut[0], sensitivity=False, variational=job.variational)
     return traj.feasible and abs(traj.q_end - target) <= opts.tol and _add_confirmed(
         job, SearchedExtremal(turn, traj, "", job.integrator.integrations - before,
