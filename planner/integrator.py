@@ -48,6 +48,13 @@ SECANT_RANGE = 2.0
 #: the contraction, 19 of the regression set's 61 plans had integrated a check of their
 #: own; now 14, in 431 integrations against 437.
 FINAL_ITERATE_MISS = 1e4
+#: After an iterate that integrated the variational equations, whose Newton step is then
+#: exact, the next iterate is expected to be the last when this iterate missed by at
+#: most this (rad): the exact step squares the miss, the next one |miss|^2 times 0.04 to
+#: 0.36 per rad on the regression set (horseshoe 19: 1.5e-5, then 8e-11). Integrating the
+#: variational equations one iterate too soon costs 0.3 to 0.9 of a plain integration,
+#: one iterate too late the value-function check's own integration (1.5 to 2).
+EXACT_STEP_MISS = 1e-4
 
 INTEGRATORS = ("cvodes", "rk", "euler")
 #: The states of a plain integration (q, lambda, length, band monitor), and of one that
@@ -256,6 +263,9 @@ class _NewtonResidual(ca.Callback):
         self.last: tuple[float, np.ndarray | None] = (math.nan, None)
         self.deadline = math.inf
         self.tol = 0.0
+        #: Whether the starting costate is expected to be the root (a direct solution's):
+        #: its integration then carries the variational equations (:meth:`expected_last`).
+        self.expected_root = False
         #: A Jacobian to take at every iterate instead of integrating one (NaN: none),
         #: replaced by the secant of the last two iterates where that is trustworthy
         #: (:meth:`_NewtonJacobian.secant`).
@@ -320,14 +330,18 @@ class _NewtonResidual(ca.Callback):
         return [ca.DM(miss)]
 
     def expected_last(self) -> bool:
-        """Whether the next iterate is expected to be the last: the last miss is within
-        FINAL_ITERATE_MISS tolerances, or would be once more contracted as much as by the
-        step to it (the ratio of the last two misses, where it fell)."""
+        """Whether the next iterate is expected to be the last: the first when the start is
+        ``expected_root``; one after a miss within FINAL_ITERATE_MISS tolerances, or within
+        EXACT_STEP_MISS of an iterate that integrated the variational equations (its step
+        exact), or that would be within FINAL_ITERATE_MISS once more contracted as much as
+        by the step to it (the ratio of the last two misses, where it fell)."""
         if not self.records:
-            return False
+            return self.expected_root
         last = abs(self.records[-1][1])
         bound = FINAL_ITERATE_MISS * self.tol
-        if last <= bound:
+        states = self.last[1]
+        if last <= bound or (states is not None and states.shape[0] == VARIATIONAL_STATES
+                             and last <= EXACT_STEP_MISS):
             return True
         if len(self.records) < 2:
             return False
@@ -789,7 +803,8 @@ class ExtremalIntegrator:
 
     def solve_root(self, problem: Problem, lam0: float, target: float, *, tol: float,
                    max_iter: int, branch: float = CLOSED_FORM, deadline: float = math.inf,
-                   slope: float | None = None, variational: bool = False
+                   slope: float | None = None, variational: bool = False,
+                   expected_root: bool = False
                    ) -> tuple[Trajectory, list[tuple[float, float]], bool]:
         """Newton by ``casadi.rootfinder`` from ``lam0`` toward q(s_last) = ``target``: the
         trajectory at its last iterate, every evaluation's (lambda0, miss), and whether it
@@ -802,12 +817,14 @@ class ExtremalIntegrator:
         converges linearly at its slope's relative error. ``variational``: the expected
         last iterates integrate the variational equations with the path
         (:class:`_NewtonResidual`), and the trajectory at such a root carries their
-        ``end_sensitivities``."""
+        ``end_sensitivities``; ``expected_root``: the start is expected to be the root, so
+        that with ``variational`` its own integration carries them."""
         (s0, q0), (s1, _) = problem.forward
         solver = self.newton(problem, tol, max_iter, variational=variational)
         residual = self.newton_residual(problem, variational)
         residual.records.clear()
         residual.deadline, residual.tol = deadline, tol
+        residual.expected_root = expected_root
         residual.fixed_slope = math.nan if slope is None else slope
         residual.noise_slope = math.nan
         residual.last = (math.nan, None)

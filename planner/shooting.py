@@ -42,6 +42,7 @@ from .errors import (
     seconds_left,
 )
 from .integrator import (
+    EXACT_STEP_MISS,
     FORWARD_DERIVATIVES,
     NOISE_BAND,
     STALL_ITERATIONS,
@@ -336,14 +337,15 @@ class ShootingRun:
                                    search=search, path=path)
 
     def root(self, lam0: float, target: float, tol: float, max_iter: int,
-             branch: float = CLOSED_FORM, slope: float | None = None
-             ) -> tuple[Trajectory, bool]:
+             branch: float = CLOSED_FORM, slope: float | None = None,
+             expected_root: bool = False) -> tuple[Trajectory, bool]:
         """Newton by ``casadi.rootfinder`` (:meth:`ExtremalIntegrator.solve_root`, with
-        ``slope`` its fixed Jacobian) from ``lam0``, its iterations and last iterate
-        recorded. One that stops with its least |miss| within NOISE_BAND of ``tol`` has
-        met the integration's own accuracy: it is solved again from that iterate on the
-        integrator FINER_TOLERANCE tighter (:attr:`finer_integrator`), whose
-        integrations count as the run's, when the time left covers as long again."""
+        ``slope`` its fixed Jacobian, ``expected_root`` as there) from ``lam0``, its
+        iterations and last iterate recorded. One that stops with its least |miss| within
+        NOISE_BAND of ``tol`` has met the integration's own accuracy: it is solved again
+        from that iterate on the integrator FINER_TOLERANCE tighter
+        (:attr:`finer_integrator`), whose integrations count as the run's, when the time
+        left covers as long again."""
         raise_if_interrupted()
         if time.perf_counter() > self.deadline:
             raise _TimeLimit
@@ -351,7 +353,8 @@ class ShootingRun:
         variational = self.variational
         traj, iterates, ok = self.integrator.solve_root(
             self.problem, lam0, target, tol=tol, max_iter=max_iter, branch=branch,
-            deadline=self.deadline, slope=slope, variational=variational)
+            deadline=self.deadline, slope=slope, variational=variational,
+            expected_root=expected_root)
         self._record(iterates, branch)
         closest = min(iterates, key=lambda it: abs(it[1]), default=None)
         # Only when the time left covers as long again (the deadline may have stopped
@@ -366,7 +369,8 @@ class ShootingRun:
         before = finer.integrations
         again, iterates, ok = finer.solve_root(
             self.problem, closest[0], target, tol=tol, max_iter=max_iter, branch=branch,
-            deadline=self.deadline, slope=slope, variational=variational)
+            deadline=self.deadline, slope=slope, variational=variational,
+            expected_root=True)
         self.integrator.integrations += finer.integrations - before
         self._record(iterates, branch)
         return (again, True) if ok else (traj, False)
@@ -557,7 +561,10 @@ def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOption
             # Inside the region of quadratic convergence: CasADi's rootfinder finishes.
             before = job.iterations
             budget = max(1, opts.max_iter - k)
-            polished, ok = job.root(cand, target, opts.tol, budget)
+            # The step to cand is exact (the sensitivities): expected to be the root by
+            # the rootfinder's own rule (EXACT_STEP_MISS).
+            polished, ok = job.root(cand, target, opts.tol, budget,
+                                    expected_root=abs(miss) <= EXACT_STEP_MISS)
             if ok:
                 return polished, ""
             left = abs(polished.q_end - target)
@@ -869,18 +876,22 @@ CHORD_ITERATIONS = 6
 
 def _from_direct_start(job: ShootingRun, start: DirectStart, target: float,
                        opts: FastOptions) -> tuple[Trajectory | None, str]:
-    """Newton from a direct solution's costate. With the solution's own d q_last /
-    d lambda0 (``start.end_slope``) the rootfinder takes it as its Jacobian, then the
-    secant of its last two iterates: one plain integration an iteration and no
-    sensitivity pass (the horseshoe and its DEM in 2
-    integrations, where Newton from the collocation's costate had taken 3 and 5). Where
-    that does not converge in
+    """Newton from a direct solution's costate. The costate is expected to be the root: its
+    integration carries the variational equations (the value-function check's
+    derivatives where it hits, an exact Newton step where not; 384 integrations on the
+    regression set's 61 plans against 431, and 0.90 of their time). Without them, or
+    past the iterates that carry them, the rootfinder takes the solution's own d q_last
+    / d lambda0 (``start.end_slope``) as its Jacobian, then the secant of its last two
+    iterates: one plain integration an iteration and no sensitivity pass (the horseshoe
+    and its DEM in 2 integrations, where Newton from the collocation's costate had taken
+    3 and 5). Where that does not converge in
     CHORD_ITERATIONS, safeguarded Newton on the integrated sensitivities
     (:func:`_newton`), from the chord's last iterate when it lies in the quadratic region
     (QUADRATIC_REGION), else from the costate; unless the start is ``chord_only``."""
     slope, begin = start.end_slope, start.lambda0
     if slope is not None and math.isfinite(slope) and slope != 0:
-        traj, ok = job.root(begin, target, opts.tol, CHORD_ITERATIONS, slope=slope)
+        traj, ok = job.root(begin, target, opts.tol, CHORD_ITERATIONS, slope=slope,
+                            expected_root=True)
         if ok:
             return traj, ""
         if start.chord_only:

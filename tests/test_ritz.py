@@ -303,8 +303,11 @@ def test_a_chord_only_start_without_a_slope_starts_no_newton():
 
 @pytest.mark.parametrize("wrong", [10.0, -1.0])
 def test_a_wrong_end_slope_costs_integrations_not_the_answer(wrong):
-    # A slope ten times too large (the chord crawls) or of the wrong sign (it runs away):
-    # Newton on the integrated sensitivities takes over and finds the same extremal.
+    # A slope ten times too large (the chord crawls) or of the wrong sign (it runs away).
+    # Where the first iterate integrates no variational equations (no value check, on an
+    # analytic terrain) Newton on the integrated sensitivities takes over and finds the
+    # same extremal; where it does (the default), their exact slope replaces the wrong
+    # one from the first step, at no cost.
     terrain = scenario_terrain("horseshoe")
     problem = Problem(Formulation(terrain, PolarChart()), (1.0, 0.0), (21.5, math.pi / 4))
 
@@ -313,11 +316,15 @@ def test_a_wrong_end_slope_costs_integrations_not_the_answer(wrong):
             slope = None if start.end_slope is None else start.end_slope * wrong
             yield DirectStart(start.method, start.lambda0, start.message, slope)
 
-    result = shoot(problem, direct=misled)
-    reference = plan(terrain, chart_start=(1.0, 0.0), chart_goal=(21.5, math.pi / 4))
+    unchecked = FastOptions(value_gradient=False)
+    result = shoot(problem, unchecked, direct=misled)
+    reference = shoot(problem, unchecked, direct=direct_starts)
     assert result.converged, result.message
     assert result.length == pytest.approx(reference.length, rel=1e-10)
     assert result.integrations > reference.integrations
+    default = shoot(problem, direct=misled)
+    assert default.converged and default.length == pytest.approx(reference.length, rel=1e-10)
+    assert default.integrations == shoot(problem, direct=direct_starts).integrations
 
 
 def test_nodes_on_the_knot_lines_restore_the_costate_on_a_bspline_dem():

@@ -287,26 +287,71 @@ def test_a_run_without_the_value_check_integrates_no_variational_equations_but_o
         variational.clear()
 
 
+def _variational_iterates(monkeypatch):
+    """Record, per rootfinder evaluation, whether it integrated the variational equations."""
+    from planner.integrator import ExtremalIntegrator
+    flags = []
+    function = ExtremalIntegrator.function
+
+    def recording(self, *args, **kwargs):
+        flags.append(bool(kwargs.get("variational")))
+        return function(self, *args, **kwargs)
+    monkeypatch.setattr(ExtremalIntegrator, "function", recording)
+    return flags
+
+
 def test_an_iterate_the_last_step_contracts_to_the_root_carries_the_derivatives(monkeypatch):
     """The expected last iterate is also the one after a step whose contraction (the ratio
     of its miss to the one before) brings the next miss within FINAL_ITERATE_MISS
-    tolerances: forbidden's variant misses by 6e-4, then 3e-6, more than that from the
-    goal, and its third iterate, the root, integrates the variational equations with the
-    path; the value-function check integrates nothing of its own."""
+    tolerances: on forbidden's variant, from 6e-4 off the goal with a chord 0.5 % off the
+    slope (the Ritz start's, before the first iterate carried them), the misses are 6e-4,
+    then 3e-6, more than that from the goal, and the third iterate, the root, integrates
+    the variational equations with the path; the first two do not."""
     from planner import plan
-    from planner.integrator import FINAL_ITERATE_MISS, ExtremalIntegrator
+    from planner.integrator import FINAL_ITERATE_MISS
     scenario = SCENARIOS["forbidden"]
     case = next(c for c in scenario.cases if "variant" in c.figure)
+    terrain = scenario.build()
+    reference = plan(terrain, chart_start=case.start_rad, chart_goal=case.goal_rad)
+    problem = Problem(Formulation(terrain, PolarChart()), case.start_rad, case.goal_rad)
+    integ = integrator_for(problem.formulation)
+    slope = float(integ.run_variational(problem, reference.lambda0).end_sensitivities[0, 1])
+    target = problem.forward[0][1] + reference.info["turn"]
+    flags = _variational_iterates(monkeypatch)
+    root, records, ok = integ.solve_root(problem, reference.lambda0 - 6e-4 / slope, target,
+                                         tol=1e-10, max_iter=6, slope=1.005 * slope,
+                                         variational=True)
+    misses = [abs(miss) for _, miss in records]
+    assert ok and len(misses) == 3 and misses[1] > FINAL_ITERATE_MISS * 1e-10
+    assert misses[1] * misses[1] / misses[0] <= FINAL_ITERATE_MISS * 1e-10
+    assert flags == [False, False, True] and root.end_sensitivities is not None
+
+
+def test_a_direct_starts_costate_is_integrated_with_its_variational_equations(monkeypatch):
+    """A direct solution's costate is expected to be the root: its first iterate carries
+    the variational equations, the value-function check's derivatives where it hits (haro-2:
+    one integration, no check integration of its own) and an exact Newton step where it
+    misses; after a miss within EXACT_STEP_MISS the exact step's iterate carries them too
+    (horseshoe 19 misses by 1.5e-5, then hits: two integrations, where the chord from the
+    Ritz slope had taken three)."""
+    from planner import plan
+    from planner.integrator import EXACT_STEP_MISS, ExtremalIntegrator
     calls = []
     derivatives = ExtremalIntegrator.end_derivatives
     monkeypatch.setattr(ExtremalIntegrator, "end_derivatives",
                         lambda self, p: calls.append(p) or derivatives(self, p))
-    result = plan(scenario.build(), chart_start=case.start_rad, chart_goal=case.goal_rad)
-    assert result.converged, result.message
-    misses = [abs(miss) for _, miss in result.history]
-    assert len(misses) >= 3 and misses[-2] > FINAL_ITERATE_MISS * 1e-10
-    assert misses[-2] * misses[-2] / misses[-3] <= FINAL_ITERATE_MISS * 1e-10
-    assert result.info["value_gradient_check"] <= 1e-8 and not calls
+    flags = _variational_iterates(monkeypatch)
+    for name, figure, iterates in (("haro-2", "22/23", 1), ("horseshoe", "19", 2)):
+        case = next(c for c in SCENARIOS[name].cases if c.figure == figure)
+        flags.clear()
+        result = plan(SCENARIOS[name].build(), chart_start=case.start_rad,
+                      chart_goal=case.goal_rad)
+        assert result.converged and result.info["start_source"] == "ritz", name
+        misses = [abs(miss) for _, miss in result.history]
+        assert len(misses) == iterates == result.integrations, name
+        assert flags == [True] * iterates, name
+        assert all(1e-10 < m <= EXACT_STEP_MISS for m in misses[:-1]), name
+        assert result.info["value_gradient_check"] <= 1e-8 and not calls, name
 
 
 def test_the_global_search_keeps_the_defaults_value_check(monkeypatch):
