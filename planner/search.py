@@ -21,7 +21,9 @@ point), returning the shortest and reporting every extremal found:
    on the horseshoe the 30 elements lie 3e-3 to 2e-2 rad off the extremal they lead to,
    and all four basins had been shot from, 29 and 60 integrations on figures 18 and 19).
    Newton stops near its optimum once its next iterate is one of those (``known`` of
-   :func:`planner.ritz.solve`).
+   :func:`planner.ritz.solve`). Nor is a basin shot from whose own length exceeds the
+   shortest extremal certified so far by more than BASIN_EXCESS: its extremal cannot be
+   the shortest (it is reported as not solved, and why).
 
    Some guesses are reported and not solved. On a metric free of q
    (:meth:`Problem.metric_free_of_q`), where the geodesic of each turn is unique, none is
@@ -35,6 +37,7 @@ Only the winner gets the value-function check (about 10 integrations' worth).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 
@@ -55,6 +58,14 @@ from .verification import with_value_gradient
 #: Elements of a bent guess's Ritz solution: it only has to find the basin, the shooting
 #: from its costate then solves the extremal to full accuracy.
 GLOBAL_ELEMENTS = 30
+#: A basin whose discrete optimum (GLOBAL_ELEMENTS elements) is longer than this share
+#: above the shortest extremal certified so far is not shot from: the extremal it leads
+#: to lies within the basin's discretization error of it (at most 0.33 % above it on the
+#: 27 basins the regression set's global searches shot from, their quadrature checked to
+#: COARSE_QUADRATURE), so it cannot be the shortest. The three basins beyond it there
+#: (27 % to 90 % longer: haro-2's, two horseshoe DEM pairs') had each led to no certified
+#: extremal, at a shooting and a certification each (a quarter of haro-2's search).
+BASIN_EXCESS = 0.1
 #: Why a mirrored bent guess is not solved.
 MIRROR_REASON = ("the chart line through start and goal is a mirror line of the "
                  "terrain's metric, so its extremal is the mirror image of that one's, "
@@ -141,6 +152,13 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
             binding.append(f"{label} -> Ritz: {bound_by}")
             continue
         if known(basin.s, basin.q):
+            continue
+        shortest_found = min((r.length for _, r in found if r.converged), default=math.inf)
+        if basin.length > shortest_found * (1 + BASIN_EXCESS):
+            found.append((label, _not_solved(problem, (
+                f"its Ritz basin is {basin.length:.9g} long, more than {BASIN_EXCESS:.0%} "
+                f"above the certified {shortest_found:.9g}: its extremal cannot be the "
+                f"shortest"))))
             continue
         shot_from.append(basin)
         turn = float(basin.q[-1] - basin.q[0])

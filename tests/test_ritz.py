@@ -250,12 +250,16 @@ def test_a_start_given_with_its_slope_takes_the_chord():
     assert chord.info["rootfinder_iterations"] == chord.integrations
 
 
-def test_a_bent_guess_is_shot_from_its_basin_solved_on_the_defaults_elements():
+def test_a_bent_guess_is_shot_from_its_basin_solved_on_the_defaults_elements(monkeypatch):
     # haro-2's second extremal (53.05, longer than the grid-graph path): from the
     # 30-element basin's costate (3e-4 rad short) its shooting took 4 integrations of
-    # that long path, from the basin solved again on 100 elements 2.
+    # that long path, from the basin solved again on 100 elements 2. (Its basin is a
+    # third longer than the default's path: shot from only with the prune of basins
+    # beyond BASIN_EXCESS off.)
+    import planner.search
     from planner.scenarios import SCENARIOS
     from planner.search import plan_global
+    monkeypatch.setattr(planner.search, "BASIN_EXCESS", math.inf)
     case = SCENARIOS["haro-2"].cases[0]
     problem = Problem(Formulation(SCENARIOS["haro-2"].build(), PolarChart()),
                       case.start_rad, case.goal_rad)

@@ -247,6 +247,26 @@ def test_the_global_search_shoots_once_from_bent_guesses_with_one_discrete_optim
     assert result.length == pytest.approx(shoot(problem).length, rel=LENGTH_TIE)
 
 
+def test_the_global_search_shoots_from_no_basin_far_longer_than_its_best(monkeypatch):
+    """haro-2's basin of the +0.6 guess is a third longer than the default's certified path
+    (BASIN_EXCESS: a tenth): its extremal cannot be the shortest, and it is reported as
+    not solved, with why, instead of shot from; the search returns the default's path."""
+    from planner.search import BASIN_EXCESS
+    shots = _bent_shots(monkeypatch)
+    problem = problem_of("haro-2")
+    default = shoot(problem)
+    result = plan_global(problem)
+    assert result.converged and not shots
+    assert result.length == pytest.approx(default.length, rel=LENGTH_TIE)
+    assert [e.length for e in result.extremals] == [result.length]
+    import planner.search as search
+    monkeypatch.setattr(search, "BASIN_EXCESS", math.inf)
+    unpruned = plan_global(problem)
+    assert len(shots) == 1 and unpruned.length == result.length
+    longer = [e.length for e in unpruned.extremals if e.length > result.length]
+    assert longer and min(longer) > result.length * (1 + BASIN_EXCESS)
+
+
 def test_the_global_search_solves_one_of_each_mirror_pair_of_bent_guesses(monkeypatch):
     """haro-1 and haro-3 (and haro-3's B-spline fit) are symmetric about the line through
     start and goal, haro-2 is not. On haro-3 the guesses bent by -0.6 and -0.3 are
