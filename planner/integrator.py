@@ -56,6 +56,11 @@ FINAL_ITERATE_MISS = 1e4
 #: one iterate too late the value-function check's own integration (1.5 to 2).
 EXACT_STEP_MISS = 1e-4
 
+#: What an integration with the variational equations costs at most, in plain ones (1.3
+#: to 1.9 measured): under a time limit an iterate integrates them only when the time
+#: left covers as much, so that it ends, as a plain one would start, before the limit.
+VARIATIONAL_INTEGRATIONS = 2.0
+
 INTEGRATORS = ("cvodes", "rk", "euler")
 #: The states of a plain integration (q, lambda, length, band monitor), and of one that
 #: carries the variational equations as well (:meth:`ExtremalIntegrator._variational_dae`:
@@ -241,7 +246,8 @@ class _NewtonResidual(ca.Callback):
     rootfinder's abstol: a miss within it needs no Jacobian (:class:`_NewtonJacobian`).
 
     ``variational``: an iterate expected to be the last (:meth:`expected_last`)
-    integrates the variational equations with the path, all at the path's
+    integrates the variational equations with the path (under a time limit only when the
+    time left covers VARIATIONAL_INTEGRATIONS plain ones), all at the path's
     tolerance (:meth:`ExtremalIntegrator._variational_dae`; 1.3 to 1.9 times a plain
     integration), and its states have VARIATIONAL_STATES rows (PLAIN_STATES at the other
     iterates): the value-function check's derivatives come with the root, and
@@ -311,15 +317,19 @@ class _NewtonResidual(ca.Callback):
         target = float(np.asarray(arg[1]).ravel()[3])
         states = None
         begin = self.start(arg, False)
-        final = self.variational and self.expected_last()
+        final = self.variational and self.expected_last() and fits(
+            self.deadline, VARIATIONAL_INTEGRATIONS * self.integ.integration_s)
         if begin is not None:
             self.integ.integrations += 1
+            began = time.perf_counter()
             try:
                 integrate = self.integ.function(False, self.steps, self.max_step,
                                                 variational=final)
                 with stderr_silenced():
                     states = integrated(integrate, begin[0] + (VARIATIONAL_START if final
                                                                else []), begin[1])
+                if not final:
+                    self.integ.integration_s = time.perf_counter() - began
             except RuntimeError:
                 pass
         end = states[:PLAIN_STATES, -1] if states is not None else np.full(PLAIN_STATES,

@@ -2,6 +2,7 @@
 value-function check of the costate (issue 14)."""
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -352,6 +353,28 @@ def test_a_direct_starts_costate_is_integrated_with_its_variational_equations(mo
         assert flags == [True] * iterates, name
         assert all(1e-10 < m <= EXACT_STEP_MISS for m in misses[:-1]), name
         assert result.info["value_gradient_check"] <= 1e-8 and not calls, name
+
+
+def test_under_a_time_limit_an_iterate_integrates_them_only_when_they_fit(monkeypatch):
+    """An iterate integrates the variational equations (up to VARIATIONAL_INTEGRATIONS
+    plain integrations' time) only when the time left covers as much: with less, the
+    expected root is integrated plainly, and still before the limit."""
+    from planner.integrator import VARIATIONAL_INTEGRATIONS
+    terrain = scenario_terrain("horseshoe")
+    problem = _problem(terrain, (1, 0), (21.5, 45))
+    integ = integrator_for(problem.formulation)
+    reference = shoot(problem)
+    integ.run(problem, reference.lambda0)              # times a plain integration
+    target = problem.forward[0][1] + reference.info["turn"]
+    flags = _variational_iterates(monkeypatch)
+    for room, expected in ((math.inf, [True]), (0.5 * VARIATIONAL_INTEGRATIONS, [False])):
+        flags.clear()
+        deadline = time.perf_counter() + room * integ.integration_s
+        root, records, ok = integ.solve_root(problem, reference.lambda0, target, tol=1e-10,
+                                             max_iter=6, variational=True,
+                                             expected_root=True, deadline=deadline)
+        assert ok and len(records) == 1 and flags == expected, room
+        assert (root.end_sensitivities is not None) == expected[0]
 
 
 def test_the_global_search_keeps_the_defaults_value_check(monkeypatch):
