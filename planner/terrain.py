@@ -871,10 +871,22 @@ def with_mobility(terrain: Terrain, mobility: Terrain | Callable, height: float 
     3D path length avoids.
 
     ``mobility`` is a Terrain (for example a B-spline fit of a sampled map) or a casadi-
-    compatible function of (x, y).
+    compatible function of (x, y). A B-spline terrain and a B-spline map on the same knots
+    give the B-spline of the summed coefficients (the spline is linear in them), so that
+    the result keeps its ``fit``: the grid graph's samples from scipy's design matrices,
+    the Ritz nodes on its knot lines and the rootfinder's variational states across them
+    (:func:`sample`, :func:`planner.ritz.on_knot_lines`). On other knots the sum is a
+    function of both, without one.
     """
     if height < 0 or not np.isfinite(height):
         raise TerrainError(f"mobility height must be finite and >= 0, got {height}")
+    name = name or f"{terrain.name}+mobility"
+    if isinstance(mobility, Terrain) and _same_knots(terrain.fit, mobility.fit):
+        base = terrain.fit
+        return dataclasses.replace(
+            bspline_terrain(BSplineFit(base.tx, base.ty, base.c + height * mobility.fit.c,
+                                       base.degree), name=name),
+            crs=terrain.crs, units=terrain.units)
     mu = mobility.function if isinstance(mobility, Terrain) else mobility
     mu_symbol = mobility.symbol if isinstance(mobility, Terrain) else ca.MX if isinstance(
         mobility, ca.Function) and not mobility.is_a("SXFunction") else ca.SX
@@ -884,9 +896,16 @@ def with_mobility(terrain: Terrain, mobility: Terrain | Callable, height: float 
         domain = _intersect(domain, mobility.domain)
     scales = [t.feature_scale for t in (terrain, mobility)
               if isinstance(t, Terrain) and t.feature_scale is not None]
-    return from_function(lambda x, y: terrain.function(x, y) + height * mu(x, y), domain,
-                         name=name or f"{terrain.name}+mobility", symbol=symbol,
-                         feature_scale=min(scales, default=None))
+    return dataclasses.replace(
+        from_function(lambda x, y: terrain.function(x, y) + height * mu(x, y), domain,
+                      name=name, symbol=symbol, feature_scale=min(scales, default=None)),
+        crs=terrain.crs, units=terrain.units)
+
+
+def _same_knots(a: BSplineFit | None, b: BSplineFit | None) -> bool:
+    """Whether two fits are B-splines of one degree on the same knot vectors."""
+    return a is not None and b is not None and a.degree == b.degree and \
+        a.c.shape == b.c.shape and np.array_equal(a.tx, b.tx) and np.array_equal(a.ty, b.ty)
 
 
 def _intersect(a: Domain, b: Domain) -> Domain:

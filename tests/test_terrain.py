@@ -1,5 +1,7 @@
 """Terrains against scipy's own B-spline evaluation and against known functions."""
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -134,6 +136,39 @@ def test_mobility_is_absorbed_as_proportional_elevation():
     terrain = with_mobility(base, mu, height=100.0)
     assert terrain(1.0, 0.0) == pytest.approx(1.0 + 100.0)
     assert terrain(5.0, 5.0) == pytest.approx(50.0 + 100 / (1 + (16 + 25) ** 4))
+
+
+def test_a_bspline_map_on_a_bspline_terrains_knots_keeps_the_fit():
+    """A B-spline mobility map on the DEM's own knots is absorbed into one B-spline (the
+    summed coefficients), which scipy's evaluation of the two fits confirms, value and
+    derivatives; the grid graph samples it from the fit, and it keeps the DEM's crs. On
+    other knots the sum has no fit, and agrees all the same."""
+    x, y, z = _bumpy_samples()
+    xx, yy = np.meshgrid(x, y)
+    mu = 1 / (1 + ((xx - 1) ** 2 + (yy + 1) ** 2) ** 2)
+    dem = sampled_terrain(x, y, z, knot_spacing=2)
+    dem = dataclasses.replace(dem, crs="EPSG:32614", units="metre")
+    combined = with_mobility(dem, sampled_terrain(x, y, mu, knot_spacing=2), 20.0)
+    assert combined.fit is not None and combined.crs == "EPSG:32614"
+    rng = np.random.default_rng(5)
+    px, py = rng.uniform(-6, 8, 200), rng.uniform(-5, 4, 200)
+    splines = [NdBSpline((f.tx, f.ty), f.c, f.degree)
+               for f in (dem.fit, fit_bspline(x, y, mu, knot_spacing=2))]
+    for nu in ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2)):
+        expected = splines[0](np.column_stack([px, py]), nu=nu) + 20.0 * splines[1](
+            np.column_stack([px, py]), nu=nu)
+        z_, grad, hess = combined.derivatives(px, py)
+        got = {(0, 0): z_, (1, 0): grad[:, 0], (0, 1): grad[:, 1], (2, 0): hess[:, 0],
+               (1, 1): hess[:, 1], (0, 2): hess[:, 2]}[nu]
+        np.testing.assert_allclose(got, expected, rtol=1e-11, atol=1e-11)
+    np.testing.assert_allclose(sample(combined, x[::3], y[::2]),
+                               combined(*np.meshgrid(x[::3], y[::2])), rtol=1e-12, atol=1e-12)
+    coarse = fit_bspline(x, y, mu, knot_spacing=3)
+    other = with_mobility(dem, bspline_terrain(coarse), 20.0)
+    assert other.fit is None and other.crs == "EPSG:32614"
+    np.testing.assert_allclose(other(px, py), splines[0](np.column_stack([px, py])) + 20.0 *
+                               NdBSpline((coarse.tx, coarse.ty), coarse.c, 3)(
+                                   np.column_stack([px, py])), rtol=1e-11, atol=1e-11)
 
 
 def test_non_casadi_function_is_a_terrain_error():
