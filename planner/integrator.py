@@ -46,7 +46,8 @@ SECANT_RANGE = 2.0
 #: (:meth:`ExtremalIntegrator._variational_dae`): the value-function check's
 #: derivatives, and an exact slope should it not be the last. At 1e3 tolerances without
 #: the contraction, 19 of the regression set's 61 plans had integrated a check of their
-#: own; now 14, in 431 integrations against 437.
+#: own; 14 with it, in 431 integrations against 437; none since a direct start's first
+#: iterate and an exact step's carry them too (EXACT_STEP_MISS: 384 integrations).
 FINAL_ITERATE_MISS = 1e4
 #: After an iterate that integrated the variational equations, whose Newton step is then
 #: exact, the next iterate is expected to be the last when this iterate missed by at

@@ -60,11 +60,12 @@ from .verification import with_value_gradient
 GLOBAL_ELEMENTS = 30
 #: A basin whose discrete optimum (GLOBAL_ELEMENTS elements) is longer than this share
 #: above the shortest extremal certified so far is not shot from: the extremal it leads
-#: to lies within the basin's discretization error of it (at most 0.33 % above it on the
-#: 27 basins the regression set's global searches shot from, their quadrature checked to
-#: COARSE_QUADRATURE), so it cannot be the shortest. The three basins beyond it there
-#: (27 % to 90 % longer: haro-2's, two horseshoe DEM pairs') had each led to no certified
-#: extremal, at a shooting and a certification each (a quarter of haro-2's search).
+#: to lies within the basin's discretization error of it (23 of the 26 basins the
+#: regression set's global searches shot from were at most 0.33 % longer than the
+#: shortest path certified, their quadrature checked to COARSE_QUADRATURE), so it cannot
+#: be the shortest. The other three (27 % to 90 % longer: haro-2's, two horseshoe DEM
+#: pairs') had each led to no certified extremal, at a shooting and a certification each
+#: (a quarter of haro-2's search).
 BASIN_EXCESS = 0.1
 #: Why a mirrored bent guess is not solved.
 MIRROR_REASON = ("the chart line through start and goal is a mirror line of the "
