@@ -905,7 +905,7 @@ def with_mobility(terrain: Terrain, mobility: Terrain | Callable, height: float 
 def _same_knots(a: BSplineFit | None, b: BSplineFit | None) -> bool:
     """Whether two fits are B-splines of one degree on the same knot vectors."""
     return a is not None and b is not None and a.degree == b.degree and \
-        a.c.shape == b.c.shape and np.array_equal(a.tx, b.tx) and np.array_equal(a.ty, b.ty)
+        np.array_equal(a.tx, b.tx) and np.array_equal(a.ty, b.ty)
 
 
 def _intersect(a: Domain, b: Domain) -> Domain:

@@ -261,33 +261,6 @@ def test_the_last_rootfinder_iterate_carries_the_value_checks_derivatives(monkey
     assert result.info["value_gradient_check"] <= 1e-8 and not calls
 
 
-def test_a_run_without_the_value_check_integrates_no_variational_equations_but_on_a_fit(
-        monkeypatch):
-    """The variational states serve the value-function check and, on a B-spline fit, the
-    knot crossings their error test resolves: a shooting that reports no check (the
-    global search's bent guesses) integrates none on an analytic terrain, and still does
-    on the horseshoe's DEM; the same answer either way."""
-    from planner.collocation import direct_starts
-    from planner.integrator import ExtremalIntegrator
-    from planner.shooting import FastOptions
-    variational = []
-    function = ExtremalIntegrator.function
-
-    def recording(self, *args, **kwargs):
-        variational.append(bool(kwargs.get("variational")))
-        return function(self, *args, **kwargs)
-    monkeypatch.setattr(ExtremalIntegrator, "function", recording)
-    for spec, expected in (("horseshoe", False), ("horseshoe:bspline", True)):
-        problem = _problem(scenario_terrain(spec), (1, 0), (21.5, 45))
-        checked = shoot(problem, direct=direct_starts)            # as planner.plan
-        assert checked.converged and any(variational), spec
-        variational.clear()
-        unchecked = shoot(problem, FastOptions(value_gradient=False), direct=direct_starts)
-        assert unchecked.converged and any(variational) == expected, spec
-        assert unchecked.length == pytest.approx(checked.length, rel=1e-10)
-        variational.clear()
-
-
 def _variational_iterates(monkeypatch):
     """Record, per rootfinder evaluation, whether it integrated the variational equations."""
     from planner.integrator import ExtremalIntegrator
@@ -299,6 +272,26 @@ def _variational_iterates(monkeypatch):
         return function(self, *args, **kwargs)
     monkeypatch.setattr(ExtremalIntegrator, "function", recording)
     return flags
+
+
+def test_a_run_without_the_value_check_integrates_no_variational_equations_but_on_a_fit(
+        monkeypatch):
+    """The variational states serve the value-function check and, on a B-spline fit, the
+    knot crossings their error test resolves: a shooting that reports no check (the
+    global search's bent guesses) integrates none on an analytic terrain, and still does
+    on the horseshoe's DEM; the same answer either way."""
+    from planner.collocation import direct_starts
+    from planner.shooting import FastOptions
+    variational = _variational_iterates(monkeypatch)
+    for spec, expected in (("horseshoe", False), ("horseshoe:bspline", True)):
+        problem = _problem(scenario_terrain(spec), (1, 0), (21.5, 45))
+        checked = shoot(problem, direct=direct_starts)            # as planner.plan
+        assert checked.converged and any(variational), spec
+        variational.clear()
+        unchecked = shoot(problem, FastOptions(value_gradient=False), direct=direct_starts)
+        assert unchecked.converged and any(variational) == expected, spec
+        assert unchecked.length == pytest.approx(checked.length, rel=1e-10)
+        variational.clear()
 
 
 def test_an_iterate_the_last_step_contracts_to_the_root_carries_the_derivatives(monkeypatch):
