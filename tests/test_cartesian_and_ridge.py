@@ -1,4 +1,5 @@
-"""The cartesian chart on the paraboloid (paper figure 6) and a steep ridge."""
+"""The cartesian chart on the paraboloid (paper figure 6), a steep ridge, and a ridge narrower
+than the lattice and the terrain's feature length."""
 
 import math
 
@@ -7,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
+from planner.api import plan
 from planner.charts import CartesianChart, PolarChart
 from planner.collocation import direct_starts
 from planner.integrator import IntegratorOptions
@@ -82,3 +84,47 @@ def test_steep_ridge_extremal_near_the_band_edge():
     assert result.max_abs_dH_du <= 1e-8
     assert np.max(result.path.z) > 5.0             # it does cross the wall
     assert result.length > 14.0
+
+
+# A straight ridge z = h exp(-n^2 / (2 sigma^2)) across the plane, n the distance from the
+# line x = 20 + y / 10: narrower than the lattice spacing (0.41 between these points) and,
+# undeclared, than the terrain's default feature length (0.3). The surface is invariant
+# along the ridge, so its geodesics conserve the tangent's component along it (Noether, as
+# Clairaut's relation on a surface of revolution), and the shortest length is
+# hypot(I, delta m): I the ridge profile's arc length between the points' n, delta m their
+# distance along the ridge.
+RIDGE_HEIGHT, RIDGE_SLANT = 2.0, 0.1
+SLANTED = ((5.0, -10.0), (40.0, 12.0))
+
+
+def narrow_ridge(sigma: float, feature_scale: float | None = None):
+    def f(x, y):
+        return RIDGE_HEIGHT * ca.exp(-((x - 20.0 - RIDGE_SLANT * y) ** 2) / (2 * sigma**2))
+    return from_function(f, (-5.0, 60.0, -30.0, 30.0), name="narrow_ridge",
+                         feature_scale=feature_scale)
+
+
+def narrow_ridge_length(sigma: float, start, goal) -> float:
+    k = math.hypot(1.0, RIDGE_SLANT)
+    n0, n1 = ((x - 20.0 - RIDGE_SLANT * y) / k for x, y in (start, goal))
+    m0, m1 = ((RIDGE_SLANT * x + y) / k for x, y in (start, goal))
+
+    def slope(n):
+        return RIDGE_HEIGHT * math.exp(-(k * n) ** 2 / (2 * sigma**2)) * (-(k * k) * n / sigma**2)
+    profile = quad(lambda n: math.sqrt(1 + slope(n) ** 2), n0, n1, points=[0.0], limit=500,
+                   epsabs=1e-13, epsrel=1e-13)[0]
+    return math.hypot(profile, m1 - m0)
+
+
+def test_a_binding_seen_on_a_mesh_that_tunnels_is_no_evidence():
+    # The collocation's first mesh (100 intervals, 0.44 in r each) cannot follow the path
+    # over a ridge of width 0.06: its quadrature disagrees with the recomputed length by 8 %,
+    # and on its third refinement its costate touched the band edge. That had been taken
+    # for the r-monotone restriction binding ("the polar chart cannot represent it"),
+    # though the shortest path is r-monotone about this pole; the ladder now refines on.
+    terrain = narrow_ridge(0.06, feature_scale=0.06)
+    result = plan(terrain, *SLANTED)
+    assert result.converged, result.message
+    assert result.length == pytest.approx(narrow_ridge_length(0.06, *SLANTED), rel=1e-10)
+    assert not result.info.get("restriction_binding")
+
