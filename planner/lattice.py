@@ -148,19 +148,26 @@ class LatticePath:
     def surface_length(self, terrain: Terrain) -> float:
         """The length of the path on the surface that runs straight in the plane between
         the lattice nodes (z = f along it): a real path, so an upper bound of the shortest
-        one, where the chords' length is not (chords cut under a convex surface)."""
-        nodes, weights = _SURFACE_GAUSS
-        t = (nodes + 1) / 2
+        one, where the chords' length is not (chords cut under a convex surface). Each
+        segment is split into pieces no longer than the terrain's feature length, each
+        with an 8-point Gauss rule: one rule per segment had missed most of a ridge
+        narrower than the lattice spacing, and the bound had fallen below the shortest
+        path (0.28 % on a ridge of width 0.02, lattice spacing 0.41)."""
+        gauss, weights = _SURFACE_GAUSS
         dx, dy = np.diff(self.x), np.diff(self.y)
+        feature = terrain.feature_length
+        longest = float(np.max(np.hypot(dx, dy), initial=0.0))
+        pieces = 1 if feature is None else max(1, math.ceil(longest / feature))
+        t = ((np.arange(pieces)[:, None] + (gauss[None, :] + 1) / 2) / pieces).ravel()
         px = self.x[:-1, None] + dx[:, None] * t[None, :]
         py = self.y[:-1, None] + dy[:, None] * t[None, :]
         grad = terrain.gradient(px, py)
         dz = grad[..., 0] * dx[:, None] + grad[..., 1] * dy[:, None]
         speed = np.sqrt(dx[:, None] ** 2 + dy[:, None] ** 2 + dz**2)
-        return float(np.sum(speed * weights[None, :] / 2))
+        return float(np.sum(speed * np.tile(weights, pieces)[None, :]) / (2 * pieces))
 
 
-#: The Gauss rule of :meth:`LatticePath.surface_length` on each segment.
+#: The Gauss rule of :meth:`LatticePath.surface_length` on each piece of a segment.
 _SURFACE_GAUSS = np.polynomial.legendre.leggauss(8)
 
 #: The weight of the end nodes in a smoothing spline that passes through them.

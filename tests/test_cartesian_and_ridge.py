@@ -12,6 +12,7 @@ from planner.api import plan
 from planner.charts import CartesianChart, PolarChart
 from planner.collocation import direct_starts
 from planner.integrator import IntegratorOptions
+from planner.lattice import INFORMED_RESOLUTION, shortest_path
 from planner.problem import Formulation, Problem
 from planner.shooting import FastOptions, shoot
 from planner.terrain import from_function, paraboloid
@@ -127,4 +128,18 @@ def test_a_binding_seen_on_a_mesh_that_tunnels_is_no_evidence():
     assert result.converged, result.message
     assert result.length == pytest.approx(narrow_ridge_length(0.06, *SLANTED), rel=1e-10)
     assert not result.info.get("restriction_binding")
+
+
+def test_the_grid_paths_length_is_an_upper_bound_over_a_ridge_between_its_nodes():
+    # With one Gauss rule per lattice segment the grid path's surface length came out 0.28 %
+    # below the shortest path over a ridge of width 0.02, and the default's exact extremal
+    # was reported as "a shorter path exists".
+    sigma = 0.02
+    terrain = narrow_ridge(sigma, feature_scale=sigma)
+    exact = narrow_ridge_length(sigma, *SLANTED)
+    found = shortest_path(terrain, *SLANTED, spacing=math.dist(*SLANTED) / INFORMED_RESOLUTION)
+    assert found.surface_length(terrain) > exact
+    result = plan(terrain, *SLANTED)
+    assert result.converged, result.message
+    assert result.length == pytest.approx(exact, rel=1e-10)
 
