@@ -458,10 +458,9 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
         cert.extra["length_interpolation_error"] = float(abs(
             np.sum(coarse.weights * speed_coarse) - cert.length) / cert.length)
     tolerance = max(LENGTH_CHECK_TOL, cert.extra.get("length_interpolation_error", 0.0))
-    if tolerance > RESOLUTION_CAP:
-        first_order = first_order or (
-            f"the path's samples are too sparse to check its length independently "
-            f"(interpolation error {tolerance:.1e} relative, bound {RESOLUTION_CAP:g})")
+    sparse = "" if tolerance <= RESOLUTION_CAP else (
+        f"the path's samples are too sparse to check its length independently "
+        f"(interpolation error {tolerance:.1e} relative, bound {RESOLUTION_CAP:g})")
     fxx, fxy, fyy = hess
     gx, gy = grad
     if legendre_clebsch is None:          # det(g) / |T|_g^3 of the parametric problem
@@ -481,7 +480,7 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
     rough = _rough_piece(terrain, curve, pieces, dz, hess, z, grad_samples)
     cert.smooth = not rough
     cert.ok, cert.message, cert.length_unresolved = _verdict(
-        cert, exit_message, first_order, rough, claimed_length, s_label, tolerance)
+        cert, exit_message, first_order, sparse, rough, claimed_length, s_label, tolerance)
     cert.longer_than_grid = grid_length is not None and \
         cert.length > grid_length * (1 + LENGTH_TIE)
     if cert.ok and cert.longer_than_grid:
@@ -490,9 +489,10 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
     return cert
 
 
-def _verdict(cert: Certificate, exit_message: str, first_order: str, rough, claimed: float,
-             s_label: str, tolerance: float) -> tuple[bool, str, bool]:
-    """``ok``, the message, and whether the length check is the one that failed."""
+def _verdict(cert: Certificate, exit_message: str, first_order: str, sparse: str, rough,
+             claimed: float, s_label: str, tolerance: float) -> tuple[bool, str, bool]:
+    """``ok``, the message, and whether the length check is the one that failed (``sparse``
+    says why the samples cannot check it at all)."""
     if cert.restriction_binding:
         return False, (f"the {s_label}-monotone restriction binds at {s_label} = "
                        f"{cert.band_margin_at:.6g}: the path turns tangent to a level line "
@@ -502,6 +502,8 @@ def _verdict(cert: Certificate, exit_message: str, first_order: str, rough, clai
         return False, exit_message, False
     if first_order:
         return False, first_order, False
+    if sparse:
+        return False, sparse, True
     if rough:
         return False, rough, False
     if claimed < cert.polyline_length * (1 - POLYLINE_SLACK):

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .certify import LENGTH_CHECK_TOL
 from .compiled import CompileError, compiled
 from .errors import INTERRUPTED, OptionError, fits
 from .problem import BAND_EDGE, CLOSED_FORM, Formulation, Problem, batch
@@ -662,17 +663,23 @@ class ExtremalIntegrator:
             self.integration_s = (time.perf_counter() - began) / passes
         return self._trajectory(problem, lam0, xs, sensitivity)
 
-    def denser_sampling(self, arc: np.ndarray) -> int:
+    def denser_sampling(self, arc: np.ndarray, interpolation_error: float = 0.0) -> int:
         """How many times the output points (a power of two) would bring the samples of a
         path with accumulated length ``arc`` at its samples within the terrain's feature
-        length over SAMPLES_PER_FEATURE of each other in arc length, at most
-        MAX_OUTPUT_POINTS; 1 where they are, on a terrain without a feature length, or
-        for fixed steps. The output grid is uniform in s: where a path runs nearly
-        tangent to a level line of s its samples lie far apart along it."""
-        feature = self.formulation.terrain.feature_length
-        if feature is None or self.options.method != "cvodes" or arc.size < 2:
+        length over SAMPLES_PER_FEATURE of each other in arc length, and the certificate's
+        estimate of their ``interpolation_error`` (relative, falling as the fourth power
+        of their spacing) to LENGTH_CHECK_TOL, at most MAX_OUTPUT_POINTS; 1 where they
+        are, or for fixed steps. The output grid is uniform in s: where a path runs nearly
+        tangent to a level line of s its samples lie far apart along it. The estimate
+        speaks for a terrain whose features are narrower than its feature length (a ridge
+        a fifth of it wide: the samples' interpolation error 1.8e-2, 5e-5 on four times
+        the points)."""
+        if self.options.method != "cvodes" or arc.size < 2:
             return 1
-        need = float(np.max(np.diff(arc))) * SAMPLES_PER_FEATURE / feature
+        need = (interpolation_error / LENGTH_CHECK_TOL) ** 0.25
+        feature = self.formulation.terrain.feature_length
+        if feature is not None:
+            need = max(need, float(np.max(np.diff(arc))) * SAMPLES_PER_FEATURE / feature)
         most = (MAX_OUTPUT_POINTS - 1) // (arc.size - 1)
         if need <= 1 or most < 2:
             return 1

@@ -288,12 +288,14 @@ class ShootingRun:
     def _resample(self, found: SearchedExtremal) -> None:
         """An extremal whose length check failed where its samples lie far apart along it
         (uniform in s, they thin out where the path runs nearly tangent to a level line of
-        s: 3.6 apart on one horseshoe DEM path whose terrain's feature length is 0.5) is
-        integrated again on denser output points
+        s: 3.6 apart on one horseshoe DEM path whose terrain's feature length is 0.5), or
+        where their interpolation error is too large to check it (terrain narrower than its
+        feature length), is integrated again on denser output points
         (:meth:`~planner.integrator.ExtremalIntegrator.denser_sampling`) and certified
         again, when that integration fits the time left."""
         integ = self.integrator
-        density = integ.denser_sampling(found.traj.length)
+        estimate = found.certified.certificate.extra.get("length_interpolation_error", 0.0)
+        density = integ.denser_sampling(found.traj.length, estimate)
         if density <= 1 or not fits(self.deadline, 2 * integ.integration_s):
             return
         traj = integ.run_variational(self.problem, found.traj.lam0, branch=found.branch,

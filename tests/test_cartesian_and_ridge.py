@@ -11,7 +11,7 @@ from scipy.integrate import quad
 from planner.api import plan
 from planner.charts import CartesianChart, PolarChart
 from planner.collocation import direct_starts
-from planner.integrator import IntegratorOptions
+from planner.integrator import MAX_OUTPUT_POINTS, IntegratorOptions
 from planner.lattice import INFORMED_RESOLUTION, shortest_path
 from planner.problem import Formulation, Problem
 from planner.shooting import FastOptions, shoot
@@ -96,6 +96,7 @@ def test_steep_ridge_extremal_near_the_band_edge():
 # distance along the ridge.
 RIDGE_HEIGHT, RIDGE_SLANT = 2.0, 0.1
 SLANTED = ((5.0, -10.0), (40.0, 12.0))
+ACROSS = ((5.0, 0.0), (45.0, 0.0))
 
 
 def narrow_ridge(sigma: float, feature_scale: float | None = None):
@@ -143,3 +144,14 @@ def test_the_grid_paths_length_is_an_upper_bound_over_a_ridge_between_its_nodes(
     assert result.converged, result.message
     assert result.length == pytest.approx(exact, rel=1e-10)
 
+
+def test_samples_that_do_not_resolve_the_terrain_are_integrated_again_denser():
+    # The ridge (width 0.06) is narrower than the feature length the terrain was given (by
+    # default 0.3): the extremal's 1025 samples cannot check its length (interpolation
+    # error 1.8e-2). Their interpolation error asks for 4 times the points, as many as an
+    # integration gives, and on them it is certified.
+    terrain = narrow_ridge(0.06)
+    result = plan(terrain, *ACROSS)
+    assert result.converged, result.message
+    assert result.length == pytest.approx(narrow_ridge_length(0.06, *ACROSS), rel=1e-10)
+    assert result.path.x.size == MAX_OUTPUT_POINTS

@@ -441,7 +441,7 @@ def test_a_path_whose_samples_thin_out_along_it_is_certified_on_denser_ones():
     assert result.length == pytest.approx(reference.length, rel=1e-9)
 
 
-def test_denser_sampling_is_what_brings_the_samples_within_a_quarter_feature():
+def test_denser_sampling_is_what_brings_the_samples_within_a_quarter_feature_and_resolves_them():
     from planner.integrator import MAX_OUTPUT_POINTS, SAMPLES_PER_FEATURE
     terrain = scenario_terrain("horseshoe:bspline")
     integ = integrator_for(Formulation(terrain, PolarChart()))
@@ -451,3 +451,7 @@ def test_denser_sampling_is_what_brings_the_samples_within_a_quarter_feature():
     assert integ.denser_sampling(np.r_[np.arange(200) * step, 204 * step]) == 8
     arc = np.r_[np.arange(256) * step, 355 * step]
     assert (arc.size - 1) * integ.denser_sampling(arc) + 1 == MAX_OUTPUT_POINTS
+    # Samples a quarter feature apart whose interpolation error (falling as h^4) is 1.8e-2:
+    # (1.8e-2 / 1e-6)^(1/4) = 11.6, so 16 times the points; 5e-7 needs none.
+    assert integ.denser_sampling(np.arange(257) * step, 1.8e-2) == 16
+    assert integ.denser_sampling(np.arange(257) * step, 5e-7) == 1
