@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .certify import WorldCurve, certify
+from .certify import Certificate, WorldCurve, certify
 from .errors import DomainError, deadline_of, fits, raise_if_interrupted
 from .integrator import (
     MAX_OUTPUT_POINTS,
@@ -31,6 +31,7 @@ from .integrator import (
     STALL_ITERATIONS,
     STALL_RATIO,
     IntegratorOptions,
+    denser_output,
 )
 from .lattice import INFORMED_RESOLUTION, shortest_path
 from .result import PlanPath, PlanResult
@@ -72,6 +73,15 @@ def _result(terrain: Terrain, method: str, mode: str, curve: WorldCurve, failure
     ``failure`` is '' when the solver met its own tolerances, else why not. A solver
     stopped by its time limit (``timed_out``), or any path past ``deadline``, is not
     checked: no time is spent past the limit (:func:`planner.certify.certify`)."""
+    return _certified(terrain, method, mode, curve, failure, message, length, iterations,
+                      elapsed, info, grid_length, timed_out, deadline)[0]
+
+
+def _certified(terrain: Terrain, method: str, mode: str, curve: WorldCurve, failure: str,
+               message: str, length: float, iterations: int, elapsed: float, info: dict,
+               grid_length: float | None, timed_out: bool,
+               deadline: float) -> tuple[PlanResult, Certificate]:
+    """:func:`_result` and its certificate."""
     x, y = curve.x, curve.y
     z = terrain(x, y)
     seg = np.sqrt(np.diff(x) ** 2 + np.diff(y) ** 2 + np.diff(z) ** 2)
@@ -90,7 +100,7 @@ def _result(terrain: Terrain, method: str, mode: str, curve: WorldCurve, failure
     return PlanResult(method, "geodesic", mode, converged, verdict,
                       length=length if converged else math.nan, iterations=iterations,
                       solve_time_s=elapsed, path=path,
-                      info={**info, "candidate_length": length, **cert.checks()})
+                      info={**info, "candidate_length": length, **cert.checks()}), cert
 
 
 def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max_iter: int,
@@ -228,11 +238,10 @@ class _GeodesicCollocation:
 
     @classmethod
     def start(cls, terrain: Terrain, start: Point, goal: Point, o: TranscriptionOptions,
-              guess, grid_length: float | None, deadline: float,
-              abandon_tunnelling: bool = False) -> _GeodesicCollocation:
-        """The energy NLP, then the length NLP from it, on the initial mesh (the points
-        checked by the caller). ``abandon_tunnelling``: not the length NLP when the energy
-        NLP's quadrature disagrees with the recomputed length by more than
+              guess, grid_length: float | None, deadline: float) -> _GeodesicCollocation:
+        """The energy NLP, then the length NLP from it (:meth:`solve_length`), on the
+        initial mesh (the points checked by the caller); not the length NLP when the
+        energy NLP's quadrature disagrees with the recomputed length by more than
         COARSE_QUADRATURE (``tunnelling`` then says by how much): its path crosses terrain
         its collocation points do not see, and the length NLP from it had taken 630 IPOPT
         iterations to fail (on 60 pairs of six terrains that converge the disagreement is
@@ -245,18 +254,25 @@ class _GeodesicCollocation:
                                         energy=True, deadline=deadline)
         job = cls(terrain, o, origin, distance, goal, deadline, grid_length, began, first,
                   first.iterations)
-        if abandon_tunnelling and first.success and first.quad_err > COARSE_QUADRATURE:
+        if first.success and first.quad_err > COARSE_QUADRATURE:
             job.tunnelling = (f"the energy NLP's path tunnels: its quadrature disagrees "
                               f"with the recomputed length by {first.quad_err:.1e}")
             return job
-        if not fits(deadline, first.seconds):    # no solve that cannot end before it
-            job.stopped = True
-            return job
-        job.sol = _GeodesicSolution.solve(terrain, o, edges, first.on(edges) if first.success
-                                          else polyline, origin, distance, goal,
-                                          deadline=deadline)
-        job.iterations += job.sol.iterations
+        job.solve_length(polyline)
         return job
+
+    def solve_length(self, polyline=None) -> None:
+        """The length NLP on the initial mesh, from the energy NLP's solution (from
+        ``polyline`` where that failed), when it fits before the deadline."""
+        first = self.sol
+        if not fits(self.deadline, first.seconds):   # no solve that cannot end before it
+            self.stopped = True
+            return
+        edges = first.edges
+        self.sol = _GeodesicSolution.solve(
+            self.terrain, self.options, edges, first.on(edges) if first.success else polyline,
+            self.origin, self.distance, self.goal, deadline=self.deadline)
+        self.iterations += self.sol.iterations
 
     def refine(self, quadrature_tol: float) -> None:
         """Split the intervals whose lengths disagree until the total agrees to
@@ -314,6 +330,8 @@ def collocate_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     o = options or GeodesicOptions()
     _require_points(terrain, start, goal)
     job = _GeodesicCollocation.start(terrain, start, goal, o, guess, grid_length, deadline)
+    if job.tunnelling:
+        job.solve_length()
     job.refine(o.quadrature_tol)
     return job.result(o.quadrature_tol)
 
@@ -492,13 +510,31 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
     if path is None:
         path = np.full((4, 1), np.nan)
     first = np.r_[start, _unit_velocity(terrain, start, float(unknown[0]))]
-    states = np.column_stack([first, path])
-    t = np.linspace(0.0, 1.0, states.shape[1])
-    curve = WorldCurve(t, states[0], states[1], unknown[1] * states[2], unknown[1] * states[3])
-    result = _result(terrain, "geodesic", "indirect", curve, "" if ok else message, message,
-                     float(unknown[1]) if ok else math.nan, len(history),
-                     time.perf_counter() - t0, {"heading0": float(unknown[0])}, grid_length,
-                     timed_out, deadline)
+
+    def judged(path: np.ndarray) -> tuple[PlanResult, Certificate]:
+        states = np.column_stack([first, path])
+        t = np.linspace(0.0, 1.0, states.shape[1])
+        curve = WorldCurve(t, states[0], states[1], unknown[1] * states[2],
+                           unknown[1] * states[3])
+        return _certified(terrain, "geodesic", "indirect", curve, "" if ok else message,
+                          message, float(unknown[1]) if ok else math.nan, len(history),
+                          time.perf_counter() - t0, {"heading0": float(unknown[0])},
+                          grid_length, timed_out, deadline)
+    result, cert = judged(path)
+    # Samples too sparse to check the length (a terrain narrower than its feature length):
+    # the solution integrated once more on as many more as the certificate asks for, as
+    # the polar shooting does (ShootingRun._resample).
+    density = denser_output(np.linspace(0.0, unknown[1], path.shape[1] + 1),
+                            terrain.feature_length,
+                            cert.extra.get("length_interpolation_error", 0.0)) \
+        if cert.length_unresolved else 1
+    if density > 1 and fits(deadline, result.solve_time_s / max(1, 2 * len(history))):
+        denser = _geodesic_shooting(terrain, path.shape[1] * density + 1,
+                                    _max_step(terrain, length))
+        r, dense_path = (np.asarray(v) for v in denser.end(*unknown, start, goal))
+        if float(np.linalg.norm(r)) <= max(miss, bound):
+            miss = float(np.linalg.norm(r))
+            result, cert = judged(dense_path)
     result.history = history
     result.terminal_miss = miss
     return result
@@ -602,15 +638,26 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
 def _plan_from(terrain: Terrain, start: Point, goal: Point, o: TranscriptionOptions, guess,
                grid_length: float | None, deadline: float,
                abandon_tunnelling: bool = False) -> PlanResult:
-    """:func:`plan_geodesic` from the polyline ``guess`` (the straight segment if None);
-    ``abandon_tunnelling`` as :meth:`_GeodesicCollocation.start`."""
-    job = _GeodesicCollocation.start(terrain, start, goal, o, guess, grid_length, deadline,
-                                     abandon_tunnelling)
+    """:func:`plan_geodesic` from the polyline ``guess`` (the straight segment if None).
+    Where the energy NLP's path tunnels (:meth:`_GeodesicCollocation.start`), with
+    ``abandon_tunnelling`` the result says so and nothing more is solved (another start
+    follows); without, the geodesic shooting starts from that path first, and the length
+    NLP and its refinements follow only when it fails: over a ridge narrower than the
+    lattice spacing every start tunnels, and the length NLP had taken 488 IPOPT
+    iterations and its refinement (778 intervals) 171 more, 81 s, to a path the shooting
+    then left in 6 iterations, as it leaves the energy NLP's in 0.1 s."""
+    job = _GeodesicCollocation.start(terrain, start, goal, o, guess, grid_length, deadline)
     loose = max(o.quadrature_tol, WARM_START_QUADRATURE)
+    tried = None
     if job.tunnelling:
-        abandoned = job.result(loose)
-        abandoned.message = f"{job.tunnelling}; {abandoned.message}"
-        return abandoned
+        direct = job.result(loose)
+        direct.message = f"{job.tunnelling}; {direct.message}"
+        if abandon_tunnelling:
+            return direct
+        tried = _shoot_from(terrain, start, goal, direct, grid_length, deadline)
+        if tried is not None and tried.converged:
+            return _joined(direct, tried, job.sol.quad_err, deadline)
+        job.solve_length()
     job.refine(loose)
     direct = job.result(loose)
     indirect = _shoot_from(terrain, start, goal, direct, grid_length, deadline)
@@ -626,6 +673,17 @@ def _plan_from(terrain: Terrain, start: Point, goal: Point, o: TranscriptionOpti
             indirect = again
     if indirect is None:
         return _limited(direct, deadline)
+    if tried is not None:
+        indirect.iterations += tried.iterations
+        indirect.solve_time_s += tried.solve_time_s
+    return _joined(direct, indirect, job.sol.quad_err, deadline)
+
+
+def _joined(direct: PlanResult, indirect: PlanResult, quadrature: float,
+            deadline: float) -> PlanResult:
+    """The shooting's result when it converged, else the collocation's, with the
+    iterations and time of both (each in ``info`` too) and the other's figures;
+    ``quadrature`` the collocation's quadrature error."""
     # Timings sit under one key ("timings"), which with solve_time_s is all that differs
     # between two runs of the same input.
     guess_length = direct.info["candidate_length"]
@@ -637,7 +695,7 @@ def _plan_from(terrain: Terrain, start: Point, goal: Point, o: TranscriptionOpti
     if indirect.converged:
         indirect.info.update(split, collocation_length=guess_length,
                              collocation_converged=direct.converged,
-                             collocation_quadrature_rel_error=job.sol.quad_err,
+                             collocation_quadrature_rel_error=quadrature,
                              length_rel_diff=abs(indirect.length - guess_length) /
                              guess_length)
         indirect.iterations, indirect.solve_time_s = both

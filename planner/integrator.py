@@ -664,26 +664,11 @@ class ExtremalIntegrator:
         return self._trajectory(problem, lam0, xs, sensitivity)
 
     def denser_sampling(self, arc: np.ndarray, interpolation_error: float = 0.0) -> int:
-        """How many times the output points (a power of two) would bring the samples of a
-        path with accumulated length ``arc`` at its samples within the terrain's feature
-        length over SAMPLES_PER_FEATURE of each other in arc length, and the certificate's
-        estimate of their ``interpolation_error`` (relative, falling as the fourth power
-        of their spacing) to LENGTH_CHECK_TOL, at most MAX_OUTPUT_POINTS; 1 where they
-        are, or for fixed steps. The output grid is uniform in s: where a path runs nearly
-        tangent to a level line of s its samples lie far apart along it. The estimate
-        speaks for a terrain whose features are narrower than its feature length (a ridge
-        a fifth of it wide: the samples' interpolation error 1.8e-2, 5e-5 on four times
-        the points)."""
-        if self.options.method != "cvodes" or arc.size < 2:
+        """:func:`denser_output` for this terrain's paths; 1 for fixed steps."""
+        if self.options.method != "cvodes":
             return 1
-        need = (interpolation_error / LENGTH_CHECK_TOL) ** 0.25
-        feature = self.formulation.terrain.feature_length
-        if feature is not None:
-            need = max(need, float(np.max(np.diff(arc))) * SAMPLES_PER_FEATURE / feature)
-        most = (MAX_OUTPUT_POINTS - 1) // (arc.size - 1)
-        if need <= 1 or most < 2:
-            return 1
-        return int(min(2 ** math.ceil(math.log2(need)), 2 ** math.floor(math.log2(most))))
+        return denser_output(arc, self.formulation.terrain.feature_length,
+                             interpolation_error)
 
     def run_variational(self, problem: Problem, lam0: float, *, branch: float = CLOSED_FORM,
                         density: int = 1) -> Trajectory:
@@ -928,6 +913,28 @@ def integrator_for(formulation: Formulation,
     return formulation.terrain.cached(
         ("extremal integrator", formulation.chart.name, options),
         lambda: ExtremalIntegrator(formulation, options))
+
+
+def denser_output(arc: np.ndarray, feature: float | None,
+                  interpolation_error: float = 0.0) -> int:
+    """How many times the output points (a power of two) would bring the samples of a path
+    with accumulated length ``arc`` at its samples within the ``feature`` length over
+    SAMPLES_PER_FEATURE of each other in arc length, and the certificate's estimate of
+    their ``interpolation_error`` (relative, falling as the fourth power of their spacing)
+    to LENGTH_CHECK_TOL, at most MAX_OUTPUT_POINTS; 1 where they are. An output grid
+    uniform in s thins out along the path where it runs nearly tangent to a level line of
+    s; the estimate speaks for a terrain whose features are narrower than its feature
+    length (a ridge a fifth of it wide: the samples' interpolation error 1.8e-2, 5e-5 on
+    four times the points)."""
+    if arc.size < 2:
+        return 1
+    need = (interpolation_error / LENGTH_CHECK_TOL) ** 0.25
+    if feature is not None:
+        need = max(need, float(np.max(np.diff(arc))) * SAMPLES_PER_FEATURE / feature)
+    most = (MAX_OUTPUT_POINTS - 1) // (arc.size - 1)
+    if need <= 1 or most < 2:
+        return 1
+    return int(min(2 ** math.ceil(math.log2(need)), 2 ** math.floor(math.log2(most))))
 
 
 def integrated(integrator: ca.Function, x0, p) -> np.ndarray:

@@ -11,6 +11,7 @@ from scipy.integrate import quad
 from planner.api import plan
 from planner.charts import CartesianChart, PolarChart
 from planner.collocation import direct_starts
+from planner.geodesic import plan_geodesic
 from planner.integrator import MAX_OUTPUT_POINTS, IntegratorOptions
 from planner.lattice import INFORMED_RESOLUTION, shortest_path
 from planner.problem import Formulation, Problem
@@ -155,3 +156,27 @@ def test_samples_that_do_not_resolve_the_terrain_are_integrated_again_denser():
     assert result.converged, result.message
     assert result.length == pytest.approx(narrow_ridge_length(0.06, *ACROSS), rel=1e-10)
     assert result.path.x.size == MAX_OUTPUT_POINTS
+
+
+def test_the_geodesic_shoots_from_a_path_that_tunnels_before_refining_it():
+    # Every collocation start tunnels through the ridge (its quadrature 9 % off). From the
+    # smoothed grid path the length NLP had followed, 488 IPOPT iterations to a 69-long
+    # path, and its refinement to 778 intervals 171 more (81 s), to a start the shooting
+    # then took to the geodesic; the shooting from the energy NLP's path gets there alike.
+    terrain = narrow_ridge(0.06)
+    result = plan_geodesic(terrain, *SLANTED)
+    assert result.converged, result.message
+    assert result.length == pytest.approx(narrow_ridge_length(0.06, *SLANTED), rel=1e-9)
+    assert result.info["collocation_iterations"] < 100
+    assert result.info["collocation_quadrature_rel_error"] > 1e-2    # it did tunnel
+
+
+def test_the_geodesic_shooting_integrates_samples_too_sparse_again_denser():
+    # Over a ridge of width 0.02 (the default feature length 0.3) the shooting's 2049
+    # samples cannot check its length; on four times as many it is certified.
+    terrain = narrow_ridge(0.02)
+    result = plan_geodesic(terrain, *SLANTED)
+    assert result.converged, result.message
+    assert result.length == pytest.approx(narrow_ridge_length(0.02, *SLANTED), rel=1e-9)
+    assert result.path.x.size == MAX_OUTPUT_POINTS
+    assert result.info["collocation_iterations"] < 100
