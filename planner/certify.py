@@ -379,7 +379,7 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
             report_at: np.ndarray | None = None, grid_length: float | None = None,
             binding: tuple[float, float] | None = None, s_label: str = "s",
             quantity: str = "path", solver_failure: str = "",
-            deadline: float = math.inf) -> Certificate:
+            deadline: float = math.inf, resolved: bool = True) -> Certificate:
     """Judge a path: the one certification every planner's result goes through.
 
     Parameters
@@ -411,6 +411,12 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
         The grid-graph path's length between the same points (evidence of globality).
     binding : (min band margin, where), optional
         The chart's band margin: below BINDING_MARGIN the chart's restriction binds.
+    resolved : bool
+        False for a path its solver's mesh does not resolve (a collocation whose
+        quadrature tunnels through the terrain): its band margin is reported, but is no
+        evidence that the restriction binds (over a ridge narrower than its intervals a
+        collocation's costate reached the band edge where the shortest path is
+        r-monotone).
 
     Returns
     -------
@@ -437,7 +443,7 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
     exit_message = domain_exit(terrain, curve.x, curve.y)
     if binding is not None:
         cert.min_band_margin, cert.band_margin_at = binding
-        cert.restriction_binding = bool(binding[0] < BINDING_MARGIN)
+        cert.restriction_binding = resolved and bool(binding[0] < BINDING_MARGIN)
     pieces = _Pieces.of(curve)
     speed, dz, grad, hess = _speed(terrain, pieces)
     seg3d = np.sum(pieces.weights * speed, axis=1)
@@ -583,11 +589,11 @@ class CertifiedPath:
 def certify_chart(problem: Problem, cand: ChartCandidate, *, miss_tol: float,
                   dH_du_tol: float, grid_length: float | None = None,
                   first_order: str = "", solver_failure: str = "",
-                  deadline: float = math.inf) -> CertifiedPath:
+                  deadline: float = math.inf, resolved: bool = True) -> CertifiedPath:
     """Certify a chart solver's candidate: stationarity and the band from the formulation at
     the path's own samples, then :func:`certify`. ``first_order`` and ``solver_failure``
     carry failures the solver already knows of (the quadrature check; IPOPT's status);
-    past ``deadline`` only the path is built (:func:`certify`)."""
+    ``resolved`` as in :func:`certify`; past ``deadline`` only the path is built."""
     form, chart = problem.formulation, problem.chart
     cp = chart.params
     if time.perf_counter() > deadline:
@@ -622,7 +628,7 @@ def certify_chart(problem: Problem, cand: ChartCandidate, *, miss_tol: float,
     cert = certify(form.terrain, curve, cand.length, first_order=first_order,
                    legendre_clebsch=H_uu, report_at=cand.s, grid_length=grid_length,
                    binding=(float(margin[k]), float(sc[k])), s_label=chart.s_label,
-                   solver_failure=solver_failure, deadline=deadline)
+                   solver_failure=solver_failure, deadline=deadline, resolved=resolved)
     if cert.ok:
         cert.message = (f"converged: terminal miss {cand.terminal_miss:.2e}, max |dH/du| "
                         f"{max_dH:.2e}, " + cert.message.removeprefix("converged: "))

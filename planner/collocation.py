@@ -687,7 +687,7 @@ def _certified(problem: Problem, job: _Collocator, turn: float, source: str, sol
     checked = certify_chart(problem, cand, miss_tol=1e-9 * max(1.0, abs(turn)),
                             dH_du_tol=dH_du_tol, grid_length=grid_length, first_order=failure,
                             solver_failure="" if sol.success else f"IPOPT: {sol.status}",
-                            deadline=job.deadline)
+                            deadline=job.deadline, resolved=quad_err <= COARSE_QUADRATURE)
     if checked.ok:
         checked.certificate.message = (f"converged: IPOPT {sol.status}, quadrature check "
                                        f"{quad_err:.1e}, " + checked.certificate.message

@@ -10,11 +10,11 @@ from scipy.integrate import quad
 
 from planner.api import plan
 from planner.charts import CartesianChart, PolarChart
-from planner.collocation import direct_starts
+from planner.collocation import CollocationOptions, direct_starts
 from planner.geodesic import plan_geodesic
 from planner.integrator import MAX_OUTPUT_POINTS, IntegratorOptions
 from planner.lattice import INFORMED_RESOLUTION, shortest_path
-from planner.problem import Formulation, Problem
+from planner.problem import BINDING_MARGIN, Formulation, Problem
 from planner.shooting import FastOptions, shoot
 from planner.terrain import from_function, paraboloid
 
@@ -130,6 +130,19 @@ def test_a_binding_seen_on_a_mesh_that_tunnels_is_no_evidence():
     assert result.converged, result.message
     assert result.length == pytest.approx(narrow_ridge_length(0.06, *SLANTED), rel=1e-10)
     assert not result.info.get("restriction_binding")
+
+
+def test_a_collocation_that_tunnels_says_so_and_not_that_the_restriction_binds():
+    # The collocation itself, from the straight line: after 4 refinements its quadrature
+    # is still 8 % off and its costate on the band edge, which the certificate had
+    # reported as the restriction binding (status 2: the chart cannot represent the path).
+    terrain = narrow_ridge(0.06, feature_scale=0.06)
+    result = plan(terrain, *SLANTED, method="collocation",
+                  collocation=CollocationOptions(windings=(0,), informed=False))
+    assert not result.converged and result.status == 1
+    assert "quadrature tunnelling" in result.message
+    assert not result.info["restriction_binding"]
+    assert result.info["min_band_margin"] < BINDING_MARGIN        # the margin is reported
 
 
 def test_the_grid_paths_length_is_an_upper_bound_over_a_ridge_between_its_nodes():
