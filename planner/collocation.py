@@ -302,12 +302,12 @@ class _Collocator:
 
     def refine(self, sol: _Solution) -> tuple[np.ndarray, tuple] | None:
         """Split the intervals whose lengths disagree; None when none do, or when the
-        solution lies on the band edge on a mesh that resolves it (its quadrature within
-        COARSE_QUADRATURE: the chart's restriction binds there, and refining only makes
-        IPOPT crawl along the edge, 1756 iterations at the fifth refinement of forbidden's
-        straight start, and certification reports the binding anyway). On a mesh that
-        tunnels, the edge is the mesh's (see :func:`direct_starts`)."""
-        if self.binds(sol) and sol.quadrature_rel_error <= COARSE_QUADRATURE:
+        solution lies on the band edge (the chart's restriction binds there: refining only
+        makes IPOPT crawl along the edge, 1756 iterations at the fifth refinement of
+        forbidden's straight start, and certification reports the binding anyway; where
+        the solution tunnels, beyond COARSE_QUADRATURE, it says that instead,
+        :func:`_certified`)."""
+        if self.binds(sol):
             return None
         new_edges = split_intervals(sol.edges, sol.dense_length, sol.nlp_length,
                                     self.options.quadrature_tol, self.options.degree)
@@ -446,10 +446,10 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
     a path tunnelling through terrain its mesh does not resolve: the next mesh is solved
     instead). The ladder ends, with a start of no costate that says why, when IPOPT
     fails, when the chart's restriction binds (a costate on the band edge starts no
-    Newton; on a mesh that tunnels, beyond COARSE_QUADRATURE, the edge is no evidence
-    and the mesh is refined: over a ridge of width 0.06 the first mesh's 100 intervals
-    disagreed by 8 %, a refinement's costate touched the edge, and the r-monotone
-    shortest path had been reported as binding), when a path from the grid-graph path
+    Newton; on a mesh that tunnels, beyond COARSE_QUADRATURE, the binding is
+    ``resolved=False``: over a ridge of width 0.06 a refinement's costate touched the edge
+    on a mesh 8 % off, where the shortest path is r-monotone), when a path from the
+    grid-graph path
     is longer than it by more than COARSE_QUADRATURE (the NLP has found another
     extremal, which the grid graph beats: on one horseshoe DEM pair, 72.25 against 23.89,
     four meshes in 6.5 s; the shooting from the grid path's slope found the 23.24
@@ -516,8 +516,12 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
             return
         total, quadrature = sol.length, sol.quadrature_rel_error
         binding = job.binding(sol)
-        if binding and quadrature <= COARSE_QUADRATURE:
-            yield DirectStart("collocation", None, binding, binding=True)
+        if binding:
+            resolved = quadrature <= COARSE_QUADRATURE
+            yield DirectStart("collocation", None, binding if resolved else (
+                f"{binding} on {len(edges) - 1} intervals whose quadrature disagrees with "
+                f"the recomputed length by {quadrature:.1e} (unresolved)"), binding=True,
+                resolved=resolved)
             return
         if grid is not None and total > grid.length * (1 + COARSE_QUADRATURE):
             yield ended(

@@ -261,7 +261,7 @@ class _GeodesicCollocation:
         job.solve_length(polyline)
         return job
 
-    def solve_length(self, polyline=None) -> None:
+    def solve_length(self, polyline: tuple | None = None) -> None:
         """The length NLP on the initial mesh, from the energy NLP's solution (from
         ``polyline`` where that failed), when it fits before the deadline."""
         first = self.sol
@@ -511,8 +511,8 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
         path = np.full((4, 1), np.nan)
     first = np.r_[start, _unit_velocity(terrain, start, float(unknown[0]))]
 
-    def judged(path: np.ndarray) -> tuple[PlanResult, Certificate]:
-        states = np.column_stack([first, path])
+    def judged(samples: np.ndarray) -> tuple[PlanResult, Certificate]:
+        states = np.column_stack([first, samples])
         t = np.linspace(0.0, 1.0, states.shape[1])
         curve = WorldCurve(t, states[0], states[1], unknown[1] * states[2],
                            unknown[1] * states[3])

@@ -85,7 +85,9 @@ class DirectStart:
     chart's restriction binds where the message says); ``chord_only``: Newton from it
     takes ``end_slope``'s chord and its secants alone, and where they fail asks for the
     next start instead of Newton on the integrated sensitivities (a start near the band
-    edge, whose test for an optimum on the edge waits for the chord to fail)."""
+    edge, whose test for an optimum on the edge waits for the chord to fail);
+    ``resolved``: with ``binding``, False where the solution's mesh does not resolve its
+    path (its quadrature tunnels), so that the binding is unconfirmed."""
 
     method: str
     lambda0: float | None
@@ -93,6 +95,7 @@ class DirectStart:
     end_slope: float | None = None
     binding: bool = False
     chord_only: bool = False
+    resolved: bool = True
 
 
 @dataclass

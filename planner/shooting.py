@@ -250,8 +250,11 @@ class ShootingRun:
     info: dict = field(default_factory=dict)
     stop: str = ""
     #: Where the direct solution from the grid-graph path found the chart's restriction
-    #: binding ('' when it did not, or was not asked).
+    #: binding ('' when it did not, or was not asked), and whether on a mesh that resolves
+    #: its path (``DirectStart.resolved``; where not, the grid path's own slope is still
+    #: tried, :func:`_grid_start`).
     binding: str = ""
+    binding_resolved: bool = True
     #: Newton's outcome per band-scan bracket (:func:`_bracketed_root`).
     bracketed: dict = field(default_factory=dict)
 
@@ -861,7 +864,7 @@ def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
         job.info["warm_start_message"] = start.message
         if start.lambda0 is None:
             if start.binding and grid_winding:
-                job.binding = start.message
+                job.binding, job.binding_resolved = start.message, start.resolved
             return None, f"{failure}; {start.message}" if failure else start.message, method
         traj, why = _from_direct_start(job, start, target, opts)
         if not why:
@@ -1086,19 +1089,26 @@ def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) ->
         if not why and _add_confirmed(job, SearchedExtremal(
                 turn, traj, "", job.integrator.integrations - before, method)):
             return
-        if job.binding:
+        if job.binding and job.binding_resolved:
             # Its r-monotone optimum lies on the band edge: no interior extremal to find,
             # and Newton near the edge had spent 180 integrations on one paraboloid pair.
             job.add(SearchedExtremal(turn, None, why, job.integrator.integrations - before,
                                      method))
             return
+    # A binding seen on a mesh that does not resolve the path is tested by the grid
+    # path's own slope: over a ridge of width 0.06 its Newton finds the r-monotone
+    # extremal in 7 integrations (the result is then no binding: a certified path).
+    unconfirmed = why if job.binding else ""
     before = job.integrator.integrations
     first = job.run(slope_costate(problem, informed.slope))
-    if first.feasible:
-        traj, why = _newton(job, first, target, opts)
-        if not why:
-            job.add(SearchedExtremal(turn, traj, "", job.integrator.integrations - before,
-                                     "grid"))
+    traj, why = _newton(job, first, target, opts) if first.feasible else (None, first.reason)
+    if not why:
+        job.add(SearchedExtremal(turn, traj, "", job.integrator.integrations - before,
+                                 "grid"))
+    elif unconfirmed:
+        job.add(SearchedExtremal(turn, None, f"{unconfirmed}; Newton from the grid path's "
+                                 f"slope: {why}", job.integrator.integrations - before,
+                                 "grid"))
 
 
 def _exact_predictor(job: ShootingRun, turn: float, opts: FastOptions) -> bool:

@@ -119,12 +119,13 @@ def narrow_ridge_length(sigma: float, start, goal) -> float:
     return math.hypot(profile, m1 - m0)
 
 
-def test_a_binding_seen_on_a_mesh_that_tunnels_is_no_evidence():
+def test_a_binding_seen_on_a_mesh_that_tunnels_is_tested_by_the_grid_paths_slope():
     # The collocation's first mesh (100 intervals, 0.44 in r each) cannot follow the path
     # over a ridge of width 0.06: its quadrature disagrees with the recomputed length by 8 %,
     # and on its third refinement its costate touched the band edge. That had been taken
     # for the r-monotone restriction binding ("the polar chart cannot represent it"),
-    # though the shortest path is r-monotone about this pole; the ladder now refines on.
+    # though the shortest path is r-monotone about this pole. Unconfirmed, the binding
+    # now leaves Newton from the grid path's slope to be tried, and it finds the path.
     terrain = narrow_ridge(0.06, feature_scale=0.06)
     result = plan(terrain, *SLANTED)
     assert result.converged, result.message
