@@ -1083,22 +1083,23 @@ def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) ->
     target = problem.forward[0][1] + turn
     if _exact_predictor(job, turn, opts):
         return
+    unconfirmed = ""
+    began = job.integrator.integrations
     if opts.warm_start and job.direct is not None:
-        before = job.integrator.integrations
         traj, why, method = _warm_newton(job, turn, informed, opts)
         if not why and _add_confirmed(job, SearchedExtremal(
-                turn, traj, "", job.integrator.integrations - before, method)):
+                turn, traj, "", job.integrator.integrations - began, method)):
             return
         if job.binding and job.binding_resolved:
             # Its r-monotone optimum lies on the band edge: no interior extremal to find,
             # and Newton near the edge had spent 180 integrations on one paraboloid pair.
-            job.add(SearchedExtremal(turn, None, why, job.integrator.integrations - before,
+            job.add(SearchedExtremal(turn, None, why, job.integrator.integrations - began,
                                      method))
             return
-    # A binding seen on a mesh that does not resolve the path is tested by the grid
-    # path's own slope: over a ridge of width 0.06 its Newton finds the r-monotone
-    # extremal in 7 integrations (the result is then no binding: a certified path).
-    unconfirmed = why if job.binding else ""
+        # A binding seen on a mesh that does not resolve the path is tested by the grid
+        # path's own slope: over a ridge of width 0.06 its Newton finds the r-monotone
+        # extremal in 7 integrations (the result is then no binding: a certified path).
+        unconfirmed = why if job.binding else ""
     before = job.integrator.integrations
     first = job.run(slope_costate(problem, informed.slope))
     traj, why = _newton(job, first, target, opts) if first.feasible else (None, first.reason)
@@ -1107,7 +1108,7 @@ def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) ->
                                  "grid"))
     elif unconfirmed:
         job.add(SearchedExtremal(turn, None, f"{unconfirmed}; Newton from the grid path's "
-                                 f"slope: {why}", job.integrator.integrations - before,
+                                 f"slope: {why}", job.integrator.integrations - began,
                                  "grid"))
 
 
