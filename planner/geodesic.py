@@ -33,7 +33,7 @@ from .integrator import (
     IntegratorOptions,
     denser_output,
 )
-from .lattice import INFORMED_RESOLUTION, shortest_path
+from .lattice import INFORMED_RESOLUTION, resolving_path
 from .result import PlanPath, PlanResult
 from .terrain import Point, Terrain, at_points, mapped
 from .transcription import (
@@ -599,9 +599,10 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     ``iterations`` and ``solve_time_s`` are those of both (each is in ``info`` too).
 
     ``guess`` is the collocation's initial polyline (x, y); by default the 16-connected
-    grid-graph shortest path at 1/INFORMED_RESOLUTION (1/100) of the start-goal distance
-    (the straight segment where the grid graph finds none), whose surface length is also
-    the results' ``grid_length``. When the result from the grid-graph path does not
+    grid-graph shortest path at 1/INFORMED_RESOLUTION (1/100) of the start-goal distance,
+    or finer where that one tunnels (:func:`planner.lattice.resolving_path`); the straight
+    segment where the grid graph finds none. Its surface length is also the results'
+    ``grid_length``. When the result from the grid-graph path does not
     converge (a path longer than the grid-graph path does not either: a shorter one
     exists), everything is solved again from that path smoothed
     (:meth:`planner.lattice.LatticePath.smoothed`): that result when it converges, else the
@@ -614,9 +615,9 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     """
     _require_points(terrain, start, goal)
     deadline = deadline_of(time_limit)
-    lattice = shortest_path(terrain, start, goal,
-                            spacing=math.dist(start, goal) / INFORMED_RESOLUTION)
-    grid_length = None if lattice is None else lattice.surface_length(terrain)
+    lattice = resolving_path(terrain, start, goal,
+                             spacing=math.dist(start, goal) / INFORMED_RESOLUTION)
+    grid_length = None if lattice is None else lattice.surface_length
     o = options or GeodesicOptions()
     if guess is not None or lattice is None:
         return _plan_from(terrain, start, goal, o, guess, grid_length, deadline)

@@ -118,8 +118,11 @@ def graph(grid: Grid2D, connectivity: int, blocked: np.ndarray | None = None):
 
 @dataclass(frozen=True)
 class LatticePath:
-    """A shortest path on the lattice: world points, the 3D length of its chords and the
-    lattice size."""
+    """A shortest path on the lattice: world points, the 3D length of its chords, the
+    lattice size, and ``surface_length``: the length of the path on the surface that runs
+    straight in the plane between the nodes (z = f along it), a real path and so an upper
+    bound of the shortest one, where the chords' length is not (chords cut under a convex
+    surface)."""
 
     x: np.ndarray
     y: np.ndarray
@@ -127,6 +130,15 @@ class LatticePath:
     length: float
     nodes: int
     spacing: float
+    surface_length: float
+
+    @property
+    def tunnelling(self) -> float:
+        """How far (relative) its chords fall short of its surface length: on a lattice
+        that resolves the terrain a few 1e-3 at most (2.5e-3 on Jacksboro, 2.2e-3 on the
+        horseshoe DEM), more where the path crosses features narrower than the spacing
+        between nodes, which the chords cut under and Dijkstra takes for cheap."""
+        return self.surface_length / self.length - 1 if self.length > 0 else 0.0
 
     def smoothed(self) -> tuple[np.ndarray, np.ndarray]:
         """The path's (x, y) as their least-squares cubic spline in the plane's arc length
@@ -145,30 +157,29 @@ class LatticePath:
         xy[[0, -1]] = (self.x[0], self.y[0]), (self.x[-1], self.y[-1])
         return xy[:, 0], xy[:, 1]
 
-    def surface_length(self, terrain: Terrain) -> float:
-        """The length of the path on the surface that runs straight in the plane between
-        the lattice nodes (z = f along it): a real path, so an upper bound of the shortest
-        one, where the chords' length is not (chords cut under a convex surface). Each
-        segment is split into pieces no longer than the terrain's feature length, each
-        with an 8-point Gauss rule: one rule per segment had missed most of a ridge
-        narrower than the lattice spacing, and the bound had fallen below the shortest
-        path (0.28 % on a ridge of width 0.02, lattice spacing 0.41)."""
-        gauss, weights = _SURFACE_GAUSS
-        dx, dy = np.diff(self.x), np.diff(self.y)
-        feature = terrain.feature_length
-        longest = float(np.max(np.hypot(dx, dy), initial=0.0))
-        pieces = 1 if feature is None else max(1, math.ceil(longest / feature))
-        t = ((np.arange(pieces)[:, None] + (gauss[None, :] + 1) / 2) / pieces).ravel()
-        px = self.x[:-1, None] + dx[:, None] * t[None, :]
-        py = self.y[:-1, None] + dy[:, None] * t[None, :]
-        grad = terrain.gradient(px, py)
-        dz = grad[..., 0] * dx[:, None] + grad[..., 1] * dy[:, None]
-        speed = np.sqrt(dx[:, None] ** 2 + dy[:, None] ** 2 + dz**2)
-        return float(np.sum(speed * np.tile(weights, pieces)[None, :]) / (2 * pieces))
-
-
-#: The Gauss rule of :meth:`LatticePath.surface_length` on each piece of a segment.
+#: The Gauss rule of :func:`_surface_length` on each piece of a segment.
 _SURFACE_GAUSS = np.polynomial.legendre.leggauss(8)
+
+
+def _surface_length(terrain: Terrain, x: np.ndarray, y: np.ndarray) -> float:
+    """:attr:`LatticePath.surface_length` of the nodes (x, y). Each segment is split into
+    pieces no longer than the terrain's feature length, each with an 8-point Gauss rule:
+    one rule per segment had missed most of a ridge narrower than the lattice spacing,
+    and the bound had fallen below the shortest path (0.28 % on a ridge of width 0.02,
+    lattice spacing 0.41)."""
+    gauss, weights = _SURFACE_GAUSS
+    dx, dy = np.diff(x), np.diff(y)
+    feature = terrain.feature_length
+    longest = float(np.max(np.hypot(dx, dy), initial=0.0))
+    pieces = 1 if feature is None else max(1, math.ceil(longest / feature))
+    t = ((np.arange(pieces)[:, None] + (gauss[None, :] + 1) / 2) / pieces).ravel()
+    px = x[:-1, None] + dx[:, None] * t[None, :]
+    py = y[:-1, None] + dy[:, None] * t[None, :]
+    grad = terrain.gradient(px, py)
+    dz = grad[..., 0] * dx[:, None] + grad[..., 1] * dy[:, None]
+    speed = np.sqrt(dx[:, None] ** 2 + dy[:, None] ** 2 + dz**2)
+    return float(np.sum(speed * np.tile(weights, pieces)[None, :]) / (2 * pieces))
+
 
 #: The weight of the end nodes in a smoothing spline that passes through them.
 PINNED_WEIGHT = 1e6
@@ -208,7 +219,39 @@ def shortest_path(terrain: Terrain, start: Point, goal: Point, *, spacing: float
     (x[0], y[0]), (x[-1], y[-1]) = start, goal
     z[[0, -1]] = terrain(x[[0, -1]], y[[0, -1]])
     chords = float(np.sum(np.sqrt(np.diff(x) ** 2 + np.diff(y) ** 2 + np.diff(z) ** 2)))
-    return LatticePath(x, y, z, chords, int(grid.z.size), spacing)
+    return LatticePath(x, y, z, chords, int(grid.z.size), spacing,
+                       _surface_length(terrain, x, y))
+
+
+#: A lattice path that tunnels more than this (:attr:`LatticePath.tunnelling`) is solved
+#: again on a finer lattice: four times the 2.5e-3 seen on lattices that resolve their
+#: terrain.
+LATTICE_TUNNELLING = 1e-2
+#: The most nodes a lattice refined against tunnelling may have (about 1 s of Dijkstra).
+MAX_LATTICE_NODES = 2**19
+
+
+def resolving_path(terrain: Terrain, start: Point, goal: Point, *,
+                   spacing: float) -> LatticePath | None:
+    """:func:`shortest_path` at ``spacing``, then on lattices of half the spacing while its
+    path tunnels more than LATTICE_TUNNELLING, each halving at least halves the tunnelling
+    and the finer lattice has at most MAX_LATTICE_NODES nodes; the last path that did.
+    A lattice that cuts under narrow ridges leads every solver started from it astray:
+    over two crossing ridges 0.15 wide, at spacing 0.18, its path tunnelled by 6.9e-2 (its
+    real length 21.17 where the shortest path's is 19.75), and the geodesic from it ended
+    on a certified extremal of 20.67. At spacing 0.092 it tunnels by 1.7e-2, at 0.046
+    (318 000 nodes, 0.3 s for the three lattices) by 2.3e-4, and the geodesic from that
+    path is the shortest path, in 0.5 s where it had taken 4 s. A ridge narrower than any
+    lattice within reach (0.06 or 0.02 wide across a 40-long path: 8.6e-2 at spacing 0.41
+    and 0.21 alike) costs one finer lattice."""
+    found = shortest_path(terrain, start, goal, spacing=spacing)
+    while found is not None and found.tunnelling > LATTICE_TUNNELLING and \
+            4 * found.nodes <= MAX_LATTICE_NODES:
+        finer = shortest_path(terrain, start, goal, spacing=found.spacing / 2)
+        if finer is None or finer.tunnelling > found.tunnelling / 2:
+            break
+        found = finer
+    return found
 
 
 @dataclass(frozen=True)
@@ -241,11 +284,11 @@ def informed_start(problem: Problem, resolution: int = INFORMED_RESOLUTION) -> I
     chart = problem.chart
     (s0, q0), (s1, q1) = problem.forward
     first, last = (tuple(float(v) for v in chart.to_world(*p)) for p in problem.forward)
-    spacing = math.dist(first, last) / resolution
-    found = shortest_path(problem.formulation.terrain, first, last, spacing=spacing)
+    found = resolving_path(problem.formulation.terrain, first, last,
+                           spacing=math.dist(first, last) / resolution)
     if found is None:
         return InformedStart(None, reversal="the grid graph finds no path")
-    length = found.surface_length(problem.formulation.terrain)
+    length = found.surface_length
     s, q = chart.to_chart(found.x, found.y)
     if chart.period:
         q = np.unwrap(q)
@@ -253,7 +296,7 @@ def informed_start(problem: Problem, resolution: int = INFORMED_RESOLUTION) -> I
     s[0], s[-1] = s0, s1
     fallback = np.maximum.accumulate(s) - s
     k = int(np.argmax(fallback))
-    if fallback[k] > REVERSAL_STEPS * spacing:
+    if fallback[k] > REVERSAL_STEPS * found.spacing:
         top = int(np.argmax(s[: k + 1]))
         return InformedStart(found, length, reversal=(
             f"the grid-graph shortest path reverses {chart.s_label}: it falls from "

@@ -1,5 +1,6 @@
-"""The cartesian chart on the paraboloid (paper figure 6), a steep ridge, and a ridge narrower
-than the lattice and the terrain's feature length."""
+"""The cartesian chart on the paraboloid (paper figure 6), a steep ridge, a ridge narrower
+than the lattice and the terrain's feature length, and crossing ridges that a coarse lattice
+tunnels under."""
 
 import math
 
@@ -13,7 +14,7 @@ from planner.charts import CartesianChart, PolarChart
 from planner.collocation import CollocationOptions, direct_starts
 from planner.geodesic import plan_geodesic
 from planner.integrator import MAX_OUTPUT_POINTS, IntegratorOptions
-from planner.lattice import INFORMED_RESOLUTION, shortest_path
+from planner.lattice import INFORMED_RESOLUTION, LATTICE_TUNNELLING, resolving_path, shortest_path
 from planner.problem import BINDING_MARGIN, Formulation, Problem
 from planner.shooting import FastOptions, shoot
 from planner.terrain import from_function, paraboloid
@@ -154,7 +155,7 @@ def test_the_grid_paths_length_is_an_upper_bound_over_a_ridge_between_its_nodes(
     terrain = narrow_ridge(sigma, feature_scale=sigma)
     exact = narrow_ridge_length(sigma, *SLANTED)
     found = shortest_path(terrain, *SLANTED, spacing=math.dist(*SLANTED) / INFORMED_RESOLUTION)
-    assert found.surface_length(terrain) > exact
+    assert found.surface_length > exact
     result = plan(terrain, *SLANTED)
     assert result.converged, result.message
     assert result.length == pytest.approx(exact, rel=1e-10)
@@ -194,3 +195,47 @@ def test_the_geodesic_shooting_integrates_samples_too_sparse_again_denser():
     assert result.length == pytest.approx(narrow_ridge_length(0.02, *SLANTED), rel=1e-9)
     assert result.path.x.size == MAX_OUTPUT_POINTS
     assert result.info["collocation_iterations"] < 100
+
+
+def crossing_ridges():
+    """Two crossing ridges (widths 0.15 and 0.4), a pit and a tilt: a terrain tuned for
+    nothing here."""
+    def f(x, y):
+        r1 = 1.5 * ca.exp(-((0.6 * x + 0.8 * y - 3.0) ** 2) / (2 * 0.15**2))
+        r2 = 1.0 * ca.exp(-((0.9 * x - 0.44 * y + 4.0) ** 2) / (2 * 0.4**2))
+        pit = -3.0 * ca.exp(-((x - 5) ** 2 + (y + 6) ** 2) / 8.0)
+        return r1 + r2 + pit + 0.02 * x
+    return from_function(f, (-20.0, 20.0, -20.0, 20.0), name="crossing_ridges",
+                         feature_scale=0.15)
+
+
+CROSSING = ((-12.3, 3.3), (6.0, 2.5))
+
+
+def test_a_lattice_that_tunnels_under_narrow_ridges_is_solved_again_finer():
+    terrain = crossing_ridges()
+    spacing = math.dist(*CROSSING) / INFORMED_RESOLUTION
+    coarse = shortest_path(terrain, *CROSSING, spacing=spacing)
+    assert coarse.tunnelling > 5 * LATTICE_TUNNELLING      # its chords cut under the ridges
+    found = resolving_path(terrain, *CROSSING, spacing=spacing)
+    assert found.spacing <= spacing / 4
+    assert found.tunnelling <= LATTICE_TUNNELLING
+    assert found.surface_length < 0.97 * coarse.surface_length
+    # Where the lattice resolves the terrain it is the one lattice.
+    smooth = paraboloid()
+    plain = resolving_path(smooth, (1.0, 0.0), (15.0, 8.0), spacing=0.15)
+    assert plain.spacing == 0.15 and plain.tunnelling < LATTICE_TUNNELLING
+
+
+def test_the_geodesic_from_a_lattice_that_resolves_the_ridges_is_the_shortest_path():
+    # From the lattice that tunnelled (its path 21.12 long on the surface) the geodesic
+    # formulation had returned a certified extremal of 20.61 after 40 s, while the default
+    # found one of 19.69: converged = true, but not the shortest path the planner finds.
+    terrain = crossing_ridges()
+    default = plan(terrain, *CROSSING)
+    geodesic = plan(terrain, *CROSSING, formulation="geodesic")
+    assert default.converged and geodesic.converged, (default.message, geodesic.message)
+    assert geodesic.length == pytest.approx(default.length, rel=1e-9)
+    coarse = shortest_path(terrain, *CROSSING,
+                           spacing=math.dist(*CROSSING) / INFORMED_RESOLUTION)
+    assert geodesic.length < geodesic.info["grid_length"] < 0.97 * coarse.surface_length

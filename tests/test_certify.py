@@ -230,7 +230,7 @@ def test_the_grid_path_joins_the_points_themselves():
     start, goal = (8.895, 12.561), (8.849, -0.685)
     found = shortest_path(terrain, start, goal, spacing=math.dist(start, goal) / 100)
     assert (found.x[0], found.y[0], found.x[-1], found.y[-1]) == (*start, *goal)
-    assert found.surface_length(terrain) >= math.dist(start, goal)
+    assert found.surface_length >= math.dist(start, goal)
     result = plan(terrain, start, goal)
     assert result.converged, result.message
     assert result.length == pytest.approx(math.dist(start, goal), rel=1e-12)
