@@ -183,6 +183,16 @@ class Certificate:
             return False, f"a shorter path exists: {self.message.removeprefix('converged: ')}"
         return self.ok, self.message
 
+    def against_grid(self, grid_length: float | None) -> None:
+        """Held against the grid-graph path's length ``grid_length`` (None: none):
+        ``longer_than_grid`` when the recomputed length exceeds it beyond LENGTH_TIE, which
+        a certified path's message notes."""
+        self.grid_length = grid_length
+        self.longer_than_grid = grid_length is not None and \
+            self.length > grid_length * (1 + LENGTH_TIE)
+        if self.ok and self.longer_than_grid:
+            self.message += f"; longer than the grid-graph path ({grid_length:.9g})"
+
     def checks(self) -> dict:
         """The figures for a result's ``info`` (JSON)."""
         out = {"length_check": self.length, "polyline_length": self.polyline_length,
@@ -487,10 +497,7 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
     cert.smooth = not rough
     cert.ok, cert.message, cert.length_unresolved = _verdict(
         cert, exit_message, first_order, sparse, rough, claimed_length, s_label, tolerance)
-    cert.longer_than_grid = grid_length is not None and \
-        cert.length > grid_length * (1 + LENGTH_TIE)
-    if cert.ok and cert.longer_than_grid:
-        cert.message += f"; longer than the grid-graph path ({grid_length:.9g})"
+    cert.against_grid(grid_length)
     cost["per_sample_s"] = (time.perf_counter() - began) / curve.t.size
     return cert
 

@@ -20,6 +20,7 @@ recomputed one.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -65,6 +66,10 @@ COLLOCATION_DH_DU_TOL = 1e-6
 #: reached 480 intervals and 681 IPOPT iterations in 19 s; on 200 random pairs of that DEM
 #: the plans took 1.9x less time in all, with the same 180 converged.
 COSTATE_START_QUADRATURE = 1e-6
+#: The most IPOPT iterations of a warm start's solve (:func:`direct_starts`). Its solves
+#: took at most 159 on 200 random pairs of the horseshoe DEM; on a random DEM two
+#: windings that have no extremal had each run to IPOPT's 3000 (30 s).
+WARM_START_ITERATIONS = 500
 
 
 @dataclass(frozen=True)
@@ -224,11 +229,14 @@ class _Collocator:
     """Solves one problem by collocation: caches transcriptions by N, refines meshes."""
 
     def __init__(self, problem: Problem, options: CollocationOptions,
-                 deadline: float = float("inf")) -> None:
+                 deadline: float = float("inf"), iteration_limit: float = math.inf) -> None:
         self.problem = problem
         self.options = options
         self.iterations = 0
         self.deadline = deadline
+        #: IPOPT iterations a solve may take, below options.max_iter (the NLPs are shared
+        #: with the collocation method, so it is the iteration callback's).
+        self.iteration_limit = iteration_limit
         #: Seconds the last NLP solve took: a start or a refinement begins only when that
         #: fits before the deadline (an IPOPT solve's start-up cannot be stopped).
         self.last_solve_s = 0.0
@@ -268,10 +276,12 @@ class _Collocator:
         span = s1 - s0
         frac = np.diff(edges) / span
         par = np.r_[s0, s1, self.problem.chart.params, q0, q_goal, frac]
-        nlp.stop.deadline = self.deadline
+        nlp.stop.limit(self.deadline, self.iteration_limit)
         began = time.perf_counter()
         out, stats = solve_nlp(nlp.solver, nlp.pack(*guess, span), p=par, lbg=0, ubg=0)
         raise_if_interrupted()
+        if nlp.stop.iterations_reached:
+            stats["return_status"] = f"stopped at the iteration limit {self.iteration_limit}"
         self.last_solve_s = time.perf_counter() - began
         self.iterations += int(stats.get("iter_count", 0))
         x = np.asarray(out["x"]).ravel()
@@ -424,7 +434,7 @@ def _lagrange_weights(nodes: np.ndarray, at: float) -> np.ndarray:
 
 
 def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
-                  time_limit: float | None) -> Iterator[DirectStart]:
+                  time_limit: float | None) -> Iterator[DirectStart | CertifiedPath]:
     """Shooting's warm starts from direct solutions of the one winding ``turn``
     (``shoot(problem, direct=direct_starts)``, as :func:`planner.plan` calls it), from
     ``informed``'s whole grid-graph path when it is given, else from the straight chart
@@ -445,20 +455,31 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
     quadrature agrees with the recomputed length to COARSE_QUADRATURE (a looser one means
     a path tunnelling through terrain its mesh does not resolve: the next mesh is solved
     instead). The ladder ends, with a start of no costate that says why, when IPOPT
-    fails, when the chart's restriction binds (a costate on the band edge starts no
-    Newton; on a mesh that tunnels, beyond COARSE_QUADRATURE, the binding is
-    ``resolved=False``: over a ridge of width 0.06 a refinement's costate touched the edge
-    on a mesh 8 % off, where the shortest path is r-monotone), when a path from the
+    fails (or takes more than WARM_START_ITERATIONS), when the chart's restriction binds
+    (a costate on the band edge starts no Newton; on a mesh that tunnels, beyond
+    COARSE_QUADRATURE, the binding is ``resolved=False``: over a ridge of width 0.06 a
+    refinement's costate touched the edge on a mesh 8 % off, where the shortest path is
+    r-monotone), when a path from the
     grid-graph path is longer than it by more than COARSE_QUADRATURE (the NLP has found
     another extremal, which the grid graph beats: on one horseshoe DEM pair, 72.25 against
     23.89, four meshes in 6.5 s; the shooting from the grid path's slope found the 23.24
     extremal), when the ladder is done (the quadrature agrees, or after max_refinements)
     and when the next solve would not fit the time left.
-    No collocation is certified here: the shooting solves the extremal to full accuracy
-    and certifies it.
+
+    Where Newton failed from the last costate of a ladder from the grid-graph path, on a
+    mesh that resolves the path, the ladder's solution is refined on to the collocation's
+    own quadrature tolerance and yielded certified (a CertifiedPath, :func:`_answer`),
+    before the last start: IPOPT found the extremal of the grid graph's route, but
+    shooting cannot follow it (on a random DEM, three paths nearly tangent to a circle
+    about the pole, where every integration from near their costate left the band; the
+    shooting had failed after 18 to 66 s, most of them IPOPT's on windings that the
+    certified path now prunes). Not from the straight line: on another pair of that DEM
+    its solution, certified, was 2.5 % longer than the geodesic formulation's path, which
+    reverses r near the start, and the grid graph's route has the better claim to be the
+    shortest.
     """
     options = CollocationOptions(quadrature_tol=COSTATE_START_QUADRATURE)
-    job = _Collocator(problem, options, deadline_of(time_limit))
+    job = _Collocator(problem, options, deadline_of(time_limit), WARM_START_ITERATIONS)
     (_, q0), _ = problem.forward
     grid = informed if informed is not None and informed.usable else None
     refused = ritz_binding = ""
@@ -532,6 +553,9 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
             refused = ritz_binding = ""
         refined = job.next_mesh(sol, refinements)
         if refined is None:
+            if grid is not None and quadrature <= COARSE_QUADRATURE and \
+                    not job.time_limit_reached:
+                yield _answer(problem, job, turn, sol, refinements, grid.length)
             yield ended(
                 f"no further mesh after {len(edges) - 1} intervals"
                 if quadrature <= COARSE_QUADRATURE else
@@ -542,6 +566,20 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
         refinements += 1
         edges, guess = refined
         b = job.nlp(len(edges) - 1).basis
+
+
+def _answer(problem: Problem, ladder: _Collocator, turn: float, sol: _Solution,
+            refinements: int, grid_length: float | None) -> CertifiedPath:
+    """The warm-start ladder's solution ``sol`` (after ``refinements``) refined on as
+    :func:`collocate` refines, to the default CollocationOptions' quadrature tolerance
+    within the ladder's max_refinements, and certified as :func:`collocate` certifies."""
+    job = _Collocator(problem, CollocationOptions(), ladder.deadline)
+    (_, q0), _ = problem.forward
+    while sol.success and (refined := job.next_mesh(sol, refinements)) is not None:
+        refinements += 1
+        sol = job.solve(refined[0], refined[1], q0 + turn)
+    return _certified(problem, job, turn, "collocation", sol, refinements,
+                      COLLOCATION_DH_DU_TOL, grid_length).certified
 
 
 def collocate(problem: Problem, options: CollocationOptions | None = None, *,

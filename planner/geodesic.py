@@ -392,7 +392,7 @@ class _GeodesicSolution:
         N, d = len(edges) - 1, o.degree
         solver, stop, speed2, b = _geodesic_nlp(terrain, N, d, o.scheme, o.tol, o.max_iter,
                                                 o.verbose, energy)
-        stop.deadline = deadline
+        stop.limit(deadline)
         Xm, Xc, U, L = guess
         w0 = np.r_[((Xm - origin) / distance).ravel(), ((Xc - origin) / distance).ravel(),
                    (U / distance).ravel(), [] if energy else L / distance]

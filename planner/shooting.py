@@ -192,11 +192,14 @@ SHOOTING_DH_DU_TOL = 1e-8
 #: the whole grid-graph path of ``informed`` when it is given (else from the straight chart
 #: line) within ``time_limit`` seconds (None: no limit), and yields initial costates as
 #: DirectStart records, better ones later (each asked for only when Newton failed from the
-#: last; one without a costate ends them and says why). Shooting takes it as an argument
-#: and does not import a direct method: one solver does not call another, the layer above
-#: composes them (:func:`planner.collocation.direct_starts` is the package's).
+#: last; one without a costate ends them and says why). Where Newton failed from them all
+#: it may yield its own solution, certified (a CertifiedPath, by the certification every
+#: solver calls), which the grid-graph start then holds as its winding's extremal. Shooting takes it
+#: as an argument and does not import a direct method: one solver does not call another,
+#: the layer above composes them (:func:`planner.collocation.direct_starts` is the
+#: package's).
 DirectSolver = Callable[[Problem, float, InformedStart | None, float | None],
-                        Iterator[DirectStart]]
+                        Iterator[DirectStart | CertifiedPath]]
 
 
 # ----------------------------------------------------------------------------- fast mode
@@ -281,6 +284,17 @@ class ShootingRun:
             if found.certified.certificate.length_unresolved:
                 self._resample(found)
         self.found.append(found)
+
+    def add_direct(self, turn: float, answer: CertifiedPath) -> bool:
+        """Record a direct solver's certified solution of ``turn`` (:data:`DirectSolver`),
+        held against the grid-graph path as the run's own extremals are; whether it
+        certified no longer than that path (as :func:`_add_confirmed`)."""
+        cert = answer.certificate
+        if cert.grid_length is None and self.informed is not None:
+            cert.against_grid(self.informed.length)
+        self.found.append(SearchedExtremal(turn, None, "", 0, answer.candidate.start_source,
+                                           certified=answer))
+        return cert.ok and not cert.longer_than_grid
 
     def _certify(self, found: SearchedExtremal) -> None:
         grid = None if self.informed is None else self.informed.length
@@ -826,31 +840,42 @@ def _direct_warm_start(job: ShootingRun, opts: FastOptions, direct: DirectSolver
     """Newton from the costate of the direct solution of every winding that has no
     certified extremal, from its straight line: once per winding (a winding can have
     failed from two starts, the grid graph's and the predictors')."""
-    tried: dict[float, tuple] = {}
+    tried: dict[float, WarmStart] = {}
     for found in [f for f in job.found if f.certified is None and f.start_source != "bound"
                   or f.certified is not None and not f.certified.ok]:
         before = job.integrator.integrations
         if found.turn not in tried:
             tried[found.turn] = _warm_newton(job, found.turn, None, opts)
-        traj, failure, method = tried[found.turn]
-        why = f"{found.why}; warm start from {method}: {failure or 'converged'}"
-        if not failure:
-            job.add(SearchedExtremal(found.turn, traj, why,
-                                     job.integrator.integrations - before, method))
+        warm = tried[found.turn]
+        why = f"{found.why}; warm start from {warm.method}: {warm.failure or 'converged'}"
+        if not warm.failure:
+            job.add(SearchedExtremal(found.turn, warm.traj, why,
+                                     job.integrator.integrations - before, warm.method))
             continue
         found.why = why
         found.integrations += job.integrator.integrations - before
 
 
+@dataclass
+class WarmStart:
+    """What Newton from a direct solver's starts gave (:func:`_warm_newton`): the extremal,
+    or None and why not (``failure``); the direct method's name; and the direct solution
+    itself, certified, where the solver gave one after Newton failed from its starts."""
+
+    traj: Trajectory | None
+    failure: str
+    method: str
+    answer: CertifiedPath | None = None
+
+
 def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
-                 opts: FastOptions) -> tuple[Trajectory | None, str, str]:
+                 opts: FastOptions) -> WarmStart:
     """Newton toward ``turn`` from the direct solver's starts (from ``informed``'s
     grid-graph path when given), each asked for only when Newton failed from the one
-    before: the extremal and '' when it converges, else None and why not; and the direct
-    method's name. A direct solution on the band edge of the grid-graph path's winding,
-    from its grid path or from its straight line, is the grid winding's binding
-    (``job.binding``): on one horseshoe DEM pair the solution from the grid path had come
-    out longer than that path, and the straight line's bound at r = 30.7, as the
+    before (:class:`WarmStart`). A direct solution on the band edge of the grid-graph
+    path's winding, from its grid path or from its straight line, is the grid winding's
+    binding (``job.binding``): on one horseshoe DEM pair the solution from the grid path
+    had come out longer than that path, and the straight line's bound at r = 30.7, as the
     collocation method reports; the result had blamed a 51.8-long extremal of the
     winding, twice the grid path's length, for samples too sparse to certify it."""
     problem = job.problem
@@ -858,19 +883,23 @@ def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
     grid_winding = informed is not None or (
         job.informed is not None and job.informed.usable
         and turn == problem.snapped_turn(job.informed.turn))
-    failure, method = "", "direct"
+    failure, method, answer = "", "direct", None
     for start in job.direct(problem, turn, informed, job.remaining()):
+        if isinstance(start, CertifiedPath):
+            answer = start
+            continue
         method = job.info["warm_start"] = start.method
         job.info["warm_start_message"] = start.message
         if start.lambda0 is None:
             if start.binding and grid_winding:
                 job.binding, job.binding_resolved = start.message, start.resolved
-            return None, f"{failure}; {start.message}" if failure else start.message, method
+            return WarmStart(None, f"{failure}; {start.message}" if failure else
+                             start.message, method, answer)
         traj, why = _from_direct_start(job, start, target, opts)
         if not why:
-            return traj, "", method
+            return WarmStart(traj, "", method)
         failure = f"Newton from its costate ({start.message}): {why}"
-    return None, failure or "no start", method
+    return WarmStart(None, failure or "no start", method, answer)
 
 
 #: The most chord-and-secant iterations from a direct start's own slope
@@ -1086,9 +1115,12 @@ def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) ->
     unconfirmed = ""
     began = job.integrator.integrations
     if opts.warm_start and job.direct is not None:
-        traj, why, method = _warm_newton(job, turn, informed, opts)
+        warm = _warm_newton(job, turn, informed, opts)
+        why, method = warm.failure, warm.method
         if not why and _add_confirmed(job, SearchedExtremal(
-                turn, traj, "", job.integrator.integrations - began, method)):
+                turn, warm.traj, "", job.integrator.integrations - began, method)):
+            return
+        if warm.answer is not None and job.add_direct(turn, warm.answer):
             return
         if job.binding and job.binding_resolved:
             # Its r-monotone optimum lies on the band edge: no interior extremal to find,
@@ -1192,11 +1224,12 @@ def _assemble(job: ShootingRun, integrations: float) -> PlanResult:
             result.info["max_abs_quadratic_residual"] = float(np.max(np.abs(
                 chosen.path.extra["quadratic_residual"])))
         if result.converged and job.options.value_gradient:
+            # A direct solver's path (no trajectory) is checked from its first costate.
             traj = next(f.traj for f in job.found if f.certified is chosen)
             result.info["value_gradient_check"] = value_gradient_check(
                 job.problem, job.integrator, chosen.path, cand.turn, job.miss_tol,
-                cand.branch, deadline=job.deadline, integrated=True,
-                sensitivities=traj.end_sensitivities)
+                cand.branch, deadline=job.deadline, integrated=traj is not None,
+                sensitivities=None if traj is None else traj.end_sensitivities)
         if note:
             result.message = f"{note}; {result.message}"
     if binds:

@@ -4,6 +4,7 @@ the mesh refinement, and IPOPT with a deadline."""
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -24,15 +25,28 @@ COARSE_QUADRATURE = 1e-2
 
 class DeadlineStop(ca.Callback):
     """IPOPT's iteration callback: asks it to stop (status User_Requested_Stop) once
-    ``time.perf_counter()`` passes ``deadline``, which each solve sets. IPOPT's own
-    ``max_wall_time`` is fixed when the solver is built, and the solvers are built once
-    per terrain; the callback's deadline changes with every call."""
+    ``time.perf_counter()`` passes ``deadline``, or after ``iteration_limit`` iterations
+    (:meth:`limit`), which each solve sets. IPOPT's own ``max_wall_time`` and ``max_iter``
+    are fixed when the solver is built, and the solvers are built once per terrain (and
+    shared by the collocation and the warm starts); the callback's limits change with
+    every call."""
 
     def __init__(self, nx: int, ng: int, n_par: int) -> None:
         ca.Callback.__init__(self)
         self.sizes = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "lam_p": n_par, "f": 1}
         self.deadline = float("inf")
+        self.iteration_limit = math.inf
+        self.calls = 0
         self.construct("deadline_stop", {})
+
+    def limit(self, deadline: float, iterations: float = math.inf) -> None:
+        """The next solve's deadline and iteration limit."""
+        self.deadline, self.iteration_limit, self.calls = deadline, iterations, 0
+
+    @property
+    def iterations_reached(self) -> bool:
+        """Whether the last solve was stopped at its iteration limit."""
+        return self.calls > self.iteration_limit
 
     def get_n_in(self) -> int:
         return ca.nlpsol_n_out()
@@ -50,7 +64,9 @@ class DeadlineStop(ca.Callback):
         return ca.Sparsity.dense(self.sizes.get(ca.nlpsol_out(i), 0), 1)
 
     def eval(self, arg):
-        return [1.0 if time.perf_counter() > self.deadline or INTERRUPTED.is_set() else 0.0]
+        self.calls += 1           # IPOPT calls it once an iteration, its iteration 0 too
+        return [1.0 if time.perf_counter() > self.deadline or INTERRUPTED.is_set()
+                or self.calls > self.iteration_limit else 0.0]
 
 
 def ipopt_solver(name: str, nlp: dict, *, tol: float, max_iter: int, verbose: bool,

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from conftest import PAPER_CASES, polar_point
 
+from planner import collocation
 from planner.charts import PolarChart
 from planner.clairaut import geodesic
 from planner.collocation import (
@@ -215,6 +216,53 @@ def test_the_warm_start_stops_at_a_path_longer_than_the_grid_graph(horseshoe_pro
     assert len(starts) == 1 and starts[0].lambda0 is None
     assert "longer than the grid-graph path" in starts[0].message
     assert next(direct_starts(horseshoe_problem, turn, grid, None)).lambda0 is not None
+
+
+def test_a_warm_start_that_runs_past_its_iteration_limit_is_stopped(horseshoe_problem,
+                                                                   monkeypatch):
+    # IPOPT's max_iter is fixed when its NLP is built, and the NLPs are shared with the
+    # collocation method: the limit is the iteration callback's. On a random DEM two
+    # windings without an extremal had run to IPOPT's 3000 iterations each (30 s).
+    monkeypatch.setattr(collocation, "WARM_START_ITERATIONS", 3)
+    turn = horseshoe_problem.goal[1] - horseshoe_problem.start[1]
+    starts = list(direct_starts(horseshoe_problem, turn, None, None))
+    assert len(starts) == 1 and starts[0].lambda0 is None
+    assert starts[0].message == "IPOPT: stopped at the iteration limit 3"
+    # The same NLP, solved again without the limit, is solved (the limit did not stick).
+    monkeypatch.undo()
+    assert next(direct_starts(horseshoe_problem, turn, None, None)).lambda0 is not None
+
+
+def random_dem():
+    """A smoothed Gaussian random field, 129 x 129 samples over [0, 64]^2, relief +-15:
+    a DEM nobody tuned for."""
+    from scipy.ndimage import gaussian_filter
+
+    from planner.terrain import sampled_terrain
+    rng = np.random.default_rng(3)
+    axis = np.linspace(0, 64, 129)
+    return sampled_terrain(axis, axis, gaussian_filter(rng.normal(size=(129, 129)), 3.0) * 40,
+                           name="random_dem")
+
+
+def test_the_default_returns_the_certified_collocation_that_shooting_cannot_follow():
+    # The grid graph's route runs nearly tangent to a circle about the pole: every
+    # integration from near its costate leaves the band, and the shooting had failed
+    # after 39 s, most of it IPOPT's on the two other windings, reporting the polar
+    # restriction binding where the geodesic formulation's path is r-monotone. The warm
+    # start's collocation of that route, refined and certified, is now the answer, and
+    # the other windings are pruned against it.
+    from planner.api import plan
+    terrain = random_dem()
+    start, goal = (32.21, 16.62), (19.07, 46.23)
+    result = plan(terrain, start, goal)
+    assert result.converged, result.message
+    assert result.info["start_source"] == "collocation"
+    assert result.info["conjugate_point"] is None
+    assert [e.start_source for e in result.extremals].count("bound") == 2
+    geodesic = plan(terrain, start, goal, formulation="geodesic")
+    assert geodesic.converged, geodesic.message
+    assert result.length == pytest.approx(geodesic.length, rel=1e-8)
 
 
 
