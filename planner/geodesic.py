@@ -32,10 +32,11 @@ from .integrator import (
     STALL_RATIO,
     IntegratorOptions,
     denser_output,
+    integrated,
 )
 from .lattice import INFORMED_RESOLUTION, resolving_path
 from .result import PlanPath, PlanResult
-from .terrain import Point, Terrain, at_points, mapped
+from .terrain import Point, Terrain, at_points, evaluate, mapped
 from .transcription import (
     COARSE_QUADRATURE,
     LagrangeBasis,
@@ -156,14 +157,33 @@ def _geodesic_nlp(terrain: Terrain, N: int, d: int, scheme: str, tol: float, max
 @dataclass(frozen=True)
 class _GeodesicShooting:
     """The geodesic shooting's two integrations, built once per terrain and output grid:
-    ``end`` (heading, length, start, goal) -> (end miss, trajectory) at the path's
-    tolerance, and ``jacobian`` (heading, length, start) -> d end / d (heading, length)
-    from the variational equations at the sensitivity tolerance (as in planner.shooting:
-    held to the path's tolerance they would set the step size at every knot). Two
-    functions, so that a Newton iteration can stop between its integrations."""
+    :meth:`end` at the path's tolerance, and :meth:`jacobian` from the variational
+    equations at the sensitivity tolerance (as in planner.shooting: held to the path's
+    tolerance they would set the step size at every knot). Two calls, so that a Newton
+    iteration can stop between its integrations. The integrators are called on their own,
+    not inside a Function around them: CasADi prints the inputs of a call that fails
+    inside another Function to stderr (on a rough DEM, eight lines for every Newton
+    iterate whose length had grown past what CVODES could integrate)."""
 
-    end: ca.Function
-    jacobian: ca.Function
+    #: (heading, start) -> the initial state (x, y, unit velocity) and its derivative
+    #: in (heading, length).
+    initial: ca.Function
+    path: ca.Function
+    variational: ca.Function
+
+    def end(self, heading: float, length: float, start: Point,
+            goal: Point) -> tuple[np.ndarray, np.ndarray]:
+        """The miss at the goal and the states at the output points after the start;
+        RuntimeError when the integration fails."""
+        x0, _ = evaluate(self.initial, heading, start)
+        states = integrated(self.path, x0, [length])
+        return states[0:2, -1] - np.asarray(goal, float), states
+
+    def jacobian(self, heading: float, length: float, start: Point) -> np.ndarray:
+        """d (x, y)_end / d (heading, length); RuntimeError when the integration fails."""
+        x0, S0 = evaluate(self.initial, heading, start)
+        out = integrated(self.variational, np.r_[x0.ravel(), S0.ravel(order="F")], [length])
+        return out[4:, -1].reshape(4, 2, order="F")[0:2, :]
 
 
 def _geodesic_shooting(terrain: Terrain, points: int, max_step: float) -> _GeodesicShooting:
@@ -188,19 +208,14 @@ def _geodesic_shooting(terrain: Terrain, points: int, max_step: float) -> _Geode
             {"x": ca.vertcat(X, ca.vec(S)), "p": Lp,
              "ode": surface.closed([ca.vertcat(f, ca.vec(dS))])[0]},
             0.0, 1.0, IntegratorOptions(max_num_steps=20000).cvodes_options(True))
-        phi, L = ca.MX.sym("phi"), ca.MX.sym("Lv")
-        start, goal = ca.MX.sym("start", 2), ca.MX.sym("goal", 2)
+        phi, start = ca.MX.sym("phi"), ca.MX.sym("start", 2)
         gradient = ca.Function("gradient", [xs, ys], surface.closed([grad]))
         dvec = ca.vertcat(ca.cos(phi), ca.sin(phi))
         g0 = gradient(start[0], start[1])
         v0 = dvec / ca.sqrt(1 + ca.dot(g0, dvec) ** 2)            # unit 3D speed
-        x0 = ca.vertcat(start, v0)
         S0 = ca.horzcat(ca.vertcat(0, 0, ca.jacobian(v0, phi)), ca.DM.zeros(4, 1))
-        traj = F(x0=x0, p=L)["xf"]
-        S_end = ca.reshape(variational(x0=ca.vertcat(x0, ca.vec(S0)), p=L)["xf"][4:], 4, 2)
-        return _GeodesicShooting(
-            ca.Function("geodesic_end", [phi, L, start, goal], [traj[0:2, -1] - goal, traj]),
-            ca.Function("geodesic_jacobian", [phi, L, start], [S_end[0:2, :]]))
+        initial = ca.Function("geodesic_initial", [phi, start], [ca.vertcat(start, v0), S0])
+        return _GeodesicShooting(initial, F, variational)
     return terrain.cached(("geodesic shooting", points, max_step), build)
 
 
@@ -472,7 +487,7 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
             message, timed_out = LATE_SHOOTING, True
             break
         try:
-            r, path = (np.asarray(v) for v in shooting.end(*unknown, start, goal))
+            r, path = shooting.end(*unknown, start, goal)
         except RuntimeError as exc:
             message = f"integration failed: {str(exc).splitlines()[-1]}"
             break
@@ -489,7 +504,7 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
             message, timed_out = LATE_SHOOTING, True
             break
         try:
-            Jm = np.asarray(shooting.jacobian(*unknown, start))
+            Jm = shooting.jacobian(*unknown, start)
         except RuntimeError as exc:
             message = f"integration failed: {str(exc).splitlines()[-1]}"
             break
@@ -531,7 +546,10 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
     if density > 1 and fits(deadline, result.solve_time_s / max(1, 2 * len(history))):
         denser = _geodesic_shooting(terrain, path.shape[1] * density + 1,
                                     _max_step(terrain, length))
-        r, dense_path = (np.asarray(v) for v in denser.end(*unknown, start, goal))
+        try:
+            r, dense_path = denser.end(*unknown, start, goal)
+        except RuntimeError:            # the certificate of the sparser samples stands
+            r, dense_path = np.full(2, np.inf), None
         if float(np.linalg.norm(r)) <= max(miss, bound):
             miss = float(np.linalg.norm(r))
             result, cert = judged(dense_path)
@@ -560,8 +578,7 @@ def integrate_geodesic(terrain: Terrain, start: Point, heading: float, length: f
     start, shape (4, samples). One plain integration, the unit in which the benchmarks
     state the geodesic's costs and its time limits' overrun."""
     terrain.require_inside(*start, "start")
-    return np.asarray(_shooting_for(terrain, length, points).end(
-        heading, length, start, start)[1])
+    return _shooting_for(terrain, length, points).end(heading, length, start, start)[1]
 
 
 def _unit_velocity(terrain: Terrain, point: Point, heading: float) -> np.ndarray:

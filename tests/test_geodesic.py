@@ -279,3 +279,13 @@ def test_coast_mountains_dem_in_metres():
     mesh = [baselines.mesh_geodesic(terrain, start, goal, spacing=h).length
             for h in (1000, 500)]
     assert mesh[0] < mesh[1] < geodesic.length < mesh[1] + 2 * (mesh[1] - mesh[0])
+
+
+def test_a_geodesic_integration_that_fails_says_so_and_prints_nothing(capfd):
+    # CasADi prints the inputs of a call that fails inside another Function to stderr: the
+    # shooting's integrators had been called inside one, and on a rough DEM every Newton
+    # iterate whose length had grown past what CVODES could integrate printed 8 lines.
+    result = shoot_geodesic(paraboloid(), (1.0, 0.0), (10.0, 5.0), heading=0.3, length=1e9)
+    assert not result.converged and math.isnan(result.length)
+    assert "integration failed" in result.message
+    assert capfd.readouterr().err == ""
