@@ -211,16 +211,27 @@ def split_intervals(edges: np.ndarray, dense: np.ndarray, quadrature: np.ndarray
     when no interval exceeds its share. Every interval whose two lengths disagree by more
     than its share (quadrature_tol times the length over sqrt(N): errors of random sign
     add up as sqrt(N)) is split into enough pieces for it, as its error falls at least as
-    h^(d + 1) (2 to 8 pieces)."""
+    h^(d + 1) (2 to 8 pieces); and so, largest first, are as many more as it takes for
+    the disagreements of the intervals left whole to add up to half the tolerance: errors
+    of one sign add up as N (on a rough DEM the geodesic's had stalled at 1.2e-10 against
+    1e-10 over four refinements, no interval more than 6e-12 off)."""
     total = float(np.sum(dense))
     if abs(total - float(np.sum(quadrature))) <= quadrature_tol * total:
         return None
-    error = np.abs(dense - quadrature)
+    signed = dense - quadrature
+    error = np.abs(signed)
     threshold = quadrature_tol * total / max(len(dense), 1) ** 0.5
-    if not np.any(error > threshold):
+    split = error > threshold
+    order = np.argsort(-error, kind="stable")
+    # Left whole after splitting the k largest: the sum of the others' signed errors.
+    left = float(np.sum(signed)) - np.r_[0.0, np.cumsum(signed[order])]
+    k = int(np.argmax(np.abs(left) <= 0.5 * quadrature_tol * total))
+    split[order[:k]] = True
+    if not np.any(split):
         return None
-    pieces = np.where(error > threshold, np.clip(np.ceil(
-        (error / threshold) ** (1 / (degree + 1))), *SPLIT_PIECES), 1).astype(int)
+    share = np.minimum(threshold, np.where(split, error, np.inf))
+    pieces = np.where(split, np.clip(np.ceil(
+        (error / share) ** (1 / (degree + 1))), *SPLIT_PIECES), 1).astype(int)
     return np.unique(np.concatenate(
         [np.linspace(a, b, n + 1)[:-1] for a, b, n in
          zip(edges[:-1], edges[1:], pieces, strict=True)] + [edges[-1:]]))

@@ -7,7 +7,7 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 import pytest
-from conftest import PAPER_CASES, polar_point
+from conftest import PAPER_CASES, polar_point, random_dem
 
 from planner import collocation
 from planner.charts import PolarChart
@@ -188,6 +188,26 @@ def test_the_mesh_is_refined_until_the_total_length_agrees_and_no_further():
     assert set(edges) <= set(refined)
 
 
+def test_errors_of_one_sign_below_every_share_still_refine_the_mesh():
+    # 400 intervals, each off by 1/3 of its share (1e-10 of the length over sqrt(400)) and
+    # all the same way: the total is 6.7 times the tolerance, and the square-root share
+    # split none of them (on a rough DEM the geodesic's total had stalled at 1.2e-10
+    # through four refinements). The largest are split until those left whole add up to
+    # half the tolerance; the split ones get two pieces each.
+    from planner.transcription import split_intervals
+    n, tol = 400, 1e-10
+    edges, dense = np.linspace(0, 1, n + 1), np.full(n, 1 / n)
+    share = tol * 1.0 / math.sqrt(n)
+    error = share / 3 * np.linspace(0.5, 1.5, n)            # sums to 6.7 tol, one sign
+    refined = split_intervals(edges, dense, dense - error, tol, 3)
+    whole = np.isin(edges[:-1], refined) & np.isin(edges[1:], refined) & ~np.isin(
+        (edges[:-1] + edges[1:]) / 2, refined)
+    left = np.sum(error[whole])
+    assert left <= 0.5 * tol < left + error[~whole].min()   # no more split than needed
+    assert np.all(error[~whole] >= error[whole].max())      # the largest were split
+    assert len(refined) == len(edges) + np.count_nonzero(~whole)   # in two pieces each
+
+
 def test_the_warm_start_solves_a_mesh_only_when_asked(horseshoe_problem):
     terrain = horseshoe()        # a fresh terrain: its cache holds only what is built here
     problem = Problem(Formulation(terrain, PolarChart()), horseshoe_problem.start,
@@ -233,18 +253,6 @@ def test_a_warm_start_that_runs_past_its_iteration_limit_is_stopped(horseshoe_pr
     assert next(direct_starts(horseshoe_problem, turn, None, None)).lambda0 is not None
 
 
-def random_dem():
-    """A smoothed Gaussian random field, 129 x 129 samples over [0, 64]^2, relief +-15:
-    a DEM nobody tuned for."""
-    from scipy.ndimage import gaussian_filter
-
-    from planner.terrain import sampled_terrain
-    rng = np.random.default_rng(3)
-    axis = np.linspace(0, 64, 129)
-    return sampled_terrain(axis, axis, gaussian_filter(rng.normal(size=(129, 129)), 3.0) * 40,
-                           name="random_dem")
-
-
 def test_the_default_returns_the_certified_collocation_that_shooting_cannot_follow():
     # The grid graph's route runs nearly tangent to a circle about the pole: every
     # integration from near its costate leaves the band, and the shooting had failed
@@ -253,7 +261,7 @@ def test_the_default_returns_the_certified_collocation_that_shooting_cannot_foll
     # start's collocation of that route, refined and certified, is now the answer, and
     # the other windings are pruned against it.
     from planner.api import plan
-    terrain = random_dem()
+    terrain = random_dem(3, 3.0, 40.0)       # relief +-15 over 64 x 64
     start, goal = (32.21, 16.62), (19.07, 46.23)
     result = plan(terrain, start, goal)
     assert result.converged, result.message

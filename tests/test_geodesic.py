@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import random_dem
 
 from planner import baselines
 from planner.api import plan
@@ -289,3 +290,20 @@ def test_a_geodesic_integration_that_fails_says_so_and_prints_nothing(capfd):
     assert not result.converged and math.isnan(result.length)
     assert "integration failed" in result.message
     assert capfd.readouterr().err == ""
+
+
+def test_the_geodesic_collocation_on_a_rough_dem_refines_to_its_tolerance():
+    # On a rough DEM (relief +-12 over 64 x 64) the shooting from the collocation diverges
+    # (its first step made the length negative), and the collocation's own total had
+    # stalled at 1.2e-10 against its 1e-10 through four refinements: every interval's
+    # disagreement below its square-root share, all of one sign. Refined until the
+    # intervals left whole add up to half the tolerance, it converges, on the path the
+    # polar default certifies.
+    terrain = random_dem(5, 2.0, 20.0)
+    start, goal = (56.19, 5.31), (48.49, 31.28)
+    result = plan_geodesic(terrain, start, goal)
+    assert result.converged, result.message
+    assert result.info["quadrature_rel_error"] <= 1e-10
+    polar = plan(terrain, start, goal)
+    assert polar.converged, polar.message
+    assert result.length == pytest.approx(polar.length, rel=1e-9)
