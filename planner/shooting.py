@@ -494,7 +494,10 @@ def _predictors(problem: Problem, turn: float) -> list[tuple[float, str]]:
     bound = math.sqrt(min(A.min(), *A_ends)) * (1 - BAND_CUSHION)
 
     def excess(lam: float) -> float:
-        p = (-B - lam * np.sqrt(D / (A - lam**2))) / A
+        # NaN (not a warning) where the straight line leaves the band or the terrain's
+        # metric degenerates: the predictor is then not tried.
+        with np.errstate(invalid="ignore"):
+            p = (-B - lam * np.sqrt(D / (A - lam**2))) / A
         return float(np.dot(weights, p) * (s1 - s0) / 2 - turn)
 
     lo, hi = -bound, bound
