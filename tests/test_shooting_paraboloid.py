@@ -4,8 +4,9 @@ import math
 
 import numpy as np
 import pytest
-from conftest import PAPER_CASES, polar_point, recorded_passes
+from conftest import PAPER_CASES, polar_point, random_dem, recorded_passes
 
+from planner.api import plan
 from planner.charts import PolarChart
 from planner.clairaut import geodesic, geodesic_of_constant
 from planner.collocation import direct_starts
@@ -280,7 +281,6 @@ def test_newton_that_crawls_toward_costates_it_cannot_integrate_stops(monkeypatc
     Newton says it crawls; the answer is the unconstrained geodesic's. (The default prunes
     that winding by its crossing bound, planner.problem.Problem.crossing_bound: here it is
     solved all the same.)"""
-    from planner.api import plan
     from planner.geodesic import plan_geodesic
     monkeypatch.setattr("planner.shooting.pruned", lambda *args: "")
     terrain, chart = scenario_terrain("horseshoe"), PolarChart()
@@ -343,3 +343,12 @@ def test_a_start_found_elsewhere_is_integrated_once(paraboloid_polar, monkeypatc
     result = shoot(problem, given)
     assert result.converged and runs[0] == (0.3, True)
     assert all(sensitivity for _, sensitivity in runs)
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_a_default_plan_on_a_rough_dem_warns_of_nothing():
+    # The Clairaut predictor's straight line can leave the band on a rough DEM: its NaN
+    # had come with a numpy RuntimeWarning on stderr (the predictor is then not tried).
+    terrain = random_dem(5, 2.0, 20.0)
+    result = plan(terrain, (8.5, 31.97), (53.67, 41.21))
+    assert result.converged or math.isnan(result.length)    # a failure carries no length
