@@ -204,6 +204,19 @@ def headlines() -> str:
         f"{sweep['wall_s']:.1f} s end to end; {sweep['converged']} converged, the median "
         f"pair {sweep['median_solve_s']:.2f} s, the slowest {slowest['solve_time_s']:.1f} s "
         f"({slowest['integrations']} integrations, {verdict}).")
+    dems = _load("random_dems")
+    reversals = [r["geodesic_r_reversal"] for r in dems["rows"]
+                 if r["default_status"] == 2 and r["geodesic_r_reversal"] is not None]
+    out.append(
+        f"- Random DEMs nobody tuned for (`random_dems`, {dems['date']}; "
+        "`planner.scenarios.random_dem`, two seeded Gaussian fields): on "
+        f"{dems['pairs']} seeded pairs the default converges on {dems['default_converged']} "
+        f"and reports the polar restriction binding on {dems['default_binding']}, the "
+        f"geodesic formulation converges on {dems['geodesic_converged']}; where both "
+        f"converge ({dems['both_converged']} pairs) they agree within "
+        f"{dems['largest_rel_diff']:.1e}" + (
+            "; where the default reports the binding the geodesic's path reverses r about "
+            f"the default's pole by {_span(reversals, '.2g')}" if reversals else "") + ".")
     pair = _load("jacksboro_pairs")["pairs"][0]
     if "polar_warm_s" in pair:
         out.append(

@@ -2,7 +2,8 @@
 goal) and the Coast Mountains north of Vancouver (74 km), in metres. The unconstrained
 geodesic (collocation, then geodesic shooting) and the polar planner with the automatic
 pole (fast mode; the global search in the full run) against exact polyhedral geodesics on
-ever finer meshes."""
+ever finer meshes. And two random DEMs nobody tuned for, the default against the geodesic
+formulation on seeded pairs."""
 
 import math
 import time
@@ -18,7 +19,7 @@ from planner.charts import auto_pole, make_chart
 from planner.collocation import direct_starts
 from planner.geodesic import plan_geodesic
 from planner.problem import Formulation, Problem
-from planner.scenarios import coast_mountains, jacksboro
+from planner.scenarios import RANDOM_DEM_SIDE, coast_mountains, jacksboro, random_dem
 from planner.search import plan_global
 from planner.shooting import shoot
 
@@ -158,3 +159,56 @@ def test_jacksboro_default_finds_the_geodesic(record):
                                       for _ in range(3))
         rows.append(row)
     record("jacksboro_pairs", {"pairs": rows})
+
+
+#: The random DEMs (:func:`planner.scenarios.random_dem`): seed, smoothing (samples) and
+#: relief; relief about +-15 and +-12 over 64 x 64, the second twice as rough.
+RANDOM_DEMS = {"smooth": (3, 3.0, 40.0), "rough": (5, 2.0, 20.0)}
+#: Seeded pairs per random DEM, inside its sixteenth margin (the quick run: one pair of
+#: the rough one).
+RANDOM_PAIRS = 10
+
+
+def test_random_dems_default_against_the_geodesic(record):
+    """The polar default and the geodesic formulation on seeded random pairs of the random
+    DEMs. Where both converge they agree, to 1e-8 (an answer that comes from a collocation
+    is good to about 1e-9); where the default reports the polar restriction binding, the
+    geodesic's path, where it converged, reverses r about the default's pole; a result
+    that did not converge carries no length."""
+    rows = []
+    for name, (seed, smoothing, relief) in RANDOM_DEMS.items():
+        if QUICK and name != "rough":
+            continue
+        terrain = random_dem(seed, smoothing, relief)
+        rng = np.random.default_rng(seed)
+        margin = RANDOM_DEM_SIDE / 16
+        for _ in range(1 if QUICK else RANDOM_PAIRS):
+            a, b = (tuple(float(v) for v in rng.uniform(margin, RANDOM_DEM_SIDE - margin,
+                                                         2).round(2)) for _ in range(2))
+            polar, polar_s = _timed(lambda t=terrain, a=a, b=b: plan(t, a, b))
+            geo, geo_s = _timed(lambda t=terrain, a=a, b=b: plan(t, a, b, formulation="geodesic"))
+            row = {"dem": name, "start": a, "goal": b, "default_status": polar.status,
+                   "default_m": polar.length, "default_s": polar_s,
+                   "default_start_source": polar.info.get("start_source"),
+                   "geodesic_converged": bool(geo.converged), "geodesic_m": geo.length,
+                   "geodesic_s": geo_s, "geodesic_r_reversal": None, "rel_diff": None}
+            for result in (polar, geo):
+                assert result.converged or math.isnan(result.length), result.message
+            if geo.converged:
+                r, _ = make_chart("polar", auto_pole(a, b)).to_chart(geo.path.x, geo.path.y)
+                row["geodesic_r_reversal"] = float(np.max(np.maximum.accumulate(r) - r))
+            if polar.converged and geo.converged:
+                row["rel_diff"] = (polar.length - geo.length) / geo.length
+                assert abs(row["rel_diff"]) < 1e-8, row
+            if polar.status == 2 and geo.converged:
+                assert row["geodesic_r_reversal"] > 0, row
+            rows.append(row)
+    diffs = [abs(r["rel_diff"]) for r in rows if r["rel_diff"] is not None]
+    record("random_dems", {
+        "rows": rows,
+        "pairs": len(rows),
+        "default_converged": sum(r["default_status"] == 0 for r in rows),
+        "default_binding": sum(r["default_status"] == 2 for r in rows),
+        "geodesic_converged": sum(r["geodesic_converged"] for r in rows),
+        "both_converged": len(diffs),
+        "largest_rel_diff": max(diffs, default=None)})

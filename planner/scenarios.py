@@ -171,6 +171,22 @@ def coast_mountains(knot_spacing: int = 2) -> Terrain:
                         name="coast-mountains")
 
 
+#: The random DEMs' extent (world units, both axes) and samples per axis.
+RANDOM_DEM_SIDE, RANDOM_DEM_SAMPLES = 64.0, 129
+
+
+def random_dem(seed: int, smoothing: float, relief: float) -> Terrain:
+    """A DEM nobody tuned for: a Gaussian random field (numpy's generator from ``seed``) of
+    RANDOM_DEM_SAMPLES^2 samples over [0, RANDOM_DEM_SIDE]^2, smoothed by a Gaussian
+    filter of ``smoothing`` samples (scipy.ndimage) and scaled by ``relief``, fitted as
+    every sampled DEM is (a least-squares bicubic B-spline)."""
+    from scipy.ndimage import gaussian_filter
+    rng = np.random.default_rng(seed)
+    axis = np.linspace(0.0, RANDOM_DEM_SIDE, RANDOM_DEM_SAMPLES)
+    field = gaussian_filter(rng.normal(size=(axis.size, axis.size)), smoothing) * relief
+    return sampled_terrain(axis, axis, field, name=f"random-dem-{seed}")
+
+
 @dataclass(frozen=True)
 class Case:
     """One planning case: polar start and goal (r, theta in degrees) about the origin."""

@@ -11,17 +11,6 @@ PAPER_CASES = [((1, 0), (21.5, 45)), ((1, 0), (21.5, 90)), ((1, 180), (21, 180))
                ((5, 45), (25, 270))]
 
 
-def random_dem(seed: int, smoothing: float, relief: float):
-    """A Gaussian random field (``seed``) smoothed over ``smoothing`` samples and scaled by
-    ``relief``, 129 x 129 samples over [0, 64]^2, fitted: a DEM nobody tuned for."""
-    import numpy as np
-    from scipy.ndimage import gaussian_filter
-    rng = np.random.default_rng(seed)
-    axis = np.linspace(0, 64, 129)
-    field = gaussian_filter(rng.normal(size=(129, 129)), smoothing) * relief
-    return sampled_terrain(axis, axis, field, name="random_dem")
-
-
 def polar_point(r_deg):
     r, deg = r_deg
     return (float(r), math.radians(deg))

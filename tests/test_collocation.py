@@ -7,7 +7,7 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 import pytest
-from conftest import PAPER_CASES, polar_point, random_dem
+from conftest import PAPER_CASES, polar_point
 
 from planner import collocation
 from planner.charts import PolarChart
@@ -18,7 +18,7 @@ from planner.collocation import (
     direct_starts,
 )
 from planner.problem import Formulation, Problem
-from planner.scenarios import SCENARIOS, horseshoe
+from planner.scenarios import SCENARIOS, horseshoe, random_dem
 from planner.shooting import FastOptions, shoot
 from planner.terrain import from_function
 from planner.verification import cross_check

@@ -5,7 +5,6 @@ import math
 
 import numpy as np
 import pytest
-from conftest import random_dem
 
 from planner import baselines
 from planner.api import plan
@@ -15,7 +14,7 @@ from planner.cli import main
 from planner.geodesic import collocate_geodesic, plan_geodesic, shoot_geodesic
 from planner.lattice import shortest_path
 from planner.problem import Formulation, Problem
-from planner.scenarios import SCENARIOS, scenario_terrain
+from planner.scenarios import SCENARIOS, random_dem, scenario_terrain
 from planner.shooting import FastOptions, shoot
 from planner.terrain import paraboloid
 

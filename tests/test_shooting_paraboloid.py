@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import PAPER_CASES, polar_point, random_dem, recorded_passes
+from conftest import PAPER_CASES, polar_point, recorded_passes
 
 from planner.api import plan
 from planner.charts import PolarChart
@@ -15,7 +15,7 @@ from planner.integrator import ExtremalIntegrator, IntegratorOptions
 from planner.paper import PaperOptions
 from planner.problem import Formulation, Problem
 from planner.result import DirectStart
-from planner.scenarios import scenario_terrain
+from planner.scenarios import random_dem, scenario_terrain
 from planner.shooting import FastOptions, shoot
 
 
