@@ -459,12 +459,12 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
     (a costate on the band edge starts no Newton; on a mesh that tunnels, beyond
     COARSE_QUADRATURE, the binding is ``resolved=False``: over a ridge of width 0.06 a
     refinement's costate touched the edge on a mesh 8 % off, where the shortest path is
-    r-monotone), when a path from the
-    grid-graph path is longer than it by more than COARSE_QUADRATURE (the NLP has found
-    another extremal, which the grid graph beats: on one horseshoe DEM pair, 72.25 against
-    23.89, four meshes in 6.5 s; the shooting from the grid path's slope found the 23.24
-    extremal), when the ladder is done (the quadrature agrees, or after max_refinements)
-    and when the next solve would not fit the time left.
+    r-monotone), when a path from the grid-graph path is longer than it by more than
+    COARSE_QUADRATURE (the NLP has found another extremal, which the grid graph beats: on
+    one horseshoe DEM pair, 72.25 against 23.89, four meshes in 6.5 s; the shooting from
+    the grid path's slope found the 23.24 extremal), when the ladder is done (the
+    quadrature agrees, or after max_refinements) and when the next solve would not fit
+    the time left.
 
     Where Newton failed from the last costate of a ladder from the grid-graph path, on a
     mesh that resolves the path, the ladder's solution is refined on to the collocation's

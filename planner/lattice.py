@@ -280,7 +280,8 @@ class InformedStart:
 
 def informed_start(problem: Problem, resolution: int = INFORMED_RESOLUTION) -> InformedStart:
     """The grid-graph path between the problem's points at 1/``resolution`` of their
-    distance, mapped to the chart and smoothed."""
+    distance (finer where that one tunnels: :func:`resolving_path`), mapped to the chart
+    and smoothed."""
     chart = problem.chart
     (s0, q0), (s1, q1) = problem.forward
     first, last = (tuple(float(v) for v in chart.to_world(*p)) for p in problem.forward)

@@ -194,10 +194,10 @@ SHOOTING_DH_DU_TOL = 1e-8
 #: DirectStart records, better ones later (each asked for only when Newton failed from the
 #: last; one without a costate ends them and says why). Where Newton failed from them all
 #: it may yield its own solution, certified (a CertifiedPath, by the certification every
-#: solver calls), which the grid-graph start then holds as its winding's extremal. Shooting takes it
-#: as an argument and does not import a direct method: one solver does not call another,
-#: the layer above composes them (:func:`planner.collocation.direct_starts` is the
-#: package's).
+#: solver calls), which the grid-graph start then holds as its winding's extremal.
+#: Shooting takes it as an argument and does not import a direct method: one solver does
+#: not call another, the layer above composes them
+#: (:func:`planner.collocation.direct_starts` is the package's).
 DirectSolver = Callable[[Problem, float, InformedStart | None, float | None],
                         Iterator[DirectStart | CertifiedPath]]
 
@@ -285,15 +285,17 @@ class ShootingRun:
                 self._resample(found)
         self.found.append(found)
 
-    def add_direct(self, turn: float, answer: CertifiedPath) -> bool:
+    def add_direct(self, turn: float, answer: CertifiedPath, integrations: float) -> bool:
         """Record a direct solver's certified solution of ``turn`` (:data:`DirectSolver`),
-        held against the grid-graph path as the run's own extremals are; whether it
-        certified no longer than that path (as :func:`_add_confirmed`)."""
+        found after ``integrations`` of Newton from its starts, held against the
+        grid-graph path as the run's own extremals are; whether it certified no longer
+        than that path (as :func:`_add_confirmed`)."""
         cert = answer.certificate
         if cert.grid_length is None and self.informed is not None:
             cert.against_grid(self.informed.length)
-        self.found.append(SearchedExtremal(turn, None, "", 0, answer.candidate.start_source,
-                                           certified=answer))
+        answer.candidate.integrations = integrations
+        self.found.append(SearchedExtremal(turn, None, "", integrations,
+                                           answer.candidate.start_source, certified=answer))
         return cert.ok and not cert.longer_than_grid
 
     def _certify(self, found: SearchedExtremal) -> None:
@@ -1109,7 +1111,9 @@ def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) ->
     32.82, where the slope's was 32.27). The collocation goes first: it costs a few
     integrations' worth, and the initial slope of a lattice path is often too crude for
     Newton (the wrong sign on the horseshoe), whose failing steps near the band edge are
-    the most expensive integrations of all."""
+    the most expensive integrations of all. Where Newton failed from every direct start
+    and the direct solver gave its own solution certified, no longer than the grid-graph
+    path, that is the winding's extremal (:meth:`ShootingRun.add_direct`)."""
     problem = job.problem
     turn = problem.snapped_turn(informed.turn)
     target = problem.forward[0][1] + turn
@@ -1123,7 +1127,8 @@ def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) ->
         if not why and _add_confirmed(job, SearchedExtremal(
                 turn, warm.traj, "", job.integrator.integrations - began, method)):
             return
-        if warm.answer is not None and job.add_direct(turn, warm.answer):
+        if warm.answer is not None and job.add_direct(
+                turn, warm.answer, job.integrator.integrations - began):
             return
         if job.binding and job.binding_resolved:
             # Its r-monotone optimum lies on the band edge: no interior extremal to find,
