@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import QUICK
+from conftest import QUICK, interleaved_timing
 
 from planner import baselines
 from planner.charts import PolarChart
@@ -256,18 +256,22 @@ def test_what_each_speedup_bought(record, tmp_path, monkeypatch):
 
 def test_bspline_dem_against_the_analytic_terrain(record):
     """The horseshoe as users meet it, a 161^2-sample B-spline DEM, against its analytic
-    form: the default plan warm (integrators built), the same case and options."""
+    form: the default plan warm (integrators built), the same case and options, the two
+    timed in turn (:func:`conftest.interleaved_timing`: timed one after the other, the
+    ratio had come out 3.5 in one run and 2.5 in the last, where in turn it measured 2.2
+    for both that run's code and the one before)."""
     from planner.scenarios import scenario_terrain
-    rows = {}
+    rows, plans = {}, {}
     for name in ("horseshoe", "horseshoe:bspline"):
         problem = Problem(Formulation(scenario_terrain(name), PolarChart()), (1.0, 0.0),
                           (21.5, math.pi / 4))
-        shoot(problem, direct=direct_starts)                  # build
-        t, result = _best_time(lambda p=problem: shoot(p, direct=direct_starts),
-                               2 if QUICK else 5)
+        result = shoot(problem, direct=direct_starts)         # build
         assert result.converged, result.message
-        rows[name] = {"time_s": t, "integrations": result.integrations,
-                      "length": result.length, "start_source": result.info["start_source"]}
+        rows[name] = {"integrations": result.integrations, "length": result.length,
+                      "start_source": result.info["start_source"]}
+        plans[name] = lambda p=problem: shoot(p, direct=direct_starts)
+    for name, t in interleaved_timing(plans, 2 if QUICK else 8).items():
+        rows[name]["time_s"] = t
     ratio = rows["horseshoe:bspline"]["time_s"] / rows["horseshoe"]["time_s"]
     record("speed_bspline", {"rows": rows, "bspline_over_analytic_time": ratio})
     # The fit's own error, not the planner's, separates the two lengths.
