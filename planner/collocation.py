@@ -571,13 +571,17 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
 def _answer(problem: Problem, ladder: _Collocator, turn: float, sol: _Solution,
             refinements: int, grid_length: float | None) -> CertifiedPath:
     """The warm-start ladder's solution ``sol`` (after ``refinements``) refined on as
-    :func:`collocate` refines, to the default CollocationOptions' quadrature tolerance
-    within the ladder's max_refinements, and certified as :func:`collocate` certifies."""
+    :func:`collocate` refines, to the default CollocationOptions' quadrature tolerance,
+    up to max_refinements more times (within the ladder's own, on a random DEM with
+    intractable discs, the total had stopped at 2.2e-10 where the collocation method
+    reaches 3.2e-11), and certified as :func:`collocate` certifies."""
     job = _Collocator(problem, CollocationOptions(), ladder.deadline)
     (_, q0), _ = problem.forward
-    while sol.success and (refined := job.next_mesh(sol, refinements)) is not None:
-        refinements += 1
+    more = 0
+    while sol.success and (refined := job.next_mesh(sol, more)) is not None:
+        more += 1
         sol = job.solve(refined[0], refined[1], q0 + turn)
+    refinements += more
     return _certified(problem, job, turn, "collocation", sol, refinements,
                       COLLOCATION_DH_DU_TOL, grid_length).certified
 

@@ -291,11 +291,13 @@ class _GeodesicCollocation:
 
     def refine(self, quadrature_tol: float) -> None:
         """Split the intervals whose lengths disagree until the total agrees to
-        ``quadrature_tol``, at most ``options.max_refinements`` times in all. A refinement
-        starts only when it is expected to end before the deadline
+        ``quadrature_tol``, at most ``options.max_refinements`` times for each tolerance
+        (the loose one the shooting starts from had spent three of four on a random DEM
+        with intractable discs, and the last left the total at 1.05e-10 against 1e-10). A
+        refinement starts only when it is expected to end before the deadline
         (:func:`planner.transcription.refinement_fits`)."""
-        o, sol = self.options, self.sol
-        while not self.stopped and sol.success and self.refinements < o.max_refinements:
+        o, sol, done = self.options, self.sol, 0
+        while not self.stopped and sol.success and done < o.max_refinements:
             refined = split_intervals(sol.edges, sol.dense, sol.nlp, quadrature_tol, o.degree)
             if refined is None:
                 break
@@ -308,6 +310,7 @@ class _GeodesicCollocation:
                                           deadline=self.deadline)
             self.iterations += sol.iterations
             self.refinements += 1
+            done += 1
         self.sol = sol
 
     def result(self, quadrature_tol: float) -> PlanResult:

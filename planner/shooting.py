@@ -874,15 +874,18 @@ class WarmStart:
 
 
 def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
-                 opts: FastOptions) -> WarmStart:
+                 opts: FastOptions,
+                 refusal: Callable[[Trajectory, str], str] | None = None) -> WarmStart:
     """Newton toward ``turn`` from the direct solver's starts (from ``informed``'s
     grid-graph path when given), each asked for only when Newton failed from the one
-    before (:class:`WarmStart`). A direct solution on the band edge of the grid-graph
-    path's winding, from its grid path or from its straight line, is the grid winding's
-    binding (``job.binding``): on one horseshoe DEM pair the solution from the grid path
-    had come out longer than that path, and the straight line's bound at r = 30.7, as the
-    collocation method reports; the result had blamed a 51.8-long extremal of the
-    winding, twice the grid path's length, for samples too sparse to certify it."""
+    before, or reached an extremal that ``refusal`` (of the extremal and the method: why
+    not, '' to take it) refuses (:class:`WarmStart`). A direct solution on the band edge
+    of the grid-graph path's winding, from its grid path or from its straight line, is
+    the grid winding's binding (``job.binding``): on one horseshoe DEM pair the solution
+    from the grid path had come out longer than that path, and the straight line's bound
+    at r = 30.7, as the collocation method reports; the result had blamed a 51.8-long
+    extremal of the winding, twice the grid path's length, for samples too sparse to
+    certify it."""
     problem = job.problem
     target = problem.forward[0][1] + turn
     grid_winding = informed is not None or (
@@ -901,6 +904,8 @@ def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
             return WarmStart(None, f"{failure}; {start.message}" if failure else
                              start.message, method, answer)
         traj, why = _from_direct_start(job, start, target, opts)
+        if not why and refusal is not None:
+            why = refusal(traj, method)
         if not why:
             return WarmStart(traj, "", method)
         failure = f"Newton from its costate ({start.message}): {why}"
@@ -1122,10 +1127,19 @@ def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) ->
     unconfirmed = ""
     began = job.integrator.integrations
     if opts.warm_start and job.direct is not None:
-        warm = _warm_newton(job, turn, informed, opts)
+        # An extremal longer than the grid-graph path is another one of the winding (it
+        # stays recorded): the direct solver's next start is asked for. On a random DEM
+        # with intractable discs, Newton from the Ritz start had reached one of 45.35,
+        # where the grid path is 44.04 and the geodesic, r-monotone, 43.16.
+        def refusal(traj: Trajectory, method: str) -> str:
+            if _add_confirmed(job, SearchedExtremal(
+                    turn, traj, "", job.integrator.integrations - began, method)):
+                return ""
+            return f"its extremal ({traj.length[-1]:.9g}) is not certified no longer " \
+                   f"than the grid-graph path ({informed.length:.9g})"
+        warm = _warm_newton(job, turn, informed, opts, refusal)
         why, method = warm.failure, warm.method
-        if not why and _add_confirmed(job, SearchedExtremal(
-                turn, warm.traj, "", job.integrator.integrations - began, method)):
+        if not why:
             return
         if warm.answer is not None and job.add_direct(
                 turn, warm.answer, job.integrator.integrations - began):

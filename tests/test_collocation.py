@@ -297,3 +297,46 @@ def test_the_hessian_given_to_ipopt_is_the_lagrangians(scheme):
     reference = 0.7 * own(point, par).full()
     assert np.count_nonzero(reference) > 3 * N
     assert np.max(np.abs(ours - reference)) <= 1e-12 * np.max(np.abs(reference))
+
+
+@pytest.fixture(scope="module")
+def discs_dem():
+    """A random DEM (relief about +-11) with two intractable discs of mobility, 60 high
+    with edges 0.8 wide (paper section 1): a terrain nobody tuned for."""
+    from planner.terrain import with_mobility
+
+    def mobility(x, y):
+        d1 = ca.sqrt((x - 30) ** 2 + (y - 34) ** 2)
+        d2 = ca.sqrt((x - 18) ** 2 + (y - 16) ** 2)
+        return 1 / (1 + ca.exp((d1 - 7) / 0.8)) + 1 / (1 + ca.exp((d2 - 5) / 0.8))
+    return with_mobility(random_dem(7, 3.0, 30.0), mobility, 60.0)
+
+
+def test_an_extremal_longer_than_the_grid_path_asks_for_the_next_direct_start(discs_dem):
+    # Newton from the collocation's costate reached an extremal of 45.35 where the grid
+    # path is 44.04: the warm start had stopped there, the other windings were pruned
+    # against it, and the default said "a shorter path exists". The ladder now goes on,
+    # and its certified solution is the geodesic formulation's r-monotone path.
+    from planner.api import plan
+    start, goal = (11.2, 31.96), (37.68, 5.61)
+    result = plan(discs_dem, start, goal)
+    assert result.converged, result.message
+    longer = [e for e in result.extremals if e.converged and e.length > result.length]
+    assert longer and min(e.length for e in longer) > result.info["grid_length"]
+    geodesic = plan(discs_dem, start, goal, formulation="geodesic")
+    assert geodesic.converged, geodesic.message
+    assert result.length == pytest.approx(geodesic.length, rel=1e-8)
+
+
+def test_a_direct_answer_and_the_geodesic_each_refine_to_their_own_tolerance(discs_dem):
+    # Both had stopped just short of 1e-10 with the refinements spent on the looser
+    # tolerance before (the warm start's 1e-6, the shooting start's 1e-9): 2.2e-10 and
+    # 1.05e-10. Each tolerance now has its max_refinements.
+    from planner.api import plan
+    start, goal = (41.12, 19.42), (11.73, 48.13)
+    result = plan(discs_dem, start, goal)
+    assert result.converged, result.message
+    assert result.info["start_source"] == "collocation"
+    geodesic = plan(discs_dem, start, goal, formulation="geodesic")
+    assert geodesic.converged, geodesic.message
+    assert result.length == pytest.approx(geodesic.length, rel=1e-8)
