@@ -3,9 +3,11 @@ and solve it with the method, formulation and search asked for."""
 
 from __future__ import annotations
 
+import numpy as np
+
 from .charts import auto_pole, make_chart
 from .collocation import CollocationOptions, collocate, direct_starts
-from .errors import OptionError, deadline_of
+from .errors import OptionError, deadline_of, seconds_left
 from .geodesic import GeodesicOptions, plan_geodesic
 from .integrator import IntegratorOptions
 from .problem import Formulation, Problem
@@ -18,6 +20,9 @@ from .verification import with_value_gradient
 FORMULATIONS = ("polar", "cartesian", "geodesic")
 METHODS = ("shooting", "collocation")
 SEARCHES = ("local", "global")
+#: A path whose independent variable falls back by at most this fraction of its range
+#: is monotone in it (rounding of the chart map).
+MONOTONE_SLACK = 1e-9
 
 
 def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None, *,
@@ -68,6 +73,10 @@ def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None
     Returns
     -------
     PlanResult
+        A chart's default plan (shooting, local search) between world points that finds
+        no path is held against the geodesic formulation's: status 2 where that path
+        reverses the chart's independent variable (the restriction binds), else a
+        message that says it found one the chart could represent.
 
     Raises
     ------
@@ -105,9 +114,43 @@ def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None
     elif search == "global":
         result = plan_global(problem, integrator=integrator, time_limit=time_limit)
     else:
+        deadline = deadline_of(time_limit)
         result = shoot(problem, shooting, integrator=integrator, time_limit=time_limit,
                        direct=direct_starts)
+        if world and result.status == 1:
+            _held_against_the_geodesic(result, problem, terrain, start, goal, deadline)
     return _described(result, terrain, time_limit)
+
+
+def _held_against_the_geodesic(result: PlanResult, problem: Problem, terrain: Terrain,
+                               start: Point, goal: Point, deadline: float) -> None:
+    """A chart's default plan between world points that found no path, against the
+    geodesic formulation's path in the time left: where that converged and reverses the
+    chart's independent variable, the chart's restriction binds (status 2, and the
+    geodesic's length in ``info["geodesic_length"]``); where it converged monotone, the
+    message says that a path the chart can represent exists. The grid-graph path's own
+    reversal test allows the lattice's zigzag (3 spacings): on random DEMs the shortest
+    path had reversed r by 0.15 to 0.21 within it, and the default had said only that it
+    found no extremal."""
+    geodesic = plan_geodesic(terrain, start, goal, time_limit=seconds_left(deadline))
+    if not geodesic.converged:
+        return
+    s, _ = problem.chart.to_chart(geodesic.path.x, geodesic.path.y)
+    s = s * np.sign(s[-1] - s[0])
+    fallback = np.maximum.accumulate(s) - s
+    k = int(np.argmax(fallback))
+    result.info["geodesic_length"] = geodesic.length
+    label = problem.chart.s_label
+    if fallback[k] <= MONOTONE_SLACK * (np.max(s) - np.min(s)):
+        result.message += (f"; the geodesic formulation finds an {label}-monotone path of "
+                           f"{geodesic.length:.9g}")
+        return
+    result.info["restriction_binding"] = True
+    result.message = problem.cannot_represent(
+        f"the geodesic formulation's path ({geodesic.length:.9g}) reverses {label} by "
+        f"{fallback[k]:.3g} near (x, y) = ({geodesic.path.x[k]:.6g}, "
+        f"{geodesic.path.y[k]:.6g}), so the shortest path is not {label}-monotone") + \
+        f"; {result.message}"
 
 
 def _described(result: PlanResult, terrain: Terrain, time_limit: float | None) -> PlanResult:

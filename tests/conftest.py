@@ -42,3 +42,19 @@ def paraboloid_bspline_polar():
     exact = paraboloid()
     return Formulation(sampled_terrain(axis, axis, sample(exact, axis, axis),
                                        name="paraboloid_bspline"), PolarChart())
+
+
+@pytest.fixture(scope="session")
+def discs_dem():
+    """A random DEM (relief about +-11) with two intractable discs of mobility, 60 high
+    with edges 0.8 wide (paper section 1): a terrain nobody tuned for."""
+    import casadi as ca
+
+    from planner.scenarios import random_dem
+    from planner.terrain import with_mobility
+
+    def mobility(x, y):
+        d1 = ca.sqrt((x - 30) ** 2 + (y - 34) ** 2)
+        d2 = ca.sqrt((x - 18) ** 2 + (y - 16) ** 2)
+        return 1 / (1 + ca.exp((d1 - 7) / 0.8)) + 1 / (1 + ca.exp((d2 - 5) / 0.8))
+    return with_mobility(random_dem(7, 3.0, 30.0), mobility, 60.0)

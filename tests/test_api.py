@@ -95,3 +95,15 @@ def test_the_solve_time_is_the_whole_solve():
     assert result.converged, result.message
     assert result.info["value_gradient_check"] is not None
     assert result.solve_time_s >= 0.8 * wall
+
+
+def test_a_default_plan_that_finds_no_path_is_held_against_the_geodesic(discs_dem):
+    # The shortest path reverses r by 0.21 near the goal, within the 3 lattice spacings of
+    # zigzag the grid-graph path's reversal test allows (spacing 0.33): the default found
+    # no extremal and had said only that (status 1). The geodesic formulation's path,
+    # reversing r, shows that the polar restriction binds.
+    result = planner.plan(discs_dem, (57.11, 38.83), (24.66, 32.64))
+    assert result.status == 2 and not result.converged and math.isnan(result.length)
+    assert "the geodesic formulation's path" in result.message
+    assert "reverses r by" in result.message and "cannot represent it" in result.message
+    assert result.info["geodesic_length"] > math.dist((57.11, 38.83), (24.66, 32.64))

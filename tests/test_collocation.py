@@ -299,19 +299,6 @@ def test_the_hessian_given_to_ipopt_is_the_lagrangians(scheme):
     assert np.max(np.abs(ours - reference)) <= 1e-12 * np.max(np.abs(reference))
 
 
-@pytest.fixture(scope="module")
-def discs_dem():
-    """A random DEM (relief about +-11) with two intractable discs of mobility, 60 high
-    with edges 0.8 wide (paper section 1): a terrain nobody tuned for."""
-    from planner.terrain import with_mobility
-
-    def mobility(x, y):
-        d1 = ca.sqrt((x - 30) ** 2 + (y - 34) ** 2)
-        d2 = ca.sqrt((x - 18) ** 2 + (y - 16) ** 2)
-        return 1 / (1 + ca.exp((d1 - 7) / 0.8)) + 1 / (1 + ca.exp((d2 - 5) / 0.8))
-    return with_mobility(random_dem(7, 3.0, 30.0), mobility, 60.0)
-
-
 def test_an_extremal_longer_than_the_grid_path_asks_for_the_next_direct_start(discs_dem):
     # Newton from the collocation's costate reached an extremal of 45.35 where the grid
     # path is 44.04: the warm start had stopped there, the other windings were pruned
