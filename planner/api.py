@@ -131,8 +131,9 @@ def _held_against_the_geodesic(result: PlanResult, problem: Problem, terrain: Te
     message says that a path the chart can represent exists. The grid-graph path's own
     reversal test allows the lattice's zigzag (3 spacings): on random DEMs the shortest
     path had reversed r by 0.15 to 0.21 within it, and the default had said only that it
-    found no extremal."""
+    found no extremal. The result's ``solve_time_s`` includes the geodesic's."""
     geodesic = plan_geodesic(terrain, start, goal, time_limit=seconds_left(deadline))
+    result.solve_time_s += geodesic.solve_time_s
     if not geodesic.converged:
         return
     s, _ = problem.chart.to_chart(geodesic.path.x, geodesic.path.y)

@@ -102,8 +102,11 @@ def test_a_default_plan_that_finds_no_path_is_held_against_the_geodesic(discs_de
     # zigzag the grid-graph path's reversal test allows (spacing 0.33): the default found
     # no extremal and had said only that (status 1). The geodesic formulation's path,
     # reversing r, shows that the polar restriction binds.
+    began = time.perf_counter()
     result = planner.plan(discs_dem, (57.11, 38.83), (24.66, 32.64))
+    wall = time.perf_counter() - began
     assert result.status == 2 and not result.converged and math.isnan(result.length)
+    assert 0.95 * wall < result.solve_time_s <= wall       # the geodesic's time counted
     assert "the geodesic formulation's path" in result.message
     assert "reverses r by" in result.message and "cannot represent it" in result.message
     assert result.info["geodesic_length"] > math.dist((57.11, 38.83), (24.66, 32.64))
