@@ -341,6 +341,15 @@ class _Collocator:
             return None
         return refined
 
+    def refined_on(self, sol: _Solution, q_goal: float) -> tuple[_Solution, int]:
+        """``sol`` solved again on each next mesh of the ladder (:meth:`next_mesh`) while
+        IPOPT solves it, up to max_refinements: the last solution and its refinements."""
+        refinements = 0
+        while sol.success and (refined := self.next_mesh(sol, refinements)) is not None:
+            refinements += 1
+            sol = self.solve(refined[0], refined[1], q_goal)
+        return sol, refinements
+
     def band_margin(self, sol: _Solution) -> tuple[float, float]:
         """The least band margin 1 - lambda^2 / A over the collocation points, and the s
         where it is."""
@@ -577,12 +586,8 @@ def _answer(problem: Problem, ladder: _Collocator, turn: float, sol: _Solution,
     reaches 3.2e-11), and certified as :func:`collocate` certifies."""
     job = _Collocator(problem, CollocationOptions(), ladder.deadline)
     (_, q0), _ = problem.forward
-    more = 0
-    while sol.success and (refined := job.next_mesh(sol, more)) is not None:
-        more += 1
-        sol = job.solve(refined[0], refined[1], q0 + turn)
-    refinements += more
-    return _certified(problem, job, turn, "collocation", sol, refinements,
+    sol, more = job.refined_on(sol, q0 + turn)
+    return _certified(problem, job, turn, "collocation", sol, refinements + more,
                       COLLOCATION_DH_DU_TOL, grid_length).certified
 
 
@@ -663,10 +668,7 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
             bounded.append(Extremal(turn, float("nan"), float("nan"), False, known,
                                     start_source=source))
             continue
-        refinements = 0
-        while sol.success and (refined := job.next_mesh(sol, refinements)) is not None:
-            refinements += 1
-            sol = job.solve(refined[0], refined[1], q0 + turn)
+        sol, refinements = job.refined_on(sol, q0 + turn)
         solved.append(_certified(problem, job, turn, source, sol, refinements, dH_du_tol,
                                  grid))
     return _assemble(problem, job, solved, bounded, time.perf_counter() - t_start, options)
