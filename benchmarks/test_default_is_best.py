@@ -30,8 +30,9 @@ GLOBAL_RATIO = 3.0
 BEFORE = Path(__file__).parent / "default_is_best_before.json"
 #: Timings of the default, the collocation and the global search taken in turn, the least
 #: of ROUNDS each (two had put horseshoe 18's global search at 4.1 times the default,
-#: nine at 2.2).
-ROUNDS = 5
+#: nine at 2.2); QUICK_ROUNDS in the quick run (one had put horseshoe 17's at 3.01 in a
+#: slow phase of the machine, where it measures 1.5 to 1.7).
+ROUNDS, QUICK_ROUNDS = 5, 3
 #: Paper mode's timing: warm, the least of two.
 _timed = partial(warm_timing, runs=2)
 
@@ -53,7 +54,7 @@ def _runs(terrain, case, problem) -> dict:
         "global": lambda: plan_global(problem),
     }
     results = {name: call() for name, call in calls.items()}      # warm, and the answers
-    times = interleaved_timing(calls, 1 if QUICK else ROUNDS)
+    times = interleaved_timing(calls, QUICK_ROUNDS if QUICK else ROUNDS)
     runs = {name: (results[name], times[name]) for name in calls}
     if not QUICK:
         runs["paper"] = _timed(lambda: shoot(problem, options=PaperOptions(), time_limit=30))
