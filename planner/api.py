@@ -23,6 +23,12 @@ SEARCHES = ("local", "global")
 #: A path whose independent variable falls back by at most this fraction of its range
 #: is monotone in it (rounding of the chart map).
 MONOTONE_SLACK = 1e-9
+#: The geodesic a default plan is held against (:func:`_held_against_the_geodesic`) has
+#: this many times the plan's own solve time, at least HOLD_LEAST_S seconds, within the
+#: time limit: on one horseshoe DEM pair whose plan bound on an unresolved mesh in 4 s,
+#: the geodesic formulation ran 105 s and failed.
+HOLD_TIME_FACTOR = 2.0
+HOLD_LEAST_S = 2.0
 
 
 def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None, *,
@@ -74,9 +80,10 @@ def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None
     -------
     PlanResult
         A chart's default plan (shooting, local search) between world points that finds
-        no path is held against the geodesic formulation's: status 2 where that path
-        reverses the chart's independent variable (the restriction binds), else a
-        message that says it found one the chart could represent.
+        no path, or finds the restriction binding only on a mesh that does not resolve
+        its path, is held against the geodesic formulation's: status 2 where that path
+        reverses the chart's independent variable (the restriction binds), else status 1
+        with a message that says it found one the chart could represent.
 
     Raises
     ------
@@ -117,22 +124,29 @@ def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None
         deadline = deadline_of(time_limit)
         result = shoot(problem, shooting, integrator=integrator, time_limit=time_limit,
                        direct=direct_starts)
-        if world and result.status == 1:
+        if world and (result.status == 1 or result.info.get("binding_resolved") is False):
             _held_against_the_geodesic(result, problem, terrain, start, goal, deadline)
     return _described(result, terrain, time_limit)
 
 
 def _held_against_the_geodesic(result: PlanResult, problem: Problem, terrain: Terrain,
                                start: Point, goal: Point, deadline: float) -> None:
-    """A chart's default plan between world points that found no path, against the
-    geodesic formulation's path in the time left: where that converged and reverses the
-    chart's independent variable, the chart's restriction binds (status 2, and the
-    geodesic's length in ``info["geodesic_length"]``); where it converged monotone, the
-    message says that a path the chart can represent exists. The grid-graph path's own
-    reversal test allows the lattice's zigzag (3 spacings): on random DEMs the shortest
-    path had reversed r by 0.15 to 0.21 within it, and the default had said only that it
-    found no extremal. The result's ``solve_time_s`` includes the geodesic's."""
-    geodesic = plan_geodesic(terrain, start, goal, time_limit=seconds_left(deadline))
+    """A chart's default plan between world points that found no path (status 1), or the
+    restriction binding on a mesh that does not resolve its path
+    (``info["binding_resolved"]`` false), against the geodesic formulation's path in the
+    time left. Where that converged and reverses the chart's independent variable, the
+    chart's restriction binds (status 2, ``binding_resolved`` true, and the geodesic's
+    length in ``info["geodesic_length"]``); where it converged monotone, a path the chart
+    can represent exists, which the message says, and an unresolved binding is withdrawn
+    (status 1). The grid-graph path's own reversal test allows the lattice's zigzag (3
+    spacings): on random DEMs the shortest path had reversed r by 0.15 to 0.21 within it,
+    and the default had said only that it found no extremal. The result's
+    ``solve_time_s`` includes the geodesic's, which has HOLD_TIME_FACTOR times the plan's
+    (a geodesic stopped by it leaves the result as it was)."""
+    allowed = max(HOLD_LEAST_S, HOLD_TIME_FACTOR * result.solve_time_s)
+    left = seconds_left(deadline)
+    geodesic = plan_geodesic(terrain, start, goal,
+                             time_limit=allowed if left is None else min(allowed, left))
     result.solve_time_s += geodesic.solve_time_s
     if not geodesic.converged:
         return
@@ -143,15 +157,27 @@ def _held_against_the_geodesic(result: PlanResult, problem: Problem, terrain: Te
     result.info["geodesic_length"] = geodesic.length
     label = problem.chart.s_label
     if fallback[k] <= MONOTONE_SLACK * (np.max(s) - np.min(s)):
-        result.message += (f"; the geodesic formulation finds an {label}-monotone path of "
-                           f"{geodesic.length:.9g}")
+        monotone = f"the geodesic formulation finds an {label}-monotone path of " \
+                   f"{geodesic.length:.9g}"
+        if result.info.get("restriction_binding"):
+            # The binding rested on a mesh that does not resolve its path: withdrawn.
+            result.info["restriction_binding"] = False
+            result.message = "no extremal found: " + "; ".join(
+                [e.message for e in result.extremals] +
+                [f"{monotone}, so the binding seen on a mesh that does not resolve the "
+                 f"path is not the shortest path's"])
+        else:
+            result.message += f"; {monotone}"
         return
-    result.info["restriction_binding"] = True
-    result.message = problem.cannot_represent(
+    evidence = problem.cannot_represent(
         f"the geodesic formulation's path ({geodesic.length:.9g}) reverses {label} by "
         f"{fallback[k]:.3g} near (x, y) = ({geodesic.path.x[k]:.6g}, "
-        f"{geodesic.path.y[k]:.6g}), so the shortest path is not {label}-monotone") + \
-        f"; {result.message}"
+        f"{geodesic.path.y[k]:.6g}), so the shortest path is not {label}-monotone")
+    unresolved = result.info.get("binding_resolved") is False
+    result.info["restriction_binding"] = True
+    if unresolved:
+        result.info["binding_resolved"] = True
+    result.message = f"{evidence}; {result.message}"
 
 
 def _described(result: PlanResult, terrain: Terrain, time_limit: float | None) -> PlanResult:

@@ -1256,6 +1256,7 @@ def _assemble(job: ShootingRun, integrations: float) -> PlanResult:
             result.message = f"{note}; {result.message}"
     if binds:
         result.info["restriction_binding"] = True
+        result.info["binding_resolved"] = job.binding_resolved
     return result
 
 

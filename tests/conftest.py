@@ -58,3 +58,17 @@ def discs_dem():
         d2 = ca.sqrt((x - 18) ** 2 + (y - 16) ** 2)
         return 1 / (1 + ca.exp((d1 - 7) / 0.8)) + 1 / (1 + ca.exp((d2 - 5) / 0.8))
     return with_mobility(random_dem(7, 3.0, 30.0), mobility, 60.0)
+
+
+@pytest.fixture(scope="session")
+def cliff():
+    """A cliff 0.3 wide that winds across the square, z = 4 tanh((x - 10 + 1.5 sin(y/2)) /
+    0.3), and a hill beyond it: the x-monotone restriction binds for many pairs across it,
+    on meshes that do not resolve the cliff."""
+    import casadi as ca
+
+    from planner.terrain import from_function
+
+    return from_function(lambda x, y: 4 * ca.tanh((x - 10 + 1.5 * ca.sin(y / 2)) / 0.3)
+                         + 3 * ca.exp(-((x - 14) ** 2 + (y - 8) ** 2) / 4),
+                         (0, 20, 0, 20), name="cliff")

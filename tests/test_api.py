@@ -10,6 +10,7 @@ import planner
 from planner.charts import auto_pole, make_chart
 from planner.clairaut import geodesic as clairaut_geodesic
 from planner.errors import OptionError
+from planner.result import PlanResult
 from planner.terrain import paraboloid
 
 START, GOAL = (1.0, 0.5), (15.0, 14.0)
@@ -95,6 +96,39 @@ def test_the_solve_time_is_the_whole_solve():
     assert result.converged, result.message
     assert result.info["value_gradient_check"] is not None
     assert result.solve_time_s >= 0.8 * wall
+
+
+def test_a_binding_seen_on_a_mesh_that_does_not_resolve_the_cliff_is_confirmed(cliff):
+    # The collocation from the grid-graph path binds on 115 intervals whose quadrature
+    # disagrees with the recomputed length by 1.8e-2 (the cliff is 0.3 wide), and Newton
+    # from the grid path's slope fails: that binding alone had been the evidence of
+    # status 2. The geodesic formulation's path, reversing x by 0.011, now confirms it.
+    result = planner.plan(cliff, (6.17, 4.52), (12.43, 11.77), formulation="cartesian")
+    assert result.status == 2 and math.isnan(result.length)
+    assert result.info["binding_resolved"] is True
+    assert "unresolved" in result.message           # what the collocation saw
+    assert "the geodesic formulation's path" in result.message
+    assert "reverses x by" in result.message and "cannot represent it" in result.message
+    assert result.info["geodesic_length"] > math.dist((6.17, 4.52), (12.43, 11.77))
+
+
+def test_a_binding_on_an_unresolved_mesh_is_withdrawn_where_the_geodesic_is_monotone(
+        cliff, monkeypatch):
+    # Shooting as it reports a binding seen only on a mesh that does not resolve its path,
+    # between points whose shortest path is x-monotone (the default certifies it).
+    def binding_unresolved(problem, *args, **kwargs):
+        return PlanResult("shooting", problem.chart.name, "fast", False,
+                          "no extremal found: the x-monotone restriction binds (unresolved)",
+                          info={"restriction_binding": True, "binding_resolved": False})
+    start, goal = (1.66, 8.8), (15.35, 3.88)
+    certified = planner.plan(cliff, start, goal, formulation="cartesian")
+    assert certified.converged, certified.message
+    monkeypatch.setattr(planner.api, "shoot", binding_unresolved)
+    result = planner.plan(cliff, start, goal, formulation="cartesian")
+    assert result.status == 1 and not result.info["restriction_binding"]
+    assert "the geodesic formulation finds an x-monotone path" in result.message
+    assert "binds" not in result.message
+    assert result.info["geodesic_length"] == pytest.approx(certified.length, rel=1e-8)
 
 
 def test_a_default_plan_that_finds_no_path_is_held_against_the_geodesic(discs_dem):
