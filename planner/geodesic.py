@@ -297,7 +297,8 @@ class _GeodesicCollocation:
         refinement starts only when it is expected to end before the deadline
         (:func:`planner.transcription.refinement_fits`)."""
         o, sol, done = self.options, self.sol, 0
-        while not self.stopped and sol.success and done < o.max_refinements:
+        while not self.stopped and sol.success and done < o.max_refinements and \
+                not self.another_extremal(sol):
             refined = split_intervals(sol.edges, sol.dense, sol.nlp, quadrature_tol, o.degree)
             if refined is None:
                 break
@@ -313,6 +314,18 @@ class _GeodesicCollocation:
             done += 1
         self.sol = sol
 
+    def another_extremal(self, sol: _GeodesicSolution) -> str:
+        """Why ``sol`` is not refined, or '': its recomputed length exceeds the grid-graph
+        path's by more than COARSE_QUADRATURE, so the NLP has found another extremal,
+        which the grid graph beats. On one horseshoe DEM pair the length NLP from a
+        tunnelling energy NLP's path came to 233 where the grid path is 27.2, and its
+        refinement to 608 intervals had taken 65 s to fail."""
+        length = float(sol.dense.sum())
+        if self.grid_length is None or not length > self.grid_length * (1 + COARSE_QUADRATURE):
+            return ""
+        return (f"its path ({length:.9g}) is longer than the grid-graph path "
+                f"({self.grid_length:.9g}): another extremal, not refined")
+
     def result(self, quadrature_tol: float) -> PlanResult:
         """The certified result of the latest solution, converged when IPOPT solved it and
         its quadrature agrees to ``quadrature_tol``."""
@@ -320,6 +333,8 @@ class _GeodesicCollocation:
         ok = bool(sol.success and sol.quad_err <= quadrature_tol)
         message = (f"IPOPT {sol.status}, length check {sol.quad_err:.1e} after "
                    f"{self.refinements} refinements")
+        if not ok and sol.success and self.another_extremal(sol):
+            message = f"{self.another_extremal(sol)}; {message}"
         timed_out = not ok and (self.stopped or time.perf_counter() > self.deadline)
         if timed_out:
             message = f"time limit reached: {message}"

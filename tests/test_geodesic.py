@@ -306,3 +306,16 @@ def test_the_geodesic_collocation_on_a_rough_dem_refines_to_its_tolerance():
     polar = plan(terrain, start, goal)
     assert polar.converged, polar.message
     assert result.length == pytest.approx(polar.length, rel=1e-9)
+
+
+def test_a_collocation_far_longer_than_the_grid_path_is_not_refined():
+    # Across the middle of the horseshoe DEM both grid starts' energy NLPs tunnel (their
+    # quadrature disagrees with the recomputed length by 2.3e-1), and the length NLP from
+    # the smoothed one ends on a path of 233 where the grid-graph path is 27.2. Refining
+    # that path to 608 intervals had taken 356 more IPOPT iterations (65 s) to fail.
+    start, goal = (-2.433, 5.518), (-2.417, -2.529)
+    result = plan_geodesic(scenario_terrain("horseshoe:bspline"), start, goal)
+    assert not result.converged and math.isnan(result.length)
+    assert "longer than the grid-graph path" in result.message
+    assert "another extremal, not refined" in result.message
+    assert result.iterations < 1000         # 1169 with the refinement
