@@ -222,13 +222,20 @@ def mesh_geodesic(terrain: Terrain, start: Point, goal: Point, *, spacing: float
                   box=None) -> PlanResult:
     """Exact polyhedral geodesic on the terrain's height-map mesh (vertices on the surface,
     two triangles per cell), start and goal being mesh vertices; potpourri3d's edge-flip
-    solver straightens the Dijkstra edge path to the locally shortest path."""
+    solver straightens the Dijkstra edge path to the locally shortest path. The mesh
+    covers ``box``, by default the box that holds every path shorter than the grid-graph
+    path at this spacing (:attr:`planner.lattice.LatticePath.covering_box`): on the
+    start-goal box alone, from inside the horseshoe's ring to beyond it, the mesh geodesic
+    had been 43.74 where the shortest path is 26.04."""
     try:
         import potpourri3d as pp3d
     except ImportError:
         raise OptionError("the mesh geodesic needs potpourri3d: pip install 'planner[compare]'") \
             from None
     t0 = time.perf_counter()
+    if box is None:
+        found = lattice.shortest_path(terrain, start, goal, spacing=spacing)
+        box = None if found is None else found.covering_box
     grid = Grid2D.around(terrain, start, goal, spacing, box)
     ny, nx = grid.z.shape
     xx, yy = np.meshgrid(grid.x, grid.y)

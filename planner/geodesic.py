@@ -231,6 +231,15 @@ WARM_START_QUADRATURE = 1e-9
 METIS_ORDERING = 5
 
 
+#: Splits of a tunnelling energy NLP's intervals (:meth:`_GeodesicCollocation.start`).
+#: Across the middle of the horseshoe DEM the smoothed grid path's was 2.2e-1 off on 100
+#: intervals and 3e-7 off on the 225 of one split, where the geodesic formulation had
+#: failed after 105 s. Over a ridge 0.06 wide it was 9.0e-2 off after one split and 1.6e-4
+#: after three (457 intervals), and the length NLP from that path ran 1244 iterations to
+#: the time limit, where the shooting from the tunnelling path converges at once.
+TUNNELLING_SPLITS = 1
+
+
 @dataclass
 class _GeodesicCollocation:
     """One collocation of the geodesic under way: its latest solution, refined on demand."""
@@ -253,22 +262,41 @@ class _GeodesicCollocation:
 
     @classmethod
     def start(cls, terrain: Terrain, start: Point, goal: Point, o: TranscriptionOptions,
-              guess, grid_length: float | None, deadline: float) -> _GeodesicCollocation:
+              guess, grid_length: float | None, deadline: float,
+              refine_tunnelling: bool = True) -> _GeodesicCollocation:
         """The energy NLP, then the length NLP from it (:meth:`solve_length`), on the
-        initial mesh (the points checked by the caller); not the length NLP when the
-        energy NLP's quadrature disagrees with the recomputed length by more than
-        COARSE_QUADRATURE (``tunnelling`` then says by how much): its path crosses terrain
-        its collocation points do not see, and the length NLP from it had taken 630 IPOPT
-        iterations to fail (on 60 pairs of six terrains that converge the disagreement is
-        at most 4e-6)."""
+        initial mesh (the points checked by the caller). Where the energy NLP's quadrature
+        disagrees with the recomputed length by more than COARSE_QUADRATURE, its path
+        crosses terrain its collocation points do not see: the intervals that disagree are
+        split (:func:`planner.transcription.split_intervals`, to a tenth of it) and the
+        energy NLP is solved again from the same guess, TUNNELLING_SPLITS times at most,
+        unless not ``refine_tunnelling`` (a start abandoned where it tunnels: the grid
+        path's, which the smoothed path's follows). Where it still tunnels, the length NLP
+        is not solved (``tunnelling`` then says by how much): from such a path it had
+        taken 630 IPOPT iterations to fail (on 60 pairs of six terrains that converge the
+        disagreement is at most 4e-6)."""
         began = time.perf_counter()
         origin, distance = np.asarray(start, float), math.dist(start, goal)
         edges = np.linspace(0, 1, o.intervals + 1)
         polyline = _polyline_guess(terrain, guess, start, goal, edges, o)
         first = _GeodesicSolution.solve(terrain, o, edges, polyline, origin, distance, goal,
                                         energy=True, deadline=deadline)
+        iterations, refinements = first.iterations, 0
+        while refine_tunnelling and first.success and first.quad_err > COARSE_QUADRATURE \
+                and refinements < TUNNELLING_SPLITS:
+            refined = split_intervals(first.edges, first.dense, first.nlp,
+                                      COARSE_QUADRATURE / 10, o.degree)
+            if refined is None or not refinement_fits(deadline, first.seconds, len(edges) - 1,
+                                                      len(refined) - 1):
+                break
+            edges = refined
+            polyline = _polyline_guess(terrain, guess, start, goal, edges, o)
+            first = _GeodesicSolution.solve(terrain, o, edges, polyline, origin, distance,
+                                            goal, energy=True, deadline=deadline)
+            iterations += first.iterations
+            refinements += 1
         job = cls(terrain, o, origin, distance, goal, deadline, grid_length, began, first,
-                  first.iterations)
+                  iterations, refinements)
         if first.success and first.quad_err > COARSE_QUADRATURE:
             job.tunnelling = (f"the energy NLP's path tunnels: its quadrature disagrees "
                               f"with the recomputed length by {first.quad_err:.1e}")
@@ -297,8 +325,7 @@ class _GeodesicCollocation:
         refinement starts only when it is expected to end before the deadline
         (:func:`planner.transcription.refinement_fits`)."""
         o, sol, done = self.options, self.sol, 0
-        while not self.stopped and sol.success and done < o.max_refinements and \
-                not self.another_extremal(sol):
+        while not self.stopped and sol.success and done < o.max_refinements:
             refined = split_intervals(sol.edges, sol.dense, sol.nlp, quadrature_tol, o.degree)
             if refined is None:
                 break
@@ -314,18 +341,6 @@ class _GeodesicCollocation:
             done += 1
         self.sol = sol
 
-    def another_extremal(self, sol: _GeodesicSolution) -> str:
-        """Why ``sol`` is not refined, or '': its recomputed length exceeds the grid-graph
-        path's by more than COARSE_QUADRATURE, so the NLP has found another extremal,
-        which the grid graph beats. On one horseshoe DEM pair the length NLP from a
-        tunnelling energy NLP's path came to 233 where the grid path is 27.2, and its
-        refinement to 608 intervals had taken 65 s to fail."""
-        length = float(sol.dense.sum())
-        if self.grid_length is None or not length > self.grid_length * (1 + COARSE_QUADRATURE):
-            return ""
-        return (f"its path ({length:.9g}) is longer than the grid-graph path "
-                f"({self.grid_length:.9g}): another extremal, not refined")
-
     def result(self, quadrature_tol: float) -> PlanResult:
         """The certified result of the latest solution, converged when IPOPT solved it and
         its quadrature agrees to ``quadrature_tol``."""
@@ -333,8 +348,6 @@ class _GeodesicCollocation:
         ok = bool(sol.success and sol.quad_err <= quadrature_tol)
         message = (f"IPOPT {sol.status}, length check {sol.quad_err:.1e} after "
                    f"{self.refinements} refinements")
-        if not ok and sol.success and self.another_extremal(sol):
-            message = f"{self.another_extremal(sol)}; {message}"
         timed_out = not ok and (self.stopped or time.perf_counter() > self.deadline)
         if timed_out:
             message = f"time limit reached: {message}"
@@ -682,7 +695,8 @@ def _plan_from(terrain: Terrain, start: Point, goal: Point, o: TranscriptionOpti
     lattice spacing every start tunnels, and the length NLP had taken 488 IPOPT
     iterations and its refinement (778 intervals) 171 more, 81 s, to a path the shooting
     then left in 6 iterations, as it leaves the energy NLP's in 0.1 s."""
-    job = _GeodesicCollocation.start(terrain, start, goal, o, guess, grid_length, deadline)
+    job = _GeodesicCollocation.start(terrain, start, goal, o, guess, grid_length, deadline,
+                                     refine_tunnelling=not abandon_tunnelling)
     loose = max(o.quadrature_tol, WARM_START_QUADRATURE)
     tried = None
     if job.tunnelling:

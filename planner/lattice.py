@@ -40,6 +40,37 @@ STENCILS = {
 }
 
 
+Box = tuple[float, float, float, float]
+
+
+def default_box(start: Point, goal: Point, spacing: float) -> Box:
+    """The start-goal box widened by half its larger side (at least two spacings)."""
+    pad = 0.5 * max(abs(goal[0] - start[0]), abs(goal[1] - start[1]), 4 * spacing)
+    return (float(min(start[0], goal[0]) - pad), float(max(start[0], goal[0]) + pad),
+            float(min(start[1], goal[1]) - pad), float(max(start[1], goal[1]) + pad))
+
+
+def within(domain: Box, box: Box) -> Box:
+    """``box`` cut to ``domain``."""
+    return (float(max(box[0], domain[0])), float(min(box[1], domain[1])),
+            float(max(box[2], domain[2])), float(min(box[3], domain[3])))
+
+
+def ellipse_box(start: Point, goal: Point, length: float) -> Box:
+    """The bounding box of the ellipse of the points p with |p - start| + |p - goal| <=
+    ``length``: it holds every path between the points whose plane length is at most
+    ``length``."""
+    centre = ((start[0] + goal[0]) / 2, (start[1] + goal[1]) / 2)
+    focal = math.dist(start, goal) / 2
+    a = max(length / 2, focal)
+    b = math.sqrt(max(a * a - focal * focal, 0.0))
+    ux, uy = ((goal[0] - start[0]) / (2 * focal), (goal[1] - start[1]) / (2 * focal)) \
+        if focal > 0 else (1.0, 0.0)
+    hx, hy = math.hypot(a * ux, b * uy), math.hypot(a * uy, b * ux)
+    return (float(centre[0] - hx), float(centre[0] + hx), float(centre[1] - hy),
+            float(centre[1] + hy))
+
+
 @dataclass(frozen=True)
 class Grid2D:
     """A lattice of world points with the start and goal on nodes, inside a box."""
@@ -59,12 +90,7 @@ class Grid2D:
             raise OptionError(f"grid spacing must be positive, got {spacing}")
         for point, what in ((start, "start"), (goal, "goal")):
             terrain.require_inside(*point, what)
-        if box is None:
-            pad = 0.5 * max(abs(goal[0] - start[0]), abs(goal[1] - start[1]), 4 * spacing)
-            box = (min(start[0], goal[0]) - pad, max(start[0], goal[0]) + pad,
-                   min(start[1], goal[1]) - pad, max(start[1], goal[1]) + pad)
-        d = terrain.domain
-        box = (max(box[0], d[0]), min(box[1], d[1]), max(box[2], d[2]), min(box[3], d[3]))
+        box = within(terrain.domain, default_box(start, goal, spacing) if box is None else box)
         axes, index = [], []
         for a, b, lo, hi in ((start[0], goal[0], box[0], box[1]),
                              (start[1], goal[1], box[2], box[3])):
@@ -131,6 +157,9 @@ class LatticePath:
     nodes: int
     spacing: float
     surface_length: float
+    #: A box (xmin, xmax, ymin, ymax) that holds every path no longer than this one
+    #: (:func:`covering_box`).
+    covering_box: Box
 
     @property
     def tunnelling(self) -> float:
@@ -199,13 +228,53 @@ def smoothing_spline(t: np.ndarray, values: np.ndarray, pin_ends: bool = False) 
 
 
 def shortest_path(terrain: Terrain, start: Point, goal: Point, *, spacing: float,
-                  connectivity: int = 16, box=None) -> LatticePath | None:
+                  connectivity: int = 16, box: Box | None = None) -> LatticePath | None:
     """Dijkstra on the lattice graph of elevation samples (edge weight the 3D chord); None
     when the goal cannot be reached. The path's end points are the start and the goal
     themselves: where the two are nearer than half a spacing along an axis they share one
     lattice line (:meth:`Grid2D.around`), and the lattice's own end node is up to half a
     spacing from the goal (a path 8e-5 shorter than the straight line between the points
-    had been taken for evidence of a shorter path)."""
+    had been taken for evidence of a shorter path).
+
+    Without a ``box`` the lattice covers every path that could be shorter than its own. A
+    path no longer than L on the surface, between ends whose elevations differ by dz, is
+    no longer than sqrt(L^2 - dz^2) in the plane (Minkowski's inequality), and so lies in
+    the ellipse of that plane length about the ends (:func:`ellipse_box`). Where the
+    default box (:func:`default_box`, within the domain) does not hold that ellipse for
+    the path's surface length (:func:`covering_box`), the path is found again on the
+    ellipse's box, at a spacing widened so that it has at most MAX_LATTICE_NODES nodes.
+    From inside the horseshoe's ring to beyond it, the default box had cut off the way
+    round through the ring's opening: its path 43.9 long where the shortest is 26.04, and
+    the default planner and the geodesic formulation had both certified an extremal of
+    43.75."""
+    found = _dijkstra_path(terrain, start, goal, spacing, connectivity, box)
+    if box is not None or found is None:
+        return found
+    needed = found.covering_box
+    if needed == within(terrain.domain, default_box(start, goal, spacing)):
+        return found
+    area = (needed[1] - needed[0]) * (needed[3] - needed[2])
+    wider = max(spacing, math.sqrt(area / MAX_LATTICE_NODES))
+    return _dijkstra_path(terrain, start, goal, wider, connectivity, needed) or found
+
+
+def covering_box(terrain: Terrain, start: Point, goal: Point, spacing: float, length: float,
+                 climb: float) -> Box:
+    """The default box (:func:`default_box`) where it holds every path between the points
+    no longer than ``length`` on the surface, whose ends differ in elevation by ``climb``,
+    else the box of the ellipse that does (:func:`ellipse_box`, of plane length
+    sqrt(length^2 - climb^2)); within the domain."""
+    held = within(terrain.domain, default_box(start, goal, spacing))
+    plane = math.sqrt(max(length**2 - climb**2, 0.0))
+    needed = within(terrain.domain, ellipse_box(start, goal, plane))
+    inside = needed[0] >= held[0] and needed[1] <= held[1] and needed[2] >= held[2] and \
+        needed[3] <= held[3]
+    return held if inside else needed
+
+
+def _dijkstra_path(terrain: Terrain, start: Point, goal: Point, spacing: float,
+                   connectivity: int, box: Box | None) -> LatticePath | None:
+    """:func:`shortest_path` on the lattice over ``box`` (the default box when None)."""
     grid = Grid2D.around(terrain, start, goal, spacing, box)
     src, dst = grid.node(*grid.start), grid.node(*grid.goal)
     dist, pred = dijkstra(graph(grid, connectivity), directed=False, indices=src,
@@ -219,8 +288,10 @@ def shortest_path(terrain: Terrain, start: Point, goal: Point, *, spacing: float
     (x[0], y[0]), (x[-1], y[-1]) = start, goal
     z[[0, -1]] = terrain(x[[0, -1]], y[[0, -1]])
     chords = float(np.sum(np.sqrt(np.diff(x) ** 2 + np.diff(y) ** 2 + np.diff(z) ** 2)))
-    return LatticePath(x, y, z, chords, int(grid.z.size), spacing,
-                       _surface_length(terrain, x, y))
+    surface_length = _surface_length(terrain, x, y)
+    return LatticePath(x, y, z, chords, int(grid.z.size), spacing, surface_length,
+                       covering_box(terrain, start, goal, spacing, surface_length,
+                                    float(z[-1] - z[0])))
 
 
 #: A lattice path that tunnels more than this (:attr:`LatticePath.tunnelling`) is solved

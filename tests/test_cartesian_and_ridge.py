@@ -174,15 +174,16 @@ def test_samples_that_do_not_resolve_the_terrain_are_integrated_again_denser():
 
 
 def test_the_geodesic_shoots_from_a_path_that_tunnels_before_refining_it():
-    # Every collocation start tunnels through the ridge (its quadrature 9 % off). From the
-    # smoothed grid path the length NLP had followed, 488 IPOPT iterations to a 69-long
-    # path, and its refinement to 778 intervals 171 more (81 s), to a start the shooting
-    # then took to the geodesic; the shooting from the energy NLP's path gets there alike.
+    # Every collocation start tunnels through the ridge (its quadrature 9 % off, and after
+    # the energy NLP's one split as well). From the smoothed grid path the length NLP had
+    # followed, 488 IPOPT iterations to a 69-long path, and its refinement to 778
+    # intervals 171 more (81 s), to a start the shooting then took to the geodesic; the
+    # shooting from the energy NLP's path gets there alike.
     terrain = narrow_ridge(0.06)
     result = plan_geodesic(terrain, *SLANTED)
     assert result.converged, result.message
     assert result.length == pytest.approx(narrow_ridge_length(0.06, *SLANTED), rel=1e-9)
-    assert result.info["collocation_iterations"] < 100
+    assert result.info["collocation_iterations"] < 150      # the split's 84 included
     assert result.info["collocation_quadrature_rel_error"] > 1e-2    # it did tunnel
 
 

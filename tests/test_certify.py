@@ -16,7 +16,7 @@ from planner.certify import WorldCurve, certify
 from planner.charts import CartesianChart, PolarChart, auto_pole, make_chart
 from planner.clairaut import geodesic as clairaut_geodesic
 from planner.collocation import CollocationOptions, collocate
-from planner.geodesic import plan_geodesic
+from planner.geodesic import plan_geodesic, shoot_geodesic
 from planner.integrator import integrator_for
 from planner.lattice import shortest_path
 from planner.problem import Formulation, Problem
@@ -238,14 +238,17 @@ def test_the_grid_path_joins_the_points_themselves():
 
 
 def test_a_certified_path_longer_than_the_grid_graph_path_is_not_the_answer():
-    # From the smoothed grid-graph path the geodesic's NLP finds another geodesic of this
-    # horseshoe pair, 29.5997, a certified extremal but longer than the grid-graph path
-    # (28.7100, a real path on the surface): converged = true had been said of it, with
-    # "a shorter path exists" in the message. From the grid-graph path itself: 27.9318.
+    # Another geodesic of this horseshoe pair, 29.5997, is a certified extremal but longer
+    # than the grid-graph path (28.7100, a real path on the surface): converged = true had
+    # been said of it, with "a shorter path exists" in the message. The geodesic's NLP had
+    # found it from the smoothed grid-graph path (before its tunnelling energy NLP was
+    # split); the shooting reaches it from its initial heading. From the grid-graph path
+    # itself: 27.9318.
     terrain = scenario_terrain("horseshoe")
     start, goal = (-9.0, -7.5), (8.5, 9.0)
     lattice = shortest_path(terrain, start, goal, spacing=math.dist(start, goal) / 100)
-    longer = plan_geodesic(terrain, start, goal, guess=lattice.smoothed())
+    longer = shoot_geodesic(terrain, start, goal, heading=0.031065, length=29.6,
+                            grid_length=lattice.surface_length)
     assert not longer.converged and longer.status == 1 and math.isnan(longer.length)
     assert longer.message.startswith("a shorter path exists: ")
     assert longer.info["longer_than_grid"]

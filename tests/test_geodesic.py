@@ -308,14 +308,34 @@ def test_the_geodesic_collocation_on_a_rough_dem_refines_to_its_tolerance():
     assert result.length == pytest.approx(polar.length, rel=1e-9)
 
 
-def test_a_collocation_far_longer_than_the_grid_path_is_not_refined():
-    # Across the middle of the horseshoe DEM both grid starts' energy NLPs tunnel (their
-    # quadrature disagrees with the recomputed length by 2.3e-1), and the length NLP from
-    # the smoothed one ends on a path of 233 where the grid-graph path is 27.2. Refining
-    # that path to 608 intervals had taken 356 more IPOPT iterations (65 s) to fail.
+
+def test_the_lattice_holds_every_path_shorter_than_its_own():
+    # From inside the horseshoe's ring to beyond it. The start-goal box had cut off the
+    # way round through the ring's opening: the grid path crossed the ridge, 43.9 long,
+    # and the default and the geodesic formulation had both certified an extremal of
+    # 43.75. The lattice now covers the ellipse of paths no longer than its own path.
+    terrain = scenario_terrain("horseshoe")
+    start, goal = (0.942, 1.289), (-8.252, 1.499)
+    found = shortest_path(terrain, start, goal, spacing=math.dist(start, goal) / 100)
+    assert found.covering_box[1] > 6.4              # past the ring's opening at x = 6.2
+    result = plan_geodesic(terrain, start, goal)
+    assert result.converged, result.message
+    assert found.surface_length < 1.1 * result.length
+    spacings = [0.2, 0.1]
+    mesh = [baselines.mesh_geodesic(terrain, start, goal, spacing=h).length for h in spacings]
+    assert result.length == pytest.approx(baselines.richardson(mesh, spacings), rel=1e-4)
+    # The way round reverses r about the default pole: the polar chart cannot take it.
+    polar = plan(terrain, start, goal)
+    assert polar.status == 2 and math.isnan(polar.length)
+
+
+def test_an_energy_nlp_that_tunnels_is_solved_again_where_it_disagrees():
+    # Across the middle of the horseshoe DEM both grid starts' energy NLPs tunnel on 100
+    # intervals (2.3e-1 and 2.2e-1): the formulation had failed after 105 s. The smoothed
+    # path's, split where it disagrees, agrees to 3e-7 on 225 intervals.
     start, goal = (-2.433, 5.518), (-2.417, -2.529)
     result = plan_geodesic(scenario_terrain("horseshoe:bspline"), start, goal)
-    assert not result.converged and math.isnan(result.length)
-    assert "longer than the grid-graph path" in result.message
-    assert "another extremal, not refined" in result.message
-    assert result.iterations < 1000         # 1169 with the refinement
+    assert result.converged, result.message
+    assert result.info["start_source"] == "smoothed grid"
+    assert result.length < result.info["grid_length"]
+    assert result.iterations < 200
