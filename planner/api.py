@@ -173,9 +173,8 @@ def _held_against_the_geodesic(result: PlanResult, problem: Problem, terrain: Te
         f"the geodesic formulation's path ({geodesic.length:.9g}) reverses {label} by "
         f"{fallback[k]:.3g} near (x, y) = ({geodesic.path.x[k]:.6g}, "
         f"{geodesic.path.y[k]:.6g}), so the shortest path is not {label}-monotone")
-    unresolved = result.info.get("binding_resolved") is False
     result.info["restriction_binding"] = True
-    if unresolved:
+    if "binding_resolved" in result.info:           # confirmed by the geodesic's path
         result.info["binding_resolved"] = True
     result.message = f"{evidence}; {result.message}"
 

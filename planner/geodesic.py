@@ -281,22 +281,19 @@ class _GeodesicCollocation:
         polyline = _polyline_guess(terrain, guess, start, goal, edges, o)
         first = _GeodesicSolution.solve(terrain, o, edges, polyline, origin, distance, goal,
                                         energy=True, deadline=deadline)
-        iterations, refinements = first.iterations, 0
-        while refine_tunnelling and first.success and first.quad_err > COARSE_QUADRATURE \
-                and refinements < TUNNELLING_SPLITS:
-            refined = split_intervals(first.edges, first.dense, first.nlp,
-                                      COARSE_QUADRATURE / 10, o.degree)
-            if refined is None or not refinement_fits(deadline, first.seconds, len(edges) - 1,
-                                                      len(refined) - 1):
-                break
-            edges = refined
-            polyline = _polyline_guess(terrain, guess, start, goal, edges, o)
-            first = _GeodesicSolution.solve(terrain, o, edges, polyline, origin, distance,
-                                            goal, energy=True, deadline=deadline)
-            iterations += first.iterations
-            refinements += 1
         job = cls(terrain, o, origin, distance, goal, deadline, grid_length, began, first,
-                  iterations, refinements)
+                  first.iterations)
+        while refine_tunnelling and job.sol.success and \
+                job.sol.quad_err > COARSE_QUADRATURE and job.refinements < TUNNELLING_SPLITS:
+            edges = job.refined_mesh(job.sol, COARSE_QUADRATURE / 10)
+            if edges is None:
+                break
+            polyline = _polyline_guess(terrain, guess, start, goal, edges, o)
+            job.sol = _GeodesicSolution.solve(terrain, o, edges, polyline, origin, distance,
+                                              goal, energy=True, deadline=deadline)
+            job.iterations += job.sol.iterations
+            job.refinements += 1
+        first = job.sol
         if first.success and first.quad_err > COARSE_QUADRATURE:
             job.tunnelling = (f"the energy NLP's path tunnels: its quadrature disagrees "
                               f"with the recomputed length by {first.quad_err:.1e}")
@@ -317,6 +314,19 @@ class _GeodesicCollocation:
             self.origin, self.distance, self.goal, deadline=self.deadline)
         self.iterations += self.sol.iterations
 
+    def refined_mesh(self, sol: _GeodesicSolution, quadrature_tol: float) -> np.ndarray | None:
+        """``sol``'s mesh split for a total that agrees to ``quadrature_tol``
+        (:func:`planner.transcription.split_intervals`), or None: when it agrees already,
+        or when a solve on the split mesh is not expected to end before the deadline
+        (:func:`planner.transcription.refinement_fits`; ``stopped`` then)."""
+        refined = split_intervals(sol.edges, sol.dense, sol.nlp, quadrature_tol,
+                                  self.options.degree)
+        if refined is not None and not refinement_fits(self.deadline, sol.seconds,
+                                                       len(sol.edges) - 1, len(refined) - 1):
+            self.stopped = True
+            return None
+        return refined
+
     def refine(self, quadrature_tol: float) -> None:
         """Split the intervals whose lengths disagree until the total agrees to
         ``quadrature_tol``, at most ``options.max_refinements`` times for each tolerance
@@ -326,12 +336,8 @@ class _GeodesicCollocation:
         (:func:`planner.transcription.refinement_fits`)."""
         o, sol, done = self.options, self.sol, 0
         while not self.stopped and sol.success and done < o.max_refinements:
-            refined = split_intervals(sol.edges, sol.dense, sol.nlp, quadrature_tol, o.degree)
+            refined = self.refined_mesh(sol, quadrature_tol)
             if refined is None:
-                break
-            if not refinement_fits(self.deadline, sol.seconds, len(sol.edges) - 1,
-                                   len(refined) - 1):
-                self.stopped = True
                 break
             sol = _GeodesicSolution.solve(self.terrain, o, refined, sol.on(refined),
                                           self.origin, self.distance, self.goal,
