@@ -10,6 +10,7 @@ from planner.api import plan
 from planner.certify import LENGTH_TIE
 from planner.charts import PolarChart, auto_pole, make_chart
 from planner.collocation import collocate
+from planner.integrator import IntegratorOptions
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS, forbidden_mobility, scenario_terrain
 from planner.search import plan_global
@@ -313,7 +314,9 @@ def test_the_global_search_solves_one_of_each_mirror_pair_of_bent_guesses(monkey
         plus.path.state, abs=1e-8)
     # The same extremal by another route: the lengths agree to what the two terminal
     # misses allow (dL*/dq_last = -lambda at the goal, 25 here: 1e-12 relative had held
-    # by luck).
+    # by luck) and the length's own integration, at CVODES' relative tolerance (on one
+    # machine the two differed by 5.8e-12, the misses' share 5.1e-12).
     other = min((plus, shoot(problem)), key=lambda r: r.length)
     allowed = abs(result.path.costate[-1]) * (result.terminal_miss + other.terminal_miss)
-    assert abs(result.length - other.length) <= allowed + 1e-14 * other.length
+    assert abs(result.length - other.length) <= \
+        allowed + IntegratorOptions().reltol * other.length
