@@ -1002,6 +1002,11 @@ def winding_offset(problem: Problem, turn: float) -> float:
 #: What a first value-function check costs, in plain integrations at the path's tolerance
 #: (measured: about 29 on the Jacksboro DEM, 1.0 s).
 VALUE_CHECK_INTEGRATIONS = 40
+#: The most Newton iterations of the value-function check's rootfinder from a direct
+#: solution's costate: those that converge take 2 in the test suite, and on a random DEM
+#: pair whose end angle moves 2000 rad per unit of lambda0, 50 had spent 6 s (100
+#: integrations) in the integration's noise, for no check.
+VALUE_CHECK_NEWTON_ITERATIONS = 10
 
 
 def value_gradient_check(problem: Problem, integ: ExtremalIntegrator, path, turn: float,
@@ -1056,8 +1061,8 @@ def _value_gradient_error(problem: Problem, integ: ExtremalIntegrator, path, tur
     d x_last / d s_last = f(s_last) and d x_last / d s_first = -(d x_last / d x_first)
     f(s_first). Unless ``path`` is ``integrated`` (the extremal from its own first
     costate at the path's tolerance), that extremal is integrated first, and solved
-    again by the rootfinder when it misses the goal by more than ``tol`` (a
-    collocation's costate)."""
+    again by the rootfinder (VALUE_CHECK_NEWTON_ITERATIONS at most) when it misses the
+    goal by more than ``tol`` (a collocation's costate)."""
     first, last = (0, -1) if not problem.reversed else (-1, 0)
     (s0, q0), (s1, _) = problem.forward
     target = q0 + turn
@@ -1069,8 +1074,9 @@ def _value_gradient_error(problem: Problem, integ: ExtremalIntegrator, path, tur
         else:
             traj = integ.run(problem, lam_first, branch=branch)
             if not (traj.feasible and abs(traj.q_end - target) <= tol):
-                traj, _, solved = integ.solve_root(problem, lam_first, target, tol=tol,
-                                                   max_iter=50, branch=branch)
+                traj, _, solved = integ.solve_root(
+                    problem, lam_first, target, tol=tol,
+                    max_iter=VALUE_CHECK_NEWTON_ITERATIONS, branch=branch)
                 if not solved:
                     return math.nan
             lam0, end = traj.lam0, (float(traj.q[-1]), float(traj.lam[-1]))

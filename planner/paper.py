@@ -138,9 +138,9 @@ def _paper_search(job: ShootingRun, branch: float, opts: PaperOptions,
                 # The inner Newton-Raphson (to epsilon, at most N iterations) is CasADi's
                 # rootfinder, toward the goal angle nearest the bracketed end.
                 target = traj.q_end + _paper_miss(job.problem, traj)
-                t, ok = job.root(-branch * lam, target, opts.epsilon, opts.N, branch)
-                if ok:
-                    return t, "", outer
+                rooted = job.root(-branch * lam, target, opts.epsilon, opts.N, branch)
+                if rooted.ok:
+                    return rooted.traj, "", outer
             lam += opts.Delta
         gamma = float(rng.uniform(0, 1) * opts.delta)
         if restart < opts.max_restarts:

@@ -234,6 +234,19 @@ FINER_TOLERANCE = 0.1
 FINEST_TOLERANCE = 1e-14
 
 
+@dataclass(frozen=True)
+class Rooted:
+    """What :meth:`ShootingRun.root` gives: the trajectory at its last iterate, whether it
+    met the tolerance, and whether it stopped short of it within the integration's own
+    accuracy (``noise_limited``: its least |miss| within NOISE_BAND of the tolerance, on
+    the finer integrator too where there is one and time for it), where further Newton
+    steps on the same integrator can only meet the tolerance by chance."""
+
+    traj: Trajectory
+    ok: bool
+    noise_limited: bool = False
+
+
 @dataclass
 class ShootingRun:
     """One shooting run, whatever its strategy: the problem, the integrator, the options
@@ -359,12 +372,12 @@ class ShootingRun:
 
     def root(self, lam0: float, target: float, tol: float, max_iter: int,
              branch: float = CLOSED_FORM, slope: float | None = None,
-             expected_root: bool = False) -> tuple[Trajectory, bool]:
+             expected_root: bool = False) -> Rooted:
         """Newton by ``casadi.rootfinder`` (:meth:`ExtremalIntegrator.solve_root`, with
         ``slope`` its fixed Jacobian, ``expected_root`` as there) from ``lam0``, its
-        iterations and last iterate recorded. One that stops with its least |miss| within
-        NOISE_BAND of ``tol`` has met the integration's own accuracy: it is solved again
-        from that iterate on the integrator FINER_TOLERANCE tighter
+        iterations and last iterate recorded (:class:`Rooted`). One that stops with its
+        least |miss| within NOISE_BAND of ``tol`` has met the integration's own accuracy:
+        it is solved again from that iterate on the integrator FINER_TOLERANCE tighter
         (:attr:`finer_integrator`), whose integrations count as the run's, when the time
         left covers as long again."""
         raise_if_interrupted()
@@ -378,15 +391,15 @@ class ShootingRun:
             expected_root=expected_root)
         self._record(iterates, branch)
         closest = min(iterates, key=lambda it: abs(it[1]), default=None)
+        noisy = closest is not None and abs(closest[1]) <= NOISE_BAND * tol
         # Only when the time left covers as long again (the deadline may have stopped
         # it, and the finer integrator's first build is not interrupted: under a limit
         # it had ended a horseshoe DEM plan 0.15 s late).
-        if ok or closest is None or not abs(closest[1]) <= NOISE_BAND * tol or \
-                not fits(self.deadline, time.perf_counter() - began):
-            return traj, ok
+        if ok or not noisy or not fits(self.deadline, time.perf_counter() - began):
+            return Rooted(traj, ok, noisy and not ok)
         finer = self.finer_integrator
         if finer is None:
-            return traj, ok
+            return Rooted(traj, ok, True)
         before = finer.integrations
         again, iterates, ok = finer.solve_root(
             self.problem, closest[0], target, tol=tol, max_iter=max_iter, branch=branch,
@@ -394,7 +407,7 @@ class ShootingRun:
             expected_root=True)
         self.integrator.integrations += finer.integrations - before
         self._record(iterates, branch)
-        return (again, True) if ok else (traj, False)
+        return Rooted(again, True, False) if ok else Rooted(traj, False, True)
 
     def _record(self, iterates: list[tuple[float, float]], branch: float) -> None:
         self.iterations += len(iterates)
@@ -587,8 +600,9 @@ def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOption
             budget = max(1, opts.max_iter - k)
             # The step to cand is exact (the sensitivities): expected to be the root by
             # the rootfinder's own rule (EXACT_STEP_MISS).
-            polished, ok = job.root(cand, target, opts.tol, budget,
-                                    expected_root=abs(miss) <= EXACT_STEP_MISS)
+            rooted = job.root(cand, target, opts.tol, budget,
+                              expected_root=abs(miss) <= EXACT_STEP_MISS)
+            polished, ok = rooted.traj, rooted.ok
             if ok:
                 return polished, ""
             left = abs(polished.q_end - target)
@@ -934,12 +948,19 @@ def _from_direct_start(job: ShootingRun, start: DirectStart, target: float,
     (QUADRATIC_REGION), else from the costate; unless the start is ``chord_only``."""
     slope, begin = start.end_slope, start.lambda0
     if slope is not None and math.isfinite(slope) and slope != 0:
-        traj, ok = job.root(begin, target, opts.tol, CHORD_ITERATIONS, slope=slope,
-                            expected_root=True)
-        if ok:
+        rooted = job.root(begin, target, opts.tol, CHORD_ITERATIONS, slope=slope,
+                          expected_root=True)
+        traj = rooted.traj
+        if rooted.ok:
             return traj, ""
         if start.chord_only:
             return None, f"its chord did not converge in {CHORD_ITERATIONS} iterations"
+        if rooted.noise_limited and traj.feasible:
+            # Located to the integration's accuracy: safeguarded Newton would polish it
+            # again on the same integrators (a random DEM pair whose end angle moves 2000
+            # rad per unit of lambda0: 35 more integrations, 5 s, before the same verdict).
+            return None, (f"Newton stalled at |miss| = {abs(traj.q_end - target):.3g} > "
+                          f"tol {opts.tol:.3g}, the integration's accuracy")
         if traj.feasible and abs(traj.q_end - target) < QUADRATIC_REGION:
             begin = traj.lam0
     elif start.chord_only:

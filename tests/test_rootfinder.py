@@ -420,3 +420,32 @@ def test_newton_on_a_dem_ends_outside_the_plain_integrations_noise():
                   chart_goal=(15.0, math.pi))
     assert result.converged, result.message
     assert result.integrations <= 20 and result.info["value_gradient_check"] <= 1e-8
+
+
+def test_newton_stops_where_the_integration_cannot_meet_the_tolerance(monkeypatch):
+    """On a random DEM pair the end angle moves 2000 rad per unit of lambda0, and the
+    integrations' noise (1e-9 to 1e-8 rad, 10x finer as well) is above the 1e-10
+    tolerance: Newton from the Ritz start stops there, after its chord and the finer
+    integrator's tries, instead of polishing again, and the value-function check's
+    rootfinder from the collocation's costate stops within VALUE_CHECK_NEWTON_ITERATIONS
+    (50 had spent 100 integrations). The collocation's own certified path is the answer,
+    as it was: 74 integrations and 11.6 s before, 61 and 7.1 s now."""
+    from planner import plan
+    from planner.integrator import VALUE_CHECK_NEWTON_ITERATIONS, ExtremalIntegrator
+    from planner.scenarios import random_dem
+    iterations = []
+    solve_root = ExtremalIntegrator.solve_root
+
+    def counted(self, *args, **kwargs):
+        traj, iterates, ok = solve_root(self, *args, **kwargs)
+        iterations.append(len(iterates))
+        return traj, iterates, ok
+
+    monkeypatch.setattr(ExtremalIntegrator, "solve_root", counted)
+    result = plan(random_dem(77, 4.0, 30.0), (52.962164908, 9.660836294),
+                  (25.798263994, 58.524548772))
+    assert result.converged, result.message
+    assert result.info["start_source"] == "collocation"
+    # The chord and the finer integrator's tries from the Ritz start, then the value
+    # check's (before: safeguarded Newton's polish and its finer tries between them).
+    assert len(iterations) == 3 and iterations[-1] <= VALUE_CHECK_NEWTON_ITERATIONS
