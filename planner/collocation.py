@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from scipy.interpolate import CubicHermiteSpline
 
 from . import ritz
 from .certify import (
@@ -459,7 +460,9 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
     the guards below (then the ladder starts at once).
 
     The ladder is the collocation's (:func:`collocate`: 100 uniform intervals first,
-    intervals split where the quadrature disagrees), stopped at COSTATE_START_QUADRATURE. A
+    intervals split where the quadrature disagrees), stopped at COSTATE_START_QUADRATURE,
+    from the Ritz solution where that started Newton (which failed from it), else from
+    the grid-graph path or the straight line. A
     mesh's costate is given when IPOPT solved the NLP (IPOPT_SOLVED) and the NLP's
     quadrature agrees with the recomputed length to COARSE_QUADRATURE (a looser one means
     a path tunnelling through terrain its mesh does not resolve: the next mesh is solved
@@ -534,8 +537,17 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
         return DirectStart("collocation", None, why)
     edges = job.initial_mesh(turn)
     b = job.nlp(len(edges) - 1).basis
-    guess = _straight_guess(problem, edges, b, turn) if grid is None else \
-        _guess_from_samples(grid.s, grid.q, edges, b)
+    if grid is None:
+        guess = _straight_guess(problem, edges, b, turn)
+    elif not refusal:
+        # From the Ritz solution, which Newton from its costate could not follow: on a
+        # random DEM pair, where every integration from near it failed, IPOPT from the
+        # grid-graph path had reached another extremal of the winding, 0.97 % longer than
+        # the Ritz solution, and its path was the certified answer.
+        guess = _guess_from_cubic(CubicHermiteSpline(found.s, found.q, found.slope),
+                                  edges, b)
+    else:
+        guess = _guess_from_samples(grid.s, grid.q, edges, b)
     refinements = 0
     while True:
         sol = job.solve(edges, guess, q0 + turn)
@@ -708,6 +720,13 @@ def _guess_from_samples(s: np.ndarray, q: np.ndarray, edges: np.ndarray, b: Lagr
     s_c = edges[:-1, None] + h[:, None] * b.tau[None, 1:]
     slope = np.gradient(q, s)
     return np.interp(edges, s, q), np.interp(s_c, s, q), np.interp(s_c, s, slope)
+
+
+def _guess_from_cubic(cubic: CubicHermiteSpline, edges: np.ndarray, b: LagrangeBasis) -> tuple:
+    """The initial guess on a mesh from a cubic q(s) (a Ritz solution's)."""
+    h = np.diff(edges)
+    s_c = edges[:-1, None] + h[:, None] * b.tau[None, 1:]
+    return cubic(edges), cubic(s_c), cubic(s_c, 1)
 
 
 @dataclass

@@ -253,6 +253,18 @@ def test_a_warm_start_that_runs_past_its_iteration_limit_is_stopped(horseshoe_pr
     assert next(direct_starts(horseshoe_problem, turn, None, None)).lambda0 is not None
 
 
+def _the_geodesics_length_by_the_collocation(terrain, start, goal):
+    """The default plan converges with the warm start's certified collocation as its
+    answer, at the geodesic formulation's length."""
+    from planner.api import plan
+    result = plan(terrain, start, goal)
+    assert result.converged, result.message
+    assert result.info["start_source"] == "collocation"
+    geodesic = plan(terrain, start, goal, formulation="geodesic")
+    assert geodesic.converged, geodesic.message
+    assert result.length == pytest.approx(geodesic.length, rel=1e-8)
+
+
 def test_the_default_returns_the_certified_collocation_that_shooting_cannot_follow():
     # The grid graph's route runs nearly tangent to a circle about the pole: every
     # integration from near its costate leaves the band, and the shooting had failed
@@ -271,6 +283,17 @@ def test_the_default_returns_the_certified_collocation_that_shooting_cannot_foll
     geodesic = plan(terrain, start, goal, formulation="geodesic")
     assert geodesic.converged, geodesic.message
     assert result.length == pytest.approx(geodesic.length, rel=1e-8)
+
+
+def test_the_collocation_that_shooting_cannot_follow_starts_from_the_ritz_solution():
+    """On a random DEM pair every integration from near the Ritz solution's costate fails
+    (CVODES runs out of steps), and the collocation from the grid-graph path reached
+    another extremal of the winding, 48.716 against the Ritz solution's 48.2499: certified
+    (no conjugate point, shorter than the grid path's 49.167), it had been the answer, 0.97
+    % longer than the geodesic formulation's r-monotone path. From the Ritz solution the
+    ladder's certified path is that one."""
+    _the_geodesics_length_by_the_collocation(random_dem(59, 2.0, 10.0),
+                                             (14.115478, 10.606969), (26.528030, 51.669635))
 
 
 
@@ -319,11 +342,4 @@ def test_a_direct_answer_and_the_geodesic_each_refine_to_their_own_tolerance(dis
     # Both had stopped just short of 1e-10 with the refinements spent on the looser
     # tolerance before (the warm start's 1e-6, the shooting start's 1e-9): 2.2e-10 and
     # 1.05e-10. Each tolerance now has its max_refinements.
-    from planner.api import plan
-    start, goal = (41.12, 19.42), (11.73, 48.13)
-    result = plan(discs_dem, start, goal)
-    assert result.converged, result.message
-    assert result.info["start_source"] == "collocation"
-    geodesic = plan(discs_dem, start, goal, formulation="geodesic")
-    assert geodesic.converged, geodesic.message
-    assert result.length == pytest.approx(geodesic.length, rel=1e-8)
+    _the_geodesics_length_by_the_collocation(discs_dem, (41.12, 19.42), (11.73, 48.13))
