@@ -716,17 +716,20 @@ def _stopped(problem: Problem, options: CollocationOptions, informed: InformedSt
 
 def _guess_from_samples(s: np.ndarray, q: np.ndarray, edges: np.ndarray, b: LagrangeBasis) -> tuple:
     """The initial guess on a mesh from samples q(s) in increasing s."""
-    h = np.diff(edges)
-    s_c = edges[:-1, None] + h[:, None] * b.tau[None, 1:]
+    s_c = _collocation_points(edges, b)
     slope = np.gradient(q, s)
     return np.interp(edges, s, q), np.interp(s_c, s, q), np.interp(s_c, s, slope)
 
 
 def _guess_from_cubic(cubic: CubicHermiteSpline, edges: np.ndarray, b: LagrangeBasis) -> tuple:
     """The initial guess on a mesh from a cubic q(s) (a Ritz solution's)."""
-    h = np.diff(edges)
-    s_c = edges[:-1, None] + h[:, None] * b.tau[None, 1:]
+    s_c = _collocation_points(edges, b)
     return cubic(edges), cubic(s_c), cubic(s_c, 1)
+
+
+def _collocation_points(edges: np.ndarray, b: LagrangeBasis) -> np.ndarray:
+    """s at each interval's collocation points (intervals by rows)."""
+    return edges[:-1, None] + np.diff(edges)[:, None] * b.tau[None, 1:]
 
 
 @dataclass
