@@ -55,6 +55,12 @@ POLYLINE_SLACK = 1e-9
 #: (:func:`shortest`), whether a path is longer than the grid graph's or than a winding's
 #: bound, and which extremals the global search reports as one.
 LENGTH_TIE = 1e-9
+#: The most a path's terminal miss may change its length, relative to it: the miss times
+#: |dL*/dq_last| = |lambda| at its end (docs/method.md), far below LENGTH_TIE, the
+#: resolution lengths are compared at. On a world pair of the paraboloid whose polar
+#: chart's pole lies 83 behind the start, |lambda| = 1e4 at the goal: a miss of 5.4e-11 rad,
+#: within the shooting's 1e-10, had left the length 3.4e-9 of it short of Clairaut's.
+MISS_LENGTH_TOL = 1e-10
 #: A piece of the path breaks the fundamental theorem of calculus when its mismatch exceeds
 #: this fraction of the variation along it, and keeps doing so on SMOOTH_SUBDIVISIONS
 #: sub-pieces (a quadrature error shrinks there, a jump does not).
@@ -593,14 +599,25 @@ class CertifiedPath:
                         c.start_source)
 
 
+def miss_length_error(lam_last: float, miss: float, length: float) -> float:
+    """The first-order change of the length ``length`` that a terminal miss ``miss`` in q
+    makes, relative to it: |lambda at the end of the miss| times the miss over the length
+    (dL*/dq_last = lambda there, docs/method.md)."""
+    return abs(lam_last) * miss / length
+
+
 def certify_chart(problem: Problem, cand: ChartCandidate, *, miss_tol: float,
                   dH_du_tol: float, grid_length: float | None = None,
                   first_order: str = "", solver_failure: str = "",
-                  deadline: float = math.inf, resolved: bool = True) -> CertifiedPath:
+                  deadline: float = math.inf, resolved: bool = True,
+                  miss_length_tol: float | None = MISS_LENGTH_TOL) -> CertifiedPath:
     """Certify a chart solver's candidate: stationarity and the band from the formulation at
     the path's own samples, then :func:`certify`. ``first_order`` and ``solver_failure``
     carry failures the solver already knows of (the quadrature check; IPOPT's status);
-    ``resolved`` as in :func:`certify`; past ``deadline`` only the path is built."""
+    ``resolved`` as in :func:`certify`; past ``deadline`` only the path is built. The
+    terminal miss must be below ``miss_tol`` and its change of the length
+    (:func:`miss_length_error`, reported as ``miss_length_error``) below
+    ``miss_length_tol`` (None: not held to one, as the paper's tolerance is not)."""
     form, chart = problem.formulation, problem.chart
     cp = chart.params
     if time.perf_counter() > deadline:
@@ -617,10 +634,14 @@ def certify_chart(problem: Problem, cand: ChartCandidate, *, miss_tol: float,
     dH[has_control], H_uu, margin = checks["dH_du"], checks["H_uu"], checks["margin"]
     k = int(np.argmin(margin))
     max_dH = float(np.nanmax(np.abs(dH))) if np.any(has_control) else math.nan
+    miss_error = miss_length_error(float(cand.lam[-1]), cand.terminal_miss, cand.length)
     if not first_order:
         if not cand.terminal_miss <= miss_tol:
             first_order = f"terminal miss {cand.terminal_miss:.3g} exceeds tolerance " \
                           f"{miss_tol:.3g}"
+        elif miss_length_tol is not None and miss_error > miss_length_tol:
+            first_order = (f"terminal miss {cand.terminal_miss:.3g} changes the length by "
+                           f"{miss_error:.2g} of it, above {miss_length_tol:.2g}")
         elif not max_dH <= dH_du_tol:
             first_order = f"max |dH/du| = {max_dH:.3g} exceeds {dH_du_tol:.3g}"
     dx, dy = chart.velocity(cand.s, cand.q, cand.p)
@@ -636,6 +657,7 @@ def certify_chart(problem: Problem, cand: ChartCandidate, *, miss_tol: float,
                    legendre_clebsch=H_uu, report_at=cand.s, grid_length=grid_length,
                    binding=(float(margin[k]), float(sc[k])), s_label=chart.s_label,
                    solver_failure=solver_failure, deadline=deadline, resolved=resolved)
+    cert.extra["miss_length_error"] = miss_error
     if cert.ok:
         cert.message = (f"converged: terminal miss {cand.terminal_miss:.2e}, max |dH/du| "
                         f"{max_dH:.2e}, " + cert.message.removeprefix("converged: "))

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .certify import Certificate, WorldCurve, certify
+from .certify import MISS_LENGTH_TOL, Certificate, WorldCurve, certify
 from .errors import DomainError, deadline_of, fits, raise_if_interrupted
 from .integrator import (
     MAX_OUTPUT_POINTS,
@@ -533,7 +533,8 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
         stalls = stalls + 1 if miss > STALL_RATIO * best[0] else 0
         if miss < best[0]:
             best = (miss, unknown, path)
-        if miss <= bound:
+        miss_error = _miss_length_error(terrain, r.ravel(), path[:, -1], float(unknown[1]))
+        if miss <= bound and miss_error <= MISS_LENGTH_TOL:
             ok, message = True, f"terminal miss {miss:.2e}"
             best = (miss, unknown, path)
             break
@@ -559,8 +560,12 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
             message = "the length became negative"
             break
     miss, unknown, path = best
+    miss_error = math.nan
     if path is None:
         path = np.full((4, 1), np.nan)
+    else:
+        miss_error = _miss_length_error(terrain, path[0:2, -1] - np.asarray(goal, float),
+                                        path[:, -1], float(unknown[1]))
     first = np.r_[start, _unit_velocity(terrain, start, float(unknown[0]))]
 
     def judged(samples: np.ndarray) -> tuple[PlanResult, Certificate]:
@@ -570,7 +575,8 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
                            unknown[1] * states[3])
         return _certified(terrain, "geodesic", "indirect", curve, "" if ok else message,
                           message, float(unknown[1]) if ok else math.nan, len(history),
-                          time.perf_counter() - t0, {"heading0": float(unknown[0])},
+                          time.perf_counter() - t0, {"heading0": float(unknown[0]),
+                                                     "miss_length_error": miss_error},
                           grid_length, timed_out, deadline)
     result, cert = judged(path)
     # Samples too sparse to check the length (a terrain narrower than its feature length):
@@ -616,6 +622,20 @@ def integrate_geodesic(terrain: Terrain, start: Point, heading: float, length: f
     state the geodesic's costs and its time limits' overrun."""
     terrain.require_inside(*start, "start")
     return _shooting_for(terrain, length, points).end(heading, length, start, start)[1]
+
+
+def _miss_length_error(terrain: Terrain, miss: np.ndarray, end: np.ndarray,
+                       length: float) -> float:
+    """The first-order change of the length ``length`` that the terminal miss ``miss``
+    (end - goal, in the plane) makes, relative to it: the miss against dL*/d goal =
+    G v, the metric G = I + grad z grad z^T times the unit-speed velocity v at the end
+    (the geodesic's states ``end``: x, y, v), as
+    :func:`planner.certify.miss_length_error` in the charts. On steep ground G v is
+    much longer than the miss alone tells (1 + |grad z|^2 = 1.3e4 on the paraboloid 56
+    from its axis)."""
+    grad = terrain.gradient(float(end[0]), float(end[1]))
+    v = np.asarray(end[2:4], float)
+    return abs(float(np.dot(miss, v + grad * float(np.dot(grad, v))))) / length
 
 
 def _unit_velocity(terrain: Terrain, point: Point, heading: float) -> np.ndarray:

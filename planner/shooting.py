@@ -32,7 +32,15 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import brentq
 
-from .certify import CertifiedPath, ChartCandidate, best, certify_chart, pruned
+from .certify import (
+    MISS_LENGTH_TOL,
+    CertifiedPath,
+    ChartCandidate,
+    best,
+    certify_chart,
+    miss_length_error,
+    pruned,
+)
 from .errors import (
     OptionError,
     SolverFailure,
@@ -88,6 +96,9 @@ class ShootingOptions:
     #: Report ``value_gradient_check`` on a converged result (the implicit-function
     #: derivatives of the length, about 10 integrations' worth; docs/method.md).
     value_gradient: bool = True
+    #: The most the terminal miss may change the length, relative to it
+    #: (:func:`planner.certify.miss_length_error`); None: only the terminal tolerance.
+    miss_length_tol: ClassVar[float | None] = None
 
     def for_problem(self, problem: Problem, integ: ExtremalIntegrator) -> ShootingOptions:
         """These options in the problem's units."""
@@ -146,10 +157,14 @@ class FastOptions(ShootingOptions):
     informed: bool = True
     scan: bool = True
     warm_start: bool = True
+    miss_length_tol: float = MISS_LENGTH_TOL
 
     def __post_init__(self) -> None:
         if not self.tol > 0:
             raise OptionError(f"tol must be positive, got {self.tol}")
+        if not self.miss_length_tol > 0:
+            raise OptionError(f"miss_length_tol must be positive, got "
+                              f"{self.miss_length_tol}")
         if self.max_iter < 1 or self.scan_points < 2:
             raise OptionError("max_iter >= 1 and scan_points >= 2 are required")
 
@@ -227,6 +242,10 @@ class SearchedExtremal:
                         round(self.integrations), None, self.start_source)
 
 
+#: The most Newton iterations that polish a root's terminal miss (:meth:`ShootingRun._polish`):
+#: from within the terminal tolerance one step is the root to the integration's accuracy.
+POLISH_ITERATIONS = 4
+
 #: A rootfinder stopped with its least terminal miss within NOISE_BAND of its tolerance
 #: (:mod:`planner.integrator`) is solved again on an integrator FINER_TOLERANCE tighter,
 #: unless that would be below FINEST_TOLERANCE.
@@ -293,6 +312,7 @@ class ShootingRun:
                         known.traj.lam0 - found.traj.lam0) <= 1e-8 * max(1.0, abs(
                             known.traj.lam0)):
                     return
+            self._polish(found)
             self._certify(found)
             if found.certified.certificate.length_unresolved:
                 self._resample(found)
@@ -315,7 +335,45 @@ class ShootingRun:
         grid = None if self.informed is None else self.informed.length
         found.certified = certify_chart(self.problem, _candidate(self, found),
                                         miss_tol=self.miss_tol, dH_du_tol=self.dH_du_tol,
-                                        grid_length=grid, deadline=self.deadline)
+                                        grid_length=grid, deadline=self.deadline,
+                                        miss_length_tol=self.options.miss_length_tol)
+
+    def _polish(self, found: SearchedExtremal) -> None:
+        """An extremal within the terminal tolerance whose miss changes its length by more
+        than ``options.miss_length_tol`` (:func:`planner.certify.miss_length_error`: where
+        |lambda| at the end is large, as about a pole far behind the start on steep
+        ground) is solved on from its costate to the least miss the integration reaches
+        (TOLERANCE_OVER_RELTOL), when the time left covers it; it keeps the smaller miss,
+        whose change of the length the certificate then judges."""
+        tol, traj, problem = self.options.miss_length_tol, found.traj, self.problem
+        if tol is None or not traj.feasible:
+            return
+        miss = self.options.terminal_miss(problem, traj, found.turn)
+        length = float(traj.length[-1])
+        if miss > self.miss_tol or not miss_length_error(traj.lam[-1], miss, length) > tol:
+            return
+        reach = TOLERANCE_OVER_RELTOL * self.integrator.options.reltol * problem.q_unit
+        if reach >= miss or not fits(self.deadline, 2 * self.integrator.integration_s):
+            return
+        before = self.integrator.integrations
+        target = problem.forward[0][1] + found.turn
+        # The Newton step from the root's own slope, where its integration carries one
+        # (the variational equations'), is the root to second order in the miss.
+        slope = traj.dq_dlam0[-1] if traj.dq_dlam0 is not None else math.nan
+        exact = math.isfinite(slope) and slope != 0
+        start = traj.lam0 - (traj.q_end - target) / slope if exact else traj.lam0
+        try:
+            rooted = self.root(start, target, reach, POLISH_ITERATIONS,
+                               branch=found.branch, slope=slope if exact else None,
+                               expected_root=True)
+        except _TimeLimit:
+            return
+        finally:
+            found.integrations += self.integrator.integrations - before
+        polished = rooted.traj
+        if polished.feasible and \
+                self.options.terminal_miss(problem, polished, found.turn) < miss:
+            found.traj = polished
 
     def _resample(self, found: SearchedExtremal) -> None:
         """An extremal whose length check failed where its samples lie far apart along it

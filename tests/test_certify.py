@@ -12,7 +12,7 @@ from scipy.integrate import quad, solve_ivp
 from scipy.interpolate import CubicHermiteSpline
 
 from planner.api import plan
-from planner.certify import WorldCurve, certify
+from planner.certify import MISS_LENGTH_TOL, WorldCurve, certify
 from planner.charts import CartesianChart, PolarChart, auto_pole, make_chart
 from planner.clairaut import geodesic as clairaut_geodesic
 from planner.collocation import CollocationOptions, collocate
@@ -22,7 +22,7 @@ from planner.lattice import shortest_path
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS, scenario_terrain
 from planner.shooting import FastOptions, shoot
-from planner.terrain import from_function
+from planner.terrain import from_function, paraboloid
 
 NO_WARM_START = FastOptions(warm_start=False)
 
@@ -458,3 +458,40 @@ def test_denser_sampling_is_what_brings_the_samples_within_a_quarter_feature_and
     # (1.8e-2 / 1e-6)^(1/4) = 11.6, so 16 times the points; 5e-7 needs none.
     assert integ.denser_sampling(np.arange(257) * step, 1.8e-2) == 16
     assert integ.denser_sampling(np.arange(257) * step, 5e-7) == 1
+
+
+#: Paraboloid points 55 to 56 from its axis, 1.69 rad apart about it, as world points: the
+#: polar chart's pole lies 83 behind the start, and |lambda| = 1e4 at the goal, where the
+#: slope is 113 (a miss of 1e-10 rad there is 1e-6 on the surface).
+STEEP_PAIR = ((42.967, -34.739), (30.142, 47.697))
+
+
+def _clairaut_length_of_steep_pair() -> float:
+    (x0, y0), (x1, y1) = STEEP_PAIR
+    turn = math.atan2(y1, x1) - math.atan2(y0, x0)
+    return clairaut_geodesic(lambda r: 2 * r, math.hypot(x0, y0), math.hypot(x1, y1),
+                             turn).length
+
+
+@pytest.mark.parametrize("formulation", ["polar", "geodesic"])
+def test_a_miss_within_tolerance_does_not_leave_the_length_short_on_steep_ground(formulation):
+    # Within its 1e-10 rad terminal tolerance the default had stopped 5.4e-11 rad short of
+    # the goal, a path 3.4e-9 of its length shorter than Clairaut's geodesic (2.3e-10 the
+    # geodesic formulation, within its 1e-10 of the distance in the plane).
+    exact = _clairaut_length_of_steep_pair()
+    result = plan(paraboloid(), start=STEEP_PAIR[0], goal=STEEP_PAIR[1],
+                  formulation=formulation)
+    assert result.converged, result.message
+    assert result.info["miss_length_error"] <= MISS_LENGTH_TOL
+    assert abs(result.length - exact) / exact < 1e-11
+
+
+def test_a_miss_that_changes_the_length_more_than_allowed_is_not_converged():
+    # Held to 1e-14 of the length, the integration's least miss (1.8e-14 rad, |lambda| 1e4)
+    # is not enough: the certificate says so rather than a length it cannot vouch for.
+    # (planner.plan would then return the collocation's, whose ends are exact.)
+    result = shoot(world_problem(paraboloid(), *STEEP_PAIR),
+                   FastOptions(miss_length_tol=1e-14))
+    assert not result.converged and math.isnan(result.length)
+    assert "changes the length by" in result.message, result.message
+    assert result.info["miss_length_error"] > 1e-14
