@@ -342,9 +342,12 @@ class ShootingRun:
         """An extremal within the terminal tolerance whose miss changes its length by more
         than ``options.miss_length_tol`` (:func:`planner.certify.miss_length_error`: where
         |lambda| at the end is large, as about a pole far behind the start on steep
-        ground) is solved on from its costate to the least miss the integration reaches
-        (TOLERANCE_OVER_RELTOL), when the time left covers it; it keeps the smaller miss,
-        whose change of the length the certificate then judges."""
+        ground) is solved on from its costate to the miss that would not (rounded down to
+        a power of two, so that few rootfinders are built), but not below what the
+        integration reaches (TOLERANCE_OVER_RELTOL), when the time left covers it; it
+        keeps the smaller miss, whose change of the length the certificate then judges.
+        To the integration's least miss instead, a paraboloid pair's Newton had wandered
+        in its noise for 6 integrations, where one step meets the bound."""
         tol, traj, problem = self.options.miss_length_tol, found.traj, self.problem
         if tol is None or not traj.feasible:
             return
@@ -352,8 +355,9 @@ class ShootingRun:
         length = float(traj.length[-1])
         if miss > self.miss_tol or not miss_length_error(traj.lam[-1], miss, length) > tol:
             return
-        reach = TOLERANCE_OVER_RELTOL * self.integrator.options.reltol * problem.q_unit
-        if reach >= miss or not fits(self.deadline, 2 * self.integrator.integration_s):
+        aim = max(2.0 ** math.floor(math.log2(tol * length / abs(traj.lam[-1]))),
+                  TOLERANCE_OVER_RELTOL * self.integrator.options.reltol * problem.q_unit)
+        if aim >= miss or not fits(self.deadline, 2 * self.integrator.integration_s):
             return
         before = self.integrator.integrations
         target = problem.forward[0][1] + found.turn
@@ -363,7 +367,7 @@ class ShootingRun:
         exact = math.isfinite(slope) and slope != 0
         start = traj.lam0 - (traj.q_end - target) / slope if exact else traj.lam0
         try:
-            rooted = self.root(start, target, reach, POLISH_ITERATIONS,
+            rooted = self.root(start, target, aim, POLISH_ITERATIONS,
                                branch=found.branch, slope=slope if exact else None,
                                expected_root=True)
         except _TimeLimit:

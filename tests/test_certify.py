@@ -484,6 +484,10 @@ def test_a_miss_within_tolerance_does_not_leave_the_length_short_on_steep_ground
     assert result.converged, result.message
     assert result.info["miss_length_error"] <= MISS_LENGTH_TOL
     assert abs(result.length - exact) / exact < 1e-11
+    if formulation == "polar":
+        # The grid start's integration and one Newton step from its own slope, the miss
+        # asked of it the bound's (the integration's least had cost 6 more on another).
+        assert result.integrations == 2
 
 
 def test_a_miss_that_changes_the_length_more_than_allowed_is_not_converged():
