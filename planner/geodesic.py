@@ -201,13 +201,19 @@ def _geodesic_shooting(terrain: Terrain, points: int, max_step: float) -> _Geode
             cvodes["max_step_size"] = max_step
         F = ca.integrator("geodesic", "cvodes", {"x": X, "p": Lp, "ode": surface.closed([f])[0]},
                           0.0, np.linspace(0, 1, points)[1:], cvodes)
-        # Columns of S: d X / d heading and d X / d length.
+        # Columns of S: d X / d heading and d X / d length. The step bound holds here
+        # too: without it the loose tolerance's steps had crossed the horseshoe's ring
+        # ridge from flat ground unseen, and Newton, on a Jacobian without the ridge,
+        # had moved away from the root 8 to 25-fold an iteration from 1e-7.
         dS = ca.jtimes(f, X, S) + ca.horzcat(ca.DM.zeros(4, 1), rate)
+        sensitivity = IntegratorOptions(max_num_steps=20000).cvodes_options(True)
+        if max_step > 0:
+            sensitivity["max_step_size"] = max_step
         variational = ca.integrator(
             "geodesic_variational", "cvodes",
             {"x": ca.vertcat(X, ca.vec(S)), "p": Lp,
              "ode": surface.closed([ca.vertcat(f, ca.vec(dS))])[0]},
-            0.0, 1.0, IntegratorOptions(max_num_steps=20000).cvodes_options(True))
+            0.0, 1.0, sensitivity)
         phi, start = ca.MX.sym("phi"), ca.MX.sym("start", 2)
         gradient = ca.Function("gradient", [xs, ys], surface.closed([grad]))
         dvec = ca.vertcat(ca.cos(phi), ca.sin(phi))

@@ -339,3 +339,20 @@ def test_an_energy_nlp_that_tunnels_is_solved_again_where_it_disagrees():
     assert result.info["start_source"] == "smoothed grid"
     assert result.length < result.info["grid_length"]
     assert result.iterations < 200
+
+
+@pytest.mark.parametrize("start, goal", [((-20.6747, -1.99297), (28.6008, -1.6069)),
+                                         ((-13.3304, -23.2542), (30.6097, 22.3747))])
+def test_the_geodesic_shootings_jacobian_sees_the_ridge_its_path_sees(start, goal):
+    # Across the horseshoe's ring ridge from flat ground. The Jacobian's integration had no
+    # step bound: at its loose tolerance it stepped over the ridge, and from the
+    # collocation's 7e-8 Newton moved away 25-fold an iteration (a random pair in 140 on
+    # the analytic horseshoe and its DEM); the collocation's path was returned instead.
+    terrain = scenario_terrain("horseshoe")
+    result = plan(terrain, start=start, goal=goal, formulation="geodesic")
+    assert result.converged and result.mode == "indirect", result.message
+    misses = [miss for _, miss in result.history]
+    assert len(misses) <= 2 and misses[-1] < 1e-3 * misses[0]
+    polar = plan(terrain, start=start, goal=goal)
+    assert polar.converged, polar.message
+    assert abs(result.length - polar.length) / polar.length < 1e-11
