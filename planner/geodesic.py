@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .certify import MISS_LENGTH_TOL, Certificate, WorldCurve, certify
+from .certify import MISS_LENGTH_TOL, Certificate, WorldCurve, certify, miss_length_error
 from .errors import DomainError, deadline_of, fits, raise_if_interrupted
 from .integrator import (
     MAX_OUTPUT_POINTS,
@@ -632,16 +632,18 @@ def integrate_geodesic(terrain: Terrain, start: Point, heading: float, length: f
 
 def _miss_length_error(terrain: Terrain, miss: np.ndarray, end: np.ndarray,
                        length: float) -> float:
-    """The first-order change of the length ``length`` that the terminal miss ``miss``
-    (end - goal, in the plane) makes, relative to it: the miss against dL*/d goal =
-    G v, the metric G = I + grad z grad z^T times the unit-speed velocity v at the end
-    (the geodesic's states ``end``: x, y, v), as
-    :func:`planner.certify.miss_length_error` in the charts. On steep ground G v is
-    much longer than the miss alone tells (1 + |grad z|^2 = 1.3e4 on the paraboloid 56
-    from its axis)."""
+    """:func:`planner.certify.miss_length_error` of the terminal miss ``miss`` (end - goal,
+    in the plane), with the derivative of the length along it from dL*/d goal = G v, the
+    metric G = I + grad z grad z^T times the unit-speed velocity v at the end (the
+    geodesic's states ``end``: x, y, v). On steep ground G v is much longer than the
+    miss alone tells (1 + |grad z|^2 = 1.3e4 on the paraboloid 56 from its axis)."""
+    size = float(np.linalg.norm(miss))
+    if size == 0:
+        return 0.0
     grad = terrain.gradient(float(end[0]), float(end[1]))
     v = np.asarray(end[2:4], float)
-    return abs(float(np.dot(miss, v + grad * float(np.dot(grad, v))))) / length
+    along = float(np.dot(miss, v + grad * float(np.dot(grad, v)))) / size
+    return miss_length_error(along, size, length)
 
 
 def _unit_velocity(terrain: Terrain, point: Point, heading: float) -> np.ndarray:
