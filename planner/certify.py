@@ -178,6 +178,12 @@ class Certificate:
     #: too sparse along the path, a recomputation that denser samples of the same path
     #: may bring to the solver's length.
     length_unresolved: bool = False
+    #: The recomputed length where the samples are a real path between the ends, whatever
+    #: its optimality (inside the domain, on smooth terrain, resolved by its samples, its
+    #: solver's length checked, its ends met): an upper bound of the shortest path of its
+    #: solver's class (a chart's paths are monotone in s by construction), by which
+    #: :func:`pruned` drops windings that cannot beat it; infinite where it is not one.
+    upper_bound: float = math.inf
     extra: dict = field(default_factory=dict)
 
     def as_answer(self) -> tuple[bool, str]:
@@ -503,6 +509,9 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
     cert.smooth = not rough
     cert.ok, cert.message, cert.length_unresolved = _verdict(
         cert, exit_message, first_order, sparse, rough, claimed_length, s_label, tolerance)
+    if not (exit_message or sparse or rough) and cert.length_rel_diff <= tolerance and \
+            claimed_length >= cert.polyline_length * (1 - POLYLINE_SLACK):
+        cert.upper_bound = cert.length
     cert.against_grid(grid_length)
     cost["per_sample_s"] = (time.perf_counter() - began) / curve.t.size
     return cert
@@ -658,6 +667,8 @@ def certify_chart(problem: Problem, cand: ChartCandidate, *, miss_tol: float,
                    binding=(float(margin[k]), float(sc[k])), s_label=chart.s_label,
                    solver_failure=solver_failure, deadline=deadline, resolved=resolved)
     cert.extra["miss_length_error"] = miss_error
+    if not cand.terminal_miss <= miss_tol:
+        cert.upper_bound = math.inf         # not a path to the goal
     if cert.ok:
         cert.message = (f"converged: terminal miss {cand.terminal_miss:.2e}, max |dH/du| "
                         f"{max_dH:.2e}, " + cert.message.removeprefix("converged: "))
@@ -677,27 +688,33 @@ def chart_path(problem: Problem, cand: ChartCandidate, world: dict, dH: np.ndarr
 
 def pruned(problem: Problem, turn: float, certified: list[CertifiedPath]) -> str:
     """Why the winding ``turn`` need not be solved, or "": when a lower bound of its length
-    exceeds a length already certified, none of its extremals can be the answer. The
+    exceeds the length of a path already found, none of its extremals can be the answer:
+    a certified one's, or the :attr:`Certificate.upper_bound` of one that is a real path
+    but not certified (a collocation whose dH/du misses its tolerance near the band edge:
+    on one paraboloid pair IPOPT had then spent 3.4 s on two windings 25 % longer). The
     plane bound first (:meth:`Problem.length_bound`), then, where it does not decide, the
     bound of the paths split where they cross a circle (:meth:`Problem.crossing_bound`:
     a few thousand terrain samples, against the integrations of a winding's Newton)."""
-    lengths = [c.length for c in certified if c.ok]
-    if not lengths:
-        return ""
-    least = min(lengths)
     label = problem.chart.s_label
+    found = [(c.length, f"the certified {c.length:.9g}") if c.ok else
+             (c.certificate.upper_bound, f"the {c.certificate.upper_bound:.9g} of an "
+              f"uncertified {label}-monotone path") for c in certified]
+    found = [item for item in found if math.isfinite(item[0])]
+    if not found:
+        return ""
+    least, than = min(found, key=lambda item: item[0])
     bound = problem.length_bound(turn)
     if bound > least * (1 + LENGTH_TIE):
         return (f"pruned: every {label}-monotone path with this turn is at least "
                 f"{bound:.9g} long (the shortest plane curve with it, lifted by the climb), "
-                f"more than the certified {least:.9g}")
+                f"more than {than}")
     crossing = problem.crossing_bound(turn, least)
     if crossing is None or not crossing.length > least * (1 + LENGTH_TIE):
         return ""
     return (f"pruned: every {label}-monotone path with this turn is at least "
             f"{crossing.length:.9g} long (split where it crosses {label} = "
             f"{crossing.circle:.6g}, the shortest plane curves to and from the crossing, "
-            f"lifted by their climbs), more than the certified {least:.9g}")
+            f"lifted by their climbs), more than {than}")
 
 
 #: A coarse solution this close to a certified extremal everywhere (radians; relative to the

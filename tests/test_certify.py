@@ -364,6 +364,37 @@ def test_windings_that_cannot_win_are_pruned_and_reported():
             assert problem.length_bound(e.turn) > result.length
 
 
+def test_a_real_path_that_is_not_certified_still_prunes_the_windings_it_beats():
+    # Held to an impossible dH/du, no extremal of the horseshoe is certified; the grid
+    # winding's is still a real path between the ends (its length checked), and the -315
+    # and 405 deg windings, whose plane bounds exceed it, are not solved.
+    problem = Problem(Formulation(scenario_terrain("horseshoe"), PolarChart()), (1.0, 0.0),
+                      (21.5, math.radians(45)))
+    for result in (shoot(problem, dH_du_tol=1e-300),
+                   collocate(problem, dH_du_tol=1e-300)):
+        assert not result.converged and "dH/du" in result.message
+        real = next(e for e in result.extremals if math.isfinite(e.length))
+        pruned = [e for e in result.extremals if e.start_source == "bound"]
+        assert {round(math.degrees(e.turn)) for e in pruned} == {-315, 405}
+        for e in pruned:
+            assert e.integrations == 0 and "uncertified r-monotone path" in e.message
+            assert f"{real.length:.9g}" in e.message
+            assert problem.length_bound(e.turn) > real.length
+
+
+def test_a_collocation_not_certified_near_the_band_edge_spares_the_windings_it_beats():
+    # A paraboloid pair whose shortest path runs within 1.4e-6 of the polar chart's band
+    # edge about the automatic pole: its collocation misses dH/du (1.8e-6), and the
+    # geodesic formulation certifies the same path. IPOPT had then spent 3.4 s of a 4.5 s
+    # plan on the +-360 deg windings, 25 % longer by their plane bounds.
+    result = plan(paraboloid(), (-25.18277154503391, 39.111578924735596),
+                  (24.192070909936035, -28.701729240323225))
+    assert result.status == 1 and "finds an r-monotone path of 765.403" in result.message
+    pruned = [e for e in result.extremals if e.start_source == "bound"]
+    assert {round(math.degrees(e.turn)) for e in pruned} == {-360, 360}
+    assert all("uncertified r-monotone path" in e.message for e in pruned)
+
+
 @pytest.mark.parametrize("r0, r1", [(1.0, 21.5), (4.0, 25.0)])
 def test_the_crossing_bound_lies_between_the_plane_bound_and_clairauts_geodesic(r0, r1):
     # On a rippled surface of revolution the shortest r-monotone path of each turn is
