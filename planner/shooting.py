@@ -292,6 +292,10 @@ class ShootingRun:
     binding_resolved: bool = True
     #: Newton's outcome per band-scan bracket (:func:`_bracketed_root`).
     bracketed: dict = field(default_factory=dict)
+    #: The targets (q at the last point) whose root Newton found among costates whose
+    #: extremals cannot be integrated (QUADRATIC_CUTS), and why: Newton from another direct
+    #: start of the same winding is not tried (:func:`_warm_newton`).
+    unintegrable_roots: dict[float, str] = field(default_factory=dict)
 
     @property
     def miss_tol(self) -> float:
@@ -595,6 +599,13 @@ STEP_HALVINGS_FROM_ELSEWHERE = 3
 #: they could not integrate, end Newton (:func:`_newton`).
 CRAWL_STEP = 0.25
 CRAWL_STEPS = 2
+#: Newton steps cut to CRAWL_STEP or less inside the region of quadratic convergence
+#: (|miss| < QUADRATIC_REGION) that end Newton, in a row or not: there the exact step
+#: lands among costates whose extremals cannot be integrated, and cut steps converge
+#: linearly at best. On one random DEM pair, whose extremal nearly touches the band edge
+#: (margin 3e-5), Newton had gone on for 21 such iterations and 171 integrations (5 s)
+#: before its stall rule ended it at |miss| = 2e-5; the collocation certified the path.
+QUADRATIC_CUTS = 3
 
 #: |miss| below which, after a tenfold decrease, a Newton iterate counts as inside the
 #: region of quadratic convergence and CasADi's rootfinder polishes the root.
@@ -620,6 +631,7 @@ def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOption
     polish = True
     blocked: list[float] = []   # costates whose extremal failed or left the band
     crawls = 0                  # steps in a row cut to CRAWL_STEP, |miss| not halved
+    cuts_near_root = 0          # steps cut to CRAWL_STEP inside QUADRATIC_REGION
     k = 0                       # iterations spent, the rootfinder's included
     while k < opts.max_iter:
         k += 1
@@ -697,7 +709,16 @@ def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOption
             return traj, f"every step from lambda0 = {traj.lam0:.6g} left the feasible band"
         cut = abs(trial.lam0 - traj.lam0) <= CRAWL_STEP * abs(cand - traj.lam0)
         crawls = crawls + 1 if cut and abs(trial.q_end - target) > 0.5 * abs(miss) else 0
+        cuts_near_root += cut and abs(miss) < QUADRATIC_REGION
         traj = trial
+        left = abs(traj.q_end - target)
+        if cuts_near_root >= QUADRATIC_CUTS and left > opts.tol:
+            why = (f"Newton's steps within |miss| < {QUADRATIC_REGION:g} of the root were "
+                   f"cut {cuts_near_root} times to keep the extremal integrable: the root "
+                   f"lies among costates whose extremals cannot be integrated (|miss| = "
+                   f"{left:.3g})")
+            job.unintegrable_roots[target] = why
+            return traj, why
     return traj, f"no convergence in {opts.max_iter} Newton iterations " \
                  f"(|miss| = {abs(traj.q_end - target):.3g})"
 
@@ -979,6 +1000,15 @@ def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
                 job.binding, job.binding_resolved = start.message, start.resolved
             return WarmStart(None, f"{failure}; {start.message}" if failure else
                              start.message, method, answer)
+        if target in job.unintegrable_roots:
+            # The ladder's later costates are the same extremal's, better resolved:
+            # Newton from them meets the same costates (three collocation starts of one
+            # random DEM pair: 115 integrations, 2.5 s, none converged). From the grid
+            # path the ladder goes on for the direct solution itself; from the straight
+            # line it gives none.
+            if informed is None:
+                return WarmStart(None, failure or job.unintegrable_roots[target], method)
+            continue
         traj, why = _from_direct_start(job, start, target, opts)
         if not why and refusal is not None:
             why = refusal(traj, method)

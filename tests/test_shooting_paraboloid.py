@@ -292,6 +292,24 @@ def test_newton_that_crawls_toward_costates_it_cannot_integrate_stops(monkeypatc
     assert len(crawled) == 1 and crawled[0].integrations <= 30
 
 
+def test_newton_whose_root_cannot_be_integrated_hands_over_to_the_collocation():
+    """A random DEM pair whose shortest path nearly touches the polar chart's band edge
+    (margin 3e-5): the extremals within 1e-9 of the root's costate either fail to integrate
+    at the path's tolerance or scatter their end angles by 1e-5, and Newton's steps there
+    were cut for 21 iterations (171 integrations), then from each of the collocation
+    ladder's three later costates for 36 to 40 more: 296 integrations, 7 s, before the
+    collocation's certified path. Three cut steps inside the region of quadratic
+    convergence now end Newton, and the ladder is solved on without it."""
+    from planner.geodesic import plan_geodesic
+    terrain = random_dem(88, 2.5, 25.0)
+    start, goal = (35.85, 32.61), (40.05, 54.87)
+    result = plan(terrain, start, goal)
+    assert result.converged and result.extremals[0].start_source == "collocation"
+    assert result.integrations <= 60
+    geodesic = plan_geodesic(terrain, start, goal)
+    assert result.length == pytest.approx(geodesic.length, rel=1e-10)
+
+
 def test_a_start_outside_the_band_is_no_hit_on_a_winding_of_no_turn():
     # (1, 0) -> (21, 0): winding 0 asks for no turn, and an extremal stopped at its first
     # point "ends" exactly there. Newton once took a direct solver's costate outside the
