@@ -293,9 +293,9 @@ class ShootingRun:
     #: Newton's outcome per band-scan bracket (:func:`_bracketed_root`).
     bracketed: dict = field(default_factory=dict)
     #: The targets (q at the last point) whose root Newton found among costates whose
-    #: extremals cannot be integrated (QUADRATIC_CUTS), and why: Newton from another direct
-    #: start of the same winding is not tried (:func:`_warm_newton`).
-    unintegrable_roots: dict[float, str] = field(default_factory=dict)
+    #: extremals cannot be integrated (QUADRATIC_CUTS), in order: Newton from the later
+    #: starts of the same direct solver's ladder is not tried (:func:`_warm_newton`).
+    unintegrable_roots: list[float] = field(default_factory=list)
 
     @property
     def miss_tol(self) -> float:
@@ -616,11 +616,12 @@ def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOption
             bracket: tuple[Trajectory, Trajectory] | None = None,
             halvings: int = STEP_HALVINGS) -> tuple[Trajectory, str]:
     """Safeguarded Newton on miss(lambda0) = q(s_end) - target, a step that leaves the
-    feasible band halved up to ``halvings`` times (and once it crawls, CRAWL_STEPS, Newton
-    ends); inside the quadratic region (QUADRATIC_REGION) ``casadi.rootfinder`` takes over
-    from the next iterate, and the safeguarded loop resumes if it fails outside that region
-    (without it: its iterations count against ``opts.max_iter``). Returns the last
-    trajectory and '' on success or the reason of failure."""
+    feasible band halved up to ``halvings`` times (once it crawls, CRAWL_STEPS, or once
+    QUADRATIC_CUTS steps near the root were cut, Newton ends); inside the quadratic region
+    (QUADRATIC_REGION) ``casadi.rootfinder`` takes over from the next iterate, and the
+    safeguarded loop resumes if it fails outside that region (without it: its iterations
+    count against ``opts.max_iter``). Returns the last trajectory and '' on success or the
+    reason of failure."""
     traj = start
     lo = hi = None
     if bracket is not None:
@@ -717,7 +718,7 @@ def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOption
                    f"cut {cuts_near_root} times to keep the extremal integrable: the root "
                    f"lies among costates whose extremals cannot be integrated (|miss| = "
                    f"{left:.3g})")
-            job.unintegrable_roots[target] = why
+            job.unintegrable_roots.append(target)
             return traj, why
     return traj, f"no convergence in {opts.max_iter} Newton iterations " \
                  f"(|miss| = {abs(traj.q_end - target):.3g})"
@@ -989,6 +990,7 @@ def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
         job.informed is not None and job.informed.usable
         and turn == problem.snapped_turn(job.informed.turn))
     failure, method, answer = "", "direct", None
+    unintegrable = False        # Newton from a start found the root unintegrable
     for start in job.direct(problem, turn, informed, job.remaining()):
         if isinstance(start, CertifiedPath):
             answer = start
@@ -1000,16 +1002,18 @@ def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
                 job.binding, job.binding_resolved = start.message, start.resolved
             return WarmStart(None, f"{failure}; {start.message}" if failure else
                              start.message, method, answer)
-        if target in job.unintegrable_roots:
+        if unintegrable:
             # The ladder's later costates are the same extremal's, better resolved:
             # Newton from them meets the same costates (three collocation starts of one
             # random DEM pair: 115 integrations, 2.5 s, none converged). From the grid
             # path the ladder goes on for the direct solution itself; from the straight
             # line it gives none.
             if informed is None:
-                return WarmStart(None, failure or job.unintegrable_roots[target], method)
+                return WarmStart(None, failure, method)
             continue
+        found_before = len(job.unintegrable_roots)
         traj, why = _from_direct_start(job, start, target, opts)
+        unintegrable = len(job.unintegrable_roots) > found_before
         if not why and refusal is not None:
             why = refusal(traj, method)
         if not why:
