@@ -502,6 +502,15 @@ class _GeodesicSolution:
 
 #: Why the geodesic shooting stopped at its deadline.
 LATE_SHOOTING = "time limit reached before the geodesic shooting converged"
+#: Newton iterations within which the geodesic shooting's least |miss| must have fallen
+#: CONTRACTION-fold below its first: from a collocation's start Newton contracts at once,
+#: and where it does not, the end point is too sensitive to the initial heading to be shot
+#: at (on random DEMs, misses of 15 to 33 on paths of 45 to 52 from the collocation's
+#: heading: Newton had wandered for 7 to 29 iterations, up to 1.9 s, to the same verdict).
+#: On 200 random world pairs it ends no shooting that converged (the geodesic plans 0.84
+#: of their time).
+CONTRACTION_ITERATIONS = 4
+CONTRACTION = 0.1
 
 
 def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: float,
@@ -543,6 +552,12 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
         if miss <= bound and miss_error <= MISS_LENGTH_TOL:
             ok, message = True, f"terminal miss {miss:.2e}"
             best = (miss, unknown, path)
+            break
+        if len(history) >= CONTRACTION_ITERATIONS and \
+                best[0] > CONTRACTION * history[0][1]:
+            message = (f"Newton does not contract: |miss| {best[0]:.3g} at best in "
+                       f"{len(history)} iterations from {history[0][1]:.3g} (the end point "
+                       f"is too sensitive to the initial heading)")
             break
         if time.perf_counter() > deadline:
             message, timed_out = LATE_SHOOTING, True

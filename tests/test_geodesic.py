@@ -356,3 +356,17 @@ def test_the_geodesic_shootings_jacobian_sees_the_ridge_its_path_sees(start, goa
     polar = plan(terrain, start=start, goal=goal)
     assert polar.converged, polar.message
     assert abs(result.length - polar.length) / polar.length < 1e-11
+
+
+def test_a_geodesic_shooting_that_does_not_contract_stops_early():
+    # From the refined collocation's heading and length on a random DEM, the geodesic's
+    # end point misses the goal by 28 on a 52-long path: it moves millions per radian of
+    # the heading, and Newton had wandered for 7 iterations (15 from the looser
+    # collocation's start) before its length turned negative. Four iterations that do
+    # not bring |miss| tenfold below its first now end it; no length is claimed.
+    start, goal = (11.75462290432267, 45.83572897832413), (42.466397685616755, 11.88054285630388)
+    result = shoot_geodesic(random_dem(59, 2.0, 10.0), start, goal,
+                            heading=-0.39290029999783904, length=52.381747328194635)
+    assert not result.converged and math.isnan(result.length)
+    assert len(result.history) == 4 and "Newton does not contract" in result.message
+    assert min(miss for _, miss in result.history) > 0.1 * result.history[0][1]
