@@ -292,10 +292,12 @@ class ShootingRun:
     binding_resolved: bool = True
     #: Newton's outcome per band-scan bracket (:func:`_bracketed_root`).
     bracketed: dict = field(default_factory=dict)
-    #: The targets (q at the last point) whose root Newton found among costates whose
-    #: extremals cannot be integrated (QUADRATIC_CUTS), in order: Newton from the later
-    #: starts of the same direct solver's ladder is not tried (:func:`_warm_newton`).
-    unintegrable_roots: list[float] = field(default_factory=list)
+    #: The targets (q at the last point) whose root Newton located but cannot meet the
+    #: tolerance at, in order: its steps near it land among costates whose extremals
+    #: cannot be integrated (QUADRATIC_CUTS), or it stalls within the integration's noise.
+    #: Newton from the later starts of the same direct solver's ladder is not tried
+    #: (:func:`_warm_newton`).
+    roots_out_of_reach: list[float] = field(default_factory=list)
 
     @property
     def miss_tol(self) -> float:
@@ -689,6 +691,7 @@ def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOption
                 # integration's own accuracy (B-spline DEMs, long paths). The safeguarded
                 # steps cannot do better; polishing again from each of them had cost 120
                 # iterations on one horseshoe DEM winding.
+                job.roots_out_of_reach.append(target)
                 return polished, (f"Newton stalled at |miss| = {left:.3g} > tol "
                                   f"{opts.tol:.3g}, the integration's accuracy")
             k += job.iterations - before
@@ -718,7 +721,7 @@ def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOption
                    f"cut {cuts_near_root} times to keep the extremal integrable: the root "
                    f"lies among costates whose extremals cannot be integrated (|miss| = "
                    f"{left:.3g})")
-            job.unintegrable_roots.append(target)
+            job.roots_out_of_reach.append(target)
             return traj, why
     return traj, f"no convergence in {opts.max_iter} Newton iterations " \
                  f"(|miss| = {abs(traj.q_end - target):.3g})"
@@ -990,7 +993,7 @@ def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
         job.informed is not None and job.informed.usable
         and turn == problem.snapped_turn(job.informed.turn))
     failure, method, answer = "", "direct", None
-    unintegrable = False        # Newton from a start found the root unintegrable
+    out_of_reach = False        # Newton from a start found the root out of its reach
     for start in job.direct(problem, turn, informed, job.remaining()):
         if isinstance(start, CertifiedPath):
             answer = start
@@ -1002,18 +1005,20 @@ def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
                 job.binding, job.binding_resolved = start.message, start.resolved
             return WarmStart(None, f"{failure}; {start.message}" if failure else
                              start.message, method, answer)
-        if unintegrable:
-            # The ladder's later costates are the same extremal's, better resolved:
-            # Newton from them meets the same costates (three collocation starts of one
-            # random DEM pair: 115 integrations, 2.5 s, none converged). From the grid
-            # path the ladder goes on for the direct solution itself; from the straight
-            # line it gives none.
+        if out_of_reach:
+            # The ladder's later costates are the same extremal's, less well resolved than
+            # the Ritz solution's or better: Newton from them meets the same costates, or
+            # the same noise, or wanders off (on random DEM pairs three collocation starts
+            # after the root's unintegrable costates, 115 integrations, and two after a
+            # stall at the noise, 74: 4.6 s of 7.3, none converged). From the grid path
+            # the ladder goes on for the direct solution itself; from the straight line it
+            # gives none.
             if informed is None:
                 return WarmStart(None, failure, method)
             continue
-        found_before = len(job.unintegrable_roots)
+        found_before = len(job.roots_out_of_reach)
         traj, why = _from_direct_start(job, start, target, opts)
-        unintegrable = len(job.unintegrable_roots) > found_before
+        out_of_reach = len(job.roots_out_of_reach) > found_before
         if not why and refusal is not None:
             why = refusal(traj, method)
         if not why:
@@ -1055,6 +1060,7 @@ def _from_direct_start(job: ShootingRun, start: DirectStart, target: float,
             # Located to the integration's accuracy: safeguarded Newton would polish it
             # again on the same integrators (a random DEM pair whose end angle moves 2000
             # rad per unit of lambda0: 35 more integrations, 5 s, before the same verdict).
+            job.roots_out_of_reach.append(target)
             return None, (f"Newton stalled at |miss| = {abs(traj.q_end - target):.3g} > "
                           f"tol {opts.tol:.3g}, the integration's accuracy")
         if traj.feasible and abs(traj.q_end - target) < QUADRATIC_REGION:

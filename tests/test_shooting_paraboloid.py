@@ -310,6 +310,17 @@ def test_newton_whose_root_cannot_be_integrated_hands_over_to_the_collocation():
     assert result.length == pytest.approx(geodesic.length, rel=1e-10)
 
 
+def test_a_root_located_to_the_integrations_noise_is_not_sought_again_from_the_ladder():
+    """A random DEM pair whose end angle Newton from the Ritz start located to 4.9e-9 rad,
+    the integration's noise at its finest tolerance: Newton from the collocation ladder's
+    two later costates of the same extremal had wandered off to stall at misses of 0.055
+    and 0.12 rad (74 integrations, 4.6 s of 7.3) before the ladder's certified path."""
+    result = plan(random_dem(5, 3.0, 20.0), (17.060594192072212, 33.43525695864838),
+                  (57.20473277579095, 49.3773255881988))
+    assert result.converged and result.extremals[0].start_source == "collocation"
+    assert result.integrations <= 12
+
+
 def test_a_start_outside_the_band_is_no_hit_on_a_winding_of_no_turn():
     # (1, 0) -> (21, 0): winding 0 asks for no turn, and an extremal stopped at its first
     # point "ends" exactly there. Newton once took a direct solver's costate outside the
