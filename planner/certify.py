@@ -186,6 +186,16 @@ class Certificate:
     upper_bound: float = math.inf
     extra: dict = field(default_factory=dict)
 
+    @property
+    def wants_denser_samples(self) -> bool:
+        """Whether the samples are too sparse to check the length to LENGTH_CHECK_TOL: the
+        check failed on them (``length_unresolved``), or passed only at their estimated
+        interpolation error, the lengths further apart than LENGTH_CHECK_TOL. The solvers
+        that can sample the same path more densely do so and certify again (on a random
+        DEM pair of relief 30, 257 samples had passed the shooting's length 6.6e-6 from
+        their recomputation, at its interpolation error of 1.4e-4)."""
+        return self.length_unresolved or (self.ok and self.length_rel_diff > LENGTH_CHECK_TOL)
+
     def as_answer(self) -> tuple[bool, str]:
         """``converged`` and the message of a result that returns this path. A certified
         path longer than the grid-graph path is no answer: a shorter path exists (the grid

@@ -600,13 +600,14 @@ def shoot_geodesic(terrain: Terrain, start: Point, goal: Point, *, heading: floa
                                                      "miss_length_error": miss_error},
                           grid_length, timed_out, deadline)
     result, cert = judged(path)
-    # Samples too sparse to check the length (a terrain narrower than its feature length):
+    # Samples too sparse to check the length to LENGTH_CHECK_TOL (a terrain narrower than
+    # its feature length):
     # the solution integrated once more on as many more as the certificate asks for, as
     # the polar shooting does (ShootingRun._resample).
     density = denser_output(np.linspace(0.0, unknown[1], path.shape[1] + 1),
                             terrain.feature_length,
                             cert.extra.get("length_interpolation_error", 0.0)) \
-        if cert.length_unresolved else 1
+        if cert.wants_denser_samples else 1
     if density > 1 and fits(deadline, result.solve_time_s / max(1, 2 * len(history))):
         denser = _geodesic_shooting(terrain, path.shape[1] * density + 1,
                                     _max_step(terrain, length))

@@ -320,7 +320,7 @@ class ShootingRun:
                     return
             self._polish(found)
             self._certify(found)
-            if found.certified.certificate.length_unresolved:
+            if found.certified.certificate.wants_denser_samples:
                 self._resample(found)
         self.found.append(found)
 
@@ -389,8 +389,9 @@ class ShootingRun:
         """An extremal whose length check failed where its samples lie far apart along it
         (uniform in s, they thin out where the path runs nearly tangent to a level line of
         s: 3.6 apart on one horseshoe DEM path whose terrain's feature length is 0.5), or
-        where their interpolation error is too large to check it (terrain narrower than its
-        feature length), is integrated again on denser output points
+        where their interpolation error is too large to check it to LENGTH_CHECK_TOL
+        (terrain narrower than its feature length; :attr:`Certificate.wants_denser_samples`),
+        is integrated again on denser output points
         (:meth:`~planner.integrator.ExtremalIntegrator.denser_sampling`) and certified
         again, when that integration fits the time left."""
         integ = self.integrator

@@ -475,6 +475,25 @@ def test_a_path_whose_samples_thin_out_along_it_is_certified_on_denser_ones():
     assert result.length == pytest.approx(reference.length, rel=1e-9)
 
 
+def test_a_length_check_passed_only_at_the_samples_interpolation_error_is_made_again_denser():
+    # A ridge 0.14 wide across a plane whose feature length says 50: the shooting's 201
+    # samples had passed its length 4.4e-6 from their recomputation, inside their
+    # interpolation error (1.9e-5). Integrated again on denser samples it is checked to
+    # 1e-6. The surface z = f(x) is developable: the geodesic is the straight line of the
+    # unrolled plane, sqrt(U^2 + dy^2), U the arc length of the profile (scipy's quad).
+    ridge = from_function(lambda x, y: 0.5 * ca.exp(-(x - 10) ** 2 / 0.02) + 0 * y,
+                          (-5, 25, -15, 15), name="narrow_ridge", feature_scale=50.0)
+    result = plan(ridge, (0.0, 0.0), (20.0, 2.0))
+    assert result.converged, result.message
+    assert result.path.x.size > 201 and result.info["length_check_rel_diff"] <= 1e-6
+
+    def slope(x):
+        return -100 * (x - 10) * 0.5 * math.exp(-(x - 10) ** 2 / 0.02)
+    profile, _ = quad(lambda x: math.sqrt(1 + slope(x) ** 2), 0, 20, points=[10],
+                      epsabs=1e-12, epsrel=1e-12, limit=200)
+    assert result.length == pytest.approx(math.hypot(profile, 2.0), rel=1e-10)
+
+
 def test_denser_sampling_is_what_brings_the_samples_within_a_quarter_feature_and_resolves_them():
     from planner.integrator import MAX_OUTPUT_POINTS, SAMPLES_PER_FEATURE
     terrain = scenario_terrain("horseshoe:bspline")
