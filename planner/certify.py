@@ -519,12 +519,18 @@ def certify(terrain: Terrain, curve: WorldCurve, claimed_length: float, *,
     cert.smooth = not rough
     cert.ok, cert.message, cert.length_unresolved = _verdict(
         cert, exit_message, first_order, sparse, rough, claimed_length, s_label, tolerance)
-    if not (exit_message or sparse or rough) and cert.length_rel_diff <= tolerance and \
-            claimed_length >= cert.polyline_length * (1 - POLYLINE_SLACK):
+    if not (exit_message or sparse or rough or cert.length_rel_diff > tolerance
+            or _below_polyline(cert, claimed_length)):
         cert.upper_bound = cert.length
     cert.against_grid(grid_length)
     cost["per_sample_s"] = (time.perf_counter() - began) / curve.t.size
     return cert
+
+
+def _below_polyline(cert: Certificate, claimed: float) -> bool:
+    """Whether the solver's length ``claimed`` is below the 3D polyline through the path's
+    own samples (beyond POLYLINE_SLACK): a length that stepped over terrain."""
+    return claimed < cert.polyline_length * (1 - POLYLINE_SLACK)
 
 
 def _verdict(cert: Certificate, exit_message: str, first_order: str, sparse: str, rough,
@@ -544,7 +550,7 @@ def _verdict(cert: Certificate, exit_message: str, first_order: str, sparse: str
         return False, sparse, True
     if rough:
         return False, rough, False
-    if claimed < cert.polyline_length * (1 - POLYLINE_SLACK):
+    if _below_polyline(cert, claimed):
         return False, (f"the solver's length {claimed:.10g} is below the 3D polyline "
                        f"through its own path points ({cert.polyline_length:.10g}): the "
                        f"integration stepped over terrain it did not resolve"), False

@@ -292,12 +292,11 @@ class ShootingRun:
     binding_resolved: bool = True
     #: Newton's outcome per band-scan bracket (:func:`_bracketed_root`).
     bracketed: dict = field(default_factory=dict)
-    #: The targets (q at the last point) whose root Newton located but cannot meet the
-    #: tolerance at, in order: its steps near it land among costates whose extremals
-    #: cannot be integrated (QUADRATIC_CUTS), or it stalls within the integration's noise.
-    #: Newton from the later starts of the same direct solver's ladder is not tried
-    #: (:func:`_warm_newton`).
-    roots_out_of_reach: list[float] = field(default_factory=list)
+    #: How many roots Newton located but could not meet the tolerance at: its steps near
+    #: one landed among costates whose extremals cannot be integrated (QUADRATIC_CUTS), or
+    #: it stalled within the integration's noise. Newton from the later starts of the same
+    #: direct solver's ladder is then not tried (:func:`_warm_newton`).
+    roots_out_of_reach: int = 0
 
     @property
     def miss_tol(self) -> float:
@@ -692,7 +691,7 @@ def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOption
                 # integration's own accuracy (B-spline DEMs, long paths). The safeguarded
                 # steps cannot do better; polishing again from each of them had cost 120
                 # iterations on one horseshoe DEM winding.
-                job.roots_out_of_reach.append(target)
+                job.roots_out_of_reach += 1
                 return polished, (f"Newton stalled at |miss| = {left:.3g} > tol "
                                   f"{opts.tol:.3g}, the integration's accuracy")
             k += job.iterations - before
@@ -722,7 +721,7 @@ def _newton(job: ShootingRun, start: Trajectory, target: float, opts: FastOption
                    f"cut {cuts_near_root} times to keep the extremal integrable: the root "
                    f"lies among costates whose extremals cannot be integrated (|miss| = "
                    f"{left:.3g})")
-            job.roots_out_of_reach.append(target)
+            job.roots_out_of_reach += 1
             return traj, why
     return traj, f"no convergence in {opts.max_iter} Newton iterations " \
                  f"(|miss| = {abs(traj.q_end - target):.3g})"
@@ -1017,9 +1016,9 @@ def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
             if informed is None:
                 return WarmStart(None, failure, method)
             continue
-        found_before = len(job.roots_out_of_reach)
+        found_before = job.roots_out_of_reach
         traj, why = _from_direct_start(job, start, target, opts)
-        out_of_reach = len(job.roots_out_of_reach) > found_before
+        out_of_reach = job.roots_out_of_reach > found_before
         if not why and refusal is not None:
             why = refusal(traj, method)
         if not why:
@@ -1061,7 +1060,7 @@ def _from_direct_start(job: ShootingRun, start: DirectStart, target: float,
             # Located to the integration's accuracy: safeguarded Newton would polish it
             # again on the same integrators (a random DEM pair whose end angle moves 2000
             # rad per unit of lambda0: 35 more integrations, 5 s, before the same verdict).
-            job.roots_out_of_reach.append(target)
+            job.roots_out_of_reach += 1
             return None, (f"Newton stalled at |miss| = {abs(traj.q_end - target):.3g} > "
                           f"tol {opts.tol:.3g}, the integration's accuracy")
         if traj.feasible and abs(traj.q_end - target) < QUADRATIC_REGION:
