@@ -22,8 +22,18 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from scipy.interpolate import CubicHermiteSpline
 
-from .certify import MISS_LENGTH_TOL, Certificate, WorldCurve, certify, miss_length_error
+from . import ritz
+from .certify import (
+    LENGTH_TIE,
+    MISS_LENGTH_TOL,
+    Certificate,
+    WorldCurve,
+    certify,
+    miss_length_error,
+)
+from .charts import auto_pole, make_chart
 from .errors import DomainError, deadline_of, fits, raise_if_interrupted
 from .integrator import (
     MAX_OUTPUT_POINTS,
@@ -35,6 +45,7 @@ from .integrator import (
     integrated,
 )
 from .lattice import INFORMED_RESOLUTION, resolving_path
+from .problem import Formulation, Problem
 from .result import PlanPath, PlanResult
 from .terrain import Point, Terrain, at_points, evaluate, mapped
 from .transcription import (
@@ -708,8 +719,9 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     (``grid`` or ``smoothed grid``). Neither start is better everywhere: beside the
     horseshoe's ring ridge the NLP from the lattice's corners had crossed the ridge between
     collocation points and failed after 630 IPOPT iterations, and on another pair the
-    smoothed path leads to a geodesic 6 % longer. ``time_limit`` (seconds) bounds every
-    solve.
+    smoothed path leads to a geodesic 6 % longer. A converged result from the grid-graph
+    path is then held against the straight segment's basin
+    (:func:`_against_the_straight_line`). ``time_limit`` (seconds) bounds every solve.
     """
     _require_points(terrain, start, goal)
     deadline = deadline_of(time_limit)
@@ -722,16 +734,61 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     first = _plan_from(terrain, start, goal, o, (lattice.x, lattice.y), grid_length, deadline,
                        abandon_tunnelling=True)
     first.info["start_source"] = "grid"
-    if first.converged or time.perf_counter() > deadline:
+    if first.converged:
+        return _against_the_straight_line(terrain, start, goal, o, first, grid_length,
+                                          deadline)
+    if time.perf_counter() > deadline:
         return first
     second = _plan_from(terrain, start, goal, o, lattice.smoothed(), grid_length, deadline)
     second.info["start_source"] = "smoothed grid"
     chosen, other = (second, first) if second.converged else (first, second)
-    chosen.iterations += other.iterations
-    chosen.solve_time_s += other.solve_time_s
+    _add_effort(chosen, other)
     if not chosen.converged:
         chosen.message += f"; from the {other.info['start_source']} path: {other.message}"
-    return chosen
+        return chosen
+    return _against_the_straight_line(terrain, start, goal, o, chosen, grid_length, deadline)
+
+
+def _add_effort(result: PlanResult, other: PlanResult) -> None:
+    """``other``'s iterations and time added to ``result``'s."""
+    result.iterations += other.iterations
+    result.solve_time_s += other.solve_time_s
+
+
+def _against_the_straight_line(terrain: Terrain, start: Point, goal: Point,
+                               o: TranscriptionOptions, found: PlanResult,
+                               grid_length: float | None, deadline: float) -> PlanResult:
+    """``found`` (converged from the grid-graph path), or the geodesic from the straight
+    segment's basin where that basin is a shorter path and its geodesic converges shorter.
+    The segment is the straight chart line of the polar chart about the automatic pole
+    (:func:`planner.charts.auto_pole`, on the line through both points), whose Ritz
+    solution is held against ``found`` (:func:`planner.ritz.shorter_straight_basin`); its
+    cubic, sampled in the world, is the collocation's guess. The result has the
+    iterations and time of both; ``info["straight_line"]`` says where the line led."""
+    chart = make_chart("polar", auto_pole(start, goal))
+    problem = Problem(Formulation(terrain, chart),
+                      *(tuple(float(v) for v in chart.to_chart(*p)) for p in (start, goal)))
+    basin = ritz.shorter_straight_basin(problem, problem.turns((0,))[0], found.length,
+                                        deadline=deadline)
+    found.info["straight_line"] = basin.outcome
+    if basin.solution is None or time.perf_counter() > deadline:
+        return found
+    cubic = basin.solution
+    s = np.linspace(cubic.s[0], cubic.s[-1], 8 * cubic.s.size)
+    x, y = chart.to_world(s, CubicHermiteSpline(cubic.s, cubic.q, cubic.slope)(s))
+    if problem.reversed:
+        x, y = x[::-1], y[::-1]
+    other = _plan_from(terrain, start, goal, o, (x, y), grid_length, deadline)
+    other.info["start_source"] = "straight basin"
+    if other.converged and other.length < found.length * (1 - LENGTH_TIE):
+        _add_effort(other, found)
+        other.info["straight_line"] = basin.outcome
+        return other
+    _add_effort(found, other)
+    found.info["straight_line"] += (
+        f", whose geodesic is no shorter ({other.length:.9g})" if other.converged else
+        f", whose geodesic did not converge: {other.message}")
+    return found
 
 
 def _plan_from(terrain: Terrain, start: Point, goal: Point, o: TranscriptionOptions, guess,

@@ -507,6 +507,15 @@ class Problem:
         return all(np.min(np.max(np.abs(corners - m), axis=1)) <= 1e-9 * scale
                    for m in mirrored)
 
+    def chart_line(self, turn: float, amplitude: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """The straight chart line from the first point to the last that changes q by
+        ``turn``, plus ``amplitude`` * sin(pi t), t in [0, 1]: (s, q) at 201 points in
+        increasing s (a guess: the paper's straight line, and the global search's bent
+        ones)."""
+        (s0, q0), (s1, _) = self.forward
+        t = np.linspace(0, 1, 201)
+        return s0 + t * (s1 - s0), q0 + turn * t + amplitude * np.sin(np.pi * t)
+
     def turns(self, windings: tuple[int, ...]) -> list[float]:
         """The change in q to match, per winding: wrapped to (-pi, pi], plus 2 pi k (polar);
         the plain difference for charts without a period."""

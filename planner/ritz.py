@@ -33,8 +33,11 @@ import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 from scipy.linalg.lapack import dpbsv
 
+from .certify import LENGTH_TIE, same_path
 from .errors import raise_if_interrupted
 from .problem import BINDING_MARGIN, Problem, batch
+from .result import PlanPath
+from .transcription import COARSE_QUADRATURE
 
 #: Elements of the Ritz mesh: at 100 the costate misses the goal by 5e-8 rad on the
 #: horseshoe (the collocation's 100 intervals: 1e-8).
@@ -67,8 +70,21 @@ ROUNDING_DECREASE = 1e-12
 FAR_DECREMENT = 1e-2
 #: Below this Newton decrement, relative to J, Newton is near its optimum, and a search
 #: that only wants to know where it leads may stop it once its next iterate is a known
-#: path (``solve``'s ``known``).
+#: path (``solve``'s ``known``), or once its optimum cannot be shorter than a length it
+#: has to beat (``solve``'s ``beat``).
 NEAR_OPTIMUM_DECREMENT = 1e-3
+#: Elements of a basin's Ritz solution (a search's guess: the global search's bent
+#: guesses, the straight chart line of :func:`shorter_straight_basin`): it only has to
+#: find where the guess leads; the shooting from its costate then solves the extremal to
+#: full accuracy.
+BASIN_ELEMENTS = 30
+#: The straight chart line is not solved (:func:`shorter_straight_basin`) where it is
+#: longer than the path it is to beat by more than this share: it runs across what that
+#: path goes round (the horseshoe's ring, forbidden's walls, haro's hill), and Newton
+#: from it spends its iterations coming down (25 on forbidden's variant, from 243 to 136
+#: where the certified path is 32.3: a third of the plan). On the 13 comparison cases
+#: none of those lines led to a shorter path; the sheared ridge's was 2.8 % longer.
+STRAIGHT_LINE_EXCESS = 0.5
 
 
 @cache
@@ -119,8 +135,9 @@ class RitzSolution:
     #: on the edge, whatever its last margin.
     to_the_edge: bool = False
     #: Newton was stopped near its optimum: its next iterate is a path ``solve`` was told
-    #: is known (``message`` says so).
-    leads_to_known: bool = False
+    #: is known, or its optimum is longer than the length it was told to beat
+    #: (``message`` says which).
+    abandoned: bool = False
     #: The band margins at the nodes, once :meth:`band_margins` has evaluated them (the
     #: refinement, the guards and the binding test all ask: 1.6 ms of haro-2's 34).
     margins: np.ndarray | None = field(default=None, repr=False, compare=False)
@@ -374,7 +391,8 @@ def _newton_step(band: np.ndarray, grad: np.ndarray) -> np.ndarray:
 def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndarray, *,
           elements: int = RITZ_ELEMENTS, edges: np.ndarray | None = None,
           refine: bool = False, test_edge: bool = True, deadline: float = math.inf,
-          known: Callable[[np.ndarray, np.ndarray], bool] | None = None) -> RitzSolution:
+          known: Callable[[np.ndarray, np.ndarray], bool] | None = None,
+          beat: float = math.inf, longest_start: float = math.inf) -> RitzSolution:
     """The Ritz solution from q(s) = q_goal's winding, from the guess q_guess(s_guess)
     (increasing s; the grid-graph path), by damped Newton.
 
@@ -405,16 +423,24 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
     known : callable, optional
         ``known(s, q)``: whether the path q at the nodes s is one the caller knows. Once
         Newton's decrement is below NEAR_OPTIMUM_DECREMENT of J and its next iterate is
-        known, Newton stops there (``leads_to_known``; not converged): a search for other
+        known, Newton stops there (``abandoned``; not converged): a search for other
         extremals wants no more of it (haro-2's three bent guesses that lead to the
         default's path: 12 of their 37 iterations).
+    beat : float
+        A length the caller wants beaten: once Newton's decrement is below
+        NEAR_OPTIMUM_DECREMENT of J and J less the decrement is still above ``beat``, the
+        discrete optimum (J less about half the decrement) cannot be shorter, and Newton
+        stops there (``abandoned``; not converged).
+    longest_start : float
+        A guess whose J exceeds this is not solved (``abandoned``, after one evaluation).
 
     Returns
     -------
     RitzSolution
         ``message`` says why Newton did not converge, when it did not.
     """
-    found = _solve(problem, q_goal, s_guess, q_guess, elements, edges, deadline, known)
+    found = _solve(problem, q_goal, s_guess, q_guess, elements, edges, deadline, known,
+                   beat=beat, longest_start=longest_start)
     if not refine:
         return found
     # From the nodes' interpolation: from the cubic, Newton reaches the same solution
@@ -428,6 +454,47 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
     found = _again(problem, q_goal, found, elements, at_the_band_edge, deadline)
     return toward_the_edge(problem, q_goal, found, elements, deadline) if test_edge \
         else found
+
+
+@dataclass(frozen=True)
+class StraightBasin:
+    """Where the straight chart line leads (:func:`shorter_straight_basin`): its Ritz
+    solution where that is a shorter path than the one to beat (else None), and what
+    became of it, for the result's ``info["straight_line"]``."""
+
+    solution: RitzSolution | None
+    outcome: str
+
+
+def shorter_straight_basin(problem: Problem, turn: float, rival: float,
+                           rival_path: PlanPath | None = None,
+                           deadline: float = math.inf) -> StraightBasin:
+    """The straight chart line of ``turn`` (:meth:`Problem.chart_line`) solved by Ritz on
+    BASIN_ELEMENTS elements, against a certified path of length ``rival`` (and its
+    samples ``rival_path``, in this problem's chart): the solution where it converged
+    sound (COARSE_QUADRATURE, off the band edge) to a cubic that the finer rule finds
+    shorter than ``rival`` by more than LENGTH_TIE, a real path shorter than it. Newton
+    stops once it leads to ``rival_path`` or its optimum cannot be shorter (``known``
+    and ``beat`` of :func:`solve`), and the line is not solved where it is longer than
+    ``rival`` by more than STRAIGHT_LINE_EXCESS.
+
+    The grid graph's chords misjudge routes by up to the stencil's angular error (a few
+    1e-3 relative), and the solvers started from its path find the extremal of its route:
+    over a sheared ridge every formulation's default had certified one 4.4e-3 longer than
+    the straight line's, which the collocation method had found from it."""
+    s, q = problem.chart_line(turn)
+    target = problem.forward[0][1] + turn
+    known = None if rival_path is None else (
+        lambda nodes, q_next: same_path(problem, nodes, q_next, rival_path))
+    basin = solve(problem, target, s, q, elements=BASIN_ELEMENTS, deadline=deadline,
+                  known=known, beat=rival, longest_start=rival * (1 + STRAIGHT_LINE_EXCESS))
+    why = basin.message or basin.unsound(COARSE_QUADRATURE) or basin.binding(problem)
+    if not why and not basin.checked_length < rival * (1 - LENGTH_TIE):
+        why = f"its Ritz path ({basin.checked_length:.9g}) is no shorter"
+    if why:
+        return StraightBasin(None, f"not solved: {why}")
+    return StraightBasin(basin, f"a path shorter than the grid start's "
+                                f"({basin.checked_length:.9g} against {rival:.9g})")
 
 
 def edge_suspect(problem: Problem, found: RitzSolution) -> bool:
@@ -481,7 +548,8 @@ def _again(problem: Problem, q_goal: float, found: RitzSolution, elements: int,
 def _solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndarray,
            elements: int, edges: np.ndarray | None, deadline: float,
            known: Callable[[np.ndarray, np.ndarray], bool] | None = None,
-           slope_guess: np.ndarray | None = None) -> RitzSolution:
+           slope_guess: np.ndarray | None = None, beat: float = math.inf,
+           longest_start: float = math.inf) -> RitzSolution:
     """:func:`solve` on one mesh; from the cubic Hermite through (s_guess, q_guess) with
     the slopes ``slope_guess`` (dq/ds) where they are given (a solution on a coarser
     mesh, which the finer one represents exactly: Newton starts at its optimum), else
@@ -503,6 +571,10 @@ def _solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.nda
     iterations = 1
     while True:
         J, grad = at.length, at.gradient
+        if iterations == 1 and J > longest_start:
+            message = f"its guess ({J:.9g}) is longer than {longest_start:.9g}"
+            stopped = True
+            break
         if not (math.isfinite(J) and np.all(np.isfinite(grad))):
             message = "non-finite length or gradient"
             break
@@ -514,6 +586,10 @@ def _solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.nda
         if 0 <= decrement <= LAST_STEP_DECREMENT * J:
             x, at, message = x + step, at.after(m, step, decrement), ""
             iterations += 1
+            break
+        if decrement <= NEAR_OPTIMUM_DECREMENT * J and J - decrement > beat:
+            message = f"stopped near its optimum: longer than {beat:.9g}"
+            stopped = True
             break
         if known is not None and decrement <= NEAR_OPTIMUM_DECREMENT * J and \
                 known(nodes, m.nodal(x + step, functional.q0, q_goal)[0]):
@@ -554,7 +630,7 @@ def _solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.nda
     return RitzSolution(nodes, Q, P / functional.span, at.lambda0, at.length,
                         functional.checked_length(x), iterations, message,
                         functional.end_slope(at) if not message else math.nan,
-                        leads_to_known=stopped)
+                        abandoned=stopped)
 
 
 def on_knot_lines(problem: Problem, found: RitzSolution,

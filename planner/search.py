@@ -8,10 +8,11 @@ point), returning the shortest and reporting every extremal found:
 
 1. the default fast shooting: every winding, and the grid-graph shortest path
    (:mod:`planner.lattice`) mapped to the chart, through the Ritz and collocation warm
-   starts from it (its own band scan when the shortest has a conjugate point);
+   starts from it, held against the straight chart line's basin (its own band scan when
+   the shortest has a conjugate point);
 2. Ritz solutions (:mod:`planner.ritz`) from the straight chart line bent sideways (a
    sine bump of several amplitudes, both ways), each followed by shooting from its
-   costate: other homotopy classes. Each only has to find a basin: GLOBAL_ELEMENTS
+   costate: other homotopy classes. Each only has to find a basin: BASIN_ELEMENTS
    elements (the shooting then solves the extremal to full accuracy). (They had been
    collocations by IPOPT on 30 intervals: on the 13 cases the same extremals found, the
    search 1.2-1.6x faster.) A basin is shot from only when its Newton converged, its
@@ -49,16 +50,13 @@ from .collocation import direct_starts
 from .errors import deadline_of, seconds_left
 from .integrator import IntegratorOptions
 from .lattice import informed_start
-from .problem import Problem, wrap_angle
+from .problem import Problem
 from .result import Extremal, PlanResult
 from .shooting import FastOptions, shoot
 from .transcription import COARSE_QUADRATURE
 from .verification import with_value_gradient
 
-#: Elements of a bent guess's Ritz solution: it only has to find the basin, the shooting
-#: from its costate then solves the extremal to full accuracy.
-GLOBAL_ELEMENTS = 30
-#: A basin whose discrete optimum (GLOBAL_ELEMENTS elements) is longer than this share
+#: A basin whose discrete optimum (BASIN_ELEMENTS elements) is longer than this share
 #: above the shortest extremal certified so far is not shot from: the extremal it leads
 #: to lies within the basin's discretization error of it (23 of the 26 basins the
 #: regression set's global searches shot from were at most 0.33 % longer than the
@@ -75,14 +73,10 @@ MIRROR_REASON = ("the chart line through start and goal is a mirror line of the 
 
 def bent_guesses(problem: Problem,
                  amplitudes: tuple[float, ...]) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The straight chart line of winding 0 plus a * sin(pi t), t in [0, 1], as (s, q) in
-    increasing s."""
-    (s0, q0), (s1, q1) = problem.start, problem.goal
-    turn = float(wrap_angle(q1 - q0)) if problem.chart.period else q1 - q0
-    t = np.linspace(0, 1, 201)
-    s = s0 + t * (s1 - s0)
-    order = slice(None, None, -1) if problem.reversed else slice(None)
-    return [(s[order], (q0 + turn * t + a * np.sin(np.pi * t))[order]) for a in amplitudes]
+    """The straight chart line of winding 0 bent by each amplitude
+    (:meth:`Problem.chart_line`)."""
+    turn = problem.turns((0,))[0]
+    return [problem.chart_line(turn, a) for a in amplitudes]
 
 
 def basin_of(problem: Problem, guess: tuple[np.ndarray, np.ndarray], deadline: float,
@@ -92,7 +86,7 @@ def basin_of(problem: Problem, guess: tuple[np.ndarray, np.ndarray], deadline: f
     stopped near its optimum where that is a ``known`` path (:func:`planner.ritz.solve`)."""
     s, q = guess
     return ritz.solve(problem, problem.forward[0][1] + q[-1] - q[0], s, q,
-                      elements=GLOBAL_ELEMENTS, deadline=deadline, known=known)
+                      elements=ritz.BASIN_ELEMENTS, deadline=deadline, known=known)
 
 
 def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3, 0.3, 0.6),
@@ -139,7 +133,7 @@ def plan_global(problem: Problem, *, amplitudes: tuple[float, ...] = (-0.6, -0.3
             continue
         basin = basin_of(problem, guess, deadline, known)
         iterations += basin.iterations
-        if basin.leads_to_known:
+        if basin.abandoned:
             continue
         # Shot from only when Newton converged (from a stopped IPOPT iterate, horseshoe
         # (3, 0) -> (22.5, 315), the shooting had spent 38 integrations leaving the band),

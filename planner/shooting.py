@@ -32,6 +32,7 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import brentq
 
+from . import ritz
 from .certify import (
     MISS_LENGTH_TOL,
     CertifiedPath,
@@ -143,7 +144,10 @@ class FastOptions(ShootingOptions):
     ``shoot`` is given a direct solver (``direct=``; :func:`planner.plan` passes the
     collocation's), start the grid-graph winding from its solution of the whole grid-graph
     path, and when no winding converges, solve each by it and shoot again from its
-    costates (the direct-then-indirect warm start of von Stryk and Bulirsch)."""
+    costates (the direct-then-indirect warm start of von Stryk and Bulirsch), and
+    ``straight_line``: once the grid-graph path's winding is certified, also solve that
+    winding from the straight chart line where its Ritz solution is a shorter path
+    (:func:`_straight_line_basin`)."""
 
     mode: ClassVar[str] = "fast"
 
@@ -158,6 +162,7 @@ class FastOptions(ShootingOptions):
     scan: bool = True
     warm_start: bool = True
     miss_length_tol: float = MISS_LENGTH_TOL
+    straight_line: bool = True
 
     def __post_init__(self) -> None:
         if not self.tol > 0:
@@ -297,6 +302,10 @@ class ShootingRun:
     #: it stalled within the integration's noise. Newton from the later starts of the same
     #: direct solver's ladder is then not tried (:func:`_warm_newton`).
     roots_out_of_reach: int = 0
+    #: Where the straight chart line's basin is a path shorter than the grid start's
+    #: extremal whose own extremal was not certified (:func:`_straight_line_basin`): why
+    #: the result is not converged ('' otherwise).
+    shorter_uncertified: str = ""
 
     @property
     def miss_tol(self) -> float:
@@ -1200,11 +1209,14 @@ def _run_fast(job: ShootingRun, opts: FastOptions) -> None:
         return
     if informed is not None and informed.usable and opts.grid_start:
         _grid_start(job, informed, opts)
+        if opts.straight_line:
+            _straight_line_basin(job, problem.snapped_turn(informed.turn), opts)
     for turn in problem.turns(opts.windings):
         # A winding the grid start certified is not solved again: its extremal is the one
-        # near the grid graph's shortest path, and the straight-line predictors' would be
-        # another extremal of it (the global search looks for those). The same answer on
-        # the 13 comparison cases; 0.07 s of the horseshoe's 0.26.
+        # near the grid graph's shortest path, held against the straight line's basin
+        # (_straight_line_basin), and the straight-line predictors' would be another
+        # extremal of it (the global search looks for those). The same answer on the 13
+        # comparison cases; 0.07 s of the horseshoe's 0.26.
         if any(f.turn == turn and f.certified is not None and f.certified.ok
                for f in job.found):
             continue
@@ -1287,6 +1299,42 @@ def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) ->
         job.add(SearchedExtremal(turn, None, f"{unconfirmed}; Newton from the grid path's "
                                  f"slope: {why}", job.integrator.integrations - began,
                                  "grid"))
+
+
+def _straight_line_basin(job: ShootingRun, turn: float, opts: FastOptions) -> None:
+    """The straight chart line's basin of the grid-graph path's winding ``turn``, once
+    that winding has a certified extremal (:func:`planner.ritz.shorter_straight_basin`):
+    where it is a shorter path, its extremal is solved (Newton from its costate on
+    RITZ_ELEMENTS elements, as from the grid start's Ritz solution), and the shorter
+    certified one is the answer; where that extremal is not certified, a shorter path
+    exists, and the result is not converged (``shorter_uncertified``).
+    ``job.info["straight_line"]`` says where the line led."""
+    problem = job.problem
+    grid = [f.certified for f in job.found if f.turn == turn and f.certified is not None
+            and f.certified.ok]
+    if not grid:
+        return
+    rival = min(grid, key=lambda c: c.length)
+    found = ritz.shorter_straight_basin(problem, turn, rival.length, rival.path,
+                                        job.deadline)
+    job.info["straight_line"] = found.outcome
+    basin = found.solution
+    if basin is None:
+        return
+    target = problem.forward[0][1] + turn
+    before = job.integrator.integrations
+    finer = ritz.solve(problem, target, basin.s, basin.q, deadline=job.deadline)
+    traj, why = None, f"Ritz on {ritz.RITZ_ELEMENTS} elements: {finer.message}"
+    if finer.converged:
+        traj, why = _from_direct_start(job, DirectStart(
+            "ritz", finer.lambda0, f"the straight line's basin, {len(finer.s) - 1} cubic "
+            f"elements", finer.end_slope), target, opts)
+    job.add(SearchedExtremal(turn, traj, why, job.integrator.integrations - before,
+                             "straight basin"))
+    certified = job.found[-1].certified
+    if why or not (certified is not None and certified.ok):
+        job.info["straight_line"] += ", whose extremal was not certified"
+        job.shorter_uncertified = job.info["straight_line"]
 
 
 def _exact_predictor(job: ShootingRun, turn: float, opts: FastOptions) -> bool:
@@ -1377,6 +1425,13 @@ def _assemble(job: ShootingRun, integrations: float) -> PlanResult:
                 sensitivities=None if traj is None else traj.end_sensitivities)
         if note:
             result.message = f"{note}; {result.message}"
+        if result.converged and job.shorter_uncertified:
+            # As a path longer than the grid-graph path: a shorter path exists, and the
+            # answer stays a certified extremal in ``extremals``.
+            result.converged, result.length = False, math.nan
+            result.message = (f"a shorter path exists: the straight chart line's basin is "
+                              f"{job.shorter_uncertified}; "
+                              f"{result.message.removeprefix('converged: ')}")
     if binds:
         result.info["restriction_binding"] = True
         result.info["binding_resolved"] = job.binding_resolved

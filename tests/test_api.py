@@ -4,6 +4,8 @@ coordinates."""
 import math
 import time
 
+import casadi as ca
+import numpy as np
 import pytest
 
 import planner
@@ -11,7 +13,8 @@ from planner.charts import auto_pole, make_chart
 from planner.clairaut import geodesic as clairaut_geodesic
 from planner.errors import OptionError
 from planner.result import PlanResult
-from planner.terrain import paraboloid
+from planner.shooting import FastOptions
+from planner.terrain import from_function, paraboloid
 
 START, GOAL = (1.0, 0.5), (15.0, 14.0)
 
@@ -144,3 +147,97 @@ def test_a_default_plan_that_finds_no_path_is_held_against_the_geodesic(discs_de
     assert "the geodesic formulation's path" in result.message
     assert "reverses r by" in result.message and "cannot represent it" in result.message
     assert result.info["geodesic_length"] > math.dist((57.11, 38.83), (24.66, 32.64))
+
+
+def _bvp_geodesic_length(terrain, start, goal, x, y) -> float:
+    """scipy's solve_bvp on the geodesic equations x'' = -grad f (x'^T H x') /
+    (1 + |grad f|^2), from the polyline (x, y), to 1e-6; its length by a 16-point Gauss
+    rule on every interval of its mesh."""
+    from scipy.integrate import solve_bvp
+    seg = np.hypot(np.diff(x), np.diff(y))
+    tau, keep = np.unique(np.r_[0, np.cumsum(seg)] / seg.sum(), return_index=True)
+    guess = np.vstack([x[keep], y[keep], np.gradient(x[keep], tau), np.gradient(y[keep], tau)])
+
+    def rhs(_, Y):
+        _, g, h = terrain.derivatives(Y[0], Y[1])
+        u, v = Y[2], Y[3]
+        scale = (u * u * h[:, 0] + 2 * u * v * h[:, 1] + v * v * h[:, 2]) / (
+            1 + g[:, 0] ** 2 + g[:, 1] ** 2)
+        return np.vstack([u, v, -g[:, 0] * scale, -g[:, 1] * scale])
+
+    def bc(a, b):
+        return np.array([a[0] - start[0], a[1] - start[1], b[0] - goal[0], b[1] - goal[1]])
+
+    sol = solve_bvp(rhs, bc, tau, guess, tol=1e-6, max_nodes=100_000)
+    assert sol.success, sol.message
+    nodes, weights = np.polynomial.legendre.leggauss(16)
+    a, b = sol.x[:-1, None], sol.x[1:, None]
+    Y = sol.sol(((a + b) / 2 + (b - a) / 2 * nodes).ravel())
+    _, g, _ = terrain.derivatives(Y[0], Y[1])
+    speed = np.sqrt(Y[2] ** 2 + Y[3] ** 2 + (g[:, 0] * Y[2] + g[:, 1] * Y[3]) ** 2)
+    return float(np.sum(speed.reshape(a.shape[0], -1) * weights * (b - a) / 2))
+
+
+def _sheared_ridge():
+    """A ridge sheared across the line between SHEARED_ENDS, over waves: two routes whose
+    extremals differ by 0.44 %, the longer one the grid graph's."""
+    return from_function(lambda x, y: 4 * ca.exp(-(x - 0.3 * y) ** 2 / 4)
+                         + 2 * ca.cos(0.4 * y) + 0.5 * ca.sin(0.7 * x + 0.2 * y),
+                         (-20, 20, -20, 20), name="sheared-ridge")
+
+
+SHEARED_ENDS = (0.76, -12.34), (6.07, 10.12)
+
+
+def test_the_default_and_the_geodesic_take_the_straight_lines_shorter_extremal():
+    """Over a sheared ridge the grid graph's chords prefer a route whose extremal is
+    0.44 % longer than the one the straight line leads to, which the collocation method
+    finds from it. The default polar plan and the geodesic formulation both return the
+    shorter one; scipy's solve_bvp, from each of the two extremals, confirms both as
+    geodesics of those lengths. Without the straight line the default returns the
+    longer one."""
+    terrain = _sheared_ridge()
+    start, goal = SHEARED_ENDS
+    default = planner.plan(terrain, start, goal)
+    geodesic = planner.plan(terrain, start, goal, formulation="geodesic")
+    grid_only = planner.plan(terrain, start, goal, shooting=FastOptions(straight_line=False))
+    assert default.converged and geodesic.converged and grid_only.converged
+    assert default.info["start_source"] == geodesic.info["start_source"] == "straight basin"
+    assert grid_only.info["start_source"] == "ritz" and "straight_line" not in grid_only.info
+    assert default.info["straight_line"].startswith("a path shorter than the grid start's")
+    assert default.length == pytest.approx(geodesic.length, rel=1e-10)
+    assert grid_only.length > default.length * (1 + 4e-3)
+    # The grid start's extremal is reported beside the answer, certified.
+    assert any(e.converged and e.length == pytest.approx(grid_only.length, rel=1e-10)
+               for e in default.extremals)
+    for result in (default, grid_only):
+        reference = _bvp_geodesic_length(terrain, start, goal, result.path.x[::8],
+                                         result.path.y[::8])
+        assert result.length == pytest.approx(reference, rel=1e-9)
+
+
+def test_a_shorter_straight_basin_whose_extremal_is_not_certified_is_no_answer(monkeypatch):
+    """Where Newton fails from the straight line's shorter basin, a shorter path (its Ritz
+    cubic) exists all the same: the chart result is not converged and says so, its
+    length null, the grid start's extremal still certified in ``extremals``."""
+    from planner import shooting
+    real = shooting._from_direct_start
+
+    def failing(job, start, target, opts):
+        if "straight line's basin" in start.message:
+            return None, "forced to fail"
+        return real(job, start, target, opts)
+
+    monkeypatch.setattr(shooting, "_from_direct_start", failing)
+    start, goal = SHEARED_ENDS
+    pole = auto_pole(start, goal)
+    chart = make_chart("polar", pole)
+    result = planner.plan(_sheared_ridge(), chart_start=tuple(map(float, chart.to_chart(*start))),
+                          chart_goal=tuple(map(float, chart.to_chart(*goal))), pole=pole)
+    assert not result.converged and result.status == 1 and math.isnan(result.length)
+    assert result.message.startswith("a shorter path exists: the straight chart line's "
+                                     "basin is a path shorter than the grid start's")
+    assert "not certified" in result.info["straight_line"]
+    assert any(e.converged for e in result.extremals)
+    assert any(not e.converged and e.start_source == "straight basin"
+               and "forced to fail" in e.message for e in result.extremals)

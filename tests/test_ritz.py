@@ -374,13 +374,13 @@ def test_newton_stops_near_its_optimum_once_its_next_iterate_is_a_known_path():
     NEAR_OPTIMUM_DECREMENT of J, not converged and saying so, on the same path to
     PATH_MATCH. Told nothing is known, it converges as without ``known``."""
     from planner.certify import PATH_MATCH
-    from planner.search import GLOBAL_ELEMENTS, bent_guesses
+    from planner.search import bent_guesses
     problem = Problem(Formulation(scenario_terrain("haro-2"), PolarChart()), (5.0, 0.0),
                       (45.0, 0.0))
     s, q = bent_guesses(problem, (0.3,))[0]
-    solve = partial(ritz.solve, problem, 0.0, s, q, elements=GLOBAL_ELEMENTS)
+    solve = partial(ritz.solve, problem, 0.0, s, q, elements=ritz.BASIN_ELEMENTS)
     full = solve()
-    assert full.converged and not full.leads_to_known
+    assert full.converged and not full.abandoned
     asked = []
 
     def known(nodes, q_next):
@@ -388,7 +388,7 @@ def test_newton_stops_near_its_optimum_once_its_next_iterate_is_a_known_path():
         return bool(np.max(np.abs(q_next - full.q)) < PATH_MATCH)
 
     stopped = solve(known=known)
-    assert stopped.leads_to_known and not stopped.converged
+    assert stopped.abandoned and not stopped.converged
     assert "known path" in stopped.message and stopped.unsound(1.0)
     assert 3 <= full.iterations - stopped.iterations and len(asked) <= 2
     # Newton's next iterate, which ``known`` was asked about, is nearer the optimum than
@@ -427,3 +427,23 @@ def test_the_last_newton_step_is_carried_through_without_evaluating_again(monkey
     assert np.array_equal(carried.q, evaluated.q)
     assert abs(carried.lambda0 - evaluated.lambda0) <= 1e-14 * abs(evaluated.lambda0)
     assert abs(carried.length - evaluated.length) <= 1e-15 * evaluated.length
+
+
+def test_newton_stops_once_its_optimum_cannot_beat_a_length_and_skips_a_long_guess():
+    """From haro-2's straight chart line (BASIN_ELEMENTS elements), told to beat a length
+    just below its discrete optimum: Newton stops near the optimum, not converged and
+    saying so, in fewer iterations; told to beat one above, it converges as without. A
+    guess longer than ``longest_start`` is left after its first evaluation."""
+    problem = Problem(Formulation(scenario_terrain("haro-2"), PolarChart()), (5.0, 0.0),
+                      (45.0, 0.3))
+    s, q = problem.chart_line(problem.turns((0,))[0])
+    solve = partial(ritz.solve, problem, 0.3, s, q, elements=ritz.BASIN_ELEMENTS)
+    full = solve()
+    assert full.converged and not full.abandoned and full.iterations >= 3
+    beaten = solve(beat=full.length * (1 - 1e-6))
+    assert beaten.abandoned and not beaten.converged and "longer than" in beaten.message
+    assert beaten.iterations < full.iterations and beaten.length > full.length
+    kept = solve(beat=full.length * (1 + 1e-6))
+    assert kept.converged and kept.length == full.length
+    skipped = solve(longest_start=full.length)
+    assert skipped.abandoned and skipped.iterations == 1 and "guess" in skipped.message
