@@ -985,7 +985,8 @@ class WarmStart:
 
 def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
                  opts: FastOptions,
-                 refusal: Callable[[Trajectory, str], str] | None = None) -> WarmStart:
+                 refusal: Callable[[Trajectory, str], str] | None = None,
+                 the_runs: bool = True) -> WarmStart:
     """Newton toward ``turn`` from the direct solver's starts (from ``informed``'s
     grid-graph path when given), each asked for only when Newton failed from the one
     before, or reached an extremal that ``refusal`` (of the extremal and the method: why
@@ -995,20 +996,23 @@ def _warm_newton(job: ShootingRun, turn: float, informed: InformedStart | None,
     from the grid path had come out longer than that path, and the straight line's bound
     at r = 30.7, as the collocation method reports; the result had blamed a 51.8-long
     extremal of the winding, twice the grid path's length, for samples too sparse to
-    certify it."""
+    certify it. Not ``the_runs`` (``informed`` a path other than the run's grid-graph
+    path: the straight line's basin), its starts are not the run's warm start in ``info``
+    and a binding found from them is not the run's."""
     problem = job.problem
     target = problem.forward[0][1] + turn
-    grid_winding = informed is not None or (
+    grid_winding = the_runs and (informed is not None or (
         job.informed is not None and job.informed.usable
-        and turn == problem.snapped_turn(job.informed.turn))
+        and turn == problem.snapped_turn(job.informed.turn)))
     failure, method, answer = "", "direct", None
     out_of_reach = False        # Newton from a start found the root out of its reach
     for start in job.direct(problem, turn, informed, job.remaining()):
         if isinstance(start, CertifiedPath):
             answer = start
             continue
-        method = job.info["warm_start"] = start.method
-        job.info["warm_start_message"] = start.message
+        method = start.method
+        if the_runs:
+            job.info["warm_start"], job.info["warm_start_message"] = method, start.message
         if start.lambda0 is None:
             if start.binding and grid_winding:
                 job.binding, job.binding_resolved = start.message, start.resolved
@@ -1305,9 +1309,10 @@ def _straight_line_basin(job: ShootingRun, turn: float, opts: FastOptions) -> No
     """The straight chart line's basin of the grid-graph path's winding ``turn``, once
     that winding has a certified extremal (:func:`planner.ritz.shorter_straight_basin`):
     where it is a shorter path, its extremal is solved (Newton from its costate on
-    RITZ_ELEMENTS elements, as from the grid start's Ritz solution), and the shorter
-    certified one is the answer; where that extremal is not certified, a shorter path
-    exists, and the result is not converged (``shorter_uncertified``).
+    RITZ_ELEMENTS elements, then the direct solver's starts from its cubic, as the grid
+    start's from the grid-graph path), and the shorter certified one is the answer; where
+    that extremal is not certified, a shorter path exists, and the result is not
+    converged (``shorter_uncertified``).
     ``job.info["straight_line"]`` says where the line led."""
     problem = job.problem
     grid = [f.certified for f in job.found if f.turn == turn and f.certified is not None
@@ -1329,10 +1334,18 @@ def _straight_line_basin(job: ShootingRun, turn: float, opts: FastOptions) -> No
         traj, why = _from_direct_start(job, DirectStart(
             "ritz", finer.lambda0, f"the straight line's basin, {len(finer.s) - 1} cubic "
             f"elements", finer.end_slope), target, opts)
-    job.add(SearchedExtremal(turn, traj, why, job.integrator.integrations - before,
-                             "straight basin"))
+    answer = None
+    if why and job.direct is not None:
+        warm = _warm_newton(job, turn, InformedStart(None, basin.checked_length, basin.s,
+                                                     basin.q), opts, the_runs=False)
+        traj, why, answer = warm.traj, warm.failure, warm.answer
+    spent = job.integrator.integrations - before
+    if why and answer is not None:
+        job.add_direct(turn, answer, spent)
+    else:
+        job.add(SearchedExtremal(turn, None if why else traj, why, spent, "straight basin"))
     certified = job.found[-1].certified
-    if why or not (certified is not None and certified.ok):
+    if not (certified is not None and certified.ok):
         job.info["straight_line"] += ", whose extremal was not certified"
         job.shorter_uncertified = job.info["straight_line"]
 

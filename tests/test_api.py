@@ -217,18 +217,25 @@ def test_the_default_and_the_geodesic_take_the_straight_lines_shorter_extremal()
 
 
 def test_a_shorter_straight_basin_whose_extremal_is_not_certified_is_no_answer(monkeypatch):
-    """Where Newton fails from the straight line's shorter basin, a shorter path (its Ritz
-    cubic) exists all the same: the chart result is not converged and says so, its
-    length null, the grid start's extremal still certified in ``extremals``."""
+    """Where the straight line's shorter basin gives no certified extremal (Newton from its
+    costate and the direct solver's starts from its cubic both made to fail), a shorter
+    path (its Ritz cubic) exists all the same: the chart result is not converged and says
+    so, its length null, the grid start's extremal still certified in ``extremals``."""
     from planner import shooting
-    real = shooting._from_direct_start
+    real_start, real_warm = shooting._from_direct_start, shooting._warm_newton
 
-    def failing(job, start, target, opts):
+    def failing_start(job, start, target, opts):
         if "straight line's basin" in start.message:
             return None, "forced to fail"
-        return real(job, start, target, opts)
+        return real_start(job, start, target, opts)
 
-    monkeypatch.setattr(shooting, "_from_direct_start", failing)
+    def failing_warm(job, turn, informed, opts, refusal=None, the_runs=True):
+        if not the_runs:
+            return shooting.WarmStart(None, "forced to fail", "collocation")
+        return real_warm(job, turn, informed, opts, refusal)
+
+    monkeypatch.setattr(shooting, "_from_direct_start", failing_start)
+    monkeypatch.setattr(shooting, "_warm_newton", failing_warm)
     start, goal = SHEARED_ENDS
     pole = auto_pole(start, goal)
     chart = make_chart("polar", pole)
