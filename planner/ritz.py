@@ -493,7 +493,7 @@ def shorter_straight_basin(problem: Problem, turn: float, rival: float,
         why = f"its Ritz path ({basin.checked_length:.9g}) is no shorter"
     if why:
         return StraightBasin(None, f"not solved: {why}")
-    return StraightBasin(basin, f"a path shorter than the grid start's "
+    return StraightBasin(basin, f"a path shorter than the certified one "
                                 f"({basin.checked_length:.9g} against {rival:.9g})")
 
 

@@ -1,5 +1,6 @@
 import math
 
+import numpy as np
 import pytest
 
 from planner.charts import PolarChart
@@ -72,3 +73,32 @@ def cliff():
     return from_function(lambda x, y: 4 * ca.tanh((x - 10 + 1.5 * ca.sin(y / 2)) / 0.3)
                          + 3 * ca.exp(-((x - 14) ** 2 + (y - 8) ** 2) / 4),
                          (0, 20, 0, 20), name="cliff")
+
+
+def bvp_geodesic_length(terrain, start, goal, x, y) -> float:
+    """scipy's solve_bvp on the geodesic equations x'' = -grad f (x'^T H x') /
+    (1 + |grad f|^2), from the polyline (x, y), to 1e-6; its length by a 16-point Gauss
+    rule on every interval of its mesh."""
+    from scipy.integrate import solve_bvp
+    seg = np.hypot(np.diff(x), np.diff(y))
+    tau, keep = np.unique(np.r_[0, np.cumsum(seg)] / seg.sum(), return_index=True)
+    guess = np.vstack([x[keep], y[keep], np.gradient(x[keep], tau), np.gradient(y[keep], tau)])
+
+    def rhs(_, Y):
+        _, g, h = terrain.derivatives(Y[0], Y[1])
+        u, v = Y[2], Y[3]
+        scale = (u * u * h[:, 0] + 2 * u * v * h[:, 1] + v * v * h[:, 2]) / (
+            1 + g[:, 0] ** 2 + g[:, 1] ** 2)
+        return np.vstack([u, v, -g[:, 0] * scale, -g[:, 1] * scale])
+
+    def bc(a, b):
+        return np.array([a[0] - start[0], a[1] - start[1], b[0] - goal[0], b[1] - goal[1]])
+
+    sol = solve_bvp(rhs, bc, tau, guess, tol=1e-6, max_nodes=100_000)
+    assert sol.success, sol.message
+    nodes, weights = np.polynomial.legendre.leggauss(16)
+    a, b = sol.x[:-1, None], sol.x[1:, None]
+    Y = sol.sol(((a + b) / 2 + (b - a) / 2 * nodes).ravel())
+    _, g, _ = terrain.derivatives(Y[0], Y[1])
+    speed = np.sqrt(Y[2] ** 2 + Y[3] ** 2 + (g[:, 0] * Y[2] + g[:, 1] * Y[3]) ** 2)
+    return float(np.sum(speed.reshape(a.shape[0], -1) * weights * (b - a) / 2))

@@ -5,8 +5,8 @@ import math
 import time
 
 import casadi as ca
-import numpy as np
 import pytest
+from conftest import bvp_geodesic_length
 
 import planner
 from planner.charts import auto_pole, make_chart
@@ -149,35 +149,6 @@ def test_a_default_plan_that_finds_no_path_is_held_against_the_geodesic(discs_de
     assert result.info["geodesic_length"] > math.dist((57.11, 38.83), (24.66, 32.64))
 
 
-def _bvp_geodesic_length(terrain, start, goal, x, y) -> float:
-    """scipy's solve_bvp on the geodesic equations x'' = -grad f (x'^T H x') /
-    (1 + |grad f|^2), from the polyline (x, y), to 1e-6; its length by a 16-point Gauss
-    rule on every interval of its mesh."""
-    from scipy.integrate import solve_bvp
-    seg = np.hypot(np.diff(x), np.diff(y))
-    tau, keep = np.unique(np.r_[0, np.cumsum(seg)] / seg.sum(), return_index=True)
-    guess = np.vstack([x[keep], y[keep], np.gradient(x[keep], tau), np.gradient(y[keep], tau)])
-
-    def rhs(_, Y):
-        _, g, h = terrain.derivatives(Y[0], Y[1])
-        u, v = Y[2], Y[3]
-        scale = (u * u * h[:, 0] + 2 * u * v * h[:, 1] + v * v * h[:, 2]) / (
-            1 + g[:, 0] ** 2 + g[:, 1] ** 2)
-        return np.vstack([u, v, -g[:, 0] * scale, -g[:, 1] * scale])
-
-    def bc(a, b):
-        return np.array([a[0] - start[0], a[1] - start[1], b[0] - goal[0], b[1] - goal[1]])
-
-    sol = solve_bvp(rhs, bc, tau, guess, tol=1e-6, max_nodes=100_000)
-    assert sol.success, sol.message
-    nodes, weights = np.polynomial.legendre.leggauss(16)
-    a, b = sol.x[:-1, None], sol.x[1:, None]
-    Y = sol.sol(((a + b) / 2 + (b - a) / 2 * nodes).ravel())
-    _, g, _ = terrain.derivatives(Y[0], Y[1])
-    speed = np.sqrt(Y[2] ** 2 + Y[3] ** 2 + (g[:, 0] * Y[2] + g[:, 1] * Y[3]) ** 2)
-    return float(np.sum(speed.reshape(a.shape[0], -1) * weights * (b - a) / 2))
-
-
 def _sheared_ridge():
     """A ridge sheared across the line between SHEARED_ENDS, over waves: two routes whose
     extremals differ by 0.44 %, the longer one the grid graph's."""
@@ -204,14 +175,14 @@ def test_the_default_and_the_geodesic_take_the_straight_lines_shorter_extremal()
     assert default.converged and geodesic.converged and grid_only.converged
     assert default.info["start_source"] == geodesic.info["start_source"] == "straight basin"
     assert grid_only.info["start_source"] == "ritz" and "straight_line" not in grid_only.info
-    assert default.info["straight_line"].startswith("a path shorter than the grid start's")
+    assert default.info["straight_line"].startswith("a path shorter than the certified one")
     assert default.length == pytest.approx(geodesic.length, rel=1e-10)
     assert grid_only.length > default.length * (1 + 4e-3)
     # The grid start's extremal is reported beside the answer, certified.
     assert any(e.converged and e.length == pytest.approx(grid_only.length, rel=1e-10)
                for e in default.extremals)
     for result in (default, grid_only):
-        reference = _bvp_geodesic_length(terrain, start, goal, result.path.x[::8],
+        reference = bvp_geodesic_length(terrain, start, goal, result.path.x[::8],
                                          result.path.y[::8])
         assert result.length == pytest.approx(reference, rel=1e-9)
 
@@ -243,7 +214,7 @@ def test_a_shorter_straight_basin_whose_extremal_is_not_certified_is_no_answer(m
                           chart_goal=tuple(map(float, chart.to_chart(*goal))), pole=pole)
     assert not result.converged and result.status == 1 and math.isnan(result.length)
     assert result.message.startswith("a shorter path exists: the straight chart line's "
-                                     "basin is a path shorter than the grid start's")
+                                     "basin is a path shorter than the certified one")
     assert "not certified" in result.info["straight_line"]
     assert any(e.converged for e in result.extremals)
     assert any(not e.converged and e.start_source == "straight basin"

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from conftest import PAPER_CASES, polar_point
 
+import planner
 from planner import collocation
 from planner.charts import PolarChart
 from planner.clairaut import geodesic
@@ -343,3 +344,23 @@ def test_a_direct_answer_and_the_geodesic_each_refine_to_their_own_tolerance(dis
     # tolerance before (the warm start's 1e-6, the shooting start's 1e-9): 2.2e-10 and
     # 1.05e-10. Each tolerance now has its max_refinements.
     _the_geodesics_length_by_the_collocation(discs_dem, (41.12, 19.42), (11.73, 48.13))
+
+
+def test_the_collocation_takes_the_straight_lines_shorter_basin_that_ipopt_misses():
+    """On a random DEM pair IPOPT certifies one extremal (34.096) from both the grid-graph
+    path and the straight chart line; the Ritz method from the straight line reaches
+    another basin, whose extremal is 1.2 % shorter. The collocation method solves that
+    basin too and returns its path, a geodesic of that length by scipy's solve_bvp; the
+    grid start's solution stays certified in ``extremals``."""
+    from conftest import bvp_geodesic_length
+    terrain = random_dem(314, 2.2, 18.0)
+    start, goal = (30.33528910471737, 33.655518296343956), (47.485009427828395,
+                                                           55.39833778222039)
+    result = planner.plan(terrain, start, goal, method="collocation")
+    assert result.converged and result.info["start_source"] == "straight basin"
+    assert result.info["straight_line"].startswith("a path shorter than the certified one")
+    grid = [e for e in result.extremals if e.start_source == "grid"]
+    assert grid and grid[0].converged and grid[0].length > result.length * (1 + 1e-2)
+    reference = bvp_geodesic_length(terrain, start, goal, result.path.x[::8],
+                                    result.path.y[::8])
+    assert result.length == pytest.approx(reference, rel=1e-9)
