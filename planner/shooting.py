@@ -34,6 +34,7 @@ from scipy.optimize import brentq
 
 from . import ritz
 from .certify import (
+    LENGTH_TIE,
     MISS_LENGTH_TOL,
     CertifiedPath,
     ChartCandidate,
@@ -1328,26 +1329,40 @@ def _straight_line_basin(job: ShootingRun, turn: float, opts: FastOptions) -> No
         return
     target = problem.forward[0][1] + turn
     before = job.integrator.integrations
+
+    def uncertified(traj: Trajectory, method: str) -> str:
+        """Why an extremal Newton reached from the basin is no answer ('' when it
+        certifies); it is recorded either way."""
+        job.add(SearchedExtremal(turn, traj, "", job.integrator.integrations - before,
+                                 "straight basin"))
+        return "" if _shorter_found(job, rival) else "its extremal is not certified shorter"
+
     finer = ritz.solve(problem, target, basin.s, basin.q, deadline=job.deadline)
-    traj, why = None, f"Ritz on {ritz.RITZ_ELEMENTS} elements: {finer.message}"
+    why = f"Ritz on {ritz.RITZ_ELEMENTS} elements: {finer.message}"
     if finer.converged:
         traj, why = _from_direct_start(job, DirectStart(
             "ritz", finer.lambda0, f"the straight line's basin, {len(finer.s) - 1} cubic "
             f"elements", finer.end_slope), target, opts)
-    answer = None
+        why = why or uncertified(traj, "ritz")
     if why and job.direct is not None:
+        # The direct solver's starts from the cubic, each Newton's extremal certified before
+        # the next start is asked for; the ladder's own certified solution where none is.
         warm = _warm_newton(job, turn, InformedStart(None, basin.checked_length, basin.s,
-                                                     basin.q), opts, the_runs=False)
-        traj, why, answer = warm.traj, warm.failure, warm.answer
-    spent = job.integrator.integrations - before
-    if why and answer is not None:
-        job.add_direct(turn, answer, spent)
-    else:
-        job.add(SearchedExtremal(turn, None if why else traj, why, spent, "straight basin"))
-    certified = job.found[-1].certified
-    if not (certified is not None and certified.ok):
+                                                     basin.q), opts, uncertified,
+                            the_runs=False)
+        why = warm.failure
+        if why and warm.answer is not None:
+            job.add_direct(turn, warm.answer, job.integrator.integrations - before)
+    if not _shorter_found(job, rival):
+        job.add(SearchedExtremal(turn, None, why, job.integrator.integrations - before,
+                                 "straight basin"))
         job.info["straight_line"] += ", whose extremal was not certified"
         job.shorter_uncertified = job.info["straight_line"]
+
+
+def _shorter_found(job: ShootingRun, rival: CertifiedPath) -> bool:
+    """Whether the run has certified an extremal shorter than ``rival`` (LENGTH_TIE)."""
+    return any(c.ok and c.length < rival.length * (1 - LENGTH_TIE) for c in job.certified)
 
 
 def _exact_predictor(job: ShootingRun, turn: float, opts: FastOptions) -> bool:

@@ -351,7 +351,8 @@ def test_the_collocation_takes_the_straight_lines_shorter_basin_that_ipopt_misse
     path and the straight chart line; the Ritz method from the straight line reaches
     another basin, whose extremal is 1.2 % shorter. The collocation method solves that
     basin too and returns its path, a geodesic of that length by scipy's solve_bvp; the
-    grid start's solution stays certified in ``extremals``."""
+    grid start's solution stays certified in ``extremals``. The default plan returns the
+    same path."""
     from conftest import bvp_geodesic_length
     terrain = random_dem(314, 2.2, 18.0)
     start, goal = (30.33528910471737, 33.655518296343956), (47.485009427828395,
@@ -364,3 +365,8 @@ def test_the_collocation_takes_the_straight_lines_shorter_basin_that_ipopt_misse
     reference = bvp_geodesic_length(terrain, start, goal, result.path.x[::8],
                                     result.path.y[::8])
     assert result.length == pytest.approx(reference, rel=1e-9)
+    # The default reaches it too: Newton's extremal from the basin misses its
+    # miss-length test, and the direct solver's ladder from the basin's cubic certifies it.
+    default = planner.plan(terrain, start, goal)
+    assert default.converged and default.length == pytest.approx(result.length, rel=1e-10)
+    assert default.info["straight_line"].startswith("a path shorter than the certified one")
