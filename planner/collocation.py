@@ -689,11 +689,7 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
     if straight is not None:
         result.info["straight_line"] = straight.outcome
         if straight.uncertified and result.converged:
-            # As a path longer than the grid-graph path: a shorter path exists.
-            result.converged, result.length = False, math.nan
-            result.message = (f"a shorter path exists: the straight chart line's basin is "
-                              f"{straight.outcome}; "
-                              f"{result.message.removeprefix('converged: ')}")
+            ritz.shorter_path_exists(result, straight.outcome)
     return result
 
 

@@ -36,7 +36,7 @@ from scipy.linalg.lapack import dpbsv
 from .certify import LENGTH_TIE, same_path
 from .errors import raise_if_interrupted
 from .problem import BINDING_MARGIN, Problem, batch
-from .result import PlanPath
+from .result import PlanPath, PlanResult
 from .transcription import COARSE_QUADRATURE
 
 #: Elements of the Ritz mesh: at 100 the costate misses the goal by 5e-8 rad on the
@@ -495,6 +495,16 @@ def shorter_straight_basin(problem: Problem, turn: float, rival: float,
         return StraightBasin(None, f"not solved: {why}")
     return StraightBasin(basin, f"a path shorter than the certified one "
                                 f"({basin.checked_length:.9g} against {rival:.9g})")
+
+
+def shorter_path_exists(result: PlanResult, outcome: str) -> None:
+    """``result`` (converged) made no answer: the straight chart line's basin is a shorter
+    path whose own solution was not certified (``outcome``, as ``info["straight_line"]``
+    says), so a shorter path exists, as where a path is longer than the grid-graph path;
+    the path stays a certified extremal in ``extremals``."""
+    result.converged, result.length = False, math.nan
+    result.message = (f"a shorter path exists: the straight chart line's basin is {outcome}; "
+                      f"{result.message.removeprefix('converged: ')}")
 
 
 def edge_suspect(problem: Problem, found: RitzSolution) -> bool:

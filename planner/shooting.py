@@ -303,10 +303,10 @@ class ShootingRun:
     #: it stalled within the integration's noise. Newton from the later starts of the same
     #: direct solver's ladder is then not tried (:func:`_warm_newton`).
     roots_out_of_reach: int = 0
-    #: Where the straight chart line's basin is a path shorter than the grid start's
-    #: extremal whose own extremal was not certified (:func:`_straight_line_basin`): why
-    #: the result is not converged ('' otherwise).
-    shorter_uncertified: str = ""
+    #: The straight chart line's basin is a path shorter than the grid start's extremal
+    #: whose own extremal was not certified (:func:`_straight_line_basin`): the result is
+    #: not converged.
+    straight_uncertified: bool = False
 
     @property
     def miss_tol(self) -> float:
@@ -1313,7 +1313,7 @@ def _straight_line_basin(job: ShootingRun, turn: float, opts: FastOptions) -> No
     RITZ_ELEMENTS elements, then the direct solver's starts from its cubic, as the grid
     start's from the grid-graph path), and the shorter certified one is the answer; where
     that extremal is not certified, a shorter path exists, and the result is not
-    converged (``shorter_uncertified``).
+    converged (``straight_uncertified``).
     ``job.info["straight_line"]`` says where the line led."""
     problem = job.problem
     grid = [f.certified for f in job.found if f.turn == turn and f.certified is not None
@@ -1357,7 +1357,7 @@ def _straight_line_basin(job: ShootingRun, turn: float, opts: FastOptions) -> No
         job.add(SearchedExtremal(turn, None, why, job.integrator.integrations - before,
                                  "straight basin"))
         job.info["straight_line"] += ", whose extremal was not certified"
-        job.shorter_uncertified = job.info["straight_line"]
+        job.straight_uncertified = True
 
 
 def _shorter_found(job: ShootingRun, rival: CertifiedPath) -> bool:
@@ -1453,13 +1453,8 @@ def _assemble(job: ShootingRun, integrations: float) -> PlanResult:
                 sensitivities=None if traj is None else traj.end_sensitivities)
         if note:
             result.message = f"{note}; {result.message}"
-        if result.converged and job.shorter_uncertified:
-            # As a path longer than the grid-graph path: a shorter path exists, and the
-            # answer stays a certified extremal in ``extremals``.
-            result.converged, result.length = False, math.nan
-            result.message = (f"a shorter path exists: the straight chart line's basin is "
-                              f"{job.shorter_uncertified}; "
-                              f"{result.message.removeprefix('converged: ')}")
+        if result.converged and job.straight_uncertified:
+            ritz.shorter_path_exists(result, job.info["straight_line"])
     if binds:
         result.info["restriction_binding"] = True
         result.info["binding_resolved"] = job.binding_resolved
