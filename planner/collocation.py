@@ -635,8 +635,9 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
         ``method`` "collocation", ``mode`` the scheme, ``iterations`` the IPOPT iterations
         of every solve, ``info`` with ``intervals``, ``degree`` and the quadrature check.
         Every solution is certified (:mod:`planner.certify`); the shortest certified one
-        is returned, once the grid start's winding is held against the straight chart
-        line's basin (:func:`_against_the_straight_line`, ``info["straight_line"]``).
+        is returned, once the grid start's winding is held against the basins of the
+        straight chart line and the lattice's other routes (:func:`_against_the_basins`,
+        ``info["straight_line"]`` and ``info["grid_routes"]``).
     """
     options = options or CollocationOptions()
     job = _Collocator(problem, options, deadline_of(time_limit))
@@ -684,34 +685,36 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
         sol, refinements = job.refined_on(sol, q0 + turn)
         solved.append(_certified(problem, job, turn, source, sol, refinements, dH_du_tol,
                                  grid))
-    straight = _against_the_straight_line(problem, job, solved, dH_du_tol, grid)
+    basins = _against_the_basins(problem, job, solved, dH_du_tol, grid, informed)
     result = _assemble(problem, job, solved, bounded, time.perf_counter() - t_start, options)
-    if straight is not None:
-        result.info["straight_line"] = straight.outcome
-        if straight.uncertified and result.converged:
-            ritz.shorter_path_exists(result, straight.outcome)
+    if basins is not None:
+        result.info.update(basins.outcome.info(ritz.UNCERTIFIED if basins.uncertified
+                                               else ""))
+        if basins.uncertified and result.converged:
+            ritz.shorter_path_exists(result, basins.outcome)
     return result
 
 
 @dataclass(frozen=True)
-class _StraightLine:
-    """What the straight chart line's basin came to (:func:`_against_the_straight_line`):
-    the result's ``info["straight_line"]``, and whether it is a shorter path whose own
-    solution was not certified."""
+class _Basins:
+    """What the basins of the straight chart line and the lattice's other routes came to
+    (:func:`_against_the_basins`), and whether the shorter path among them has a solution
+    that was not certified."""
 
-    outcome: str
+    outcome: ritz.Basin
     uncertified: bool = False
 
 
-def _against_the_straight_line(problem: Problem, job: _Collocator, solved: list[_Solved],
-                               dH_du_tol: float, grid_length: float | None
-                               ) -> _StraightLine | None:
-    """The shortest certified solution of the grid start's winding held against the
-    straight chart line's basin (:func:`planner.ritz.shorter_straight_basin`), as fast
-    shooting holds its extremal:
-    where the basin is a shorter path, its cubic starts one more solve of that winding,
-    refined and certified as the others (``start_source`` "straight basin"). None where
-    the grid start has no certified solution. IPOPT from the straight line itself need
+def _against_the_basins(problem: Problem, job: _Collocator, solved: list[_Solved],
+                        dH_du_tol: float, grid_length: float | None,
+                        informed: InformedStart | None) -> _Basins | None:
+    """The shortest certified solution of the grid start's winding held against the basins
+    of the straight chart line and of the lattice's other routes
+    (:func:`planner.ritz.shorter_basin`), as fast shooting holds its extremal:
+    where one is a shorter path, its cubic starts one more solve of that winding,
+    refined and certified as the others (``start_source`` "straight basin" or "route
+    basin"). None where the grid start has no certified solution. IPOPT from the
+    straight line itself need
     not reach the basin that Newton on the Ritz elements reaches from it: on a random DEM
     pair the collocation had certified 34.096 from both starts, where the basin's
     extremal is 33.683."""
@@ -723,21 +726,19 @@ def _against_the_straight_line(problem: Problem, job: _Collocator, solved: list[
     rival = min((c.certified for c in solved
                  if c.certified.ok and c.certified.candidate.turn == turn),
                 key=lambda c: c.length)
-    found = ritz.shorter_straight_basin(problem, turn, rival.length, rival.path,
-                                        job.deadline)
+    found = ritz.shorter_basin(problem, turn, rival.length, rival.path,
+                               None if informed is None else informed.lattice, job.deadline)
     basin = found.solution
     if basin is None or not fits(job.deadline, job.last_solve_s):
-        return _StraightLine(found.outcome)
+        return _Basins(found)
     (_, q0), _ = problem.forward
     edges = job.initial_mesh(turn)
     guess = _guess_from_cubic(CubicHermiteSpline(basin.s, basin.q, basin.slope), edges,
                               job.nlp(len(edges) - 1).basis)
     sol, refinements = job.refined_on(job.solve(edges, guess, q0 + turn), q0 + turn)
-    solved.append(_certified(problem, job, turn, "straight basin", sol, refinements,
+    solved.append(_certified(problem, job, turn, found.source, sol, refinements,
                              dH_du_tol, grid_length))
-    if solved[-1].certified.ok:
-        return _StraightLine(found.outcome)
-    return _StraightLine(f"{found.outcome}, whose extremal was not certified", True)
+    return _Basins(found, not solved[-1].certified.ok)
 
 
 def _known_path(problem: Problem, job: _Collocator, sol: _Solution, turn: float,

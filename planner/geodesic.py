@@ -44,7 +44,7 @@ from .integrator import (
     denser_output,
     integrated,
 )
-from .lattice import INFORMED_RESOLUTION, resolving_path
+from .lattice import INFORMED_RESOLUTION, LatticePath, resolving_path
 from .problem import Formulation, Problem
 from .result import PlanPath, PlanResult
 from .terrain import Point, Terrain, at_points, evaluate, mapped
@@ -720,13 +720,13 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     horseshoe's ring ridge the NLP from the lattice's corners had crossed the ridge between
     collocation points and failed after 630 IPOPT iterations, and on another pair the
     smoothed path leads to a geodesic 6 % longer. A converged result from the grid-graph
-    path is then held against the straight segment's basin
-    (:func:`_against_the_straight_line`). ``time_limit`` (seconds) bounds every solve.
+    path is then held against the basins of the straight segment and of the lattice's other
+    routes (:func:`_against_the_basins`). ``time_limit`` (seconds) bounds every solve.
     """
     _require_points(terrain, start, goal)
     deadline = deadline_of(time_limit)
     lattice = resolving_path(terrain, start, goal,
-                             spacing=math.dist(start, goal) / INFORMED_RESOLUTION)
+                             spacing=math.dist(start, goal) / INFORMED_RESOLUTION, routes=True)
     grid_length = None if lattice is None else lattice.surface_length
     o = options or GeodesicOptions()
     if guess is not None or lattice is None:
@@ -735,8 +735,7 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
                        abandon_tunnelling=True)
     first.info["start_source"] = "grid"
     if first.converged:
-        return _against_the_straight_line(terrain, start, goal, o, first, grid_length,
-                                          deadline)
+        return _against_the_basins(terrain, start, goal, o, first, lattice, deadline)
     if time.perf_counter() > deadline:
         return first
     second = _plan_from(terrain, start, goal, o, lattice.smoothed(), grid_length, deadline)
@@ -746,7 +745,7 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     if not chosen.converged:
         chosen.message += f"; from the {other.info['start_source']} path: {other.message}"
         return chosen
-    return _against_the_straight_line(terrain, start, goal, o, chosen, grid_length, deadline)
+    return _against_the_basins(terrain, start, goal, o, chosen, lattice, deadline)
 
 
 def _add_effort(result: PlanResult, other: PlanResult) -> None:
@@ -755,22 +754,23 @@ def _add_effort(result: PlanResult, other: PlanResult) -> None:
     result.solve_time_s += other.solve_time_s
 
 
-def _against_the_straight_line(terrain: Terrain, start: Point, goal: Point,
-                               o: TranscriptionOptions, found: PlanResult,
-                               grid_length: float | None, deadline: float) -> PlanResult:
-    """``found`` (converged from the grid-graph path), or the geodesic from the straight
-    segment's basin where that basin is a shorter path and its geodesic converges shorter.
-    The segment is the straight chart line of the polar chart about the automatic pole
-    (:func:`planner.charts.auto_pole`, on the line through both points), whose Ritz
-    solution is held against ``found`` (:func:`planner.ritz.shorter_straight_basin`); its
-    cubic, sampled in the world, is the collocation's guess. The result has the
-    iterations and time of both; ``info["straight_line"]`` says where the line led."""
+def _against_the_basins(terrain: Terrain, start: Point, goal: Point,
+                        o: TranscriptionOptions, found: PlanResult, lattice: LatticePath,
+                        deadline: float) -> PlanResult:
+    """``found`` (converged from the grid-graph path ``lattice``), or the geodesic from the
+    basin of the straight segment or of one of the lattice's other routes where that basin
+    is a shorter path and its geodesic converges shorter. The segment is the straight
+    chart line of the polar chart about the automatic pole (:func:`planner.charts.auto_pole`,
+    on the line through both points), whose Ritz solution, and the routes', are held
+    against ``found`` (:func:`planner.ritz.shorter_basin`); the cubic, sampled in the
+    world, is the collocation's guess. The result has the iterations and time of both;
+    ``info["straight_line"]`` and ``info["grid_routes"]`` say where each led."""
     chart = make_chart("polar", auto_pole(start, goal))
     problem = Problem(Formulation(terrain, chart),
                       *(tuple(float(v) for v in chart.to_chart(*p)) for p in (start, goal)))
-    basin = ritz.shorter_straight_basin(problem, problem.turns((0,))[0], found.length,
-                                        deadline=deadline)
-    found.info["straight_line"] = basin.outcome
+    basin = ritz.shorter_basin(problem, problem.turns((0,))[0], found.length,
+                               lattice=lattice, deadline=deadline)
+    found.info.update(basin.info())
     if basin.solution is None or time.perf_counter() > deadline:
         return found
     cubic = basin.solution
@@ -778,16 +778,16 @@ def _against_the_straight_line(terrain: Terrain, start: Point, goal: Point,
     x, y = chart.to_world(s, CubicHermiteSpline(cubic.s, cubic.q, cubic.slope)(s))
     if problem.reversed:
         x, y = x[::-1], y[::-1]
-    other = _plan_from(terrain, start, goal, o, (x, y), grid_length, deadline)
-    other.info["start_source"] = "straight basin"
+    other = _plan_from(terrain, start, goal, o, (x, y), lattice.surface_length, deadline)
+    other.info["start_source"] = basin.source
     if other.converged and other.length < found.length * (1 - LENGTH_TIE):
         _add_effort(other, found)
-        other.info["straight_line"] = basin.outcome
+        other.info.update(basin.info())
         return other
     _add_effort(found, other)
-    found.info["straight_line"] += (
+    found.info.update(basin.info(
         f", whose geodesic is no shorter ({other.length:.9g})" if other.converged else
-        f", whose geodesic did not converge: {other.message}")
+        f", whose geodesic did not converge: {other.message}"))
     return found
 
 

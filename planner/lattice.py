@@ -19,6 +19,7 @@ import numpy as np
 from scipy.interpolate import BSpline, make_lsq_spline
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
 from .errors import OptionError
 from .problem import Problem
@@ -33,6 +34,16 @@ START_DECIMALS = 9
 #: A lattice path reverses the chart's independent variable when it falls back by more
 #: than this many lattice spacings (single steps of the stencil zigzag by less).
 REVERSAL_STEPS = 3
+
+#: The lattice's other routes (:func:`other_routes`): at most ROUTE_EXCESS longer than its
+#: shortest path (the 16-stencil misjudges a straight route by up to 1 / cos(13.3 deg) - 1
+#: = 2.8e-2, half the angle between its neighbouring directions), their plateau at least
+#: ROUTE_PLATEAU of its length, each at least ROUTE_SEPARATION of the start-goal distance
+#: away from the shortest path and from the others somewhere, and at most MAX_ROUTES.
+ROUTE_EXCESS = 3e-2
+ROUTE_PLATEAU = 0.25
+ROUTE_SEPARATION = 0.05
+MAX_ROUTES = 3
 
 STENCILS = {
     8: [(1, 0), (0, 1), (1, 1), (1, -1)],
@@ -143,6 +154,18 @@ def graph(grid: Grid2D, connectivity: int, blocked: np.ndarray | None = None):
 
 
 @dataclass(frozen=True)
+class LatticeRoute:
+    """Another route of the lattice between the points (:func:`other_routes`): its nodes in
+    the world from the start to the goal, the length of its chords, and its plateau's
+    share of that length."""
+
+    x: np.ndarray
+    y: np.ndarray
+    length: float
+    plateau: float
+
+
+@dataclass(frozen=True)
 class LatticePath:
     """A shortest path on the lattice: world points, the 3D length of its chords, the
     lattice size, and ``surface_length``: the length of the path on the surface that runs
@@ -160,6 +183,9 @@ class LatticePath:
     #: A box (xmin, xmax, ymin, ymax) that holds every path no longer than this one
     #: (:func:`covering_box`).
     covering_box: Box
+    #: The lattice's other routes between the points (:func:`other_routes`), where asked
+    #: for.
+    routes: tuple[LatticeRoute, ...] = ()
 
     @property
     def tunnelling(self) -> float:
@@ -228,7 +254,8 @@ def smoothing_spline(t: np.ndarray, values: np.ndarray, pin_ends: bool = False) 
 
 
 def shortest_path(terrain: Terrain, start: Point, goal: Point, *, spacing: float,
-                  connectivity: int = 16, box: Box | None = None) -> LatticePath | None:
+                  connectivity: int = 16, box: Box | None = None,
+                  routes: bool = False) -> LatticePath | None:
     """Dijkstra on the lattice graph of elevation samples (edge weight the 3D chord); None
     when the goal cannot be reached. The path's end points are the start and the goal
     themselves: where the two are nearer than half a spacing along an axis they share one
@@ -246,8 +273,8 @@ def shortest_path(terrain: Terrain, start: Point, goal: Point, *, spacing: float
     From inside the horseshoe's ring to beyond it, the default box had cut off the way
     round through the ring's opening: its path 43.9 long where the shortest is 26.04, and
     the default planner and the geodesic formulation had both certified an extremal of
-    43.75."""
-    found = _dijkstra_path(terrain, start, goal, spacing, connectivity, box)
+    43.75. ``routes``: with the lattice's other routes (:func:`other_routes`)."""
+    found = _dijkstra_path(terrain, start, goal, spacing, connectivity, box, routes)
     if box is not None or found is None:
         return found
     needed = found.covering_box
@@ -255,7 +282,7 @@ def shortest_path(terrain: Terrain, start: Point, goal: Point, *, spacing: float
         return found
     area = (needed[1] - needed[0]) * (needed[3] - needed[2])
     wider = max(spacing, math.sqrt(area / MAX_LATTICE_NODES))
-    return _dijkstra_path(terrain, start, goal, wider, connectivity, needed) or found
+    return _dijkstra_path(terrain, start, goal, wider, connectivity, needed, routes) or found
 
 
 def covering_box(terrain: Terrain, start: Point, goal: Point, spacing: float, length: float,
@@ -273,25 +300,108 @@ def covering_box(terrain: Terrain, start: Point, goal: Point, spacing: float, le
 
 
 def _dijkstra_path(terrain: Terrain, start: Point, goal: Point, spacing: float,
-                   connectivity: int, box: Box | None) -> LatticePath | None:
-    """:func:`shortest_path` on the lattice over ``box`` (the default box when None)."""
+                   connectivity: int, box: Box | None, routes: bool = False
+                   ) -> LatticePath | None:
+    """:func:`shortest_path` on the lattice over ``box`` (the default box when None); with
+    ``routes``, its :func:`other_routes`."""
     grid = Grid2D.around(terrain, start, goal, spacing, box)
     src, dst = grid.node(*grid.start), grid.node(*grid.goal)
-    dist, pred = dijkstra(graph(grid, connectivity), directed=False, indices=src,
-                          return_predecessors=True)
+    edges = graph(grid, connectivity)
+    dist, pred = dijkstra(edges, directed=False, indices=src, return_predecessors=True)
     if not np.isfinite(dist[dst]):
         return None
-    nodes = [dst]
-    while nodes[-1] != src:
-        nodes.append(pred[nodes[-1]])
-    x, y, z = grid.world(np.array(nodes[::-1]))
+    nodes = _tree_path(pred, dst, src)[::-1]
+    others = other_routes(grid, edges, dist, pred, nodes, (start, goal)) if routes else ()
+    x, y, z = grid.world(nodes)
     (x[0], y[0]), (x[-1], y[-1]) = start, goal
     z[[0, -1]] = terrain(x[[0, -1]], y[[0, -1]])
     chords = float(np.sum(np.sqrt(np.diff(x) ** 2 + np.diff(y) ** 2 + np.diff(z) ** 2)))
     surface_length = _surface_length(terrain, x, y)
     return LatticePath(x, y, z, chords, int(grid.z.size), spacing, surface_length,
                        covering_box(terrain, start, goal, spacing, surface_length,
-                                    float(z[-1] - z[0])))
+                                    float(z[-1] - z[0])), others)
+
+
+def _tree_path(pred: np.ndarray, node: int, root: int) -> np.ndarray:
+    """The nodes from ``node`` up a shortest-path tree (its predecessors) to its root."""
+    nodes = [node]
+    while nodes[-1] != root:
+        nodes.append(pred[nodes[-1]])
+    return np.array(nodes)
+
+
+def other_routes(grid: Grid2D, edges, dist: np.ndarray, pred: np.ndarray,
+                 shortest: np.ndarray, ends: tuple[Point, Point]) -> tuple[LatticeRoute, ...]:
+    """The lattice's other routes between its start and goal, by their plateaus (Camvit's
+    choice routing; Abraham, Delling, Goldberg and Werneck, "Alternative routes in road
+    networks", 2013): an edge in both the start's shortest-path tree (``dist``, ``pred``
+    of the graph ``edges``) and the goal's lies on the shortest path through it,
+    s -> u -> v -> g, and a chain of such edges, its plateau, is a stretch along which
+    that route is a shortest path itself: a route that is locally shortest, not a detour.
+    Every node of a plateau has the same d_s + d_g, the route's length. ``shortest``:
+    the shortest path's nodes; ``ends``: the start and goal, the routes' first and last
+    points.
+
+    The routes are those no more than ROUTE_EXCESS longer than the shortest path, with a
+    plateau of at least ROUTE_PLATEAU of its length, each somewhere at least
+    ROUTE_SEPARATION of the start-goal distance from the shortest path and from every
+    route taken before it, the shortest first, at most MAX_ROUTES. The lattice's chords
+    misjudge a route by up to the stencil's angular error, and where two routes' smooth
+    optima differ by less the lattice may prefer the longer: between two hills beside the
+    line between the points, by 1.0e-2 against the route round one of them (whose lattice
+    path is 5e-4 longer).
+
+    The goal's tree is grown only over the nodes v with d_s(v) + |v - g| (the distance
+    in space, at most d_g(v)) within ROUTE_EXCESS of the shortest path's length: a tenth
+    to a quarter of the lattice, a quarter of the time of the whole. It holds every node
+    of every route that short, with its d_g exact: each node u of the shortest path from
+    such a v to the goal has d_s(u) + d_g(u) <= d_s(v) + d_g(v)."""
+    src, dst = int(shortest[0]), int(shortest[-1])
+    shortest_length = dist[dst]
+    longest = shortest_length * (1 + ROUTE_EXCESS)
+    x, y, z = grid.world(np.arange(dist.size))
+    kept = np.nonzero(dist + np.sqrt((x - x[dst]) ** 2 + (y - y[dst]) ** 2 + (z - z[dst]) ** 2)
+                      <= longest)[0]
+    to_goal, goal_pred = dijkstra(edges[kept][:, kept], directed=False,
+                                  indices=int(np.searchsorted(kept, dst)),
+                                  return_predecessors=True)
+    dg = np.full(dist.size, np.inf)
+    dg[kept] = to_goal
+    toward_goal = np.full(dist.size, -9999)
+    toward_goal[kept] = np.where(goal_pred >= 0, kept[np.maximum(goal_pred, 0)], -9999)
+    child = kept[pred[kept] >= 0]
+    child = child[toward_goal[pred[child]] == child]
+    through = dist[child] + dg[child]
+    child = child[(through <= longest) & (through > shortest_length * (1 + 1e-9))]
+    if child.size == 0:
+        return ()
+    # A plateau's nodes share their route's length (to rounding).
+    lengths, plateau = np.unique(np.round((dist[child] + dg[child]) / shortest_length, 10),
+                                 return_inverse=True)
+    lengths *= shortest_length
+    begin = np.full(lengths.size, np.inf)
+    end = np.zeros(lengths.size)
+    np.minimum.at(begin, plateau, dist[pred[child]])
+    np.maximum.at(end, plateau, dist[child])
+    extent = (end - begin) / shortest_length
+    separation = ROUTE_SEPARATION * math.dist(*ends)
+    taken = [cKDTree(np.column_stack(grid.world(shortest)[:2]))]
+    # A route is at least as far from the shortest path as its plateau's nodes.
+    away = np.zeros(lengths.size)
+    np.maximum.at(away, plateau, taken[0].query(np.column_stack(grid.world(child)[:2]))[0])
+    found = []
+    for k in np.nonzero((extent >= ROUTE_PLATEAU) & (away >= separation))[0]:   # shortest first
+        via = int(child[plateau == k][0])
+        nodes = np.r_[_tree_path(pred, via, src)[::-1], _tree_path(toward_goal, via, dst)[1:]]
+        x, y, _ = grid.world(nodes)
+        (x[0], y[0]), (x[-1], y[-1]) = ends
+        points = np.column_stack([x, y])
+        if all(np.max(other.query(points)[0]) >= separation for other in taken[1:]):
+            taken.append(cKDTree(points))
+            found.append(LatticeRoute(x, y, float(dist[via] + dg[via]), float(extent[k])))
+            if len(found) == MAX_ROUTES:
+                break
+    return tuple(found)
 
 
 #: A lattice path that tunnels more than this (:attr:`LatticePath.tunnelling`) is solved
@@ -303,7 +413,7 @@ MAX_LATTICE_NODES = 2**19
 
 
 def resolving_path(terrain: Terrain, start: Point, goal: Point, *,
-                   spacing: float) -> LatticePath | None:
+                   spacing: float, routes: bool = False) -> LatticePath | None:
     """:func:`shortest_path` at ``spacing``, then on lattices of half the spacing while its
     path tunnels more than LATTICE_TUNNELLING, each halving at least halves the tunnelling
     and the finer lattice has at most MAX_LATTICE_NODES nodes; the last path that did.
@@ -314,11 +424,12 @@ def resolving_path(terrain: Terrain, start: Point, goal: Point, *,
     (318 000 nodes, 0.3 s for the three lattices) by 2.3e-4, and the geodesic from that
     path is the shortest path, in 0.5 s where it had taken 4 s. A ridge narrower than any
     lattice within reach (0.06 or 0.02 wide across a 40-long path: 8.6e-2 at spacing 0.41
-    and 0.21 alike) costs one finer lattice."""
-    found = shortest_path(terrain, start, goal, spacing=spacing)
+    and 0.21 alike) costs one finer lattice. ``routes``: with the lattice's other routes
+    (:func:`other_routes`)."""
+    found = shortest_path(terrain, start, goal, spacing=spacing, routes=routes)
     while found is not None and found.tunnelling > LATTICE_TUNNELLING and \
             4 * found.nodes <= MAX_LATTICE_NODES:
-        finer = shortest_path(terrain, start, goal, spacing=found.spacing / 2)
+        finer = shortest_path(terrain, start, goal, spacing=found.spacing / 2, routes=routes)
         if finer is None or finer.tunnelling > found.tunnelling / 2:
             break
         found = finer
@@ -352,34 +463,45 @@ class InformedStart:
 def informed_start(problem: Problem, resolution: int = INFORMED_RESOLUTION) -> InformedStart:
     """The grid-graph path between the problem's points at 1/``resolution`` of their
     distance (finer where that one tunnels: :func:`resolving_path`), mapped to the chart
-    and smoothed."""
+    and smoothed (:func:`in_chart`), with the lattice's other routes
+    (:func:`other_routes`)."""
     chart = problem.chart
-    (s0, q0), (s1, q1) = problem.forward
     first, last = (tuple(float(v) for v in chart.to_world(*p)) for p in problem.forward)
     found = resolving_path(problem.formulation.terrain, first, last,
-                           spacing=math.dist(first, last) / resolution)
+                           spacing=math.dist(first, last) / resolution, routes=True)
     if found is None:
         return InformedStart(None, reversal="the grid graph finds no path")
-    length = found.surface_length
-    s, q = chart.to_chart(found.x, found.y)
+    return in_chart(problem, found.x, found.y, found.spacing, found, found.surface_length)
+
+
+def in_chart(problem: Problem, x: np.ndarray, y: np.ndarray, spacing: float,
+             lattice: LatticePath | None = None, length: float | None = None
+             ) -> InformedStart:
+    """A lattice route (x, y), from the problem's first point in increasing s to its last,
+    in the chart: its q(s) as a least-squares cubic spline (a knot every SMOOTHING_NODES
+    nodes) sampled on 201 points, or why not (``reversal``: where s falls back by more
+    than REVERSAL_STEPS lattice ``spacing``s, the route is not s-monotone)."""
+    chart = problem.chart
+    (s0, q0), (s1, q1) = problem.forward
+    s, q = chart.to_chart(x, y)
     if chart.period:
         q = np.unwrap(q)
         q = q - q[0] + q0
     s[0], s[-1] = s0, s1
     fallback = np.maximum.accumulate(s) - s
     k = int(np.argmax(fallback))
-    if fallback[k] > REVERSAL_STEPS * found.spacing:
+    if fallback[k] > REVERSAL_STEPS * spacing:
         top = int(np.argmax(s[: k + 1]))
-        return InformedStart(found, length, reversal=(
+        return InformedStart(lattice, length, reversal=(
             f"the grid-graph shortest path reverses {chart.s_label}: it falls from "
-            f"{s[top]:.6g} back to {s[k]:.6g} near (x, y) = ({found.x[k]:.6g}, "
-            f"{found.y[k]:.6g}), so the shortest path is not {chart.s_label}-monotone: the "
+            f"{s[top]:.6g} back to {s[k]:.6g} near (x, y) = ({x[k]:.6g}, "
+            f"{y[k]:.6g}), so the shortest path is not {chart.s_label}-monotone: the "
             f"{chart.s_label}-monotone restriction binds"))
     s = np.maximum.accumulate(s)
     keep = np.r_[True, np.diff(s) > 1e-9 * max(1.0, abs(s1))]
     s, q = s[keep], q[keep]
     if s.size < 5:
-        return InformedStart(found, length, reversal="the grid-graph path has too few points")
+        return InformedStart(lattice, length, reversal="the grid-graph path has too few points")
     spline = smoothing_spline(s, q)
     grid_s = np.linspace(s0, s1, 201)
     # Rounded so that the start, and so the solvers' results to the last digit, do not
@@ -387,4 +509,4 @@ def informed_start(problem: Problem, resolution: int = INFORMED_RESOLUTION) -> I
     smooth = np.round(spline(grid_s), START_DECIMALS)
     smooth[0], smooth[-1] = q0, q[-1]
     slope = float(f"{float(spline.derivative()(s0)):.{START_DECIMALS}g}")
-    return InformedStart(found, length, grid_s, smooth, slope, float(q[-1] - q0))
+    return InformedStart(lattice, length, grid_s, smooth, slope, float(q[-1] - q0))

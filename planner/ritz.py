@@ -28,6 +28,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cache
+from typing import Any
 
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
@@ -35,6 +36,7 @@ from scipy.linalg.lapack import dpbsv
 
 from .certify import LENGTH_TIE, same_path
 from .errors import raise_if_interrupted
+from .lattice import ROUTE_EXCESS, LatticePath, in_chart
 from .problem import BINDING_MARGIN, Problem, batch
 from .result import PlanPath, PlanResult
 from .transcription import COARSE_QUADRATURE
@@ -457,53 +459,130 @@ def solve(problem: Problem, q_goal: float, s_guess: np.ndarray, q_guess: np.ndar
 
 
 @dataclass(frozen=True)
-class StraightBasin:
-    """Where the straight chart line leads (:func:`shorter_straight_basin`): its Ritz
-    solution where that is a shorter path than the one to beat (else None), and what
-    became of it, for the result's ``info["straight_line"]``."""
+class Basin:
+    """Where the straight chart line and the lattice's other routes lead
+    (:func:`shorter_basin`): the shortest of their Ritz solutions that is a path shorter
+    than the one to beat (else None), which start it came from (``start``: "straight
+    line", or the route's number, from 1), and what became of each: ``outcome`` the
+    straight line's, ``routes`` each route's."""
 
     solution: RitzSolution | None
+    start: str
     outcome: str
+    routes: tuple[str, ...] = ()
+
+    @property
+    def name(self) -> str:
+        """The start whose basin is the solution's, in words."""
+        return "the straight chart line" if self.start == STRAIGHT_LINE else \
+            f"the grid graph's route {self.start}"
+
+    @property
+    def source(self) -> str:
+        """The ``start_source`` of the extremals solved from the basin."""
+        return "straight basin" if self.start == STRAIGHT_LINE else "route basin"
+
+    @property
+    def start_outcome(self) -> str:
+        """What became of the solution's start."""
+        return self.outcome if self.start == STRAIGHT_LINE else \
+            self.routes[int(self.start) - 1]
+
+    def info(self, suffix: str = "") -> dict[str, Any]:
+        """The result's ``info["straight_line"]`` and ``info["grid_routes"]`` (where the
+        lattice had other routes), ``suffix`` added to the solution's start's outcome."""
+        outcome = self.outcome + (suffix if self.start == STRAIGHT_LINE else "")
+        info: dict[str, Any] = {"straight_line": outcome}
+        if self.routes:
+            info["grid_routes"] = [f"{o}{suffix}" if str(k) == self.start else o
+                                   for k, o in enumerate(self.routes, 1)]
+        return info
 
 
-def shorter_straight_basin(problem: Problem, turn: float, rival: float,
-                           rival_path: PlanPath | None = None,
-                           deadline: float = math.inf) -> StraightBasin:
-    """The straight chart line of ``turn`` (:meth:`Problem.chart_line`) solved by Ritz on
-    BASIN_ELEMENTS elements, against a certified path of length ``rival`` (and its
-    samples ``rival_path``, in this problem's chart): the solution where it converged
-    sound (COARSE_QUADRATURE, off the band edge) to a cubic that the finer rule finds
-    shorter than ``rival`` by more than LENGTH_TIE, a real path shorter than it. Newton
-    stops once it leads to ``rival_path`` or its optimum cannot be shorter (``known``
-    and ``beat`` of :func:`solve`), and the line is not solved where it is longer than
-    ``rival`` by more than STRAIGHT_LINE_EXCESS.
+#: The straight chart line's name as a :class:`Basin`'s start.
+STRAIGHT_LINE = "straight line"
+#: What a basin's outcome says when its solution's extremal was not certified.
+UNCERTIFIED = ", whose extremal was not certified"
+
+
+def shorter_basin(problem: Problem, turn: float, rival: float,
+                  rival_path: PlanPath | None = None, lattice: LatticePath | None = None,
+                  deadline: float = math.inf) -> Basin:
+    """The straight chart line of ``turn`` (:meth:`Problem.chart_line`), then each of
+    ``lattice``'s other routes (:func:`planner.lattice.other_routes`) of that turn in this
+    chart, solved by Ritz on BASIN_ELEMENTS elements, against a certified path of length
+    ``rival`` (and its samples ``rival_path``, in this problem's chart): the solution of
+    the shortest that converged sound (COARSE_QUADRATURE, off the band edge) to a cubic
+    that the finer rule finds shorter than ``rival`` by more than LENGTH_TIE, a real path
+    shorter than it. Newton stops once it leads to ``rival_path`` or its optimum cannot be
+    shorter than the best so far (``known`` and ``beat`` of :func:`solve`), and a start
+    longer than ``rival`` by more than STRAIGHT_LINE_EXCESS is not solved.
 
     The grid graph's chords misjudge routes by up to the stencil's angular error (a few
     1e-3 relative), and the solvers started from its path find the extremal of its route:
     over a sheared ridge every formulation's default had certified one 4.4e-3 longer than
-    the straight line's, which the collocation method had found from it."""
-    s, q = problem.chart_line(turn)
+    the straight line's, which the collocation method had found from it; between two
+    hills beside the line, one (the straight line's) 1.0e-2 longer than the route round
+    one of them, the lattice's third route."""
     target = problem.forward[0][1] + turn
     known = None if rival_path is None else (
         lambda nodes, q_next: same_path(problem, nodes, q_next, rival_path))
-    basin = solve(problem, target, s, q, elements=BASIN_ELEMENTS, deadline=deadline,
-                  known=known, beat=rival, longest_start=rival * (1 + STRAIGHT_LINE_EXCESS))
-    why = basin.message or basin.unsound(COARSE_QUADRATURE) or basin.binding(problem)
-    if not why and not basin.checked_length < rival * (1 - LENGTH_TIE):
-        why = f"its Ritz path ({basin.checked_length:.9g}) is no shorter"
-    if why:
-        return StraightBasin(None, f"not solved: {why}")
-    return StraightBasin(basin, f"a path shorter than the certified one "
-                                f"({basin.checked_length:.9g} against {rival:.9g})")
+    best, start, beat = None, STRAIGHT_LINE, rival
+    outcomes = []
+    for name, guess, why in [(STRAIGHT_LINE, problem.chart_line(turn), "")] + \
+            _routes_in_chart(problem, turn, rival, lattice):
+        if not why:
+            basin = solve(problem, target, *guess, elements=BASIN_ELEMENTS, deadline=deadline,
+                          known=known, beat=beat,
+                          longest_start=rival * (1 + STRAIGHT_LINE_EXCESS))
+            why = basin.message or basin.unsound(COARSE_QUADRATURE) or \
+                basin.binding(problem)
+            if not why and not basin.checked_length < beat * (1 - LENGTH_TIE):
+                why = f"its Ritz path ({basin.checked_length:.9g}) is no shorter"
+        if why:
+            outcomes.append(f"not solved: {why}")
+            continue
+        outcomes.append(f"a path shorter than the certified one "
+                        f"({basin.checked_length:.9g} against {rival:.9g})")
+        best, start, beat = basin, name, basin.checked_length
+    return Basin(best, start, outcomes[0], tuple(outcomes[1:]))
 
 
-def shorter_path_exists(result: PlanResult, outcome: str) -> None:
-    """``result`` (converged) made no answer: the straight chart line's basin is a shorter
-    path whose own solution was not certified (``outcome``, as ``info["straight_line"]``
-    says), so a shorter path exists, as where a path is longer than the grid-graph path;
-    the path stays a certified extremal in ``extremals``."""
+def _routes_in_chart(problem: Problem, turn: float, rival: float,
+                     lattice: LatticePath | None
+                     ) -> list[tuple[str, tuple[np.ndarray, np.ndarray] | None, str]]:
+    """``lattice``'s other routes in ``problem``'s chart, numbered from 1, each with its
+    (s, q) in increasing s, or why it is no start against a certified path of length
+    ``rival`` in the winding ``turn``: its lattice length more than ROUTE_EXCESS above
+    ``rival`` (the lattice overstates a route by less), or another winding's."""
+    if lattice is None:
+        return []
+    chart = problem.chart
+    first = np.asarray(chart.to_world(*problem.forward[0]), float)
+    found = []
+    for k, route in enumerate(lattice.routes, 1):
+        if route.length > rival * (1 + ROUTE_EXCESS):
+            found.append((str(k), None, f"its lattice length ({route.length:.9g}) is more "
+                                        f"than {ROUTE_EXCESS:.0%} above {rival:.9g}"))
+            continue
+        x, y = route.x, route.y
+        if math.dist(first, (x[-1], y[-1])) < math.dist(first, (x[0], y[0])):
+            x, y = x[::-1], y[::-1]
+        mapped = in_chart(problem, x, y, lattice.spacing)
+        why = mapped.reversal or ("" if problem.snapped_turn(mapped.turn) == turn else
+                                  f"its turn is another winding's ({mapped.turn:.6g} rad)")
+        found.append((str(k), (mapped.s, mapped.q), why))
+    return found
+
+
+def shorter_path_exists(result: PlanResult, basin: Basin) -> None:
+    """``result`` (converged) made no answer: ``basin``'s start leads to a shorter path
+    whose own solution was not certified, so a shorter path exists, as where a path is
+    longer than the grid-graph path; the path stays a certified extremal in
+    ``extremals``."""
     result.converged, result.length = False, math.nan
-    result.message = (f"a shorter path exists: the straight chart line's basin is {outcome}; "
+    result.message = (f"a shorter path exists: {basin.name}'s basin is "
+                      f"{basin.start_outcome}{UNCERTIFIED}; "
                       f"{result.message.removeprefix('converged: ')}")
 
 

@@ -147,8 +147,8 @@ class FastOptions(ShootingOptions):
     path, and when no winding converges, solve each by it and shoot again from its
     costates (the direct-then-indirect warm start of von Stryk and Bulirsch), and
     ``straight_line``: once the grid-graph path's winding is certified, also solve that
-    winding from the straight chart line where its Ritz solution is a shorter path
-    (:func:`_straight_line_basin`)."""
+    winding from the straight chart line and from the lattice's other routes where one's
+    Ritz solution is a shorter path (:func:`_basins`)."""
 
     mode: ClassVar[str] = "fast"
 
@@ -303,10 +303,10 @@ class ShootingRun:
     #: it stalled within the integration's noise. Newton from the later starts of the same
     #: direct solver's ladder is then not tried (:func:`_warm_newton`).
     roots_out_of_reach: int = 0
-    #: The straight chart line's basin is a path shorter than the grid start's extremal
-    #: whose own extremal was not certified (:func:`_straight_line_basin`): the result is
-    #: not converged.
-    straight_uncertified: bool = False
+    #: The basin of the straight chart line or of another route of the lattice that is a
+    #: path shorter than the grid start's extremal, whose own extremal was not certified
+    #: (:func:`_basins`): the result is not converged.
+    uncertified_basin: ritz.Basin | None = None
 
     @property
     def miss_tol(self) -> float:
@@ -1215,13 +1215,13 @@ def _run_fast(job: ShootingRun, opts: FastOptions) -> None:
     if informed is not None and informed.usable and opts.grid_start:
         _grid_start(job, informed, opts)
         if opts.straight_line:
-            _straight_line_basin(job, problem.snapped_turn(informed.turn), opts)
+            _basins(job, problem.snapped_turn(informed.turn), informed, opts)
     for turn in problem.turns(opts.windings):
         # A winding the grid start certified is not solved again: its extremal is the one
-        # near the grid graph's shortest path, held against the straight line's basin
-        # (_straight_line_basin), and the straight-line predictors' would be another
-        # extremal of it (the global search looks for those). The same answer on the 13
-        # comparison cases; 0.07 s of the horseshoe's 0.26.
+        # near the grid graph's shortest path, held against the basins of the straight
+        # line and the lattice's other routes (_basins), and the straight-line predictors'
+        # would be another extremal of it (the global search looks for those). The same
+        # answer on the 13 comparison cases; 0.07 s of the horseshoe's 0.26.
         if any(f.turn == turn and f.certified is not None and f.certified.ok
                for f in job.found):
             continue
@@ -1306,24 +1306,25 @@ def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) ->
                                  "grid"))
 
 
-def _straight_line_basin(job: ShootingRun, turn: float, opts: FastOptions) -> None:
-    """The straight chart line's basin of the grid-graph path's winding ``turn``, once
-    that winding has a certified extremal (:func:`planner.ritz.shorter_straight_basin`):
-    where it is a shorter path, its extremal is solved (Newton from its costate on
-    RITZ_ELEMENTS elements, then the direct solver's starts from its cubic, as the grid
-    start's from the grid-graph path), and the shorter certified one is the answer; where
-    that extremal is not certified, a shorter path exists, and the result is not
-    converged (``straight_uncertified``).
-    ``job.info["straight_line"]`` says where the line led."""
+def _basins(job: ShootingRun, turn: float, informed: InformedStart,
+            opts: FastOptions) -> None:
+    """The basins of the straight chart line and of the lattice's other routes of the
+    grid-graph path's winding ``turn``, once that winding has a certified extremal
+    (:func:`planner.ritz.shorter_basin`): where one is a shorter path, its extremal is
+    solved (Newton from its costate on RITZ_ELEMENTS elements, then the direct solver's
+    starts from its cubic, as the grid start's from the grid-graph path), and the shorter
+    certified one is the answer; where that extremal is not certified, a shorter path
+    exists, and the result is not converged (``uncertified_basin``).
+    ``job.info["straight_line"]`` and ``job.info["grid_routes"]`` say where each led."""
     problem = job.problem
     grid = [f.certified for f in job.found if f.turn == turn and f.certified is not None
             and f.certified.ok]
     if not grid:
         return
     rival = min(grid, key=lambda c: c.length)
-    found = ritz.shorter_straight_basin(problem, turn, rival.length, rival.path,
-                                        job.deadline)
-    job.info["straight_line"] = found.outcome
+    found = ritz.shorter_basin(problem, turn, rival.length, rival.path, informed.lattice,
+                               job.deadline)
+    job.info.update(found.info())
     basin = found.solution
     if basin is None:
         return
@@ -1334,14 +1335,14 @@ def _straight_line_basin(job: ShootingRun, turn: float, opts: FastOptions) -> No
         """Why an extremal Newton reached from the basin is no answer ('' when it
         certifies); it is recorded either way."""
         job.add(SearchedExtremal(turn, traj, "", job.integrator.integrations - before,
-                                 "straight basin"))
+                                 found.source))
         return "" if _shorter_found(job, rival) else "its extremal is not certified shorter"
 
     finer = ritz.solve(problem, target, basin.s, basin.q, deadline=job.deadline)
     why = f"Ritz on {ritz.RITZ_ELEMENTS} elements: {finer.message}"
     if finer.converged:
         traj, why = _from_direct_start(job, DirectStart(
-            "ritz", finer.lambda0, f"the straight line's basin, {len(finer.s) - 1} cubic "
+            "ritz", finer.lambda0, f"{found.name}'s basin, {len(finer.s) - 1} cubic "
             f"elements", finer.end_slope), target, opts)
         why = why or uncertified(traj, "ritz")
     if why and job.direct is not None:
@@ -1355,9 +1356,9 @@ def _straight_line_basin(job: ShootingRun, turn: float, opts: FastOptions) -> No
             job.add_direct(turn, warm.answer, job.integrator.integrations - before)
     if not _shorter_found(job, rival):
         job.add(SearchedExtremal(turn, None, why, job.integrator.integrations - before,
-                                 "straight basin"))
-        job.info["straight_line"] += ", whose extremal was not certified"
-        job.straight_uncertified = True
+                                 found.source))
+        job.info.update(found.info(ritz.UNCERTIFIED))
+        job.uncertified_basin = found
 
 
 def _shorter_found(job: ShootingRun, rival: CertifiedPath) -> bool:
@@ -1453,8 +1454,8 @@ def _assemble(job: ShootingRun, integrations: float) -> PlanResult:
                 sensitivities=None if traj is None else traj.end_sensitivities)
         if note:
             result.message = f"{note}; {result.message}"
-        if result.converged and job.straight_uncertified:
-            ritz.shorter_path_exists(result, job.info["straight_line"])
+        if result.converged and job.uncertified_basin is not None:
+            ritz.shorter_path_exists(result, job.uncertified_basin)
     if binds:
         result.info["restriction_binding"] = True
         result.info["binding_resolved"] = job.binding_resolved

@@ -5,6 +5,7 @@ import math
 import time
 
 import casadi as ca
+import numpy as np
 import pytest
 from conftest import bvp_geodesic_length
 
@@ -12,6 +13,7 @@ import planner
 from planner.charts import auto_pole, make_chart
 from planner.clairaut import geodesic as clairaut_geodesic
 from planner.errors import OptionError
+from planner.lattice import ROUTE_EXCESS, ROUTE_PLATEAU, shortest_path
 from planner.result import PlanResult
 from planner.shooting import FastOptions
 from planner.terrain import from_function, paraboloid
@@ -187,6 +189,78 @@ def test_the_default_and_the_geodesic_take_the_straight_lines_shorter_extremal()
         assert result.length == pytest.approx(reference, rel=1e-9)
 
 
+def _two_hills():
+    """Two hills beside the line between TWO_HILLS_ENDS, 3.5 to each side of its middle, a
+    low one on it, and a ripple: the grid graph's route runs between the hills, and the
+    shortest path goes round one of them."""
+    (ax, ay), (bx, by) = TWO_HILLS_ENDS
+    d = math.dist((ax, ay), (bx, by))
+    nx, ny = -(by - ay) / d, (bx - ax) / d
+    mx, my = (ax + bx) / 2, (ay + by) / 2
+    hill = [(mx + 3.5 * nx, my + 3.5 * ny, 6, 8), (mx - 3.5 * nx, my - 3.5 * ny, 6, 8),
+            (mx, my, 2, 2)]
+    return from_function(lambda x, y: sum(h * ca.exp(-((x - cx) ** 2 + (y - cy) ** 2) / w)
+                                          for cx, cy, h, w in hill)
+                         + 0.3 * ca.sin(0.5 * x) * ca.cos(0.4 * y), (-25, 25, -25, 25),
+                         name="two-hills")
+
+
+TWO_HILLS_ENDS = (-11.0, -7.0), (12.0, 9.5)
+
+
+def test_the_lattice_names_its_routes_round_either_hill():
+    """The lattice's shortest path runs between the two hills; its other routes
+    (``planner.lattice.other_routes``) go round each of them, no more than ROUTE_EXCESS
+    longer, each its chords' length on the terrain, and are not given unasked."""
+    terrain = _two_hills()
+    start, goal = TWO_HILLS_ENDS
+    spacing = math.dist(start, goal) / 100
+    found = shortest_path(terrain, start, goal, spacing=spacing, routes=True)
+    d = math.dist(start, goal)
+    normal = np.array([start[1] - goal[1], goal[0] - start[0]]) / d
+
+    def offsets(x, y):
+        return (np.column_stack([x, y]) - np.array(start)) @ normal
+
+    assert np.max(np.abs(offsets(found.x, found.y))) < 2.5
+    sides = [offsets(r.x, r.y) for r in found.routes]
+    assert any(o.max() > 5 for o in sides) and any(o.min() < -5 for o in sides)
+    for route in found.routes:
+        assert found.length < route.length <= found.length * (1 + ROUTE_EXCESS)
+        assert route.plateau >= ROUTE_PLATEAU
+        assert (route.x[0], route.y[0]) == start and (route.x[-1], route.y[-1]) == goal
+        z = np.asarray(terrain(route.x, route.y), float)
+        chords = np.sum(np.sqrt(np.diff(route.x) ** 2 + np.diff(route.y) ** 2
+                                + np.diff(z) ** 2))
+        assert chords == pytest.approx(route.length, rel=1e-12)
+    assert shortest_path(terrain, start, goal, spacing=spacing).routes == ()
+
+
+def test_every_formulation_takes_the_route_round_a_hill_that_the_lattice_ranks_second():
+    """Between two hills the lattice's shortest path leads every solver to an extremal (and
+    the straight line to another) 1.0 % longer than the path round one hill, whose
+    lattice route is 5e-4 longer than the shortest. The lattice's other routes
+    (``planner.lattice.other_routes``) start it: the default, the cartesian chart, the
+    collocation method and the geodesic formulation all return it, and scipy's
+    solve_bvp from it confirms its length; without the routes (nor the line) the
+    default returns the grid route's extremal."""
+    terrain = _two_hills()
+    start, goal = TWO_HILLS_ENDS
+    results = [planner.plan(terrain, start, goal, **kw) for kw in (
+        {}, {"formulation": "cartesian"}, {"method": "collocation"},
+        {"formulation": "geodesic"})]
+    grid_only = planner.plan(terrain, start, goal, shooting=FastOptions(straight_line=False))
+    assert all(r.converged for r in results) and grid_only.converged
+    assert {r.info["start_source"] for r in results} == {"route basin"}
+    assert all(r.length == pytest.approx(results[0].length, rel=1e-9) for r in results)
+    assert any(o.startswith("a path shorter than the certified one")
+               for o in results[0].info["grid_routes"])
+    assert grid_only.length > results[0].length * (1 + 1e-2)
+    reference = bvp_geodesic_length(terrain, start, goal, results[0].path.x[::8],
+                                     results[0].path.y[::8])
+    assert results[0].length == pytest.approx(reference, rel=1e-9)
+
+
 def test_a_shorter_straight_basin_whose_extremal_is_not_certified_is_no_answer(monkeypatch):
     """Where the straight line's shorter basin gives no certified extremal (Newton from its
     costate and the direct solver's starts from its cubic both made to fail), a shorter
@@ -196,7 +270,7 @@ def test_a_shorter_straight_basin_whose_extremal_is_not_certified_is_no_answer(m
     real_start, real_warm = shooting._from_direct_start, shooting._warm_newton
 
     def failing_start(job, start, target, opts):
-        if "straight line's basin" in start.message:
+        if "straight chart line's basin" in start.message:
             return None, "forced to fail"
         return real_start(job, start, target, opts)
 
