@@ -685,6 +685,8 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
         sol, refinements = job.refined_on(sol, q0 + turn)
         solved.append(_certified(problem, job, turn, source, sol, refinements, dH_du_tol,
                                  grid))
+        if source == "grid":        # before the other windings, which it may prune
+            _along_the_grid_route(problem, job, solved, dH_du_tol, informed)
     basins = _against_the_basins(problem, job, solved, dH_du_tol, grid, informed)
     result = _assemble(problem, job, solved, bounded, time.perf_counter() - t_start, options)
     if basins is not None:
@@ -713,13 +715,14 @@ def _against_the_basins(problem: Problem, job: _Collocator, solved: list[_Solved
     (:func:`planner.ritz.shorter_basin`), as fast shooting holds its extremal:
     where one is a shorter path, its cubic starts one more solve of that winding,
     refined and certified as the others (``start_source`` "straight basin" or "route
-    basin"). None where the grid start has no certified solution. IPOPT from the
+    basin"). None where the grid start (or its Ritz solution's, :func:`_along_the_grid_route`)
+    has no certified solution. IPOPT from the
     straight line itself need
     not reach the basin that Newton on the Ritz elements reaches from it: on a random DEM
     pair the collocation had certified 34.096 from both starts, where the basin's
     extremal is 33.683."""
     grid = [c.certified for c in solved
-            if c.certified.ok and c.certified.candidate.start_source == "grid"]
+            if c.certified.ok and c.certified.candidate.start_source in ("grid", "ritz")]
     if not grid or not fits(job.deadline, job.last_solve_s):
         return None
     turn = grid[0].candidate.turn
@@ -731,14 +734,48 @@ def _against_the_basins(problem: Problem, job: _Collocator, solved: list[_Solved
     basin = found.solution
     if basin is None or not fits(job.deadline, job.last_solve_s):
         return _Basins(found)
+    solved.append(_from_cubic(problem, job, turn, basin, found.source, dH_du_tol,
+                              grid_length))
+    return _Basins(found, not solved[-1].certified.ok)
+
+
+def _from_cubic(problem: Problem, job: _Collocator, turn: float, cubic: ritz.RitzSolution,
+                source: str, dH_du_tol: float, grid_length: float | None) -> _Solved:
+    """The winding ``turn`` solved from a Ritz solution's cubic on the initial mesh, refined
+    and certified as every start."""
     (_, q0), _ = problem.forward
     edges = job.initial_mesh(turn)
-    guess = _guess_from_cubic(CubicHermiteSpline(basin.s, basin.q, basin.slope), edges,
+    guess = _guess_from_cubic(CubicHermiteSpline(cubic.s, cubic.q, cubic.slope), edges,
                               job.nlp(len(edges) - 1).basis)
     sol, refinements = job.refined_on(job.solve(edges, guess, q0 + turn), q0 + turn)
-    solved.append(_certified(problem, job, turn, found.source, sol, refinements,
-                             dH_du_tol, grid_length))
-    return _Basins(found, not solved[-1].certified.ok)
+    return _certified(problem, job, turn, source, sol, refinements, dH_du_tol, grid_length)
+
+
+def _along_the_grid_route(problem: Problem, job: _Collocator, solved: list[_Solved],
+                          dH_du_tol: float, informed: InformedStart | None) -> None:
+    """Where no certified solution of the grid-graph path's winding is as short as that
+    path (IPOPT from its corners failed, or found another extremal of the winding: a
+    shorter path exists), the winding solved again from the grid path's Ritz solution
+    (:func:`planner.ritz.solve`, as fast shooting's first direct start; ``start_source``
+    "ritz"), which follows its route. On a random DEM pair IPOPT from the grid path had
+    reached 58.379 against the grid path's 54.940, and the lattice's other route then led
+    to a certified 53.182, where the grid route's extremal, which fast shooting
+    certifies, is 53.012; on another, IPOPT from the grid path had left the domain, and
+    the straight starts of the other windings, which the extremal of the grid route
+    prunes, took 40 s."""
+    if informed is None or not informed.usable or not fits(job.deadline, job.last_solve_s):
+        return
+    turn = problem.snapped_turn(informed.turn)
+    if any(c.certified.ok and c.certified.candidate.turn == turn
+           and not c.certified.certificate.longer_than_grid for c in solved):
+        return
+    (_, q0), _ = problem.forward
+    found = ritz.solve(problem, q0 + turn, informed.s, informed.q, refine=True,
+                       deadline=job.deadline)
+    if found.converged and not found.unsound(COARSE_QUADRATURE) and \
+            not found.binding(problem):
+        solved.append(_from_cubic(problem, job, turn, found, "ritz", dH_du_tol,
+                                  informed.length))
 
 
 def _known_path(problem: Problem, job: _Collocator, sol: _Solution, turn: float,

@@ -118,7 +118,10 @@ def test_tunnelling_guard_refines_or_reports(horseshoe_problem):
 
 
 def test_ipopt_failure_is_not_converged(horseshoe_problem):
-    result = collocate(horseshoe_problem, CollocationOptions(max_iter=2, windings=(0,)))
+    # From the straight line alone: from the grid path's Ritz solution (tried where the
+    # grid start fails) IPOPT meets its tolerance within the two iterations.
+    result = collocate(horseshoe_problem, CollocationOptions(max_iter=2, windings=(0,),
+                                                             informed=False))
     assert not result.converged
     assert result.message == "IPOPT: Maximum_Iterations_Exceeded"
 
@@ -370,3 +373,46 @@ def test_the_collocation_takes_the_straight_lines_shorter_basin_that_ipopt_misse
     default = planner.plan(terrain, start, goal)
     assert default.converged and default.length == pytest.approx(result.length, rel=1e-10)
     assert default.info["straight_line"].startswith("a path shorter than the certified one")
+
+
+def test_a_grid_start_longer_than_the_grid_path_is_solved_again_from_its_ritz_solution():
+    """On a random DEM pair IPOPT from the grid-graph path's corners reaches an extremal
+    longer than the grid path (58.38 against 54.94), and the lattice's other route then
+    led to a certified 53.18, which the collocation method returned, where the grid
+    route's own extremal, the default's, is 53.01. From the grid path's Ritz solution the
+    collocation follows that route and returns the default's path (the geodesic
+    formulation's too, to 1e-11; scipy's solve_bvp exceeds its mesh from it)."""
+    terrain = random_dem(314, 2.2, 18.0)
+    start, goal = (31.983298355440017, 11.313288504467796), (51.470647630129214,
+                                                           50.13866089084057)
+    result = planner.plan(terrain, start, goal, method="collocation")
+    default = planner.plan(terrain, start, goal)
+    assert result.converged and default.converged
+    assert result.info["start_source"] == "ritz"
+    assert result.length == pytest.approx(default.length, rel=1e-10)
+    assert result.length < result.info["grid_length"]
+    grid = [e for e in result.extremals if e.start_source == "grid"]
+    assert grid and grid[0].length > result.info["grid_length"]
+
+
+def test_a_failed_grid_start_is_solved_from_the_grid_paths_ritz_solution_first(monkeypatch):
+    """Where the grid start's solution is not certified (made to fail its dH/du test
+    here; on a random DEM pair IPOPT from the grid path's corners left the domain), the
+    grid route's Ritz solution starts the winding again at once, before the other
+    windings' straight starts, which its certified path then prunes (on that pair they
+    had taken 40 s), and it is the answer."""
+    problem = Problem(Formulation(horseshoe(), PolarChart()), (1.0, 0.0),
+                      (21.5, math.radians(45)))
+    honest = collocation.collocate(problem)
+    real = collocation._certified
+
+    def failing_grid(problem, job, turn, source, sol, refinements, dH_du_tol, grid_length):
+        return real(problem, job, turn, source, sol, refinements,
+                    0.0 if source == "grid" else dH_du_tol, grid_length)
+
+    monkeypatch.setattr(collocation, "_certified", failing_grid)
+    result = collocation.collocate(problem)
+    assert result.converged and result.info["start_source"] == "ritz"
+    assert result.length == pytest.approx(honest.length, rel=1e-10)
+    sources = [e.start_source for e in result.extremals]
+    assert sources[:2] == ["grid", "ritz"] and sources.count("bound") == 2
