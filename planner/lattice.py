@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import BSpline, make_lsq_spline
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
@@ -330,7 +330,7 @@ def _tree_path(pred: np.ndarray, node: int, root: int) -> np.ndarray:
     return np.array(nodes)
 
 
-def other_routes(grid: Grid2D, edges, dist: np.ndarray, pred: np.ndarray,
+def other_routes(grid: Grid2D, edges: csr_matrix, dist: np.ndarray, pred: np.ndarray,
                  shortest: np.ndarray, ends: tuple[Point, Point]) -> tuple[LatticeRoute, ...]:
     """The lattice's other routes between its start and goal, by their plateaus (Camvit's
     choice routing; Abraham, Delling, Goldberg and Werneck, "Alternative routes in road
@@ -348,20 +348,21 @@ def other_routes(grid: Grid2D, edges, dist: np.ndarray, pred: np.ndarray,
     route taken before it, the shortest first, at most MAX_ROUTES. The lattice's chords
     misjudge a route by up to the stencil's angular error, and where two routes' smooth
     optima differ by less the lattice may prefer the longer: between two hills beside the
-    line between the points, by 1.0e-2 against the route round one of them (whose lattice
-    path is 5e-4 longer).
+    line between the points its shortest path leads to an extremal 1.1e-2 longer than
+    the route round one of them, whose lattice path is 5e-4 longer.
 
     The goal's tree is grown only over the nodes v with d_s(v) + |v - g| (the distance
     in space, at most d_g(v)) within ROUTE_EXCESS of the shortest path's length: a tenth
-    to a quarter of the lattice, a quarter of the time of the whole. It holds every node
+    to a quarter of the lattice on the comparison cases, a quarter of the time of the
+    whole (on the paraboloid, whose climb dwarfs any detour, four fifths). It holds every node
     of every route that short, with its d_g exact: each node u of the shortest path from
     such a v to the goal has d_s(u) + d_g(u) <= d_s(v) + d_g(v)."""
     src, dst = int(shortest[0]), int(shortest[-1])
     shortest_length = dist[dst]
     longest = shortest_length * (1 + ROUTE_EXCESS)
-    x, y, z = grid.world(np.arange(dist.size))
-    kept = np.nonzero(dist + np.sqrt((x - x[dst]) ** 2 + (y - y[dst]) ** 2 + (z - z[dst]) ** 2)
-                      <= longest)[0]
+    px, py, pz = grid.world(np.arange(dist.size))
+    kept = np.nonzero(dist + np.sqrt((px - px[dst]) ** 2 + (py - py[dst]) ** 2
+                                     + (pz - pz[dst]) ** 2) <= longest)[0]
     to_goal, goal_pred = dijkstra(edges[kept][:, kept], directed=False,
                                   indices=int(np.searchsorted(kept, dst)),
                                   return_predecessors=True)

@@ -507,7 +507,7 @@ UNCERTIFIED = ", whose extremal was not certified"
 
 def shorter_basin(problem: Problem, turn: float, rival: float,
                   rival_path: PlanPath | None = None, lattice: LatticePath | None = None,
-                  deadline: float = math.inf) -> Basin:
+                  deadline: float = math.inf, rival_name: str = "the certified one") -> Basin:
     """The straight chart line of ``turn`` (:meth:`Problem.chart_line`), then each of
     ``lattice``'s other routes (:func:`planner.lattice.other_routes`) of that turn in this
     chart, solved by Ritz on BASIN_ELEMENTS elements, against a certified path of length
@@ -516,7 +516,8 @@ def shorter_basin(problem: Problem, turn: float, rival: float,
     that the finer rule finds shorter than ``rival`` by more than LENGTH_TIE, a real path
     shorter than it. Newton stops once it leads to ``rival_path`` or its optimum cannot be
     shorter than the best so far (``known`` and ``beat`` of :func:`solve`), and a start
-    longer than ``rival`` by more than STRAIGHT_LINE_EXCESS is not solved.
+    longer than ``rival`` by more than STRAIGHT_LINE_EXCESS is not solved. ``rival_name``
+    says in the outcomes what ``rival`` is the length of.
 
     The grid graph's chords misjudge routes by up to the stencil's angular error (a few
     1e-3 relative), and the solvers started from its path find the extremal of its route:
@@ -542,7 +543,7 @@ def shorter_basin(problem: Problem, turn: float, rival: float,
         if why:
             outcomes.append(f"not solved: {why}")
             continue
-        outcomes.append(f"a path shorter than the certified one "
+        outcomes.append(f"a path shorter than {rival_name} "
                         f"({basin.checked_length:.9g} against {rival:.9g})")
         best, start, beat = basin, name, basin.checked_length
     return Basin(best, start, outcomes[0], tuple(outcomes[1:]))

@@ -1314,16 +1314,25 @@ def _basins(job: ShootingRun, turn: float, informed: InformedStart,
     solved (Newton from its costate on RITZ_ELEMENTS elements, then the direct solver's
     starts from its cubic, as the grid start's from the grid-graph path), and the shorter
     certified one is the answer; where that extremal is not certified, a shorter path
-    exists, and the result is not converged (``uncertified_basin``).
+    exists, and the result is not converged (``uncertified_basin``). Where the winding's
+    optimum along the grid graph's route lies on the band edge (``job.binding``), they are
+    held against the grid-graph path itself: another route may have an interior extremal
+    (on a random DEM pair the lattice's other route leads to an r-monotone path 0.3 %
+    shorter than the geodesic formulation's from the grid path, which reverses r, and the
+    default had reported the polar chart unable to represent the shortest path).
     ``job.info["straight_line"]`` and ``job.info["grid_routes"]`` say where each led."""
     problem = job.problem
     grid = [f.certified for f in job.found if f.turn == turn and f.certified is not None
             and f.certified.ok]
-    if not grid:
+    if grid:
+        rival = min(grid, key=lambda c: c.length)
+        rival_length, rival_path, rival_name = rival.length, rival.path, "the certified one"
+    elif job.binding and informed.length is not None:
+        rival_length, rival_path, rival_name = informed.length, None, "the grid-graph path"
+    else:
         return
-    rival = min(grid, key=lambda c: c.length)
-    found = ritz.shorter_basin(problem, turn, rival.length, rival.path, informed.lattice,
-                               job.deadline)
+    found = ritz.shorter_basin(problem, turn, rival_length, rival_path, informed.lattice,
+                               job.deadline, rival_name)
     job.info.update(found.info())
     basin = found.solution
     if basin is None:
@@ -1336,7 +1345,8 @@ def _basins(job: ShootingRun, turn: float, informed: InformedStart,
         certifies); it is recorded either way."""
         job.add(SearchedExtremal(turn, traj, "", job.integrator.integrations - before,
                                  found.source))
-        return "" if _shorter_found(job, rival) else "its extremal is not certified shorter"
+        return "" if _shorter_found(job, rival_length) else \
+            "its extremal is not certified shorter"
 
     finer = ritz.solve(problem, target, basin.s, basin.q, deadline=job.deadline)
     why = f"Ritz on {ritz.RITZ_ELEMENTS} elements: {finer.message}"
@@ -1354,16 +1364,16 @@ def _basins(job: ShootingRun, turn: float, informed: InformedStart,
         why = warm.failure
         if why and warm.answer is not None:
             job.add_direct(turn, warm.answer, job.integrator.integrations - before)
-    if not _shorter_found(job, rival):
+    if not _shorter_found(job, rival_length):
         job.add(SearchedExtremal(turn, None, why, job.integrator.integrations - before,
                                  found.source))
         job.info.update(found.info(ritz.UNCERTIFIED))
         job.uncertified_basin = found
 
 
-def _shorter_found(job: ShootingRun, rival: CertifiedPath) -> bool:
-    """Whether the run has certified an extremal shorter than ``rival`` (LENGTH_TIE)."""
-    return any(c.ok and c.length < rival.length * (1 - LENGTH_TIE) for c in job.certified)
+def _shorter_found(job: ShootingRun, length: float) -> bool:
+    """Whether the run has certified an extremal shorter than ``length`` (LENGTH_TIE)."""
+    return any(c.ok and c.length < length * (1 - LENGTH_TIE) for c in job.certified)
 
 
 def _exact_predictor(job: ShootingRun, turn: float, opts: FastOptions) -> bool:

@@ -15,6 +15,7 @@ from planner.clairaut import geodesic as clairaut_geodesic
 from planner.errors import OptionError
 from planner.lattice import ROUTE_EXCESS, ROUTE_PLATEAU, shortest_path
 from planner.result import PlanResult
+from planner.scenarios import random_dem
 from planner.shooting import FastOptions
 from planner.terrain import from_function, paraboloid
 
@@ -293,3 +294,23 @@ def test_a_shorter_straight_basin_whose_extremal_is_not_certified_is_no_answer(m
     assert any(e.converged for e in result.extremals)
     assert any(not e.converged and e.start_source == "straight basin"
                and "forced to fail" in e.message for e in result.extremals)
+
+
+def test_where_the_grid_route_binds_another_route_may_hold_the_shortest_path():
+    """On a random DEM pair the grid graph's route has its r-monotone optimum on the band
+    edge, and the default had reported the polar chart unable to represent the shortest
+    path (and the geodesic formulation, from the grid path, returned one 0.3 % longer that
+    reverses r). The straight line's and the lattice's other route's basins, held
+    against the grid-graph path, lead to an interior extremal: the default returns it,
+    r-monotone, and the geodesic formulation, now from that route too, agrees (scipy's
+    solve_bvp exceeds its mesh on this DEM)."""
+    terrain = random_dem(5, 2.0, 20.0)
+    start, goal = (32.19, 28.45), (15.38, 22.2)
+    result = planner.plan(terrain, start, goal)
+    assert result.converged, result.message
+    assert result.info["straight_line"].startswith("a path shorter than the grid-graph path")
+    assert any("binds" in e.message for e in result.extremals if not e.converged)
+    r, _ = make_chart("polar", auto_pole(start, goal)).to_chart(result.path.x, result.path.y)
+    assert np.all(np.diff(r) * np.sign(r[-1] - r[0]) >= 0)
+    geodesic = planner.plan(terrain, start, goal, formulation="geodesic")
+    assert geodesic.converged and geodesic.length == pytest.approx(result.length, rel=1e-9)
