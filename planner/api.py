@@ -3,8 +3,11 @@ and solve it with the method, formulation and search asked for."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from .certify import LENGTH_TIE
 from .charts import auto_pole, make_chart
 from .collocation import CollocationOptions, collocate, direct_starts
 from .errors import OptionError, deadline_of, seconds_left
@@ -124,7 +127,8 @@ def plan(terrain: Terrain, start: Point | None = None, goal: Point | None = None
         deadline = deadline_of(time_limit)
         result = shoot(problem, shooting, integrator=integrator, time_limit=time_limit,
                        direct=direct_starts)
-        if world and (result.status == 1 or result.info.get("binding_resolved") is False):
+        if world and (result.status == 1 or result.info.get("binding_resolved") is False
+                      or result.converged and result.info.get("grid_route_binds")):
             _held_against_the_geodesic(result, problem, terrain, start, goal, deadline)
     return _described(result, terrain, time_limit)
 
@@ -133,12 +137,16 @@ def _held_against_the_geodesic(result: PlanResult, problem: Problem, terrain: Te
                                start: Point, goal: Point, deadline: float) -> None:
     """A chart's default plan between world points that found no path (status 1), or the
     restriction binding on a mesh that does not resolve its path
-    (``info["binding_resolved"]`` false), against the geodesic formulation's path in the
-    time left. Where that converged and reverses the chart's independent variable, the
-    chart's restriction binds (status 2, ``binding_resolved`` true, and the geodesic's
-    length in ``info["geodesic_length"]``); where it converged monotone, a path the chart
-    can represent exists, which the message says, and an unresolved binding is withdrawn
-    (status 1). The grid-graph path's own reversal test allows the lattice's zigzag (3
+    (``info["binding_resolved"]`` false), or a path from another route where the grid
+    graph's route binds (``info["grid_route_binds"]``), against the geodesic
+    formulation's path in the time left. Where that converged and reverses the chart's
+    independent variable (and is shorter than the path found), the chart's restriction
+    binds (status 2, ``binding_resolved`` true, and the geodesic's length in
+    ``info["geodesic_length"]``; the path found stays in ``extremals``); where it
+    converged monotone, a path the chart can represent exists, which the message says,
+    and an unresolved binding is withdrawn (status 1). On a random DEM pair the straight
+    line's basin had given an r-monotone extremal 3.6 % longer than the geodesic, which
+    reverses r. The grid-graph path's own reversal test allows the lattice's zigzag (3
     spacings): on random DEMs the shortest path had reversed r by 0.15 to 0.21 within it,
     and the default had said only that it found no extremal. The result's
     ``solve_time_s`` includes the geodesic's, which has HOLD_TIME_FACTOR times the plan's
@@ -156,10 +164,16 @@ def _held_against_the_geodesic(result: PlanResult, problem: Problem, terrain: Te
     k = int(np.argmax(fallback))
     result.info["geodesic_length"] = geodesic.length
     label = problem.chart.s_label
+    if result.converged and not geodesic.length < result.length * (1 - LENGTH_TIE):
+        return
     if fallback[k] <= MONOTONE_SLACK * (np.max(s) - np.min(s)):
         monotone = f"the geodesic formulation finds an {label}-monotone path of " \
                    f"{geodesic.length:.9g}"
-        if result.info.get("restriction_binding"):
+        if result.converged:
+            result.message = (f"a shorter path exists: {monotone}; "
+                              f"{result.message.removeprefix('converged: ')}")
+            result.converged, result.length = False, math.nan
+        elif result.info.get("restriction_binding"):
             # The binding rested on a mesh that does not resolve its path: withdrawn.
             result.info["restriction_binding"] = False
             result.message = "no extremal found: " + "; ".join(
@@ -174,9 +188,10 @@ def _held_against_the_geodesic(result: PlanResult, problem: Problem, terrain: Te
         f"{fallback[k]:.3g} near (x, y) = ({geodesic.path.x[k]:.6g}, "
         f"{geodesic.path.y[k]:.6g}), so the shortest path is not {label}-monotone")
     result.info["restriction_binding"] = True
-    if "binding_resolved" in result.info:           # confirmed by the geodesic's path
+    if "binding_resolved" in result.info or result.converged:   # confirmed by its path
         result.info["binding_resolved"] = True
-    result.message = f"{evidence}; {result.message}"
+    result.message = f"{evidence}; {result.message.removeprefix('converged: ')}"
+    result.converged, result.length = False, math.nan
 
 
 def _described(result: PlanResult, terrain: Terrain, time_limit: float | None) -> PlanResult:

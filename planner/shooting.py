@@ -1319,7 +1319,9 @@ def _basins(job: ShootingRun, turn: float, informed: InformedStart,
     held against the grid-graph path itself: another route may have an interior extremal
     (on a random DEM pair the lattice's other route leads to an r-monotone path 0.3 %
     shorter than the geodesic formulation's from the grid path, which reverses r, and the
-    default had reported the polar chart unable to represent the shortest path).
+    default had reported the polar chart unable to represent the shortest path); the
+    result says so (``info["grid_route_binds"]``), and :func:`planner.plan` holds it
+    against the geodesic formulation, whose path may still reverse s and be shorter.
     ``job.info["straight_line"]`` and ``job.info["grid_routes"]`` say where each led."""
     problem = job.problem
     grid = [f.certified for f in job.found if f.turn == turn and f.certified is not None
@@ -1329,6 +1331,7 @@ def _basins(job: ShootingRun, turn: float, informed: InformedStart,
         rival_length, rival_path, rival_name = rival.length, rival.path, "the certified one"
     elif job.binding and informed.length is not None:
         rival_length, rival_path, rival_name = informed.length, None, "the grid-graph path"
+        job.info["grid_route_binds"] = True
     else:
         return
     found = ritz.shorter_basin(problem, turn, rival_length, rival_path, informed.lattice,

@@ -302,8 +302,8 @@ def test_where_the_grid_route_binds_another_route_may_hold_the_shortest_path():
     path (and the geodesic formulation, from the grid path, returned one 0.3 % longer that
     reverses r). The straight line's and the lattice's other route's basins, held
     against the grid-graph path, lead to an interior extremal: the default returns it,
-    r-monotone, and the geodesic formulation, now from that route too, agrees (scipy's
-    solve_bvp exceeds its mesh on this DEM)."""
+    r-monotone, held against the geodesic formulation (``grid_route_binds``), which from
+    that route too agrees (scipy's solve_bvp exceeds its mesh on this DEM)."""
     terrain = random_dem(5, 2.0, 20.0)
     start, goal = (32.19, 28.45), (15.38, 22.2)
     result = planner.plan(terrain, start, goal)
@@ -312,5 +312,19 @@ def test_where_the_grid_route_binds_another_route_may_hold_the_shortest_path():
     assert any("binds" in e.message for e in result.extremals if not e.converged)
     r, _ = make_chart("polar", auto_pole(start, goal)).to_chart(result.path.x, result.path.y)
     assert np.all(np.diff(r) * np.sign(r[-1] - r[0]) >= 0)
-    geodesic = planner.plan(terrain, start, goal, formulation="geodesic")
-    assert geodesic.converged and geodesic.length == pytest.approx(result.length, rel=1e-9)
+    assert result.info["grid_route_binds"]
+    assert result.info["geodesic_length"] == pytest.approx(result.length, rel=1e-9)
+
+
+def test_a_path_from_another_route_where_the_grid_route_binds_is_held_against_the_geodesic():
+    """On another pair of that DEM the straight line's basin gives an r-monotone extremal
+    where the grid graph's route binds, but the geodesic formulation's path, 3.6 % shorter,
+    reverses r: the shortest path is not r-monotone, and the default says so (status 2, no
+    length), its r-monotone extremal certified in ``extremals``."""
+    terrain = random_dem(5, 2.0, 20.0)
+    result = planner.plan(terrain, (52.84, 5.04), (43.62, 4.07))
+    assert result.status == 2 and math.isnan(result.length)
+    assert result.message.startswith("the geodesic formulation's path")
+    assert "reverses r" in result.message and result.info["binding_resolved"]
+    monotone = [e for e in result.extremals if e.converged]
+    assert monotone and monotone[0].length > result.info["geodesic_length"] * (1 + 3e-2)
