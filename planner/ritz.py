@@ -76,11 +76,11 @@ FAR_DECREMENT = 1e-2
 #: has to beat (``solve``'s ``beat``).
 NEAR_OPTIMUM_DECREMENT = 1e-3
 #: Elements of a basin's Ritz solution (a search's guess: the global search's bent
-#: guesses, the straight chart line of :func:`shorter_straight_basin`): it only has to
+#: guesses, the straight chart line of :func:`shorter_basin`): it only has to
 #: find where the guess leads; the shooting from its costate then solves the extremal to
 #: full accuracy.
 BASIN_ELEMENTS = 30
-#: The straight chart line is not solved (:func:`shorter_straight_basin`) where it is
+#: The straight chart line is not solved (:func:`shorter_basin`) where it is
 #: longer than the path it is to beat by more than this share: it runs across what that
 #: path goes round (the horseshoe's ring, forbidden's walls, haro's hill), and Newton
 #: from it spends its iterations coming down (25 on forbidden's variant, from 243 to 136
