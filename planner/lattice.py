@@ -373,11 +373,12 @@ def other_routes(grid: Grid2D, edges: csr_matrix, dist: np.ndarray, pred: np.nda
     child = kept[pred[kept] >= 0]
     child = child[toward_goal[pred[child]] == child]
     through = dist[child] + dg[child]
-    child = child[(through <= longest) & (through > shortest_length * (1 + 1e-9))]
+    near = (through <= longest) & (through > shortest_length * (1 + 1e-9))
+    child, through = child[near], through[near]
     if child.size == 0:
         return ()
     # A plateau's nodes share their route's length (to rounding).
-    lengths, plateau = np.unique(np.round((dist[child] + dg[child]) / shortest_length, 10),
+    lengths, plateau = np.unique(np.round(through / shortest_length, 10),
                                  return_inverse=True)
     lengths *= shortest_length
     begin = np.full(lengths.size, np.inf)
@@ -399,7 +400,8 @@ def other_routes(grid: Grid2D, edges: csr_matrix, dist: np.ndarray, pred: np.nda
         points = np.column_stack([x, y])
         if all(np.max(other.query(points)[0]) >= separation for other in taken[1:]):
             taken.append(cKDTree(points))
-            found.append(LatticeRoute(x, y, float(dist[via] + dg[via]), float(extent[k])))
+            found.append(LatticeRoute(x, y, float(through[child == via][0]),
+                                      float(extent[k])))
             if len(found) == MAX_ROUTES:
                 break
     return tuple(found)
