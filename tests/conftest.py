@@ -1,4 +1,11 @@
 import math
+import shutil
+import subprocess
+import tempfile
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -102,3 +109,118 @@ def bvp_geodesic_length(terrain, start, goal, x, y) -> float:
     _, g, _ = terrain.derivatives(Y[0], Y[1])
     speed = np.sqrt(Y[2] ** 2 + Y[3] ** 2 + (g[:, 0] * Y[2] + g[:, 1] * Y[3]) ** 2)
     return float(np.sum(speed.reshape(a.shape[0], -1) * weights * (b - a) / 2))
+
+
+# ------------------------------------------------------------ subprocesses beside the suite
+
+#: What a ``@pytest.mark.background(command=...)`` test's subprocess is given: command(workdir,
+#: **the test's parameters) -> (argv, environment), run in a fresh temporary workdir.
+BackgroundCommand = Callable[..., tuple[list[str], dict[str, str]]]
+
+
+@dataclass(frozen=True)
+class BackgroundRun:
+    """A background test's finished subprocess: its return code, its output, and the
+    workdir it wrote in."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+    workdir: Path
+
+
+class BackgroundJobs:
+    """The subprocesses of the ``background`` tests (the benchmarks' quick mode, the
+    notebooks: a quarter of the suite's time), started as soon as the suite is collected
+    and run one after another beside the other tests, on the second core, each
+    single-threaded in BLAS; the tests themselves run last and wait for their results.
+    The suite had spent about 100 of its 400 s on one core waiting for them."""
+
+    def __init__(self) -> None:
+        self.jobs: dict[str, tuple[BackgroundCommand, dict]] = {}
+        self.finished: dict[str, BackgroundRun | Exception] = {}
+        self.done: dict[str, threading.Event] = {}
+        self.running: subprocess.Popen | None = None
+        self.stopped = False
+        self.lock = threading.Lock()        # no subprocess begins once stopped
+        self.root = Path(tempfile.mkdtemp(prefix="planner-background-"))
+
+    def add(self, item: pytest.Item, command: BackgroundCommand) -> None:
+        params = item.callspec.params if hasattr(item, "callspec") else {}
+        self.jobs[item.nodeid] = (command, params)
+        self.done[item.nodeid] = threading.Event()
+
+    def start(self) -> None:
+        threading.Thread(target=self._run_all, daemon=True).start()
+
+    def _run_all(self) -> None:
+        for number, (nodeid, (command, params)) in enumerate(self.jobs.items()):
+            try:
+                workdir = self.root / str(number)
+                workdir.mkdir()
+                argv, env = command(workdir, **params)
+                env = {**env, **{name: env.get(name, "1") for name in BLAS_THREADS}}
+                with self.lock:
+                    if self.stopped:
+                        raise RuntimeError("the suite ended before this subprocess began")
+                    self.running = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE,
+                                                    stderr=subprocess.PIPE, text=True)
+                out, err = self.running.communicate()
+                self.finished[nodeid] = BackgroundRun(self.running.returncode, out, err,
+                                                      workdir)
+            except Exception as exc:            # raised in the test that waits for it
+                self.finished[nodeid] = exc
+            finally:
+                self.done[nodeid].set()
+
+    def result(self, nodeid: str, timeout: float) -> BackgroundRun:
+        if not self.done[nodeid].wait(timeout):
+            raise TimeoutError(f"{nodeid}: its subprocess gave no result in {timeout:g} s")
+        found = self.finished[nodeid]
+        if isinstance(found, Exception):
+            raise found
+        return found
+
+    def stop(self) -> None:
+        """Kill the subprocess under way (the suite ended, or was interrupted) and remove
+        the workdirs."""
+        with self.lock:
+            self.stopped = True
+        if self.running is not None and self.running.poll() is None:
+            self.running.kill()
+            self.running.wait()
+        shutil.rmtree(self.root, ignore_errors=True)
+
+
+#: The thread counts a background subprocess runs with, unless its command sets them.
+BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "background(command=...): the test's subprocess, "
+                                       "command(workdir, **params) -> (argv, env), runs "
+                                       "beside the suite; the test waits for it, last")
+    config.background_jobs = BackgroundJobs()
+
+
+@pytest.hookimpl(trylast=True)          # after -k and -m have deselected
+def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config,
+                                  items: list[pytest.Item]) -> None:
+    jobs: BackgroundJobs = config.background_jobs
+    waiting = [item for item in items if item.get_closest_marker("background")]
+    for item in waiting:
+        jobs.add(item, item.get_closest_marker("background").kwargs["command"])
+    items[:] = [item for item in items if item not in waiting] + waiting
+    if waiting and not config.option.collectonly:
+        jobs.start()
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    config.background_jobs.stop()
+
+
+@pytest.fixture
+def background(request: pytest.FixtureRequest) -> Callable[[float], BackgroundRun]:
+    """background(timeout) -> the :class:`BackgroundRun` of this test's subprocess."""
+    jobs: BackgroundJobs = request.config.background_jobs
+    return lambda timeout: jobs.result(request.node.nodeid, timeout)
