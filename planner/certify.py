@@ -702,19 +702,28 @@ def chart_path(problem: Problem, cand: ChartCandidate, world: dict, dH: np.ndarr
                 extra)
 
 
-def pruned(problem: Problem, turn: float, certified: list[CertifiedPath]) -> str:
+def pruned(problem: Problem, turn: float, certified: list[CertifiedPath],
+           grid_length: float | None = None) -> str:
     """Why the winding ``turn`` need not be solved, or "": when a lower bound of its length
     exceeds the length of a path already found, none of its extremals can be the answer:
     a certified one's, or the :attr:`Certificate.upper_bound` of one that is a real path
     but not certified (a collocation whose dH/du misses its tolerance near the band edge:
-    on one paraboloid pair IPOPT had then spent 3.4 s on two windings 25 % longer). The
-    plane bound first (:meth:`Problem.length_bound`), then, where it does not decide, the
-    bound of the paths split where they cross a circle (:meth:`Problem.crossing_bound`:
-    a few thousand terrain samples, against the integrations of a winding's Newton)."""
+    on one paraboloid pair IPOPT had then spent 3.4 s on two windings 25 % longer), or
+    ``grid_length``, the grid-graph path's where it is a real path's
+    (:attr:`planner.lattice.LatticePath.real_length`), whatever its class, than which a
+    longer path is no answer (:meth:`Certificate.as_answer`): where no path of the class
+    is found, the ±360 deg windings of one pair, whose paths are at least 3.3 times the
+    grid path, had cost 10.5 s of IPOPT at its iteration limit. The plane bound first
+    (:meth:`Problem.length_bound`), then, where it does not decide, the bound of the
+    paths split where they cross a circle (:meth:`Problem.crossing_bound`: a few thousand
+    terrain samples, against the integrations of a winding's Newton)."""
     label = problem.chart.s_label
     found = [(c.length, f"the certified {c.length:.9g}") if c.ok else
              (c.certificate.upper_bound, f"the {c.certificate.upper_bound:.9g} of an "
               f"uncertified {label}-monotone path") for c in certified]
+    if grid_length is not None:
+        found.append((grid_length, f"the grid-graph path ({grid_length:.9g}), than which "
+                                   f"a longer path is no answer"))
     found = [item for item in found if math.isfinite(item[0])]
     if not found:
         return ""

@@ -667,7 +667,8 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
         late = not fits(job.deadline, job.last_solve_s)
         job.time_limit_reached |= late
         why = "not solved: the time limit was reached" if late else \
-            pruned(problem, turn, [c.certified for c in solved])
+            pruned(problem, turn, [c.certified for c in solved],
+                   None if informed is None else informed.real_length)
         if why:
             bounded.append(Extremal(turn, float("nan"), float("nan"), False, why,
                                     start_source=source if late else "bound"))
@@ -860,9 +861,10 @@ def _assemble(problem: Problem, job: _Collocator, solved: list[_Solved],
               options: CollocationOptions) -> PlanResult:
     """The shortest certified solution; every start reported, pruned ones included."""
     limit = {"time_limit_reached": True} if job.out_of_time or job.time_limit_reached else {}
-    if not solved:
+    if not solved:       # out of time, or every start pruned (by the grid-graph path)
         return PlanResult("collocation", problem.chart.name, options.scheme, False,
-                          "time limit reached before any start was solved",
+                          "time limit reached before any start was solved" if limit else
+                          "no extremal found: " + "; ".join(e.message for e in bounded),
                           iterations=job.iterations, solve_time_s=elapsed, extremals=bounded,
                           info=dict(limit))
     chosen = best([c.certified for c in solved])

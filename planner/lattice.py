@@ -195,6 +195,16 @@ class LatticePath:
         between nodes, which the chords cut under and Dijkstra takes for cheap."""
         return self.surface_length / self.length - 1 if self.length > 0 else 0.0
 
+    @property
+    def real_length(self) -> float | None:
+        """Its surface length where that is the length of a real path on the surface, None
+        where it falls short of its chords by more than SURFACE_SHORTFALL: no curve between
+        two points is shorter than their chord, so the terrain jumps between the nodes where
+        its derivatives do not see it (across a step made by ``if_else`` 50 high, 19.8 on
+        the surface)."""
+        return None if self.surface_length < self.length * (1 - SURFACE_SHORTFALL) else \
+            self.surface_length
+
     def smoothed(self) -> tuple[np.ndarray, np.ndarray]:
         """The path's (x, y) as their least-squares cubic spline in the plane's arc length
         (:func:`smoothing_spline`), sampled 8 times per node, its ends the start and goal;
@@ -212,6 +222,9 @@ class LatticePath:
         xy[[0, -1]] = (self.x[0], self.y[0]), (self.x[-1], self.y[-1])
         return xy[:, 0], xy[:, 1]
 
+#: How far a lattice path's surface length may fall short of its chords, relative, from its
+#: Gauss rules' error, and still be a real path's length (:attr:`LatticePath.real_length`).
+SURFACE_SHORTFALL = 1e-6
 #: The Gauss rule of :func:`_surface_length` on each piece of a segment.
 _SURFACE_GAUSS = np.polynomial.legendre.leggauss(8)
 
@@ -461,6 +474,11 @@ class InformedStart:
     @property
     def usable(self) -> bool:
         return self.s is not None
+
+    @property
+    def real_length(self) -> float | None:
+        """The lattice path's :attr:`LatticePath.real_length`: None without one."""
+        return None if self.lattice is None else self.lattice.real_length
 
 
 def informed_start(problem: Problem, resolution: int = INFORMED_RESOLUTION) -> InformedStart:

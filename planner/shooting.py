@@ -1228,7 +1228,8 @@ def _run_fast(job: ShootingRun, opts: FastOptions) -> None:
         # Nor one whose direct solution from the grid-graph path binds (:func:`_grid_start`).
         if job.binding and any(f.turn == turn for f in job.found):
             continue
-        why = pruned(problem, turn, job.certified)
+        why = pruned(problem, turn, job.certified,
+                     None if informed is None else informed.real_length)
         if why:
             job.add(SearchedExtremal(turn, None, why, 0, "bound"))
             continue

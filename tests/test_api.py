@@ -2,6 +2,7 @@
 coordinates."""
 
 import math
+import re
 import time
 
 import casadi as ca
@@ -150,6 +151,15 @@ def test_a_default_plan_that_finds_no_path_is_held_against_the_geodesic(discs_de
     assert "the geodesic formulation's path" in result.message
     assert "reverses r by" in result.message and "cannot represent it" in result.message
     assert result.info["geodesic_length"] > math.dist((57.11, 38.83), (24.66, 32.64))
+    # The +-360 deg windings' paths are at least 3.3 times the grid-graph path, so none of
+    # theirs could be the answer: they are not solved (IPOPT had spent 10.5 s on them, to
+    # its iteration limit), though no r-monotone path is found to prune them against.
+    far = [e for e in result.extremals if abs(e.turn) > 6]
+    assert len(far) == 2 and all(e.integrations == 0 and e.start_source == "bound" and
+                                 "than which a longer path is no answer" in e.message
+                                 for e in far)
+    least = re.search(r"at least ([0-9.]+) long", far[0].message)
+    assert float(least.group(1)) > 2.9 * result.info["grid_length"]
 
 
 def _sheared_ridge():

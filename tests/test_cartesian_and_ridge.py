@@ -156,6 +156,7 @@ def test_the_grid_paths_length_is_an_upper_bound_over_a_ridge_between_its_nodes(
     exact = narrow_ridge_length(sigma, *SLANTED)
     found = shortest_path(terrain, *SLANTED, spacing=math.dist(*SLANTED) / INFORMED_RESOLUTION)
     assert found.surface_length > exact
+    assert found.real_length == found.surface_length >= found.length
     result = plan(terrain, *SLANTED)
     assert result.converged, result.message
     assert result.length == pytest.approx(exact, rel=1e-10)

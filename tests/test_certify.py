@@ -18,7 +18,7 @@ from planner.clairaut import geodesic as clairaut_geodesic
 from planner.collocation import CollocationOptions, collocate
 from planner.geodesic import plan_geodesic, shoot_geodesic
 from planner.integrator import integrator_for
-from planner.lattice import shortest_path
+from planner.lattice import informed_start, shortest_path
 from planner.problem import Formulation, Problem
 from planner.scenarios import SCENARIOS, scenario_terrain
 from planner.shooting import FastOptions, shoot
@@ -71,6 +71,10 @@ def test_a_terrain_with_a_step_is_not_converged():
         assert not result.converged
         assert "not smooth" in result.message and "jumps by 50" in result.message
         assert result.length is None or math.isnan(result.length)
+    # The grid-graph path's surface length misses the step its chords climb, so it is no
+    # real path's length, and prunes nothing (it would have pruned the only winding).
+    lattice = informed_start(problem).lattice
+    assert lattice.surface_length < 0.5 * lattice.length and lattice.real_length is None
 
 
 def test_a_kink_is_not_smooth_either():
@@ -380,6 +384,26 @@ def test_a_real_path_that_is_not_certified_still_prunes_the_windings_it_beats():
             assert e.integrations == 0 and "uncertified r-monotone path" in e.message
             assert f"{real.length:.9g}" in e.message
             assert problem.length_bound(e.turn) > real.length
+
+
+def test_windings_that_cannot_beat_the_grid_graph_path_are_pruned_with_nothing_found():
+    # The grid-graph path is a real path, and a path longer than it is no answer
+    # (Certificate.as_answer): with no path of the chart's class found to prune against,
+    # the -315 and 405 deg windings, whose plane bounds exceed the grid path, are still
+    # not solved (the shooting's case: test_api's discs pair).
+    problem = Problem(Formulation(scenario_terrain("horseshoe"), PolarChart()), (1.0, 0.0),
+                      (21.5, math.radians(45)))
+    informed = informed_start(problem)
+    result = collocate(problem, turns=[math.radians(-315), math.radians(405)],
+                       informed=informed)
+    assert not result.converged and result.iterations == 0
+    assert result.message.startswith("no extremal found: pruned:")
+    assert "time limit" not in result.message
+    assert len(result.extremals) == 2
+    for e in result.extremals:
+        assert e.start_source == "bound" and not e.converged
+        assert f"the grid-graph path ({informed.length:.9g})" in e.message
+        assert problem.length_bound(e.turn) > informed.length
 
 
 def test_a_collocation_not_certified_near_the_band_edge_spares_the_windings_it_beats():
