@@ -709,8 +709,8 @@ def pruned(problem: Problem, turn: float, certified: list[CertifiedPath],
     a certified one's, or the :attr:`Certificate.upper_bound` of one that is a real path
     but not certified (a collocation whose dH/du misses its tolerance near the band edge:
     on one paraboloid pair IPOPT had then spent 3.4 s on two windings 25 % longer), or
-    ``grid_length``, the grid-graph path's where it is a real path's
-    (:attr:`planner.lattice.LatticePath.real_length`), whatever its class, than which a
+    ``grid_length``, the grid-graph path's (a real path's,
+    :attr:`planner.lattice.LatticePath.real_length`), whatever its class, than which a
     longer path is no answer (:meth:`Certificate.as_answer`): where no path of the class
     is found, the ±360 deg windings of one pair, whose paths are at least 3.3 times the
     grid path, had cost 10.5 s of IPOPT at its iteration limit. The plane bound first

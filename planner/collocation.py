@@ -216,7 +216,7 @@ def _ritz_refusal(problem: Problem, found: ritz.RitzSolution, grid: InformedStar
     unsound = found.unsound(COARSE_QUADRATURE)
     if unsound:
         return unsound
-    if found.length > grid.length * (1 + COARSE_QUADRATURE):
+    if grid.length is not None and found.length > grid.length * (1 + COARSE_QUADRATURE):
         return "Ritz: longer than the grid-graph path"
     return found.binding(problem)
 
@@ -563,7 +563,8 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
                 f"the recomputed length by {quadrature:.1e} (unresolved)"), binding=True,
                 resolved=resolved)
             return
-        if grid is not None and total > grid.length * (1 + COARSE_QUADRATURE):
+        if grid is not None and grid.length is not None and \
+                total > grid.length * (1 + COARSE_QUADRATURE):
             yield ended(
                 f"its path on {len(edges) - 1} intervals ({total:.9g}) is longer than the "
                 f"grid-graph path it started from ({grid.length:.9g}): another extremal")
@@ -667,8 +668,7 @@ def collocate(problem: Problem, options: CollocationOptions | None = None, *,
         late = not fits(job.deadline, job.last_solve_s)
         job.time_limit_reached |= late
         why = "not solved: the time limit was reached" if late else \
-            pruned(problem, turn, [c.certified for c in solved],
-                   None if informed is None else informed.real_length)
+            pruned(problem, turn, [c.certified for c in solved], grid)
         if why:
             bounded.append(Extremal(turn, float("nan"), float("nan"), False, why,
                                     start_source=source if late else "bound"))

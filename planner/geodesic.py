@@ -727,7 +727,7 @@ def plan_geodesic(terrain: Terrain, start: Point, goal: Point, *,
     deadline = deadline_of(time_limit)
     lattice = resolving_path(terrain, start, goal,
                              spacing=math.dist(start, goal) / INFORMED_RESOLUTION, routes=True)
-    grid_length = None if lattice is None else lattice.surface_length
+    grid_length = None if lattice is None else lattice.real_length
     o = options or GeodesicOptions()
     if guess is not None or lattice is None:
         return _plan_from(terrain, start, goal, o, guess, grid_length, deadline)
@@ -778,7 +778,7 @@ def _against_the_basins(terrain: Terrain, start: Point, goal: Point,
     x, y = chart.to_world(s, CubicHermiteSpline(cubic.s, cubic.q, cubic.slope)(s))
     if problem.reversed:
         x, y = x[::-1], y[::-1]
-    other = _plan_from(terrain, start, goal, o, (x, y), lattice.surface_length, deadline)
+    other = _plan_from(terrain, start, goal, o, (x, y), lattice.real_length, deadline)
     other.info["start_source"] = basin.source
     if other.converged and other.length < found.length * (1 - LENGTH_TIE):
         _add_effort(other, found)

@@ -460,7 +460,8 @@ class InformedStart:
     every SMOOTHING_NODES nodes) in increasing s
     (None when the path reverses s or the lattice has no path); ``slope`` its dq/ds at the
     first point; ``turn`` its change of q; ``reversal`` '' or where s reverses; ``length``
-    the lattice path's length on the surface (an upper bound of the shortest path's).
+    the lattice path's length on the surface, a real path's and so an upper bound of the
+    shortest path's (:attr:`LatticePath.real_length`; None where it is not one).
     """
 
     lattice: LatticePath | None
@@ -475,11 +476,6 @@ class InformedStart:
     def usable(self) -> bool:
         return self.s is not None
 
-    @property
-    def real_length(self) -> float | None:
-        """The lattice path's :attr:`LatticePath.real_length`: None without one."""
-        return None if self.lattice is None else self.lattice.real_length
-
 
 def informed_start(problem: Problem, resolution: int = INFORMED_RESOLUTION) -> InformedStart:
     """The grid-graph path between the problem's points at 1/``resolution`` of their
@@ -492,7 +488,7 @@ def informed_start(problem: Problem, resolution: int = INFORMED_RESOLUTION) -> I
                            spacing=math.dist(first, last) / resolution, routes=True)
     if found is None:
         return InformedStart(None, reversal="the grid graph finds no path")
-    return in_chart(problem, found.x, found.y, found.spacing, found, found.surface_length)
+    return in_chart(problem, found.x, found.y, found.spacing, found, found.real_length)
 
 
 def in_chart(problem: Problem, x: np.ndarray, y: np.ndarray, spacing: float,

@@ -1229,7 +1229,7 @@ def _run_fast(job: ShootingRun, opts: FastOptions) -> None:
         if job.binding and any(f.turn == turn for f in job.found):
             continue
         why = pruned(problem, turn, job.certified,
-                     None if informed is None else informed.real_length)
+                     None if informed is None else informed.length)
         if why:
             job.add(SearchedExtremal(turn, None, why, 0, "bound"))
             continue
@@ -1276,8 +1276,9 @@ def _grid_start(job: ShootingRun, informed: InformedStart, opts: FastOptions) ->
             if _add_confirmed(job, SearchedExtremal(
                     turn, traj, "", job.integrator.integrations - began, method)):
                 return ""
-            return f"its extremal ({traj.length[-1]:.9g}) is not certified no longer " \
-                   f"than the grid-graph path ({informed.length:.9g})"
+            than = "" if informed.length is None else \
+                f" no longer than the grid-graph path ({informed.length:.9g})"
+            return f"its extremal ({traj.length[-1]:.9g}) is not certified{than}"
         warm = _warm_newton(job, turn, informed, opts, refusal)
         why, method = warm.failure, warm.method
         if not why:

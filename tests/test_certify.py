@@ -72,9 +72,12 @@ def test_a_terrain_with_a_step_is_not_converged():
         assert "not smooth" in result.message and "jumps by 50" in result.message
         assert result.length is None or math.isnan(result.length)
     # The grid-graph path's surface length misses the step its chords climb, so it is no
-    # real path's length, and prunes nothing (it would have pruned the only winding).
-    lattice = informed_start(problem).lattice
+    # real path's length: it prunes nothing (it would have pruned the only winding), and
+    # no path is held to be longer than it.
+    informed = informed_start(problem)
+    lattice = informed.lattice
     assert lattice.surface_length < 0.5 * lattice.length and lattice.real_length is None
+    assert informed.length is None and shoot(problem).info["grid_length"] is None
 
 
 def test_a_kink_is_not_smooth_either():
