@@ -1429,7 +1429,9 @@ def _assemble(job: ShootingRun, integrations: float) -> PlanResult:
     problem = job.problem
     extremals = [f.extremal() if f.certified is None else f.certified.extremal()
                  for f in job.found]
-    why = job.stop or "; ".join(e.message for e in extremals)
+    # The windings their bounds pruned last: why the others failed is the news.
+    why = job.stop or "; ".join(e.message for e in sorted(
+        extremals, key=lambda e: e.start_source == "bound"))
     # With no certified path, the grid-graph winding's binding is the reason (status 2),
     # whatever else failed.
     binds = bool(job.binding) and not any(c.ok for c in job.certified)

@@ -155,6 +155,7 @@ def test_a_default_plan_that_finds_no_path_is_held_against_the_geodesic(discs_de
     # theirs could be the answer: they are not solved (IPOPT had spent 10.5 s on them, to
     # its iteration limit), though no r-monotone path is found to prune them against.
     far = [e for e in result.extremals if abs(e.turn) > 6]
+    assert "no extremal found: pruned" not in result.message      # the failures first
     assert len(far) == 2 and all(e.integrations == 0 and e.start_source == "bound" and
                                  "than which a longer path is no answer" in e.message
                                  for e in far)
