@@ -216,7 +216,7 @@ def _ritz_refusal(problem: Problem, found: ritz.RitzSolution, grid: InformedStar
     unsound = found.unsound(COARSE_QUADRATURE)
     if unsound:
         return unsound
-    if grid.length is not None and found.length > grid.length * (1 + COARSE_QUADRATURE):
+    if grid.shorter_than(found.length, COARSE_QUADRATURE):
         return "Ritz: longer than the grid-graph path"
     return found.binding(problem)
 
@@ -563,8 +563,7 @@ def direct_starts(problem: Problem, turn: float, informed: InformedStart | None,
                 f"the recomputed length by {quadrature:.1e} (unresolved)"), binding=True,
                 resolved=resolved)
             return
-        if grid is not None and grid.length is not None and \
-                total > grid.length * (1 + COARSE_QUADRATURE):
+        if grid is not None and grid.shorter_than(total, COARSE_QUADRATURE):
             yield ended(
                 f"its path on {len(edges) - 1} intervals ({total:.9g}) is longer than the "
                 f"grid-graph path it started from ({grid.length:.9g}): another extremal")

@@ -404,17 +404,17 @@ def other_routes(grid: Grid2D, edges: csr_matrix, dist: np.ndarray, pred: np.nda
     # A route is at least as far from the shortest path as its plateau's nodes.
     away = np.zeros(lengths.size)
     np.maximum.at(away, plateau, taken[0].query(np.column_stack(grid.world(child)[:2]))[0])
+    first = np.unique(plateau, return_index=True)[1]        # each plateau's first node
     found = []
     for k in np.nonzero((extent >= ROUTE_PLATEAU) & (away >= separation))[0]:   # shortest first
-        via = int(child[plateau == k][0])
+        via = int(child[first[k]])
         nodes = np.r_[_tree_path(pred, via, src)[::-1], _tree_path(toward_goal, via, dst)[1:]]
         x, y, _ = grid.world(nodes)
         (x[0], y[0]), (x[-1], y[-1]) = ends
         points = np.column_stack([x, y])
         if all(np.max(other.query(points)[0]) >= separation for other in taken[1:]):
             taken.append(cKDTree(points))
-            found.append(LatticeRoute(x, y, float(through[child == via][0]),
-                                      float(extent[k])))
+            found.append(LatticeRoute(x, y, float(through[first[k]]), float(extent[k])))
             if len(found) == MAX_ROUTES:
                 break
     return tuple(found)
@@ -475,6 +475,11 @@ class InformedStart:
     @property
     def usable(self) -> bool:
         return self.s is not None
+
+    def shorter_than(self, length: float, tolerance: float) -> bool:
+        """Whether the grid-graph path is shorter than ``length`` by more than the relative
+        ``tolerance``: False where its length is no real path's."""
+        return self.length is not None and length > self.length * (1 + tolerance)
 
 
 def informed_start(problem: Problem, resolution: int = INFORMED_RESOLUTION) -> InformedStart:
